@@ -5,3 +5,7 @@
 //! encoder, the in-hand pose estimator and the dual-branch tactile encoder behind the
 //! `TactileEncoder` trait.
 #![deny(missing_docs)]
+
+mod frame;
+
+pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
