@@ -1,10 +1,43 @@
 //! # poco-pointcloud
 //!
-//! Point clouds for 3D policies: cropping to a workspace box, farthest point sampling, depth-image
-//! back-projection, normalisation, and the DP3 point-cloud encoder behind the `PointCloudEncoder`
-//! trait (PoCoDP3 paper, Sec. III-A).
+//! Point clouds for 3D policies (PoCoDP3 paper, Sec. III-A; DESIGN.md §3.1, §4): cropping to a
+//! workspace box, farthest point sampling, seeded random downsampling, zero-padding that is
+//! reported, depth-image back-projection through a pinhole camera, per-axis normalisation, and
+//! (with poco-tensor) the DP3 point-cloud encoder behind the `PointCloudEncoder` trait.
+//!
+//! The camera pipeline of poco's simulator is: depth image → [`PinholeCamera::backproject`] →
+//! [`crop`] to the workspace → [`farthest_point_sample`] to `Np` points.
+//!
+//! ```
+//! use nalgebra::Isometry3;
+//! use poco_pointcloud::*;
+//!
+//! let camera = PinholeCamera {
+//!     intrinsics: PinholeIntrinsics::from_fov(8, 8, 1.0)?,
+//!     camera_to_base: Isometry3::identity(),
+//! };
+//! let depth = DepthImage { width: 8, height: 8, depth: vec![1.0; 64], kind: DepthKind::ZDepth };
+//! let cloud = camera.backproject(&depth)?;
+//! let inside = crop(&cloud, &Aabb::new([-0.2, -0.2, 0.0], [0.2, 0.2, 2.0])?)?;
+//! let sampled = farthest_point_sample(&inside, 16, FpsStart::First)?;
+//! assert_eq!(sampled.cloud.len(), 16);
+//! println!("padded {} points", sampled.padded); // never silent
+//! # Ok::<(), PointCloudError>(())
+//! ```
 #![deny(missing_docs)]
 
 mod cloud;
+mod crop;
+mod depth;
+mod error;
+mod normalize;
+mod sampling;
 
 pub use cloud::PointCloud;
+pub use crop::{Aabb, crop};
+pub use depth::{DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics};
+pub use error::{PointCloudError, Result};
+pub use normalize::{AxisNormalizer, RANGE_EPS};
+pub use sampling::{
+    FpsStart, Sampled, farthest_point_indices, farthest_point_sample, pad_with_zeros, random_sample,
+};
