@@ -124,18 +124,14 @@ impl McapSource {
     }
 
     fn mcap_error(&self, e: mcap::McapError) -> DataError {
+        // The footer was found on open, so the file is complete: a record that runs past the
+        // end has a damaged length field.
         match e {
             mcap::McapError::UnexpectedEof => {
-                DataError::Truncated {
-                    file: self.path.clone(),
-                    detail: format!("it ends in the middle of a record ({})", self.position),
-                }
+                self.corrupt("a record runs past the end of the file (damaged length field)")
             }
             mcap::McapError::Io(source) if source.kind() == ErrorKind::UnexpectedEof => {
-                DataError::Truncated {
-                    file: self.path.clone(),
-                    detail: format!("it ends in the middle of a record ({})", self.position),
-                }
+                self.corrupt("a record runs past the end of the file (damaged length field)")
             }
             other => self.corrupt(other.to_string()),
         }
@@ -156,7 +152,14 @@ impl McapSource {
 
     fn next_inner(&mut self) -> Option<Result<Event>> {
         loop {
-            let event = match self.reader.next_event()? {
+            let Some(event) = self.reader.next_event() else {
+                if !self.past_data_end {
+                    // A damaged opcode can hide the data-end record, and with it the data CRC.
+                    return Some(Err(self.corrupt("the data section has no data-end record")));
+                }
+                return None;
+            };
+            let event = match event {
                 Ok(event) => event,
                 Err(e) => return Some(Err(self.mcap_error(e))),
             };

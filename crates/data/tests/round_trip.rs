@@ -1,0 +1,295 @@
+//! Writing and reading back: exactness, determinism, atomic files, writer-side checks, inspect.
+
+mod common;
+
+use common::{TempDir, assert_bit_identical, read_all, write_episodes};
+use poco_data::testing::{
+    SyntheticSpec, synthetic_episode, synthetic_episode_with, synthetic_pose_sequence,
+};
+use poco_data::{
+    DataError, EpisodeReader, EpisodeWriter, FileKind, Location, PoseSequenceReader,
+    PoseSequenceWriter, TactileImageEncoding, WriterOptions, inspect, topics,
+};
+
+fn float_options() -> WriterOptions {
+    WriterOptions {
+        tactile_encoding: TactileImageEncoding::Float32,
+        ..WriterOptions::default()
+    }
+}
+
+#[test]
+fn float32_tactile_round_trip_is_bit_exact_for_every_field() {
+    let dir = TempDir::new("exact");
+    let path = dir.path("exact.mcap");
+    let episodes: Vec<_> = (0..3).map(|s| synthetic_episode(s, 4 + s as usize)).collect();
+    write_episodes(&path, &episodes, float_options());
+    let back = read_all(&path).unwrap();
+    assert_eq!(back.len(), episodes.len());
+    for (a, b) in episodes.iter().zip(&back) {
+        assert_bit_identical(a, b);
+    }
+}
+
+#[test]
+fn rgb8_tactile_round_trip_is_within_half_a_step_and_every_other_field_is_exact() {
+    let dir = TempDir::new("rgb8");
+    let path = dir.path("rgb8.mcap");
+    let episodes: Vec<_> = (0..2).map(|s| synthetic_episode(s, 5)).collect();
+    write_episodes(&path, &episodes, WriterOptions::default());
+    let mut back = read_all(&path).unwrap();
+    let bound = TactileImageEncoding::Rgb8.max_error() + 6.0e-8;
+    let mut worst = 0.0f32;
+    for (a, b) in episodes.iter().zip(back.iter_mut()) {
+        for (sa, sb) in a.steps.iter().zip(b.steps.iter_mut()) {
+            for (ra, rb) in [
+                (&sa.observation.tactile.left, &mut sb.observation.tactile.left),
+                (&sa.observation.tactile.right, &mut sb.observation.tactile.right),
+            ] {
+                assert_eq!(ra.image.data.len(), rb.image.data.len());
+                for (x, y) in ra.image.data.iter().zip(&rb.image.data) {
+                    worst = worst.max((x - y).abs());
+                }
+                // With the lossy stream set aside, the rest must be bit-exact.
+                rb.image = ra.image.clone();
+            }
+        }
+        assert_bit_identical(a, b);
+    }
+    assert!(worst <= bound, "worst tactile error {worst} > {bound}");
+    assert!(worst > 0.0, "random intensities must show some quantisation");
+}
+
+#[test]
+fn episodes_without_cameras_or_colours_round_trip_and_declare_no_camera_channels() {
+    let dir = TempDir::new("nocam");
+    let path = dir.path("nocam.mcap");
+    let spec = SyntheticSpec {
+        point_colors: false,
+        cameras: None,
+        ..SyntheticSpec::default()
+    };
+    let episodes = vec![synthetic_episode_with(&spec, 7, 3)];
+    write_episodes(&path, &episodes, float_options());
+    assert_bit_identical(&episodes, &read_all(&path).unwrap());
+    let summary = inspect(&path).unwrap();
+    assert!(summary.channels.iter().all(|c| !c.topic.contains("rgb")));
+}
+
+#[test]
+fn same_episodes_give_identical_bytes() {
+    let dir = TempDir::new("det");
+    let episodes: Vec<_> = (0..3).map(|s| synthetic_episode(s, 6)).collect();
+    let (a, b, c) = (dir.path("a.mcap"), dir.path("b.mcap"), dir.path("c.mcap"));
+    write_episodes(&a, &episodes, WriterOptions::default());
+    write_episodes(&b, &episodes, WriterOptions::default());
+    let other: Vec<_> = (1..4).map(|s| synthetic_episode(s, 6)).collect();
+    write_episodes(&c, &other, WriterOptions::default());
+    let (a, b, c) = (
+        std::fs::read(a).unwrap(),
+        std::fs::read(b).unwrap(),
+        std::fs::read(c).unwrap(),
+    );
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+}
+
+#[test]
+fn unfinished_writer_leaves_nothing_under_the_final_name() {
+    let dir = TempDir::new("atomic");
+    let path = dir.path("interrupted.mcap");
+    {
+        let mut writer = EpisodeWriter::create(&path).unwrap();
+        writer.write_episode(&synthetic_episode(0, 3)).unwrap();
+        assert!(!path.exists(), "the final name appears only on finish");
+        // Dropped here without finish: an interrupted collection.
+    }
+    assert!(!path.exists());
+    let left: Vec<_> = std::fs::read_dir(&dir.0).unwrap().collect();
+    assert!(left.is_empty(), "temporary file not cleaned up: {left:?}");
+}
+
+#[test]
+fn existing_file_is_replaced_only_when_the_new_one_is_finished() {
+    let dir = TempDir::new("replace");
+    let path = dir.path("data.mcap");
+    write_episodes(&path, &[synthetic_episode(0, 2)], WriterOptions::default());
+    let old = std::fs::read(&path).unwrap();
+    let mut writer = EpisodeWriter::create(&path).unwrap();
+    writer.write_episode(&synthetic_episode(5, 3)).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), old);
+    let report = writer.finish().unwrap();
+    assert_eq!(report.count, 1);
+    assert_eq!(report.bytes, std::fs::metadata(&path).unwrap().len());
+    let back = read_all(&path).unwrap();
+    assert_eq!(back[0].meta.seed, 5);
+}
+
+fn expect_invalid(err: DataError, channel: &str, location: Location, needle: &str) {
+    let text = err.to_string();
+    match err {
+        DataError::Invalid {
+            channel: c,
+            location: l,
+            reason,
+            ..
+        } => {
+            assert_eq!(c, channel, "{text}");
+            assert_eq!(l, location, "{text}");
+            assert!(reason.contains(needle), "{text}");
+        }
+        other => panic!("expected Invalid on {channel}, got {other}"),
+    }
+}
+
+#[test]
+fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
+    let dir = TempDir::new("reject");
+    let path = dir.path("checked.mcap");
+    let mut writer = EpisodeWriter::create(&path).unwrap();
+
+    let mut e = synthetic_episode(0, 4);
+    e.steps[2].observation.point_cloud.points.pop();
+    let err = writer.write_episode(&e).unwrap_err();
+    assert!(err.to_string().contains("checked.mcap"), "{err}");
+    expect_invalid(err, topics::POINTS, Location::Step { episode: 0, step: 2 }, "points");
+
+    let mut e = synthetic_episode(0, 4);
+    e.steps[1].action.gripper = f32::NAN;
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(err, topics::ACTION, Location::Step { episode: 0, step: 1 }, "non-finite");
+
+    let mut e = synthetic_episode(0, 4);
+    e.steps[3].observation.tactile.right.markers.current.pop();
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(
+        err,
+        topics::TACTILE_RIGHT_MARKERS,
+        Location::Step { episode: 0, step: 3 },
+        "rows x cols",
+    );
+
+    let mut e = synthetic_episode(0, 4);
+    e.steps[2].observation.time_s = e.steps[1].observation.time_s;
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(err, topics::ROBOT_STATE, Location::Step { episode: 0, step: 2 }, "after");
+
+    let mut e = synthetic_episode(0, 4);
+    e.steps[0].observation.rgb_wrist = None;
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(err, topics::RGB_WRIST, Location::Step { episode: 0, step: 0 }, "no image");
+
+    let mut e = synthetic_episode(0, 0);
+    e.meta.task.clear();
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(err, topics::EPISODE_BEGIN, Location::Episode(0), "task");
+
+    writer.write_episode(&synthetic_episode(1, 3)).unwrap();
+    let spec = SyntheticSpec {
+        num_points: 8,
+        ..SyntheticSpec::default()
+    };
+    let err = writer
+        .write_episode(&synthetic_episode_with(&spec, 2, 3))
+        .unwrap_err();
+    expect_invalid(err, topics::EPISODE_BEGIN, Location::Episode(1), "first episode");
+    writer.write_episode(&synthetic_episode(3, 2)).unwrap();
+    assert_eq!(writer.finish().unwrap().count, 2);
+
+    let seeds: Vec<u64> = read_all(&path)
+        .unwrap()
+        .iter()
+        .map(|e| e.meta.seed)
+        .collect();
+    assert_eq!(seeds, vec![1, 3]);
+}
+
+#[test]
+fn inspect_reports_episodes_steps_channels_shapes_and_success() {
+    let dir = TempDir::new("inspect");
+    let path = dir.path("inspect.mcap");
+    let episodes = vec![
+        synthetic_episode(0, 4),
+        synthetic_episode(1, 2),
+        synthetic_episode(2, 3),
+    ];
+    write_episodes(&path, &episodes, WriterOptions::default());
+    assert_eq!(EpisodeReader::open(&path).unwrap().episode_count(), 3);
+    let s = inspect(&path).unwrap();
+    assert_eq!(s.kind, FileKind::Episodes);
+    assert_eq!(s.format_version, poco_data::FORMAT_VERSION);
+    assert_eq!(s.tactile_encoding, "rgb8");
+    assert_eq!(s.bytes, std::fs::metadata(&path).unwrap().len());
+    let steps: Vec<usize> = s.episodes.iter().map(|e| e.steps).collect();
+    assert_eq!(steps, vec![4, 2, 3]);
+    let success: Vec<Option<bool>> = s.episodes.iter().map(|e| e.success).collect();
+    assert_eq!(success, vec![Some(true), Some(true), Some(false)]);
+    assert_eq!((s.total_steps(), s.successes()), (9, 2));
+    assert!((s.episodes[0].duration_s - 0.3).abs() < 1e-12);
+    let count = |t: &str| {
+        s.channels
+            .iter()
+            .find(|c| c.topic == t)
+            .map(|c| c.messages)
+            .unwrap()
+    };
+    assert_eq!(count(topics::EPISODE_BEGIN), 3);
+    assert_eq!(count(topics::POINTS), 9);
+    assert_eq!(count(topics::TACTILE_RIGHT_MARKERS), 9);
+    let points = s.channels.iter().find(|c| c.topic == topics::POINTS).unwrap();
+    assert_eq!(points.schema, "foxglove.PointCloud");
+    assert!(points.shape.starts_with("16 points"), "{}", points.shape);
+    let markers = s
+        .channels
+        .iter()
+        .find(|c| c.topic == topics::TACTILE_LEFT_MARKERS)
+        .unwrap();
+    assert!(markers.shape.starts_with("3x4 markers"), "{}", markers.shape);
+    let text = s.to_string();
+    assert!(text.contains("3 episodes (2 successful), 9 steps"), "{text}");
+    assert!(text.contains("/tactile/left/image"), "{text}");
+    let json = serde_json::to_value(&s).unwrap();
+    assert_eq!(json["kind"], "episodes");
+    assert_eq!(json["episodes"][2]["success"], false);
+}
+
+#[test]
+fn pose_sequences_round_trip_bit_exact_and_inspect_as_pose_files() {
+    let dir = TempDir::new("pose");
+    let path = dir.path("pose.mcap");
+    let sequences: Vec<_> = (0..3).map(|s| synthetic_pose_sequence(s, 3 + s as usize)).collect();
+    let mut writer = PoseSequenceWriter::create_with_options(&path, float_options()).unwrap();
+    for s in &sequences {
+        writer.write_sequence(s).unwrap();
+    }
+    assert_eq!(writer.finish().unwrap().count, 3);
+    let reader = PoseSequenceReader::open(&path).unwrap();
+    assert_eq!(reader.sequence_count(), 3);
+    let back: Vec<_> = reader.collect::<Result<_, _>>().unwrap();
+    assert_bit_identical(&sequences, &back);
+    let s = inspect(&path).unwrap();
+    assert_eq!(s.kind, FileKind::PoseSequences);
+    assert_eq!(s.total_steps(), 3 + 4 + 5);
+    assert!(s.episodes.iter().all(|e| e.success.is_none()));
+}
+
+#[test]
+fn episode_pose_samples_carry_the_privileged_labels() {
+    let e = synthetic_episode(4, 3);
+    let samples: Vec<_> = e.pose_samples().collect();
+    assert_eq!(samples.len(), 3);
+    for (s, step) in samples.iter().zip(&e.steps) {
+        assert_eq!(s.in_hand_pose, step.observation.privileged.in_hand_pose);
+        assert_eq!(s.finger_contact, step.observation.privileged.finger_contact);
+        assert_eq!(s.tactile, step.observation.tactile);
+    }
+}
+
+#[test]
+fn paper_sized_episode_round_trips() {
+    let dir = TempDir::new("paper");
+    let path = dir.path("paper.mcap");
+    let episodes = vec![synthetic_episode_with(&SyntheticSpec::paper(), 11, 3)];
+    write_episodes(&path, &episodes, float_options());
+    assert_bit_identical(&episodes, &read_all(&path).unwrap());
+}
