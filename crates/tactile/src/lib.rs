@@ -1,11 +1,48 @@
 //! # poco-tactile
 //!
-//! Visuotactile fingertip observations and what PoCoDP3 makes of them (paper Sec. III-A, eqs. 1–4):
-//! the SSIM contact gate, rotation maps (the quaternion log map of eq. 3), the contact-aware marker
-//! encoder, the in-hand pose estimator and the dual-branch tactile encoder behind the
-//! `TactileEncoder` trait.
+//! Visuotactile fingertip observations and what PoCoDP3 makes of them (paper Sec. III-A,
+//! eqs. 1–4; DESIGN.md §3.2–3.3):
+//!
+//! - the observation types ([`TactileFrame`]: per finger a [`TactileImage`] `[3, h, w]` and a
+//!   [`MarkerField`] of reference and current marker positions);
+//! - [`Ssim`], Wang et al.'s structural similarity on BT.601 grey, and the contact gate
+//!   [`ContactGate`] of eq. 4 (`c = contact_left ∧ contact_right`, a finger in contact when its
+//!   SSIM against the no-contact reference falls below a calibrated threshold);
+//! - rotation maps: the quaternion log map of eq. 3 ([`quat_log`], half angle), rotation
+//!   vectors, the continuous 6-D rotation representation, the 6-D pose vector
+//!   `[t; log q]`, and swing–twist removal of unobservable rotations;
+//! - (with poco-tensor) the contact-aware marker encoder, the in-hand pose estimator and the
+//!   dual-branch tactile encoder behind the `TactileEncoder` trait.
+//!
+//! ```
+//! use nalgebra::{UnitQuaternion, Vector3};
+//! use poco_tactile::*;
+//!
+//! // Contact: an image equal to the reference is not in contact.
+//! let reference = TactileImage::filled(16, 16, 0.5);
+//! let gate = FingerGate::new(&reference, 0.95)?;
+//! let (in_contact, similarity) = gate.test(&reference)?;
+//! assert!(!in_contact && (similarity - 1.0).abs() < 1e-12);
+//!
+//! // The log map of eq. 3 is half the rotation vector.
+//! let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.4_f64);
+//! assert!((quat_log(&q).x - 0.2).abs() < 1e-15);
+//! # Ok::<(), TactileError>(())
+//! ```
 #![deny(missing_docs)]
 
+mod contact;
+mod error;
 mod frame;
+mod rotation;
+mod ssim;
 
+pub use contact::{ContactCalibration, ContactGate, ContactState, FingerGate};
+pub use error::{Result, TactileError};
 pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
+pub use rotation::{
+    SwingTwist, from_rotation_vector, pose_from_vector, pose_to_vector, pose_to_vector_f32,
+    pose_without_twist, quat_exp, quat_from_6d, quat_log, quat_to_6d, rotation_from_6d,
+    rotation_to_6d, rotation_vector, swing_twist,
+};
+pub use ssim::{GreyImage, LUMA_BT601, Ssim, SsimConfig, ssim};

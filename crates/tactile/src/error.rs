@@ -1,0 +1,79 @@
+//! The error type of poco-tactile.
+
+/// Everything that can go wrong in poco-tactile, each naming what was wrong and where.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum TactileError {
+    /// An image buffer does not hold the number of values its size needs.
+    #[error("{what} is {width}×{height} and needs {expected} values, got {got}")]
+    ImageShape {
+        /// Which image.
+        what: &'static str,
+        /// Stated width.
+        width: usize,
+        /// Stated height.
+        height: usize,
+        /// Values needed.
+        expected: usize,
+        /// Values present.
+        got: usize,
+    },
+    /// Two images that must have the same size do not.
+    #[error("{what}: sizes differ, {a_width}×{a_height} vs {b_width}×{b_height}")]
+    SizeMismatch {
+        /// What was being compared.
+        what: &'static str,
+        /// First width.
+        a_width: usize,
+        /// First height.
+        a_height: usize,
+        /// Second width.
+        b_width: usize,
+        /// Second height.
+        b_height: usize,
+    },
+    /// An image is smaller than the SSIM window.
+    #[error("{what} is {width}×{height}, smaller than the {window}×{window} SSIM window")]
+    ImageTooSmall {
+        /// Which image.
+        what: &'static str,
+        /// Width.
+        width: usize,
+        /// Height.
+        height: usize,
+        /// Window side.
+        window: usize,
+    },
+    /// A value is NaN or infinite.
+    #[error("{what} is not finite at index {index}")]
+    NonFinite {
+        /// Which quantity.
+        what: &'static str,
+        /// Index of the first offending value.
+        index: usize,
+    },
+    /// A parameter or configuration field is invalid.
+    #[error("invalid {what}: {reason}")]
+    InvalidParameter {
+        /// Which parameter or field.
+        what: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// A 6-D rotation cannot be orthonormalised (a zero or parallel column).
+    #[error("degenerate 6-D rotation {values:?}: {reason}")]
+    DegenerateRotation {
+        /// The six values, as f64.
+        values: [f64; 6],
+        /// Which column failed.
+        reason: &'static str,
+    },
+    /// Contact calibration was given no no-contact frames.
+    #[error("contact calibration for the {finger} finger needs at least one no-contact frame")]
+    NoCalibrationFrames {
+        /// Which finger.
+        finger: &'static str,
+    },
+}
+
+/// Result alias of poco-tactile.
+pub type Result<T> = std::result::Result<T, TactileError>;
