@@ -5,3 +5,31 @@
 //! `ActionGenerator` trait — DDPM, DDIM, reference-guided diffusion (PoCoDP3 paper, Sec. III-C,
 //! eqs. 9–14) and flow matching.
 #![deny(missing_docs)]
+
+mod chunk;
+pub mod ddim;
+pub mod ddpm;
+mod ddpm_objective;
+mod diversity;
+mod error;
+pub mod flow_matching;
+mod noise_schedule;
+pub mod reference_guided;
+mod reference_schedule;
+#[cfg(test)]
+mod test_support;
+mod timesteps;
+mod trace;
+
+pub use chunk::{ChunkShape, StepOutput};
+pub use ddim::{DdimConfig, SampleDirection};
+pub use ddpm::DdpmConfig;
+pub use ddpm_objective::{BetaScheduleConfig, DiffusionConfig, Prediction, training_pair};
+pub use diversity::{DiversityStats, ModeCoverage};
+pub use error::{DiffusionError, Result};
+pub use flow_matching::FlowMatchingConfig;
+pub use noise_schedule::{BetaSchedule, NoiseSchedule, SQUAREDCOS_MAX_BETA};
+pub use reference_guided::ReferenceGuidedConfig;
+pub use reference_schedule::{CoefficientShape, ReferenceSchedule, ReferenceScheduleConfig};
+pub use timesteps::{TimestepSpacing, ddim_timesteps, reference_timesteps};
+pub use trace::SamplingTrace;

@@ -1,0 +1,324 @@
+//! Reference-guided diffusion (PoCoDP3 paper, Sec. III-C, eqs. 9–14; after RDDM).
+//!
+//! The target chunk is `A_0`; the reference is its offset from the zero action,
+//! `A_ref = −A_0` (the paper's definition). The forward process (eq. 10) adds the reference shift
+//! and noise separately, `A_t = A_0 + ᾱ_t A_ref + β̄_t ε = (ᾱ_t − 1) A_ref + β̄_t ε` (eq. 14), with
+//! the cumulative schedules of [`ReferenceSchedule`]. One denoiser call predicts both `Â_ref`
+//! and `ε̂` (two heads: the first `Da` output channels are `Â_ref`, the next `Da` are `ε̂`); two
+//! separate networks, as the paper names them, are the same thing behind
+//! [`crate::DenoiserPair`].
+//!
+//! * Training loss (eq. 13): `λ_ref ‖A_ref − Â_ref‖² + λ_ε ‖ε − ε̂‖²` (means over elements).
+//! * Deterministic step from `t` to `s < t` (eq. 12 on any sub-grid):
+//!   `A_s = A_t − (ᾱ_t − ᾱ_s) Â_ref − (β̄_t − β̄_s) ε̂`. With `s = 0` (ᾱ_0 = β̄_0 = 0) this is the
+//!   explicit clean step of eq. 11, `Â_0 = A_t − ᾱ_t Â_ref − β̄_t ε̂`.
+//! * Stochastic variant (RDDM's η): `σ² = η (β̄_t² − β̄_s²) β̄_s²/β̄_t²` and
+//!   `A_s = A_t − (ᾱ_t − ᾱ_s) Â_ref − (β̄_t − √(β̄_s² − σ²)) ε̂ + σ z`.
+//! * The heads' disagreement `δ = A_t − (ᾱ_t − 1) Â_ref − β̄_t ε̂`: the gap between the clean
+//!   estimate of eq. 11 and the reference head's own estimate `−Â_ref`. Zero when the heads
+//!   agree; it carries straight into the sampled chunk, so the analysis hooks record it.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DiffusionError, Result};
+use crate::noise_schedule::check_same_len;
+use crate::reference_schedule::{ReferenceSchedule, ReferenceScheduleConfig};
+
+/// Configuration of the reference-guided generator. Defaults (DESIGN.md §3.6): T = 100, α
+/// decreasing and β² increasing linearly, λ_ref = λ_ε = 1, `Â_ref` clipped to [−1, 1],
+/// deterministic sampling (η = 0).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReferenceGuidedConfig {
+    /// T, the number of training steps (default 100).
+    pub num_train_steps: usize,
+    /// The α / β² schedules.
+    pub schedule: ReferenceScheduleConfig,
+    /// λ_ref, the weight of the reference head's loss (eq. 13; default 1).
+    pub lambda_ref: f32,
+    /// λ_ε, the weight of the noise head's loss (eq. 13; default 1).
+    pub lambda_eps: f32,
+    /// Clip `Â_ref` to [−1, 1] while sampling (default true; actions live in [−1, 1]).
+    pub clip_reference: bool,
+    /// η ∈ [0, 1] of the stochastic variant (default 0: deterministic).
+    pub eta: f64,
+}
+
+impl Default for ReferenceGuidedConfig {
+    fn default() -> Self {
+        Self {
+            num_train_steps: 100,
+            schedule: ReferenceScheduleConfig::default(),
+            lambda_ref: 1.0,
+            lambda_eps: 1.0,
+            clip_reference: true,
+            eta: 0.0,
+        }
+    }
+}
+
+impl ReferenceGuidedConfig {
+    /// Validates the weights and η and builds the schedule.
+    pub fn build_schedule(&self) -> Result<ReferenceSchedule> {
+        for (name, lambda) in [
+            ("lambda_ref", self.lambda_ref),
+            ("lambda_eps", self.lambda_eps),
+        ] {
+            if !(lambda.is_finite() && lambda >= 0.0) {
+                return Err(DiffusionError::InvalidConfig {
+                    what: "ReferenceGuidedConfig",
+                    reason: format!("{name} = {lambda} must be a finite number ≥ 0"),
+                });
+            }
+        }
+        if self.lambda_ref == 0.0 && self.lambda_eps == 0.0 {
+            return Err(DiffusionError::InvalidConfig {
+                what: "ReferenceGuidedConfig",
+                reason: "lambda_ref and lambda_eps are both 0: nothing would be trained".into(),
+            });
+        }
+        if !(self.eta.is_finite() && (0.0..=1.0).contains(&self.eta)) {
+            return Err(DiffusionError::InvalidConfig {
+                what: "ReferenceGuidedConfig.eta",
+                reason: format!("{} must lie in [0, 1]", self.eta),
+            });
+        }
+        ReferenceSchedule::new(&self.schedule, self.num_train_steps)
+    }
+}
+
+/// What one reference-guided step produced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReferenceStepOutput {
+    /// A_s, the state at the next grid point.
+    pub next: Vec<f32>,
+    /// The clean estimate of eq. 11, `A_t − ᾱ_t Â_ref − β̄_t ε̂`.
+    pub clean_estimate: Vec<f32>,
+    /// The heads' disagreement `δ = A_t − (ᾱ_t − 1) Â_ref − β̄_t ε̂`.
+    pub disagreement: Vec<f32>,
+}
+
+/// One reverse step from `t` to `s < t` (`s = 0` is the clean step) given the two heads'
+/// predictions at `t`. `noise` (standard normal) is used only when σ > 0.
+#[allow(clippy::too_many_arguments)]
+pub fn reference_step(
+    schedule: &ReferenceSchedule,
+    config: &ReferenceGuidedConfig,
+    t: usize,
+    s: usize,
+    sample: &[f32],
+    reference_hat: &[f32],
+    noise_hat: &[f32],
+    noise: Option<&[f32]>,
+) -> Result<ReferenceStepOutput> {
+    schedule.check_step("reference_step", t, false)?;
+    schedule.check_step("reference_step", s, true)?;
+    if s >= t {
+        return Err(DiffusionError::InvalidSampling {
+            what: "reference_step",
+            reason: format!("the next step s = {s} must be below t = {t}"),
+        });
+    }
+    check_same_len("reference_step", sample.len(), reference_hat.len())?;
+    check_same_len("reference_step", sample.len(), noise_hat.len())?;
+    let reference_hat: Vec<f32> = if config.clip_reference {
+        reference_hat.iter().map(|r| r.clamp(-1.0, 1.0)).collect()
+    } else {
+        reference_hat.to_vec()
+    };
+    let (alpha_t, alpha_s) = (schedule.alpha_bar(t), schedule.alpha_bar(s));
+    let (beta_t, beta_s) = (schedule.beta_bar(t), schedule.beta_bar(s));
+    let sigma_squared =
+        config.eta * (beta_t * beta_t - beta_s * beta_s) * beta_s * beta_s / (beta_t * beta_t);
+    let sigma = sigma_squared.max(0.0).sqrt();
+    let reference_coef = (alpha_t - alpha_s) as f32;
+    let noise_coef = (beta_t - (beta_s * beta_s - sigma_squared).max(0.0).sqrt()) as f32;
+    let mut next = Vec::with_capacity(sample.len());
+    let mut clean_estimate = Vec::with_capacity(sample.len());
+    let mut disagreement = Vec::with_capacity(sample.len());
+    for ((&a, &r), &e) in sample.iter().zip(&reference_hat).zip(noise_hat) {
+        next.push(a - reference_coef * r - noise_coef * e);
+        let clean = a - alpha_t as f32 * r - beta_t as f32 * e;
+        clean_estimate.push(clean);
+        disagreement.push(clean + r);
+    }
+    if sigma > 0.0
+        && let Some(z) = noise
+    {
+        check_same_len("reference_step", sample.len(), z.len())?;
+        let sigma = sigma as f32;
+        for (n, &z) in next.iter_mut().zip(z) {
+            *n += sigma * z;
+        }
+    }
+    Ok(ReferenceStepOutput {
+        next,
+        clean_estimate,
+        disagreement,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_support::{max_abs_diff, standard_normal};
+    use crate::timesteps::reference_timesteps;
+
+    /// The heads an oracle that knows A_0 would output at `state`: `A_ref = −A_0` and the noise
+    /// that explains the state, `ε = (A_t − (ᾱ_t − 1) A_ref)/β̄_t`.
+    fn oracle_heads(
+        schedule: &ReferenceSchedule,
+        t: usize,
+        state: &[f32],
+        clean: &[f32],
+    ) -> (Vec<f32>, Vec<f32>) {
+        let reference: Vec<f32> = clean.iter().map(|x| -x).collect();
+        let (a, b) = (schedule.alpha_bar(t), schedule.beta_bar(t));
+        let noise = state
+            .iter()
+            .zip(&reference)
+            .map(|(&x, &r)| ((x as f64 - (a - 1.0) * r as f64) / b) as f32)
+            .collect();
+        (reference, noise)
+    }
+
+    #[test]
+    fn one_step_with_true_heads_lands_on_the_forward_marginal_and_a0_estimate() {
+        let config = ReferenceGuidedConfig::default();
+        let schedule = config.build_schedule().unwrap();
+        let clean = [0.25f32, -0.5, 0.75];
+        let reference: Vec<f32> = clean.iter().map(|x| -x).collect();
+        let mut seed = 5;
+        let eps = standard_normal(&mut seed, 3);
+        let mut at_t = vec![0.0; 3];
+        schedule.add_noise(&reference, &eps, 80, &mut at_t).unwrap();
+        let out =
+            reference_step(&schedule, &config, 80, 60, &at_t, &reference, &eps, None).unwrap();
+        let mut at_s = vec![0.0; 3];
+        schedule.add_noise(&reference, &eps, 60, &mut at_s).unwrap();
+        assert!(max_abs_diff(&out.next, &at_s) < 1e-6);
+        assert!(max_abs_diff(&out.clean_estimate, &clean) < 1e-6);
+        assert!(out.disagreement.iter().all(|d| d.abs() < 1e-6));
+    }
+
+    #[test]
+    fn chain_with_true_heads_returns_a0_on_full_5_step_and_2_step_grids() {
+        let clean = [0.7f32, -0.2, 0.05, -0.95, 0.5, 0.0];
+        for steps in [100usize, 5, 2, 1] {
+            for eta in [0.0, 0.5, 1.0] {
+                let config = ReferenceGuidedConfig {
+                    eta,
+                    ..ReferenceGuidedConfig::default()
+                };
+                let schedule = config.build_schedule().unwrap();
+                let grid = reference_timesteps(100, steps).unwrap();
+                let mut seed = 9;
+                // A_T = β̄_T ε: pure noise.
+                let mut state = standard_normal(&mut seed, clean.len());
+                for pair in grid.windows(2) {
+                    let (reference, noise) = oracle_heads(&schedule, pair[0], &state, &clean);
+                    let z = standard_normal(&mut seed, clean.len());
+                    let out = reference_step(
+                        &schedule,
+                        &config,
+                        pair[0],
+                        pair[1],
+                        &state,
+                        &reference,
+                        &noise,
+                        Some(&z),
+                    )
+                    .unwrap();
+                    assert!(max_abs_diff(&out.clean_estimate, &clean) < 2e-6);
+                    state = out.next;
+                }
+                assert!(
+                    max_abs_diff(&state, &clean) < 2e-6,
+                    "{steps} steps η={eta}: {state:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn disagreement_measures_the_gap_between_the_two_clean_estimates() {
+        let config = ReferenceGuidedConfig::default();
+        let schedule = config.build_schedule().unwrap();
+        let state = [0.4f32];
+        let (reference, noise) = ([-0.3f32], [0.2f32]);
+        let out =
+            reference_step(&schedule, &config, 50, 0, &state, &reference, &noise, None).unwrap();
+        let (a, b) = (schedule.alpha_bar(50) as f32, schedule.beta_bar(50) as f32);
+        let expected = 0.4 - (a - 1.0) * -0.3 - b * 0.2;
+        assert!((out.disagreement[0] - expected).abs() < 1e-6);
+        // The clean step (s = 0) returns eq. 11's estimate.
+        assert_eq!(out.next, out.clean_estimate);
+    }
+
+    #[test]
+    fn stochastic_step_noise_has_the_rddm_standard_deviation() {
+        let config = ReferenceGuidedConfig {
+            eta: 1.0,
+            ..ReferenceGuidedConfig::default()
+        };
+        let schedule = config.build_schedule().unwrap();
+        let args = (&[0.1f32][..], &[0.2f32][..], &[0.3f32][..]);
+        let mean =
+            reference_step(&schedule, &config, 60, 40, args.0, args.1, args.2, None).unwrap();
+        let noisy = reference_step(
+            &schedule,
+            &config,
+            60,
+            40,
+            args.0,
+            args.1,
+            args.2,
+            Some(&[1.0]),
+        )
+        .unwrap();
+        let (bt, bs) = (schedule.beta_bar(60), schedule.beta_bar(40));
+        // η = 1: σ = β·β̄_s/β̄_t with β² = β̄_t² − β̄_s²; the ε̂ coefficient becomes β²/β̄_t.
+        let beta = (bt * bt - bs * bs).sqrt();
+        assert!(((noisy.next[0] - mean.next[0]) as f64 - beta * bs / bt).abs() < 1e-6);
+        let deterministic_part =
+            0.1 - (schedule.alpha_bar(60) - schedule.alpha_bar(40)) * 0.2 - beta * beta / bt * 0.3;
+        assert!((mean.next[0] as f64 - deterministic_part).abs() < 1e-6);
+    }
+
+    #[test]
+    fn clipping_bounds_the_reference_head() {
+        let config = ReferenceGuidedConfig::default();
+        let schedule = config.build_schedule().unwrap();
+        let out = reference_step(&schedule, &config, 10, 0, &[0.0], &[-3.0], &[0.0], None).unwrap();
+        let expected = -(schedule.alpha_bar(10) as f32) * -1.0;
+        assert!((out.next[0] - expected).abs() < 1e-7);
+    }
+
+    #[test]
+    fn invalid_steps_and_configs_are_errors() {
+        let config = ReferenceGuidedConfig::default();
+        let schedule = config.build_schedule().unwrap();
+        let one = [0.0f32];
+        assert!(reference_step(&schedule, &config, 0, 0, &one, &one, &one, None).is_err());
+        assert!(reference_step(&schedule, &config, 50, 50, &one, &one, &one, None).is_err());
+        assert!(reference_step(&schedule, &config, 101, 0, &one, &one, &one, None).is_err());
+        assert!(reference_step(&schedule, &config, 5, 0, &one, &[0.0, 0.0], &one, None).is_err());
+        let zero_weights = ReferenceGuidedConfig {
+            lambda_ref: 0.0,
+            lambda_eps: 0.0,
+            ..ReferenceGuidedConfig::default()
+        };
+        assert!(zero_weights.build_schedule().is_err());
+        let bad_eta = ReferenceGuidedConfig {
+            eta: 2.0,
+            ..ReferenceGuidedConfig::default()
+        };
+        assert!(
+            bad_eta
+                .build_schedule()
+                .unwrap_err()
+                .to_string()
+                .contains("eta")
+        );
+    }
+}
