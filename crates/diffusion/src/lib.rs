@@ -20,6 +20,7 @@ mod reference_schedule;
 mod test_support;
 mod timesteps;
 mod trace;
+pub mod unet;
 
 pub use chunk::{ChunkShape, StepOutput};
 pub use ddim::{DdimConfig, SampleDirection};

@@ -1,0 +1,153 @@
+//! poco's packed U-Net against the PyTorch reference (bench/torch_unet.py): the same weights and
+//! inputs give the same outputs.
+
+use std::collections::BTreeMap;
+
+use poco_diffusion::unet::{FilmMode, NamedWeights, PackedUnet, UnetConfig};
+
+struct Fixture {
+    config: UnetConfig,
+    weights: NamedWeights,
+    batch: usize,
+    horizon: usize,
+}
+
+fn decode_f32(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
+}
+
+fn load(name: &str) -> Fixture {
+    let path = format!(
+        "{}/tests/fixtures/{name}.safetensors",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let bytes = std::fs::read(&path).unwrap();
+    let (_, metadata) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = metadata.metadata().clone().unwrap();
+    let get = |key: &str| -> serde_json::Value { serde_json::from_str(&meta[key]).unwrap() };
+    let config = UnetConfig {
+        action_dim: get("input_dim").as_u64().unwrap() as usize,
+        global_cond_dim: get("global_cond_dim").as_u64().unwrap() as usize,
+        down_dims: get("down_dims")
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as usize)
+            .collect(),
+        kernel_size: get("kernel_size").as_u64().unwrap() as usize,
+        step_embed_dim: get("dsed").as_u64().unwrap() as usize,
+        n_groups: 8,
+        film: if get("cond_predict_scale").as_bool().unwrap() {
+            FilmMode::ScaleBias
+        } else {
+            FilmMode::Bias
+        },
+        output_multiplier: get("out_mult").as_u64().unwrap() as usize,
+    };
+    let tensors = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut map = BTreeMap::new();
+    for (name, view) in tensors.tensors() {
+        map.insert(name, (view.shape().to_vec(), decode_f32(view.data())));
+    }
+    Fixture {
+        config,
+        weights: NamedWeights(map),
+        batch: get("batch").as_u64().unwrap() as usize,
+        horizon: get("horizon").as_u64().unwrap() as usize,
+    }
+}
+
+fn tensor<'a>(f: &'a Fixture, name: &str) -> &'a [f32] {
+    &f.weights.0[name].1
+}
+
+fn check_fixture(name: &str) {
+    let f = load(name);
+    let unet = PackedUnet::new(&f.config, &f.weights).unwrap();
+    let out = unet
+        .forward(
+            tensor(&f, "fixture.sample"),
+            f.batch,
+            f.horizon,
+            tensor(&f, "fixture.timestep"),
+            tensor(&f, "fixture.global_cond"),
+        )
+        .unwrap();
+    let expected = tensor(&f, "fixture.output");
+    assert_eq!(out.len(), expected.len());
+    let worst = out
+        .iter()
+        .zip(expected)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    let scale = expected.iter().map(|v| v.abs()).fold(0.0f32, f32::max);
+    eprintln!("{name}: max |Δ| = {worst:e}, outputs up to {scale}");
+    assert!(
+        worst < 1e-5 * scale.max(1.0),
+        "{name}: max |Δ| = {worst} (outputs up to {scale})"
+    );
+    // The fixture's parameters are exactly the configuration's, by name and count.
+    let params: usize = f
+        .weights
+        .0
+        .iter()
+        .filter(|(n, _)| !n.starts_with("fixture."))
+        .map(|(_, (s, _))| s.iter().product::<usize>())
+        .sum();
+    assert_eq!(params, f.config.parameter_count());
+}
+
+#[test]
+fn packed_unet_matches_pytorch_three_levels_film_scale_bias_kernel_5() {
+    check_fixture("unet_tiny_film");
+}
+
+#[test]
+fn packed_unet_matches_pytorch_two_levels_bias_only_two_heads_kernel_3() {
+    check_fixture("unet_tiny_bias_two_heads");
+}
+
+#[test]
+fn packed_unet_rejects_missing_weights_wrong_shapes_and_bad_horizons() {
+    let f = load("unet_tiny_film");
+    let mut missing = f.weights.clone();
+    missing.0.remove("mid_modules.1.cond_encoder.1.bias");
+    let err = PackedUnet::new(&f.config, &missing)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("mid_modules.1.cond_encoder.1.bias"), "{err}");
+    let wider = UnetConfig {
+        global_cond_dim: f.config.global_cond_dim + 1,
+        ..f.config.clone()
+    };
+    let err = PackedUnet::new(&wider, &f.weights).unwrap_err().to_string();
+    assert!(err.contains("shape"), "{err}");
+    let unet = PackedUnet::new(&f.config, &f.weights).unwrap();
+    let c = &f.config;
+    let err = unet
+        .forward(
+            &vec![0.0; 6 * c.action_dim],
+            1,
+            6,
+            &[1.0],
+            &vec![0.0; c.global_cond_dim],
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("divisible"), "{err}");
+    let err = unet
+        .forward(
+            &vec![0.0; 8 * c.action_dim],
+            1,
+            8,
+            &[f32::NAN],
+            &vec![0.0; c.global_cond_dim],
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("non-finite"), "{err}");
+    assert!(unet.forward(&[0.0; 3], 1, 8, &[1.0], &[]).is_err());
+}
