@@ -267,7 +267,9 @@ pub(crate) const FLOAT_RGB: &str = "32FC3";
 fn dims(width: usize, height: usize) -> Result<(u32, u32), String> {
     match (u32::try_from(width), u32::try_from(height)) {
         (Ok(w), Ok(h)) => Ok((w, h)),
-        _ => Err(format!("image size {width}x{height} does not fit the format")),
+        _ => Err(format!(
+            "image size {width}x{height} does not fit the format"
+        )),
     }
 }
 
@@ -365,7 +367,10 @@ pub(crate) fn encode_tactile(
     let pixel = |i: usize| (0..3).map(move |c| image.data[c * plane + i]);
     let (data, bytes_per_pixel, name) = match encoding {
         TactileImageEncoding::Rgb8 => (
-            (0..plane).flat_map(pixel).map(quantize).collect::<Vec<u8>>(),
+            (0..plane)
+                .flat_map(pixel)
+                .map(quantize)
+                .collect::<Vec<u8>>(),
             3u32,
             RGB8,
         ),

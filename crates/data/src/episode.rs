@@ -135,7 +135,11 @@ pub(crate) struct Issue {
 }
 
 impl Issue {
-    pub(crate) fn new(channel: &'static str, step: Option<usize>, reason: impl Into<String>) -> Self {
+    pub(crate) fn new(
+        channel: &'static str,
+        step: Option<usize>,
+        reason: impl Into<String>,
+    ) -> Self {
         Self {
             channel,
             step,
@@ -205,7 +209,10 @@ pub(crate) fn check_episode_meta(meta: &EpisodeMeta) -> Result<(), Issue> {
     check_text(ch, "task name", &meta.task)?;
     check_text(ch, "expert name", &meta.expert)?;
     check_rate(ch, "control rate", meta.control_rate_hz)?;
-    for (name, cam) in [("front", meta.sensors.rgb_front), ("wrist", meta.sensors.rgb_wrist)] {
+    for (name, cam) in [
+        ("front", meta.sensors.rgb_front),
+        ("wrist", meta.sensors.rgb_wrist),
+    ] {
         if let Some(c) = cam
             && (c.width == 0 || c.height == 0)
         {
@@ -272,7 +279,12 @@ pub(crate) fn check_point_cloud(
             ),
         ));
     }
-    non_finite(ch, step, "point cloud", finite_all(cloud.points.iter().flatten()))?;
+    non_finite(
+        ch,
+        step,
+        "point cloud",
+        finite_all(cloud.points.iter().flatten()),
+    )?;
     match (&cloud.colors, sensors.point_colors) {
         (None, false) => Ok(()),
         (Some(c), true) => {
@@ -430,8 +442,18 @@ pub(crate) fn check_tactile_frame(
 ) -> Result<(), Issue> {
     check_tactile_image(topics::TACTILE_LEFT_IMAGE, spec, step, &frame.left.image)?;
     check_tactile_image(topics::TACTILE_RIGHT_IMAGE, spec, step, &frame.right.image)?;
-    check_markers(topics::TACTILE_LEFT_MARKERS, spec, step, &frame.left.markers)?;
-    check_markers(topics::TACTILE_RIGHT_MARKERS, spec, step, &frame.right.markers)
+    check_markers(
+        topics::TACTILE_LEFT_MARKERS,
+        spec,
+        step,
+        &frame.left.markers,
+    )?;
+    check_markers(
+        topics::TACTILE_RIGHT_MARKERS,
+        spec,
+        step,
+        &frame.right.markers,
+    )
 }
 
 /// Times must be finite, non-negative, below [`MAX_TIME_S`] and strictly increasing, so that
@@ -518,7 +540,11 @@ fn check_observation(
 pub(crate) fn check_episode(episode: &Episode) -> Result<(), Issue> {
     check_episode_meta(&episode.meta)?;
     if episode.steps.is_empty() {
-        return Err(Issue::new(topics::EPISODE_BEGIN, None, "episode has no steps"));
+        return Err(Issue::new(
+            topics::EPISODE_BEGIN,
+            None,
+            "episode has no steps",
+        ));
     }
     let mut previous_time = None;
     for (i, step) in episode.steps.iter().enumerate() {

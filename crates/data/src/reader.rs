@@ -107,7 +107,11 @@ fn take_tactile(slot: &mut Slot, step: usize) -> Result<TactileFrame, Issue> {
         })
     };
     let left = reading(0, topics::TACTILE_LEFT_IMAGE, topics::TACTILE_LEFT_MARKERS)?;
-    let right = reading(1, topics::TACTILE_RIGHT_IMAGE, topics::TACTILE_RIGHT_MARKERS)?;
+    let right = reading(
+        1,
+        topics::TACTILE_RIGHT_IMAGE,
+        topics::TACTILE_RIGHT_MARKERS,
+    )?;
     Ok(TactileFrame { left, right })
 }
 
@@ -447,7 +451,7 @@ impl<K: Kind> Stream<K> {
         }
     }
 
-    fn from_issue(&self, episode: usize, issue: Issue) -> DataError {
+    fn issue_error(&self, episode: usize, issue: Issue) -> DataError {
         let location = match issue.step {
             Some(step) => Location::Step { episode, step },
             None => Location::Episode(episode),
@@ -627,7 +631,7 @@ impl<K: Kind> Stream<K> {
             return Err(self.invalid(K::BEGIN, here, "declares zero steps"));
         }
         K::check_meta(&begin.meta, self.first_meta.as_ref())
-            .map_err(|issue| self.from_issue(begin.index, issue))?;
+            .map_err(|issue| self.issue_error(begin.index, issue))?;
         if self.first_meta.is_none() {
             for (channel, reason) in K::layout_channels(&begin.meta) {
                 if !self.source.summary().has_messages_on(channel) {
@@ -688,7 +692,7 @@ impl<K: Kind> Stream<K> {
             ));
         }
         let item = K::assemble(open.meta, open.slots)
-            .map_err(|issue| self.from_issue(open.index, issue))?;
+            .map_err(|issue| self.issue_error(open.index, issue))?;
         self.next_index += 1;
         self.source.position = format!("after channel `{}` at {here}", K::END);
         Ok(item)

@@ -37,7 +37,12 @@ fn floats(n: usize, description: &str) -> Value {
            "description": description})
 }
 
-fn object(title: &str, description: &str, mut props: serde_json::Map<String, Value>, per_step: bool) -> Value {
+fn object(
+    title: &str,
+    description: &str,
+    mut props: serde_json::Map<String, Value>,
+    per_step: bool,
+) -> Value {
     if per_step {
         index_fields(&mut props);
     }
@@ -97,43 +102,58 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
              float32 red, green, blue in [0, 1])",
             props(vec![
                 ("timestamp", time("Timestamp of the point cloud")),
-                ("frame_id", json!({"type": "string", "description": "Frame of reference"})),
-                ("pose", json!({
-                    "title": "foxglove.Pose",
-                    "type": "object",
-                    "description": "Origin of the cloud in the frame of reference",
-                    "properties": {
-                        "position": {"title": "foxglove.Vector3", "type": "object",
-                            "properties": {"x": {"type": "number"}, "y": {"type": "number"},
-                                           "z": {"type": "number"}},
-                            "required": ["x", "y", "z"]},
-                        "orientation": {"title": "foxglove.Quaternion", "type": "object",
-                            "properties": {"x": {"type": "number"}, "y": {"type": "number"},
-                                           "z": {"type": "number"}, "w": {"type": "number"}},
-                            "required": ["x", "y", "z", "w"]}
-                    },
-                    "required": ["position", "orientation"]
-                })),
-                ("point_stride", json!({"type": "integer", "minimum": 0,
-                    "description": "Bytes between points in data"})),
-                ("fields", json!({
-                    "type": "array",
-                    "description": "Fields in data",
-                    "items": {
-                        "title": "foxglove.PackedElementField",
+                (
+                    "frame_id",
+                    json!({"type": "string", "description": "Frame of reference"}),
+                ),
+                (
+                    "pose",
+                    json!({
+                        "title": "foxglove.Pose",
                         "type": "object",
+                        "description": "Origin of the cloud in the frame of reference",
                         "properties": {
-                            "name": {"type": "string"},
-                            "offset": {"type": "integer", "minimum": 0},
-                            "type": {"title": "foxglove.NumericType", "type": "integer",
-                                     "description": "UINT8=1, INT8=2, UINT16=3, INT16=4, \
-                                         UINT32=5, INT32=6, FLOAT32=7, FLOAT64=8"}
+                            "position": {"title": "foxglove.Vector3", "type": "object",
+                                "properties": {"x": {"type": "number"}, "y": {"type": "number"},
+                                               "z": {"type": "number"}},
+                                "required": ["x", "y", "z"]},
+                            "orientation": {"title": "foxglove.Quaternion", "type": "object",
+                                "properties": {"x": {"type": "number"}, "y": {"type": "number"},
+                                               "z": {"type": "number"}, "w": {"type": "number"}},
+                                "required": ["x", "y", "z", "w"]}
                         },
-                        "required": ["name", "offset", "type"]
-                    }
-                })),
-                ("data", json!({"type": "string", "contentEncoding": "base64",
-                    "description": "Point data, little-endian, interpreted using fields"})),
+                        "required": ["position", "orientation"]
+                    }),
+                ),
+                (
+                    "point_stride",
+                    json!({"type": "integer", "minimum": 0,
+                    "description": "Bytes between points in data"}),
+                ),
+                (
+                    "fields",
+                    json!({
+                        "type": "array",
+                        "description": "Fields in data",
+                        "items": {
+                            "title": "foxglove.PackedElementField",
+                            "type": "object",
+                            "properties": {
+                                "name": {"type": "string"},
+                                "offset": {"type": "integer", "minimum": 0},
+                                "type": {"title": "foxglove.NumericType", "type": "integer",
+                                         "description": "UINT8=1, INT8=2, UINT16=3, INT16=4, \
+                                             UINT32=5, INT32=6, FLOAT32=7, FLOAT64=8"}
+                            },
+                            "required": ["name", "offset", "type"]
+                        }
+                    }),
+                ),
+                (
+                    "data",
+                    json!({"type": "string", "contentEncoding": "base64",
+                    "description": "Point data, little-endian, interpreted using fields"}),
+                ),
             ]),
             true,
         ),
@@ -143,13 +163,22 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
              tactile images, channels interleaved)",
             props(vec![
                 ("timestamp", time("Timestamp of the image")),
-                ("frame_id", json!({"type": "string", "description": "Frame of reference"})),
+                (
+                    "frame_id",
+                    json!({"type": "string", "description": "Frame of reference"}),
+                ),
                 ("width", json!({"type": "integer", "minimum": 0})),
                 ("height", json!({"type": "integer", "minimum": 0})),
                 ("encoding", json!({"type": "string"})),
-                ("step", json!({"type": "integer", "minimum": 0,
-                    "description": "Bytes per row"})),
-                ("data", json!({"type": "string", "contentEncoding": "base64"})),
+                (
+                    "step",
+                    json!({"type": "integer", "minimum": 0,
+                    "description": "Bytes per row"}),
+                ),
+                (
+                    "data",
+                    json!({"type": "string", "contentEncoding": "base64"}),
+                ),
             ]),
             true,
         ),
@@ -162,10 +191,16 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                 ("frame_id", json!({"type": "string"})),
                 ("rows", json!({"type": "integer", "minimum": 1})),
                 ("cols", json!({"type": "integer", "minimum": 1})),
-                ("reference", json!({"type": "string", "contentEncoding": "base64",
-                    "description": "rows*cols (u, v) pairs, float32 little-endian, mm"})),
-                ("current", json!({"type": "string", "contentEncoding": "base64",
-                    "description": "rows*cols (u, v) pairs, float32 little-endian, mm"})),
+                (
+                    "reference",
+                    json!({"type": "string", "contentEncoding": "base64",
+                    "description": "rows*cols (u, v) pairs, float32 little-endian, mm"}),
+                ),
+                (
+                    "current",
+                    json!({"type": "string", "contentEncoding": "base64",
+                    "description": "rows*cols (u, v) pairs, float32 little-endian, mm"}),
+                ),
             ]),
             true,
         ),
@@ -174,12 +209,21 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
             "Proprioception: tool-centre-point pose in the base frame and gripper opening",
             props(vec![
                 ("timestamp", time("Timestamp")),
-                ("time_s", json!({"type": "number",
-                    "description": "Exact simulated time, seconds since the episode began"})),
+                (
+                    "time_s",
+                    json!({"type": "number",
+                    "description": "Exact simulated time, seconds since the episode began"}),
+                ),
                 ("frame_id", json!({"type": "string"})),
                 ("ee_position", floats(3, "metres")),
-                ("ee_rotation_6d", floats(6, "first two rotation-matrix columns, column-major")),
-                ("gripper_opening", json!({"type": "number", "description": "metres"})),
+                (
+                    "ee_rotation_6d",
+                    floats(6, "first two rotation-matrix columns, column-major"),
+                ),
+                (
+                    "gripper_opening",
+                    json!({"type": "number", "description": "metres"}),
+                ),
             ]),
             true,
         ),
@@ -190,8 +234,14 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                 ("timestamp", time("Timestamp")),
                 ("frame_id", json!({"type": "string"})),
                 ("ee_position", floats(3, "metres")),
-                ("ee_rotation_6d", floats(6, "first two rotation-matrix columns, column-major")),
-                ("gripper", json!({"type": "number", "description": "0 open, 1 closed"})),
+                (
+                    "ee_rotation_6d",
+                    floats(6, "first two rotation-matrix columns, column-major"),
+                ),
+                (
+                    "gripper",
+                    json!({"type": "number", "description": "0 open, 1 closed"}),
+                ),
             ]),
             true,
         ),
@@ -200,20 +250,32 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
             "Simulator-only state: object poses, in-hand pose label, finger contact flags",
             props(vec![
                 ("timestamp", time("Timestamp")),
-                ("object_poses", json!({"type": "array", "items": {
-                    "type": "object",
-                    "properties": {
-                        "name": {"type": "string"},
-                        "position": {"type": "array", "items": {"type": "number"}},
-                        "orientation": {"type": "array", "items": {"type": "number"},
-                                        "description": "unit quaternion (x, y, z, w)"}
-                    },
-                    "required": ["name", "position", "orientation"]
-                }})),
-                ("in_hand_pose", floats(6, "held object in the gripper frame: translation (m), \
-                    quaternion log map (rad)")),
-                ("finger_contact", json!({"type": "array", "items": {"type": "boolean"},
-                    "minItems": 2, "maxItems": 2, "description": "left, right"})),
+                (
+                    "object_poses",
+                    json!({"type": "array", "items": {
+                        "type": "object",
+                        "properties": {
+                            "name": {"type": "string"},
+                            "position": {"type": "array", "items": {"type": "number"}},
+                            "orientation": {"type": "array", "items": {"type": "number"},
+                                            "description": "unit quaternion (x, y, z, w)"}
+                        },
+                        "required": ["name", "position", "orientation"]
+                    }}),
+                ),
+                (
+                    "in_hand_pose",
+                    floats(
+                        6,
+                        "held object in the gripper frame: translation (m), \
+                    quaternion log map (rad)",
+                    ),
+                ),
+                (
+                    "finger_contact",
+                    json!({"type": "array", "items": {"type": "boolean"},
+                    "minItems": 2, "maxItems": 2, "description": "left, right"}),
+                ),
             ]),
             true,
         ),
@@ -229,17 +291,20 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                 ("step_count", json!({"type": "integer", "minimum": 1})),
                 ("control_rate_hz", json!({"type": "number"})),
                 ("expert", json!({"type": "string"})),
-                ("sensors", json!({
-                    "type": "object",
-                    "properties": {
-                        "num_points": {"type": "integer", "minimum": 0},
-                        "point_colors": {"type": "boolean"},
-                        "rgb_front": resolution(),
-                        "rgb_wrist": resolution(),
-                        "tactile": sensor_spec()
-                    },
-                    "required": ["num_points", "point_colors", "rgb_front", "rgb_wrist", "tactile"]
-                })),
+                (
+                    "sensors",
+                    json!({
+                        "type": "object",
+                        "properties": {
+                            "num_points": {"type": "integer", "minimum": 0},
+                            "point_colors": {"type": "boolean"},
+                            "rgb_front": resolution(),
+                            "rgb_wrist": resolution(),
+                            "tactile": sensor_spec()
+                        },
+                        "required": ["num_points", "point_colors", "rgb_front", "rgb_wrist", "tactile"]
+                    }),
+                ),
                 ("extra", extra()),
             ]),
             false,
@@ -286,12 +351,24 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
             "In-hand pose label of one tactile sample",
             props(vec![
                 ("timestamp", time("Timestamp")),
-                ("time_s", json!({"type": "number",
-                    "description": "Exact simulated time, seconds since the sequence began"})),
-                ("in_hand_pose", floats(6, "held object in the gripper frame: translation (m), \
-                    quaternion log map (rad)")),
-                ("finger_contact", json!({"type": "array", "items": {"type": "boolean"},
-                    "minItems": 2, "maxItems": 2, "description": "left, right"})),
+                (
+                    "time_s",
+                    json!({"type": "number",
+                    "description": "Exact simulated time, seconds since the sequence began"}),
+                ),
+                (
+                    "in_hand_pose",
+                    floats(
+                        6,
+                        "held object in the gripper frame: translation (m), \
+                    quaternion log map (rad)",
+                    ),
+                ),
+                (
+                    "finger_contact",
+                    json!({"type": "array", "items": {"type": "boolean"},
+                    "minItems": 2, "maxItems": 2, "description": "left, right"}),
+                ),
             ]),
             true,
         ),

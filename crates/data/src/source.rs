@@ -206,7 +206,8 @@ impl McapSource {
                     if let Some(previous) = self.schemas.get(&header.id)
                         && *previous != entry
                     {
-                        let detail = format!("schema id {} is declared twice differently", header.id);
+                        let detail =
+                            format!("schema id {} is declared twice differently", header.id);
                         return Some(Err(self.corrupt(detail)));
                     }
                     self.schemas.insert(header.id, entry);

@@ -183,7 +183,7 @@ pub fn synthetic_episode(seed: u64, steps: usize) -> Episode {
 
 /// An episode of `steps` steps at 10 Hz with the given sizes.
 pub fn synthetic_episode_with(spec: &SyntheticSpec, seed: u64, steps: usize) -> Episode {
-    let mut rng = Rng(seed ^ 0x5EED_0F_E915_0DE5);
+    let mut rng = Rng(seed ^ 0x005E_ED0F_E915_0DE5);
     let meta = EpisodeMeta {
         task: "synthetic".into(),
         seed,
@@ -245,7 +245,7 @@ pub fn synthetic_episode_with(spec: &SyntheticSpec, seed: u64, steps: usize) -> 
 /// A pose sequence of `samples` samples at 10 Hz with the default tactile geometry.
 pub fn synthetic_pose_sequence(seed: u64, samples: usize) -> PoseSequence {
     let spec = SyntheticSpec::default();
-    let mut rng = Rng(seed ^ 0x9053_5E9_0E4C_E000);
+    let mut rng = Rng(seed ^ 0x0905_35E9_0E4C_E000);
     PoseSequence {
         meta: PoseSequenceMeta {
             task: "synthetic".into(),

@@ -157,7 +157,11 @@ impl Timeline {
 
     /// Log times of each step on the file timeline, checked for overflow before anything is
     /// written.
-    fn log_times(&self, times_s: impl Iterator<Item = f64>, channel: &'static str) -> Result<Vec<u64>> {
+    fn log_times(
+        &self,
+        times_s: impl Iterator<Item = f64>,
+        channel: &'static str,
+    ) -> Result<Vec<u64>> {
         let start = self.next_start_ns;
         times_s
             .enumerate()
@@ -437,7 +441,10 @@ impl PoseSequenceWriter {
                 self.tactile = Some(sequence.meta.tactile.clone());
             }
         }
-        let log_times = t.log_times(sequence.samples.iter().map(|s| s.time_s), topics::POSE_LABEL)?;
+        let log_times = t.log_times(
+            sequence.samples.iter().map(|s| s.time_s),
+            topics::POSE_LABEL,
+        )?;
         t.guarded(|t| {
             let e = t.count;
             let start = t.next_start_ns;

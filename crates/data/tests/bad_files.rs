@@ -29,7 +29,10 @@ fn read_error(path: &Path) -> DataError {
         Err(e) => e,
     };
     let name = path.file_name().unwrap().to_string_lossy().into_owned();
-    assert!(err.to_string().contains(&name), "error does not name the file: {err}");
+    assert!(
+        err.to_string().contains(&name),
+        "error does not name the file: {err}"
+    );
     err
 }
 
@@ -161,9 +164,15 @@ fn corrupt_chunk_is_reported_after_the_episodes_before_it_were_streamed() {
 fn missing_channel_is_named() {
     let dir = TempDir::new("missing");
     let good = good_file(&dir, "good.mcap", WriterOptions::default());
-    for topic in [topics::TACTILE_LEFT_MARKERS, topics::ACTION, topics::EPISODE_END] {
+    for topic in [
+        topics::TACTILE_LEFT_MARKERS,
+        topics::ACTION,
+        topics::EPISODE_END,
+    ] {
         let bad = dir.path("bad.mcap");
-        rewrite(&good, &bad, |t, _| if t == topic { Edit::Drop } else { Edit::Keep });
+        rewrite(&good, &bad, |t, _| {
+            if t == topic { Edit::Drop } else { Edit::Keep }
+        });
         let err = EpisodeReader::open(&bad).err().unwrap();
         assert!(err.to_string().contains("bad.mcap"), "{err}");
         match err {
@@ -181,7 +190,9 @@ fn missing_channel_is_named() {
         }
     });
     match read_error(&bad) {
-        DataError::MissingChannel { channel, reason, .. } => {
+        DataError::MissingChannel {
+            channel, reason, ..
+        } => {
             assert_eq!(channel, topics::RGB_FRONT);
             assert!(reason.contains("front camera"), "{reason}");
         }
@@ -228,7 +239,15 @@ fn point_data_that_is_not_whole_points_is_named() {
         Edit::Keep
     });
     let err = read_error(&bad);
-    expect_invalid(err, topics::POINTS, Location::Step { episode: 0, step: 0 }, "whole number");
+    expect_invalid(
+        err,
+        topics::POINTS,
+        Location::Step {
+            episode: 0,
+            step: 0,
+        },
+        "whole number",
+    );
 }
 
 #[test]
@@ -363,7 +382,12 @@ fn non_finite_values_are_rejected_with_their_channel() {
         }
         Edit::Keep
     });
-    expect_invalid(read_error(&bad), topics::ACTION, Location::Episode(1), "JSON");
+    expect_invalid(
+        read_error(&bad),
+        topics::ACTION,
+        Location::Episode(1),
+        "JSON",
+    );
     rewrite(&good, &bad, |t, v| {
         if t == topics::TACTILE_RIGHT_MARKERS && at(v, 1, 3) {
             let mut values = decode_f32(v["current"].as_str().unwrap());
@@ -412,11 +436,7 @@ fn whole_step_missing_is_named() {
     let good = good_file(&dir, "good.mcap", WriterOptions::default());
     let bad = dir.path("bad.mcap");
     rewrite(&good, &bad, |_, v| {
-        if at(v, 1, 1) {
-            Edit::Drop
-        } else {
-            Edit::Keep
-        }
+        if at(v, 1, 1) { Edit::Drop } else { Edit::Keep }
     });
     expect_invalid(
         read_error(&bad),
@@ -429,11 +449,7 @@ fn whole_step_missing_is_named() {
     );
     // The last step missing: noticed at the end marker.
     rewrite(&good, &bad, |_, v| {
-        if at(v, 2, 3) {
-            Edit::Drop
-        } else {
-            Edit::Keep
-        }
+        if at(v, 2, 3) { Edit::Drop } else { Edit::Keep }
     });
     expect_invalid(
         read_error(&bad),
@@ -468,7 +484,12 @@ fn episode_without_its_end_marker_is_named() {
             Edit::Keep
         }
     });
-    expect_invalid(read_error(&bad), topics::EPISODE_BEGIN, Location::Episode(0), "begins before");
+    expect_invalid(
+        read_error(&bad),
+        topics::EPISODE_BEGIN,
+        Location::Episode(0),
+        "begins before",
+    );
 }
 
 #[test]
@@ -498,7 +519,9 @@ fn files_of_another_kind_are_refused() {
     let dir = TempDir::new("kind");
     let pose = dir.path("pose.mcap");
     let mut writer = PoseSequenceWriter::create(&pose).unwrap();
-    writer.write_sequence(&synthetic_pose_sequence(0, 2)).unwrap();
+    writer
+        .write_sequence(&synthetic_pose_sequence(0, 2))
+        .unwrap();
     writer.finish().unwrap();
     let err = EpisodeReader::open(&pose).err().unwrap();
     assert!(matches!(err, DataError::WrongKind { .. }), "{err}");
@@ -536,4 +559,3 @@ fn files_of_another_kind_are_refused() {
     assert!(matches!(err, DataError::Io { .. }), "{err}");
     assert!(err.to_string().contains("absent.mcap"), "{err}");
 }
-

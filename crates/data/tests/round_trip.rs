@@ -22,7 +22,9 @@ fn float_options() -> WriterOptions {
 fn float32_tactile_round_trip_is_bit_exact_for_every_field() {
     let dir = TempDir::new("exact");
     let path = dir.path("exact.mcap");
-    let episodes: Vec<_> = (0..3).map(|s| synthetic_episode(s, 4 + s as usize)).collect();
+    let episodes: Vec<_> = (0..3)
+        .map(|s| synthetic_episode(s, 4 + s as usize))
+        .collect();
     write_episodes(&path, &episodes, float_options());
     let back = read_all(&path).unwrap();
     assert_eq!(back.len(), episodes.len());
@@ -43,8 +45,14 @@ fn rgb8_tactile_round_trip_is_within_half_a_step_and_every_other_field_is_exact(
     for (a, b) in episodes.iter().zip(back.iter_mut()) {
         for (sa, sb) in a.steps.iter().zip(b.steps.iter_mut()) {
             for (ra, rb) in [
-                (&sa.observation.tactile.left, &mut sb.observation.tactile.left),
-                (&sa.observation.tactile.right, &mut sb.observation.tactile.right),
+                (
+                    &sa.observation.tactile.left,
+                    &mut sb.observation.tactile.left,
+                ),
+                (
+                    &sa.observation.tactile.right,
+                    &mut sb.observation.tactile.right,
+                ),
             ] {
                 assert_eq!(ra.image.data.len(), rb.image.data.len());
                 for (x, y) in ra.image.data.iter().zip(&rb.image.data) {
@@ -57,7 +65,10 @@ fn rgb8_tactile_round_trip_is_within_half_a_step_and_every_other_field_is_exact(
         assert_bit_identical(a, b);
     }
     assert!(worst <= bound, "worst tactile error {worst} > {bound}");
-    assert!(worst > 0.0, "random intensities must show some quantisation");
+    assert!(
+        worst > 0.0,
+        "random intensities must show some quantisation"
+    );
 }
 
 #[test]
@@ -152,12 +163,28 @@ fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
     e.steps[2].observation.point_cloud.points.pop();
     let err = writer.write_episode(&e).unwrap_err();
     assert!(err.to_string().contains("checked.mcap"), "{err}");
-    expect_invalid(err, topics::POINTS, Location::Step { episode: 0, step: 2 }, "points");
+    expect_invalid(
+        err,
+        topics::POINTS,
+        Location::Step {
+            episode: 0,
+            step: 2,
+        },
+        "points",
+    );
 
     let mut e = synthetic_episode(0, 4);
     e.steps[1].action.gripper = f32::NAN;
     let err = writer.write_episode(&e).unwrap_err();
-    expect_invalid(err, topics::ACTION, Location::Step { episode: 0, step: 1 }, "non-finite");
+    expect_invalid(
+        err,
+        topics::ACTION,
+        Location::Step {
+            episode: 0,
+            step: 1,
+        },
+        "non-finite",
+    );
 
     let mut e = synthetic_episode(0, 4);
     e.steps[3].observation.tactile.right.markers.current.pop();
@@ -165,19 +192,38 @@ fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
     expect_invalid(
         err,
         topics::TACTILE_RIGHT_MARKERS,
-        Location::Step { episode: 0, step: 3 },
+        Location::Step {
+            episode: 0,
+            step: 3,
+        },
         "rows x cols",
     );
 
     let mut e = synthetic_episode(0, 4);
     e.steps[2].observation.time_s = e.steps[1].observation.time_s;
     let err = writer.write_episode(&e).unwrap_err();
-    expect_invalid(err, topics::ROBOT_STATE, Location::Step { episode: 0, step: 2 }, "after");
+    expect_invalid(
+        err,
+        topics::ROBOT_STATE,
+        Location::Step {
+            episode: 0,
+            step: 2,
+        },
+        "after",
+    );
 
     let mut e = synthetic_episode(0, 4);
     e.steps[0].observation.rgb_wrist = None;
     let err = writer.write_episode(&e).unwrap_err();
-    expect_invalid(err, topics::RGB_WRIST, Location::Step { episode: 0, step: 0 }, "no image");
+    expect_invalid(
+        err,
+        topics::RGB_WRIST,
+        Location::Step {
+            episode: 0,
+            step: 0,
+        },
+        "no image",
+    );
 
     let mut e = synthetic_episode(0, 0);
     e.meta.task.clear();
@@ -192,7 +238,12 @@ fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
     let err = writer
         .write_episode(&synthetic_episode_with(&spec, 2, 3))
         .unwrap_err();
-    expect_invalid(err, topics::EPISODE_BEGIN, Location::Episode(1), "first episode");
+    expect_invalid(
+        err,
+        topics::EPISODE_BEGIN,
+        Location::Episode(1),
+        "first episode",
+    );
     writer.write_episode(&synthetic_episode(3, 2)).unwrap();
     assert_eq!(writer.finish().unwrap().count, 2);
 
@@ -236,7 +287,11 @@ fn inspect_reports_episodes_steps_channels_shapes_and_success() {
     assert_eq!(count(topics::EPISODE_BEGIN), 3);
     assert_eq!(count(topics::POINTS), 9);
     assert_eq!(count(topics::TACTILE_RIGHT_MARKERS), 9);
-    let points = s.channels.iter().find(|c| c.topic == topics::POINTS).unwrap();
+    let points = s
+        .channels
+        .iter()
+        .find(|c| c.topic == topics::POINTS)
+        .unwrap();
     assert_eq!(points.schema, "foxglove.PointCloud");
     assert!(points.shape.starts_with("16 points"), "{}", points.shape);
     let markers = s
@@ -244,9 +299,16 @@ fn inspect_reports_episodes_steps_channels_shapes_and_success() {
         .iter()
         .find(|c| c.topic == topics::TACTILE_LEFT_MARKERS)
         .unwrap();
-    assert!(markers.shape.starts_with("3x4 markers"), "{}", markers.shape);
+    assert!(
+        markers.shape.starts_with("3x4 markers"),
+        "{}",
+        markers.shape
+    );
     let text = s.to_string();
-    assert!(text.contains("3 episodes (2 successful), 9 steps"), "{text}");
+    assert!(
+        text.contains("3 episodes (2 successful), 9 steps"),
+        "{text}"
+    );
     assert!(text.contains("/tactile/left/image"), "{text}");
     let json = serde_json::to_value(&s).unwrap();
     assert_eq!(json["kind"], "episodes");
@@ -257,7 +319,9 @@ fn inspect_reports_episodes_steps_channels_shapes_and_success() {
 fn pose_sequences_round_trip_bit_exact_and_inspect_as_pose_files() {
     let dir = TempDir::new("pose");
     let path = dir.path("pose.mcap");
-    let sequences: Vec<_> = (0..3).map(|s| synthetic_pose_sequence(s, 3 + s as usize)).collect();
+    let sequences: Vec<_> = (0..3)
+        .map(|s| synthetic_pose_sequence(s, 3 + s as usize))
+        .collect();
     let mut writer = PoseSequenceWriter::create_with_options(&path, float_options()).unwrap();
     for s in &sequences {
         writer.write_sequence(s).unwrap();

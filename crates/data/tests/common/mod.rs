@@ -14,10 +14,8 @@ impl TempDir {
     pub fn new(label: &str) -> Self {
         static COUNTER: AtomicUsize = AtomicUsize::new(0);
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!(
-            "poco-data-{label}-{}-{n}",
-            std::process::id()
-        ));
+        let dir =
+            std::env::temp_dir().join(format!("poco-data-{label}-{}-{n}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         Self(dir)
@@ -58,11 +56,7 @@ pub enum Edit {
 /// Copies a poco file message by message with the plain `mcap` crate (not poco's writer),
 /// letting `edit` change each message's JSON or drop it: how the tests forge damaged files.
 /// Channels whose messages are all dropped are not declared in the copy.
-pub fn rewrite(
-    src: &Path,
-    dst: &Path,
-    mut edit: impl FnMut(&str, &mut serde_json::Value) -> Edit,
-) {
+pub fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(&str, &mut serde_json::Value) -> Edit) {
     let bytes = std::fs::read(src).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     let file = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
