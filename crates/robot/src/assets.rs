@@ -35,9 +35,9 @@ pub const UR5_JOINTS: [&str; 6] = [
     "wrist_3_joint",
 ];
 
-/// The nominal seed configuration of the UR5 (rad): elbow up, the flange pointing straight down
-/// in front of the robot — `tool0` at (0.817, 0.191, −0.005)… see [`Robot::ur5`]'s tests for the
-/// pose this gives. Used as the default IK seed by `poco robot ik`.
+/// The nominal seed configuration of the UR5 (rad): upper arm up, forearm forward, the flange
+/// pointing straight down in front of the robot — `tool0` at (0.4869, 0.10915, 0.431859) m in
+/// `base_link` with its z axis along −z. The default IK seed of `poco robot ik`.
 pub const UR5_HOME: [f64; 6] = [
     0.0,
     -std::f64::consts::FRAC_PI_2,

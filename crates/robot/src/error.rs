@@ -84,7 +84,9 @@ pub enum RobotError {
         upper: f64,
     },
     /// The joint type is not supported (floating, planar).
-    #[error("joint '{joint}' has type '{kind}', which poco-robot does not support (use revolute, continuous, prismatic or fixed)")]
+    #[error(
+        "joint '{joint}' has type '{kind}', which poco-robot does not support (use revolute, continuous, prismatic or fixed)"
+    )]
     UnsupportedJoint {
         /// The joint.
         joint: String,
@@ -92,7 +94,9 @@ pub enum RobotError {
         kind: String,
     },
     /// A link's collision shape is a mesh, which poco-robot does not load.
-    #[error("link '{link}' has a mesh collision shape '{file}', which is unsupported (use box, cylinder, capsule or sphere primitives)")]
+    #[error(
+        "link '{link}' has a mesh collision shape '{file}', which is unsupported (use box, cylinder, capsule or sphere primitives)"
+    )]
     UnsupportedGeometry {
         /// The link.
         link: String,

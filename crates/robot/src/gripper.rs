@@ -106,7 +106,10 @@ impl Gripper {
             return Err(RobotError::ConfigurationLength {
                 expected: needed,
                 got: q.len(),
-                joints: vec![LEFT_FINGER_JOINT.to_string(), RIGHT_FINGER_JOINT.to_string()],
+                joints: vec![
+                    LEFT_FINGER_JOINT.to_string(),
+                    RIGHT_FINGER_JOINT.to_string(),
+                ],
             });
         }
         q[self.left_index] = opening / 2.0;

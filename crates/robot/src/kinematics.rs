@@ -20,9 +20,10 @@ use crate::robot::Robot;
 pub(crate) fn joint_motion(kind: &JointKind, q: f64) -> Isometry3<f64> {
     match kind {
         JointKind::Fixed => Isometry3::identity(),
-        JointKind::Revolute { axis } | JointKind::Continuous { axis } => {
-            Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(axis, q))
-        }
+        JointKind::Revolute { axis } | JointKind::Continuous { axis } => Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_axis_angle(axis, q),
+        ),
         JointKind::Prismatic { axis } => Isometry3::from_parts(
             Translation3::from(axis.into_inner() * q),
             UnitQuaternion::identity(),

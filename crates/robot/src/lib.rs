@@ -50,7 +50,9 @@ pub use ik::{
     ControlStep, IkSolution, QpIk, QpIkSettings, QpIkSettingsBuilder, RateLimitedIk,
     RateLimitedIkSettings, SolveStats, pose_error,
 };
-pub use model::{Collision, Geometry, Inertial, Joint, JointId, JointKind, JointLimits, Link, LinkId};
+pub use model::{
+    Collision, Geometry, Inertial, Joint, JointId, JointKind, JointLimits, Link, LinkId,
+};
 pub use nalgebra;
 pub use reach::ReachBound;
 pub use robot::Robot;

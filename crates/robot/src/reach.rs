@@ -67,7 +67,12 @@ pub(crate) fn reach_bounds(robot: &Robot) -> Vec<Option<ReachBound>> {
 }
 
 /// Residual vectors of the chain `c_1 → c_2 → … → c_n → p` with `c_k = o_k + t_k a_k`.
-fn segments(o: &[Vector3<f64>], a: &[Vector3<f64>], p: &Vector3<f64>, t: &[f64]) -> Vec<Vector3<f64>> {
+fn segments(
+    o: &[Vector3<f64>],
+    a: &[Vector3<f64>],
+    p: &Vector3<f64>,
+    t: &[f64],
+) -> Vec<Vector3<f64>> {
     let n = o.len();
     let c = |k: usize| o[k] + a[k] * t[k];
     let mut out: Vec<Vector3<f64>> = (0..n - 1).map(|k| c(k + 1) - c(k)).collect();
@@ -81,7 +86,11 @@ fn total_length(o: &[Vector3<f64>], a: &[Vector3<f64>], p: &Vector3<f64>, t: &[f
 
 /// Minimises the chain length over the positions along the axes; returns (t, length). The result
 /// is the best length seen, so it is a valid bound even if the iteration stops early.
-fn shortest_axis_chain(o: &[Vector3<f64>], a: &[Vector3<f64>], p: &Vector3<f64>) -> (Vec<f64>, f64) {
+fn shortest_axis_chain(
+    o: &[Vector3<f64>],
+    a: &[Vector3<f64>],
+    p: &Vector3<f64>,
+) -> (Vec<f64>, f64) {
     let n = o.len();
     let mut t = vec![0.0; n];
     let mut best_t = t.clone();

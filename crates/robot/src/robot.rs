@@ -86,7 +86,10 @@ impl Robot {
 
     /// Position limits, velocity limits and efforts of the movable joints, in configuration order.
     pub fn movable_joint_limits(&self) -> Vec<JointLimits> {
-        self.movable.iter().map(|j| self.joints[j.0].limits).collect()
+        self.movable
+            .iter()
+            .map(|j| self.joints[j.0].limits)
+            .collect()
     }
 
     /// The link with this id.

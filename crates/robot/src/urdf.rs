@@ -164,7 +164,11 @@ fn inertial(link: &urdf_rs::Link) -> Result<Option<Inertial>, RobotError> {
         });
     }
     let t = &i.inertia;
-    check_finite(&place, "inertia", &[t.ixx, t.ixy, t.ixz, t.iyy, t.iyz, t.izz])?;
+    check_finite(
+        &place,
+        "inertia",
+        &[t.ixx, t.ixy, t.ixz, t.iyy, t.iyz, t.izz],
+    )?;
     if i.mass.value == 0.0 {
         return Ok(None);
     }

@@ -45,7 +45,10 @@ fn position(robot: &Robot, q: &[f64], link: &str) -> Vector3<f64> {
 /// Checks values printed to five decimals: every component within half a unit of the last digit.
 fn assert_rounds_to(got: Vector3<f64>, printed: Vector3<f64>, what: &str) {
     let worst = (got - printed).amax();
-    assert!(worst <= 5e-6, "{what}: {got:?} does not round to {printed:?} (off by {worst:.2e})");
+    assert!(
+        worst <= 5e-6,
+        "{what}: {got:?} does not round to {printed:?} (off by {worst:.2e})"
+    );
 }
 
 fn assert_close(got: Vector3<f64>, want: Vector3<f64>, tol: f64, what: &str) {
@@ -66,7 +69,15 @@ fn embedded_assets_load_with_expected_joints() {
     let names = full.movable_joint_names();
     assert_eq!(names[..6], poco_robot::UR5_JOINTS);
     assert_eq!(names[6..], ["left_finger_joint", "right_finger_joint"]);
-    for link in ["base_link", "base", "tool0", "ee_link", "tcp", "left_tactile_pad", "right_tactile_pad"] {
+    for link in [
+        "base_link",
+        "base",
+        "tool0",
+        "ee_link",
+        "tcp",
+        "left_tactile_pad",
+        "right_tactile_pad",
+    ] {
         full.link_id(link).expect(link);
     }
 }
@@ -78,10 +89,19 @@ fn zero_pose_flange_is_the_hand_worked_dh_pose() {
     // Hand-worked: x = -(a2 + a3), y = d4 + d6, z = d1 - d5 in base_link (DH base turned by π).
     let want = Vector3::new(-(A2 + A3), D4 + D6, D1 - D5);
     assert_close(position(&robot, &q, "tool0"), want, 1e-9, "tool0 at zero");
-    assert_close(want, Vector3::new(0.81725, 0.19145, -0.005491), 1e-12, "research §D value");
+    assert_close(
+        want,
+        Vector3::new(0.81725, 0.19145, -0.005491),
+        1e-12,
+        "research §D value",
+    );
     // Orientation: the flange (tool0 z) faces +y; tool0 x is -x, tool0 y is +z.
     let tool = robot.link_id("tool0").unwrap();
-    let r = robot.link_pose(&q, tool).unwrap().rotation.to_rotation_matrix();
+    let r = robot
+        .link_pose(&q, tool)
+        .unwrap()
+        .rotation
+        .to_rotation_matrix();
     let want_r = Matrix3::new(-1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0);
     assert!((r.matrix() - want_r).norm() < 1e-12, "tool0 rotation {r:?}");
 }
@@ -94,7 +114,11 @@ fn upright_pose_flange_is_the_hand_worked_dh_pose() {
     let want = Vector3::new(D5, D4, D1 - A2 - A3 + D6); // (0.09465, 0.10915, 0.988709)
     assert_close(position(&robot, &q, "tool0"), want, 1e-9, "tool0 upright");
     // research §D prints this pose to five decimals: (0.09465, 0.10915, 0.98871).
-    assert_rounds_to(want, Vector3::new(0.09465, 0.10915, 0.98871), "research §D value");
+    assert_rounds_to(
+        want,
+        Vector3::new(0.09465, 0.10915, 0.98871),
+        "research §D value",
+    );
 }
 
 #[test]
@@ -104,7 +128,11 @@ fn ur_kinematics_self_test_pose_matches_research_value() {
     let robot = Robot::ur5();
     let q = [0.0, 0.0, 1.0, 0.0, 1.0, 0.0];
     let got = position(&robot, &q, "tool0");
-    assert_rounds_to(got, Vector3::new(0.59471, 0.15362, -0.35032), "tool0 ur_kin pose");
+    assert_rounds_to(
+        got,
+        Vector3::new(0.59471, 0.15362, -0.35032),
+        "tool0 ur_kin pose",
+    );
     // And the independent DH chain gives it to 1e-9 (DH base = base_link turned by π).
     let dh = dh_flange(&q);
     let dh_p = Vector3::new(-dh[(0, 3)], -dh[(1, 3)], dh[(2, 3)]);
@@ -125,7 +153,12 @@ fn urdf_chain_matches_independent_dh_chain_at_random_configurations() {
             robot.link_pose(&q, base).unwrap().inverse() * robot.link_pose(&q, tool).unwrap();
         let dh = dh_flange(&q);
         let dh_p = Vector3::new(dh[(0, 3)], dh[(1, 3)], dh[(2, 3)]);
-        assert_close(pose.translation.vector, dh_p, 1e-9, "tool0 in base vs DH flange");
+        assert_close(
+            pose.translation.vector,
+            dh_p,
+            1e-9,
+            "tool0 in base vs DH flange",
+        );
         // The frames differ by one constant rotation (the URDF's tool0 axes vs DH frame 6).
         let r_dh: Matrix3<f64> = dh.fixed_view::<3, 3>(0, 0).into();
         let offset = r_dh.transpose() * pose.rotation.to_rotation_matrix().matrix();
@@ -161,18 +194,35 @@ fn gripper_frames_follow_the_documented_convention() {
     q[..6].copy_from_slice(&[0.3, -1.1, 1.2, -0.4, 0.7, -0.2]);
     g.set_opening(&mut q, 0.05).unwrap();
     assert_eq!(g.opening(&q), Some(0.05));
-    let tool = robot.link_pose(&q, robot.link_id("tool0").unwrap()).unwrap();
+    let tool = robot
+        .link_pose(&q, robot.link_id("tool0").unwrap())
+        .unwrap();
     let tcp = robot.link_pose(&q, g.tcp).unwrap();
     let left = robot.link_pose(&q, g.left_pad).unwrap();
     let right = robot.link_pose(&q, g.right_pad).unwrap();
     let in_tool = |p: &Isometry3<f64>| tool.inverse() * p;
     // tcp: 130 mm along tool0 z, same axes.
-    assert_close(in_tool(&tcp).translation.vector, Vector3::new(0.0, 0.0, 0.13), 1e-12, "tcp");
+    assert_close(
+        in_tool(&tcp).translation.vector,
+        Vector3::new(0.0, 0.0, 0.13),
+        1e-12,
+        "tcp",
+    );
     assert!(in_tool(&tcp).rotation.angle() < 1e-12);
     // Pads: gel centres 25 mm either side of the tcp along tool0 y.
     let (l, r) = (in_tool(&left), in_tool(&right));
-    assert_close(l.translation.vector, Vector3::new(0.0, 0.025, 0.13), 1e-12, "left pad");
-    assert_close(r.translation.vector, Vector3::new(0.0, -0.025, 0.13), 1e-12, "right pad");
+    assert_close(
+        l.translation.vector,
+        Vector3::new(0.0, 0.025, 0.13),
+        1e-12,
+        "left pad",
+    );
+    assert_close(
+        r.translation.vector,
+        Vector3::new(0.0, -0.025, 0.13),
+        1e-12,
+        "right pad",
+    );
     let axis = |p: &Isometry3<f64>, v: Vector3<f64>| p.rotation * v;
     // z: outward gel normal, towards the other finger.
     assert_close(axis(&l, Vector3::z()), -Vector3::y(), 1e-12, "left normal");
@@ -190,4 +240,20 @@ fn gripper_frames_follow_the_documented_convention() {
     assert!(gap.norm() < 1e-12);
     assert!(g.set_opening(&mut q, 0.09).is_err());
     let _ = PI;
+}
+
+#[test]
+fn home_pose_points_the_flange_down_in_front_of_the_robot() {
+    let robot = Robot::ur5();
+    let tool = robot.link_id("tool0").unwrap();
+    let pose = robot.link_pose(&poco_robot::UR5_HOME, tool).unwrap();
+    // Upper arm up (d1 − a2), forearm forward (−a3), wrist 2 offset forward (d5), flange down (d6).
+    let want = Vector3::new(-A3 + D5, D4, D1 - A2 - D6); // (0.4869, 0.10915, 0.431859)
+    assert_close(pose.translation.vector, want, 1e-9, "tool0 at home");
+    assert_close(
+        pose.rotation * Vector3::z(),
+        -Vector3::z(),
+        1e-12,
+        "flange normal",
+    );
 }

@@ -478,11 +478,33 @@ fn blocked_joints(robot: &Robot, chain: &IkChain, end: &Attempt) -> Vec<String> 
     for (k, (&i, j)) in chain.active.iter().zip(&chain.active_joints).enumerate() {
         let joint = &robot.joints[j.0];
         let (lower, upper) = (joint.limits.lower, joint.limits.upper);
-        let at_lower = end.q[i] <= lower + 1e-9 && direction[k] < -1e-9;
-        let at_upper = end.q[i] >= upper - 1e-9 && direction[k] > 1e-9;
+        let at_lower = end.q[i] <= lower + 1e-7 && direction[k] < -1e-9;
+        let at_upper = end.q[i] >= upper - 1e-7 && direction[k] > 1e-9;
         if at_lower || at_upper {
             blocked.push(joint.name.clone());
         }
     }
     blocked
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn radical_inverse_gives_the_van_der_corput_sequence() {
+        let base2: Vec<f64> = (1..=4).map(|k| radical_inverse(k, 2)).collect();
+        assert_eq!(base2, [0.5, 0.25, 0.75, 0.125]);
+        assert!((radical_inverse(1, 3) - 1.0 / 3.0).abs() < 1e-15);
+        assert!((radical_inverse(4, 3) - (1.0 / 3.0 + 1.0 / 9.0)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn error_clamping_shortens_each_part_to_its_limit_keeping_direction() {
+        let e = Vector6::new(3.0, 4.0, 0.0, 0.0, 0.0, 0.2);
+        let c = clamp_error(&e, 0.5, 0.3);
+        assert!((c.fixed_rows::<3>(0) - Vector3::new(0.3, 0.4, 0.0)).norm() < 1e-15);
+        assert_eq!(c[5], 0.2, "short parts are kept");
+    }
 }

@@ -2,8 +2,8 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3};
 
-use super::step::{StepWeights, solve_step};
 use super::qp_ik::clamp_error;
+use super::step::{StepWeights, solve_step};
 use super::{IkChain, check_seed, check_target, pose_error};
 use crate::error::IkError;
 use crate::model::LinkId;
@@ -189,13 +189,13 @@ impl RateLimitedIk {
             ub[k] = (limits.upper - q[i]).min(reach);
         }
         let clamped = clamp_error(&e, s.error_clamp_position, s.error_clamp_rotation);
-        let step = solve_step(&jac, &clamped, &weights, &lb, &ub, s.unconstrained_shortcut).map_err(
-            |status| IkError::QpFailed {
+        let step = solve_step(&jac, &clamped, &weights, &lb, &ub, s.unconstrained_shortcut)
+            .map_err(|status| IkError::QpFailed {
                 iteration: 0,
                 status,
-            },
-        )?;
-        let limited = (0..m).any(|k| step.unconstrained[k] < lb[k] || step.unconstrained[k] > ub[k]);
+            })?;
+        let limited =
+            (0..m).any(|k| step.unconstrained[k] < lb[k] || step.unconstrained[k] > ub[k]);
         let mut next = q.to_vec();
         for (k, (&i, j)) in chain.active.iter().zip(&chain.active_joints).enumerate() {
             let limits = robot.joints[j.0].limits;
