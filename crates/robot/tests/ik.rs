@@ -357,7 +357,7 @@ fn clarabel_only_solver_converges_like_the_shortcut() {
     let tool = robot.link_id("tool0").unwrap();
     let fast = QpIk::default();
     let qp_only = QpIk::new(QpIkSettings {
-        unconstrained_shortcut: false,
+        active_set_shortcut: false,
         ..QpIkSettings::default()
     })
     .unwrap();

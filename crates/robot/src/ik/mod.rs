@@ -17,9 +17,17 @@
 //! form this is `P = JᵀWJ + λI`, `q = −JᵀWe`, `A = [I; −I]`, `b = [ub; −lb]` with `2m`
 //! non-negative-cone rows.
 //!
-//! When the unconstrained minimiser `P⁻¹JᵀWe` (one Cholesky solve) already satisfies the bounds it
-//! *is* the QP's solution (the problem is strictly convex), so the solver takes it and calls
-//! clarabel only when a bound is active; [`QpIkSettings::unconstrained_shortcut`] turns this off.
+//! The QP is strictly convex (`λ > 0`), so any point satisfying its KKT conditions is its unique
+//! solution. Each step therefore first tries two exact, verified shortcuts: the unconstrained
+//! minimiser `P⁻¹JᵀWe` (one Cholesky solve), taken when it satisfies the bounds; otherwise up to
+//! ten primal–dual active-set iterations (Hintermüller, Ito and Kunisch 2002), taken when they
+//! reach a point whose free coordinates lie within their bounds with zero gradient and whose
+//! bounded coordinates have gradients of the right sign. Only when neither verifies is the QP
+//! handed to clarabel (`verbose(false)`, status checked: anything but `Solved`/`AlmostSolved` is
+//! [`IkError::QpFailed`](crate::IkError::QpFailed)). clarabel is an interior-point method and
+//! stops a hair inside active bounds; coordinates within 1e-7 of a bound are put on it.
+//! [`QpIkSettings::active_set_shortcut`] = `false` sends every step to clarabel (the benchmark
+//! reports both).
 
 mod qp_ik;
 mod rate_limited;

@@ -45,9 +45,11 @@ pub struct QpIkSettings {
     pub error_clamp_position: f64,
     /// Largest rotation error one iteration aims to remove, rad (as above). Default `0.3`.
     pub error_clamp_rotation: f64,
-    /// Take the unconstrained minimiser when it satisfies the bounds (exactly the QP's solution)
-    /// instead of calling clarabel. Default `true`.
-    pub unconstrained_shortcut: bool,
+    /// Solve each step QP exactly by the KKT-verified fast path first (the unconstrained minimiser,
+    /// else a few primal–dual active-set iterations; see the [module docs](crate::ik)), calling
+    /// clarabel only when that does not verify. `false` sends every step to clarabel. Default
+    /// `true`.
+    pub active_set_shortcut: bool,
 }
 
 impl Default for QpIkSettings {
@@ -65,7 +67,7 @@ impl Default for QpIkSettings {
             max_step: 1.0,
             error_clamp_position: 0.1,
             error_clamp_rotation: 0.3,
-            unconstrained_shortcut: true,
+            active_set_shortcut: true,
         }
     }
 }
@@ -185,8 +187,8 @@ impl QpIkSettingsBuilder {
         error_clamp_position: f64,
         /// Sets [`QpIkSettings::error_clamp_rotation`].
         error_clamp_rotation: f64,
-        /// Sets [`QpIkSettings::unconstrained_shortcut`].
-        unconstrained_shortcut: bool,
+        /// Sets [`QpIkSettings::active_set_shortcut`].
+        active_set_shortcut: bool,
     }
 
     /// The settings, if every field is in range.
@@ -203,7 +205,9 @@ pub struct SolveStats {
     pub iterations: usize,
     /// Attempts started (1 + restarts used).
     pub attempts: usize,
-    /// Iterations whose step needed clarabel (a bound was active).
+    /// Iterations whose step had an active bound and was solved by the active-set method.
+    pub active_set_solves: usize,
+    /// Iterations whose step was solved by clarabel.
     pub qp_solves: usize,
 }
 
@@ -373,13 +377,15 @@ impl QpIk {
             }
             stats.iterations += 1;
             let clamped = clamp_error(&e, s.error_clamp_position, s.error_clamp_rotation);
-            let step = solve_step(&jac, &clamped, &weights, &lb, &ub, s.unconstrained_shortcut)
+            let step = solve_step(&jac, &clamped, &weights, &lb, &ub, s.active_set_shortcut)
                 .map_err(|status| IkError::QpFailed {
                     iteration: stats.iterations,
                     status,
                 })?;
-            if step.method == StepMethod::Qp {
-                stats.qp_solves += 1;
+            match step.method {
+                StepMethod::Qp => stats.qp_solves += 1,
+                StepMethod::ActiveSet => stats.active_set_solves += 1,
+                StepMethod::Unconstrained => {}
             }
             for (k, (&i, j)) in chain.active.iter().zip(&chain.active_joints).enumerate() {
                 let limits = robot.joints[j.0].limits;

@@ -29,8 +29,10 @@ pub struct RateLimitedIkSettings {
     pub error_clamp_position: f64,
     /// Largest rotation error one tick aims to remove, rad. Default `0.3`.
     pub error_clamp_rotation: f64,
-    /// Take the unconstrained minimiser when it satisfies the bounds. Default `true`.
-    pub unconstrained_shortcut: bool,
+    /// Solve the step QP by the KKT-verified fast path first, clarabel only when it does not
+    /// verify (as [`QpIkSettings::active_set_shortcut`](crate::QpIkSettings::active_set_shortcut)).
+    /// Default `true`.
+    pub active_set_shortcut: bool,
 }
 
 impl Default for RateLimitedIkSettings {
@@ -44,7 +46,7 @@ impl Default for RateLimitedIkSettings {
             default_velocity: std::f64::consts::PI,
             error_clamp_position: 0.1,
             error_clamp_rotation: 0.3,
-            unconstrained_shortcut: true,
+            active_set_shortcut: true,
         }
     }
 }
@@ -189,11 +191,12 @@ impl RateLimitedIk {
             ub[k] = (limits.upper - q[i]).min(reach);
         }
         let clamped = clamp_error(&e, s.error_clamp_position, s.error_clamp_rotation);
-        let step = solve_step(&jac, &clamped, &weights, &lb, &ub, s.unconstrained_shortcut)
-            .map_err(|status| IkError::QpFailed {
+        let step = solve_step(&jac, &clamped, &weights, &lb, &ub, s.active_set_shortcut).map_err(
+            |status| IkError::QpFailed {
                 iteration: 0,
                 status,
-            })?;
+            },
+        )?;
         let limited =
             (0..m).any(|k| step.unconstrained[k] < lb[k] || step.unconstrained[k] > ub[k]);
         let mut next = q.to_vec();

@@ -20,6 +20,8 @@ pub(crate) struct StepWeights {
 pub(crate) enum StepMethod {
     /// The unconstrained minimiser satisfied the bounds.
     Unconstrained,
+    /// Primal–dual active-set iterations found a point satisfying the KKT conditions.
+    ActiveSet,
     /// clarabel solved the bounded QP.
     Qp,
 }
@@ -74,13 +76,22 @@ pub(crate) fn solve_step(
         Some(ch) => ch.solve(&gradient),
         None => return Err("the step Hessian is not positive definite".to_string()),
     };
-    let inside = (0..m).all(|i| unconstrained[i] >= lb[i] && unconstrained[i] <= ub[i]);
-    if shortcut && inside {
-        return Ok(Step {
-            dq: unconstrained.clone(),
-            method: StepMethod::Unconstrained,
-            unconstrained,
-        });
+    if shortcut {
+        let inside = (0..m).all(|i| unconstrained[i] >= lb[i] && unconstrained[i] <= ub[i]);
+        if inside {
+            return Ok(Step {
+                dq: unconstrained.clone(),
+                method: StepMethod::Unconstrained,
+                unconstrained,
+            });
+        }
+        if let Some(dq) = active_set_box_qp(&hessian, &gradient, lb, ub, &unconstrained) {
+            return Ok(Step {
+                dq,
+                method: StepMethod::ActiveSet,
+                unconstrained,
+            });
+        }
     }
     let dq = solve_box_qp(&hessian, &gradient, lb, ub)?;
     Ok(Step {
@@ -88,6 +99,89 @@ pub(crate) fn solve_step(
         method: StepMethod::Qp,
         unconstrained,
     })
+}
+
+/// Where a coordinate sits in the primal–dual active-set method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Bound {
+    Free,
+    Lower,
+    Upper,
+}
+
+/// `min ½ xᵀPx − gᵀx` subject to `lb ≤ x ≤ ub` by primal–dual active-set iterations (Hintermüller,
+/// Ito and Kunisch 2002), started from the bounds the unconstrained minimiser breaks. Each
+/// iteration fixes the active coordinates at their bounds and solves for the free ones; it stops
+/// when the sets no longer change, at which point the KKT conditions hold — free coordinates within
+/// their bounds with zero gradient, coordinates at a lower (upper) bound with non-negative
+/// (non-positive) gradient — so, the problem being strictly convex, the point is *the* minimiser.
+/// Returns `None` (the caller then asks clarabel) if that does not happen within 10 iterations.
+fn active_set_box_qp(
+    hessian: &DMatrix<f64>,
+    gradient: &DVector<f64>,
+    lb: &DVector<f64>,
+    ub: &DVector<f64>,
+    unconstrained: &DVector<f64>,
+) -> Option<DVector<f64>> {
+    let m = hessian.ncols();
+    let mut sets: Vec<Bound> = (0..m)
+        .map(|i| {
+            if unconstrained[i] < lb[i] {
+                Bound::Lower
+            } else if unconstrained[i] > ub[i] {
+                Bound::Upper
+            } else {
+                Bound::Free
+            }
+        })
+        .collect();
+    let scale = gradient.amax().max(1e-300);
+    for _ in 0..10 {
+        let mut x = DVector::<f64>::zeros(m);
+        let free: Vec<usize> = (0..m).filter(|&i| sets[i] == Bound::Free).collect();
+        for i in 0..m {
+            match sets[i] {
+                Bound::Lower => x[i] = lb[i],
+                Bound::Upper => x[i] = ub[i],
+                Bound::Free => {}
+            }
+        }
+        if !free.is_empty() {
+            let k = free.len();
+            let reduced = DMatrix::from_fn(k, k, |r, c| hessian[(free[r], free[c])]);
+            let rhs = DVector::from_fn(k, |r, _| {
+                let i = free[r];
+                gradient[i]
+                    - (0..m)
+                        .filter(|&j| sets[j] != Bound::Free)
+                        .map(|j| hessian[(i, j)] * x[j])
+                        .sum::<f64>()
+            });
+            let solution = reduced.cholesky()?.solve(&rhs);
+            for (r, &i) in free.iter().enumerate() {
+                x[i] = solution[r];
+            }
+        }
+        // Gradient of the objective, Px − g.
+        let residual = hessian * &x - gradient;
+        let tolerance = 1e-12 * scale;
+        let mut changed = false;
+        for i in 0..m {
+            let next = match sets[i] {
+                Bound::Free if x[i] < lb[i] => Bound::Lower,
+                Bound::Free if x[i] > ub[i] => Bound::Upper,
+                Bound::Lower if residual[i] < -tolerance => Bound::Free,
+                Bound::Upper if residual[i] > tolerance => Bound::Free,
+                current => current,
+            };
+            changed |= next != sets[i];
+            sets[i] = next;
+        }
+        if !changed {
+            return x.iter().all(|v| v.is_finite()).then_some(x);
+        }
+    }
+    None
 }
 
 /// Within `SNAP` of a bound (at most 1 % of the box width), an interior-point solution is taken
@@ -256,6 +350,37 @@ mod tests {
                     .any(|(v, (l, u))| v == l || v == u)
             );
         }
+    }
+
+    #[test]
+    fn active_set_solution_matches_exact_enumeration_and_clarabel() {
+        let mut verified = 0;
+        for seed in 0..200 {
+            let m = 1 + (seed as usize % 6);
+            let (h, g) = problem(seed + 1000, m);
+            let width = 0.05 + 0.1 * (seed % 5) as f64;
+            let lb = DVector::from_fn(m, |i, _| -width * (1.0 + 0.3 * i as f64));
+            let ub = DVector::from_fn(m, |i, _| width * (0.5 + 0.2 * i as f64));
+            let unconstrained = h.clone().cholesky().unwrap().solve(&g);
+            let exact = enumerate_active_sets(&h, &g, &lb, &ub);
+            if let Some(x) = active_set_box_qp(&h, &g, &lb, &ub, &unconstrained) {
+                assert!(
+                    (&x - &exact).amax() < 1e-12,
+                    "seed {seed}: {x:?} vs {exact:?}"
+                );
+                // clarabel agrees to its duality-gap tolerance (1e-8) in the objective.
+                let qp = solve_box_qp(&h, &g, &lb, &ub).unwrap();
+                let objective = |v: &DVector<f64>| 0.5 * v.dot(&(&h * v)) - g.dot(v);
+                let gap = objective(&qp) - objective(&x);
+                assert!(
+                    (-1e-12..=1e-8).contains(&gap),
+                    "seed {seed}: clarabel objective gap {gap:e}"
+                );
+                verified += 1;
+            }
+        }
+        // The method verifies nearly always on these problems; a miss falls back to clarabel.
+        assert!(verified >= 190, "verified only {verified} of 200");
     }
 
     #[test]
