@@ -1,0 +1,301 @@
+//! Reverse-mode automatic differentiation without a global tape.
+//!
+//! A [`Tensor`] produced by an op optionally carries a grad node: the op's backward closure
+//! and its input tensors. The node is created only when grad mode is on (see [`no_grad`])
+//! and at least one input tracks gradients (a trainable [`Param`](crate::Param)'s value or a
+//! tensor made with [`Tensor::with_grad`]). Otherwise an op is a plain forward computation
+//! with no bookkeeping at all, which is what inference runs.
+//!
+//! [`Tensor::backward`] sweeps the graph below a scalar in reverse topological order and
+//! returns the [`Gradients`] of every leaf it reached.
+
+use crate::error::{Result, TensorError};
+use crate::shape::Shape;
+use crate::tensor::Tensor;
+use std::cell::Cell;
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+/// A fresh id for a leaf or an op node (unique within the process).
+pub(crate) fn next_id() -> u64 {
+    NEXT_ID.fetch_add(1, Ordering::Relaxed)
+}
+
+thread_local! {
+    static GRAD_ENABLED: Cell<bool> = const { Cell::new(true) };
+}
+
+/// Runs `f` with gradient tracking switched off on this thread: ops inside record nothing,
+/// even on trainable parameters. Nests, and restores the previous mode even if `f` panics.
+///
+/// ```
+/// use poco_tensor::{Tensor, no_grad};
+/// let x = Tensor::from_vec(vec![1.0, 2.0], &[2]).unwrap().with_grad();
+/// let y = no_grad(|| x.mul_scalar(3.0)).unwrap();
+/// assert!(!y.tracks_grad());
+/// ```
+pub fn no_grad<R>(f: impl FnOnce() -> R) -> R {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            GRAD_ENABLED.with(|g| g.set(self.0));
+        }
+    }
+    let _restore = Restore(GRAD_ENABLED.with(|g| g.replace(false)));
+    f()
+}
+
+/// Whether ops on this thread currently record gradient nodes (false inside [`no_grad`]).
+pub fn is_grad_enabled() -> bool {
+    GRAD_ENABLED.with(|g| g.get())
+}
+
+/// Gradients of the inputs of one op, in input order; `None` where not needed.
+pub(crate) type InputGrads = Vec<Option<Vec<f32>>>;
+
+/// The backward function of an op: given the gradient of the op's output (same layout as the
+/// output), the op's inputs and which inputs need a gradient, return the input gradients.
+pub(crate) type BackwardFn = dyn Fn(&[f32], &[Tensor], &[bool]) -> Result<InputGrads> + Send + Sync;
+
+/// A node of the gradient graph: a leaf (no backward) or an op output.
+pub(crate) struct Node {
+    pub(crate) id: u64,
+    pub(crate) name: &'static str,
+    pub(crate) shape: Shape,
+    pub(crate) inputs: Vec<Tensor>,
+    pub(crate) backward: Option<Box<BackwardFn>>,
+}
+
+impl Node {
+    pub(crate) fn leaf(id: u64, shape: Shape) -> Node {
+        Node {
+            id,
+            name: "leaf",
+            shape,
+            inputs: Vec::new(),
+            backward: None,
+        }
+    }
+}
+
+impl Drop for Node {
+    // Dropping a long chain of nodes recursively could overflow the stack; unlink iteratively.
+    fn drop(&mut self) {
+        let mut stack: Vec<Arc<Node>> = self.inputs.drain(..).filter_map(|t| t.node).collect();
+        while let Some(n) = stack.pop() {
+            if let Ok(mut inner) = Arc::try_unwrap(n) {
+                stack.extend(inner.inputs.drain(..).filter_map(|t| t.node));
+            }
+        }
+    }
+}
+
+/// Whether an op on these inputs must record a grad node.
+pub(crate) fn tracking(inputs: &[&Tensor]) -> bool {
+    inputs.iter().any(|t| t.node.is_some()) && is_grad_enabled()
+}
+
+/// The gradients of a scalar with respect to the leaves it depends on, keyed by leaf.
+///
+/// Look a gradient up by the [`Param`](crate::Param) ([`Gradients::get`]) or by the leaf
+/// tensor ([`Gradients::wrt`]).
+#[derive(Clone, Default)]
+pub struct Gradients {
+    map: HashMap<u64, Tensor>,
+}
+
+impl std::fmt::Debug for Gradients {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gradients")
+            .field("leaves", &self.map.len())
+            .finish()
+    }
+}
+
+impl Gradients {
+    /// An empty set of gradients.
+    pub fn new() -> Gradients {
+        Gradients::default()
+    }
+
+    /// The gradient of a parameter, or `None` if the loss does not depend on it (or it is
+    /// frozen, or a buffer).
+    pub fn get(&self, param: &crate::Param) -> Option<&Tensor> {
+        self.map.get(&param.id())
+    }
+
+    /// The gradient with respect to a leaf tensor made by [`Tensor::with_grad`] (or taken from
+    /// a trainable parameter), or `None`.
+    pub fn wrt(&self, leaf: &Tensor) -> Option<&Tensor> {
+        leaf.node.as_ref().and_then(|n| self.map.get(&n.id))
+    }
+
+    /// Replaces (or inserts) the gradient of a parameter, e.g. after custom post-processing.
+    pub fn set(&mut self, param: &crate::Param, grad: Tensor) -> Result<()> {
+        if grad.shape() != param.shape() {
+            return Err(TensorError::Param {
+                name: param.name().to_string(),
+                msg: format!(
+                    "gradient of shape {} does not match the parameter's {}",
+                    grad.shape(),
+                    param.shape()
+                ),
+            });
+        }
+        self.map.insert(param.id(), grad);
+        Ok(())
+    }
+
+    /// The number of leaves with a gradient.
+    pub fn len(&self) -> usize {
+        self.map.len()
+    }
+
+    /// Whether no leaf received a gradient.
+    pub fn is_empty(&self) -> bool {
+        self.map.is_empty()
+    }
+
+    /// The gradients in a fixed order (by leaf id, i.e. creation order), so sums over them are
+    /// reproducible.
+    pub(crate) fn sorted(&self) -> Vec<(u64, &Tensor)> {
+        let mut v: Vec<(u64, &Tensor)> = self.map.iter().map(|(k, t)| (*k, t)).collect();
+        v.sort_by_key(|(k, _)| *k);
+        v
+    }
+
+    /// The global L2 norm of all gradients together, √(Σ g²) (accumulated in f64, in a fixed
+    /// order).
+    pub fn global_norm(&self) -> f32 {
+        let mut acc = 0.0f64;
+        for (_, g) in self.sorted() {
+            for &x in g.data() {
+                acc += (x as f64) * (x as f64);
+            }
+        }
+        acc.sqrt() as f32
+    }
+
+    /// Clips by global norm exactly as PyTorch's `clip_grad_norm_`: with total norm n, every
+    /// gradient is multiplied by min(1, max_norm / (n + 1e-6)). Returns n (before clipping).
+    /// A non-finite norm is returned unchanged and the gradients are left as they are, so the
+    /// caller can detect it and skip the step.
+    pub fn clip_global_norm(&mut self, max_norm: f32) -> Result<f32> {
+        if max_norm.is_nan() || max_norm <= 0.0 || max_norm.is_infinite() {
+            return crate::error::arg_err(
+                "clip_global_norm",
+                format!("max_norm must be positive and finite, got {max_norm}"),
+            );
+        }
+        let n = self.global_norm();
+        if !n.is_finite() {
+            return Ok(n);
+        }
+        let coef = max_norm / (n + 1e-6);
+        if coef < 1.0 {
+            for g in self.map.values_mut() {
+                let data: Vec<f32> = g.data().iter().map(|&x| x * coef).collect();
+                *g = Tensor::from_parts(data, *g.shape());
+            }
+        }
+        Ok(n)
+    }
+}
+
+impl Tensor {
+    /// Computes the gradients of this scalar (one element) with respect to every leaf it
+    /// depends on: trainable, unfrozen parameters and tensors made with [`Tensor::with_grad`].
+    ///
+    /// Fails if the tensor has more than one element or does not depend on any leaf that
+    /// tracks gradients (e.g. everything is frozen, or it was computed under [`no_grad`]).
+    pub fn backward(&self) -> Result<Gradients> {
+        if self.numel() != 1 {
+            return Err(TensorError::Autograd(format!(
+                "the loss must have one element, got shape {}",
+                self.shape()
+            )));
+        }
+        self.backward_with(&Tensor::from_parts(vec![1.0], *self.shape()))
+    }
+
+    /// Like [`Tensor::backward`] for a tensor of any shape, seeding the sweep with `grad`
+    /// (the gradient of some scalar with respect to `self`, same shape).
+    pub fn backward_with(&self, grad: &Tensor) -> Result<Gradients> {
+        if grad.shape() != self.shape() {
+            return Err(TensorError::Autograd(format!(
+                "seed gradient of shape {} does not match the output's {}",
+                grad.shape(),
+                self.shape()
+            )));
+        }
+        let Some(root) = &self.node else {
+            return Err(TensorError::Autograd(
+                "the output does not depend on any tensor that tracks gradients \
+                 (all parameters frozen, or computed under no_grad?)"
+                    .into(),
+            ));
+        };
+        // Iterative post-order DFS: a node comes after all of its inputs.
+        let mut order: Vec<&Arc<Node>> = Vec::new();
+        let mut visited: HashSet<u64> = HashSet::new();
+        let mut stack: Vec<(&Arc<Node>, usize)> = vec![(root, 0)];
+        visited.insert(root.id);
+        while let Some((node, next)) = stack.pop() {
+            if next < node.inputs.len() {
+                stack.push((node, next + 1));
+                if let Some(child) = &node.inputs[next].node
+                    && visited.insert(child.id)
+                {
+                    stack.push((child, 0));
+                }
+            } else {
+                order.push(node);
+            }
+        }
+        let mut pending: HashMap<u64, Vec<f32>> = HashMap::new();
+        pending.insert(root.id, grad.data().to_vec());
+        let mut out = Gradients::new();
+        for node in order.iter().rev() {
+            let Some(g) = pending.remove(&node.id) else {
+                continue;
+            };
+            let Some(backward) = &node.backward else {
+                out.map.insert(node.id, Tensor::from_parts(g, node.shape));
+                continue;
+            };
+            let needs: Vec<bool> = node.inputs.iter().map(|t| t.node.is_some()).collect();
+            let grads = backward(&g, &node.inputs, &needs)?;
+            drop(g);
+            for ((input, need), ig) in node.inputs.iter().zip(&needs).zip(grads) {
+                let (Some(child), Some(ig)) = (&input.node, ig) else {
+                    continue;
+                };
+                if !need {
+                    continue;
+                }
+                if ig.len() != input.numel() {
+                    return Err(TensorError::Autograd(format!(
+                        "internal: {} produced a gradient of {} elements for an input of shape {}",
+                        node.name,
+                        ig.len(),
+                        input.shape()
+                    )));
+                }
+                match pending.get_mut(&child.id) {
+                    Some(acc) => {
+                        for (a, b) in acc.iter_mut().zip(&ig) {
+                            *a += b;
+                        }
+                    }
+                    None => {
+                        pending.insert(child.id, ig);
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+}

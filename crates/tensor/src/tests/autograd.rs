@@ -1,0 +1,163 @@
+use super::*;
+use crate::nn::{Linear, Module};
+use crate::{Init, ParamStore, no_grad};
+
+#[test]
+fn no_bookkeeping_without_tracked_inputs_or_under_no_grad() {
+    let x = randn(&[3, 4], 1, 1.0);
+    assert!(!x.relu().unwrap().tracks_grad());
+    let store = ParamStore::new(0);
+    let fc = Linear::new(&store.root().pp("fc"), 4, 2).unwrap();
+    assert!(fc.forward(&x).unwrap().tracks_grad());
+    let y = no_grad(|| fc.forward(&x)).unwrap();
+    assert!(!y.tracks_grad());
+    // The guard restores grad mode afterwards, also when nested.
+    no_grad(|| no_grad(|| ()));
+    assert!(crate::is_grad_enabled());
+}
+
+#[test]
+fn gradient_accumulates_over_repeated_use_of_one_input() {
+    // f(x) = x·x + 3x  →  f'(x) = 2x + 3.
+    let x = t(&[2.0, -1.0], &[2]).with_grad();
+    let y = x
+        .mul(&x)
+        .unwrap()
+        .add(&x.mul_scalar(3.0).unwrap())
+        .unwrap()
+        .sum_all()
+        .unwrap();
+    let g = y.backward().unwrap();
+    assert_eq!(g.wrt(&x).unwrap().to_vec(), vec![7.0, 1.0]);
+}
+
+#[test]
+fn diamond_graph_visits_shared_node_once() {
+    // a = x², b = a·3, c = a·4, y = Σ(b + c) = 7Σx²  →  dy/dx = 14x.
+    let x = t(&[1.0, 2.0, 3.0], &[3]).with_grad();
+    let a = x.square().unwrap();
+    let y = a
+        .mul_scalar(3.0)
+        .unwrap()
+        .add(&a.mul_scalar(4.0).unwrap())
+        .unwrap()
+        .sum_all()
+        .unwrap();
+    assert_eq!(
+        y.backward().unwrap().wrt(&x).unwrap().to_vec(),
+        vec![14.0, 28.0, 42.0]
+    );
+}
+
+#[test]
+fn frozen_parameters_get_no_gradient_and_trainable_ones_do() {
+    let store = ParamStore::new(0);
+    let vb = store.root();
+    let a = Linear::new(&vb.pp("pose"), 3, 3).unwrap();
+    let b = Linear::new(&vb.pp("head"), 3, 1).unwrap();
+    store.freeze("pose").unwrap();
+    let x = randn(&[5, 3], 2, 1.0);
+    let loss = b
+        .forward(&a.forward(&x).unwrap())
+        .unwrap()
+        .mean_all()
+        .unwrap();
+    let g = loss.backward().unwrap();
+    assert!(g.get(a.weight()).is_none());
+    assert!(g.get(b.weight()).is_some());
+    assert_eq!(g.len(), 2);
+    store.freeze("head").unwrap();
+    let loss = b
+        .forward(&a.forward(&x).unwrap())
+        .unwrap()
+        .mean_all()
+        .unwrap();
+    let e = loss.backward().unwrap_err().to_string();
+    assert!(
+        e.contains("does not depend on any tensor that tracks gradients"),
+        "{e}"
+    );
+}
+
+#[test]
+fn backward_rejects_non_scalar_loss() {
+    let x = randn(&[3], 1, 1.0).with_grad();
+    let e = x.relu().unwrap().backward().unwrap_err().to_string();
+    assert!(e.contains("one element"), "{e}");
+    // backward_with seeds a non-scalar output explicitly.
+    let y = x.mul_scalar(2.0).unwrap();
+    let g = y.backward_with(&Tensor::ones(&[3]).unwrap()).unwrap();
+    assert_eq!(g.wrt(&x).unwrap().to_vec(), vec![2.0; 3]);
+}
+
+#[test]
+fn long_chains_backward_and_drop_without_stack_overflow() {
+    let x = t(&[1.0], &[1]).with_grad();
+    let mut h = x.clone();
+    for _ in 0..100_000 {
+        h = h.affine(1.0, 1e-6).unwrap();
+    }
+    let g = h.sum_all().unwrap().backward().unwrap();
+    assert_eq!(g.wrt(&x).unwrap().to_vec(), vec![1.0]);
+    drop(h);
+}
+
+#[test]
+fn clip_global_norm_scales_like_pytorch() {
+    let store = ParamStore::new(0);
+    let p = store.root().param("w", &[2], Init::Constant(0.0)).unwrap();
+    let q = store.root().param("v", &[1], Init::Constant(0.0)).unwrap();
+    // loss = 3·w0 + 4·w1 + 12·v  →  gradient (3, 4, 12), global norm 13.
+    let w = t(&[3.0, 4.0], &[2]);
+    let loss = p
+        .value()
+        .mul(&w)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .add(&q.value().mul_scalar(12.0).unwrap().sum_all().unwrap())
+        .unwrap();
+    let mut g = loss.backward().unwrap();
+    assert!((g.global_norm() - 13.0).abs() < 1e-6);
+    let n = g.clip_global_norm(1.0).unwrap();
+    assert!((n - 13.0).abs() < 1e-6);
+    let c = 1.0 / (13.0 + 1e-6);
+    assert_close(&g.get(&p).unwrap().to_vec(), &[3.0 * c, 4.0 * c], 1e-6);
+    assert_close(&g.get(&q).unwrap().to_vec(), &[12.0 * c], 1e-6);
+    // Below the threshold nothing changes.
+    let before = g.get(&p).unwrap().clone();
+    g.clip_global_norm(10.0).unwrap();
+    assert!(g.get(&p).unwrap().bit_eq(&before));
+    assert!(g.clip_global_norm(-1.0).is_err());
+}
+
+#[test]
+fn param_gradient_check_covers_linear_layer() {
+    let store = ParamStore::new(3);
+    let fc = Linear::new(&store.root().pp("fc"), 5, 4).unwrap();
+    let x = randn(&[3, 5], 4, 1.0);
+    crate::gradcheck::check_param_gradients(
+        || fc.forward(&x)?.tanh(),
+        &store.trainable(),
+        GradCheck::default(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn gradient_check_detects_a_wrong_gradient() {
+    // A deliberately wrong backward (gradient of relu applied to tanh) must be caught: the
+    // check compares against tanh', so feeding relu's output with tanh's forward fails.
+    let x = randn(&[6], 5, 1.0);
+    let r = check_gradients(
+        |v| {
+            // Forward: tanh(x); gradient seen by autodiff: that of x·1 (identity) — wrong.
+            let fwd = v[0].detach().tanh()?;
+            let id = v[0].sub(&v[0].detach())?; // zero value, identity gradient
+            fwd.add(&id)
+        },
+        &[x],
+        GradCheck::default(),
+    );
+    assert!(r.is_err());
+}
