@@ -37,21 +37,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let plan = env.layout().ok_or("no layout")?.plan.clone();
             let offset = env.layout().ok_or("no layout")?.offset;
             let mut expert = ScriptedExpert::new(plan, k);
-            let mut success = false;
-            let mut steps = 0;
+            let success;
+            let steps;
             loop {
                 let action = expert.act(&obs);
                 let (o, info) = env.step(&action)?;
                 obs = o;
-                steps = info.step;
                 if info.done {
                     success = info.success;
+                    steps = info.step;
                     break;
                 }
             }
             if success { ok += 1; }
             steps_total += steps;
             if verbose {
+                let layout = env.layout().ok_or("no layout")?;
+                let scene = env.scene().ok_or("no scene")?;
+                let obj = scene.world.bodies.get(layout.target).map(|b| *b.position()).ok_or("no object")?;
+                let rel = layout.plan.goal.inverse() * obj;
+                println!("   object vs goal: {:?} mm, tilt {:.1}°", rel.translation * 1000.0,
+                    poco_sim::math::rotation_angle(rel.rotation).to_degrees());
                 println!("{task} {k:?} seed {seed}: {} in {steps} steps (offset along {:.1} mm, depth {:.1} mm, tilt {:.1}°), phase {}",
                     if success { "success" } else { "FAIL" }, offset.along * 1e3, offset.depth * 1e3, offset.tilt.to_degrees(), expert.phase_name());
             }

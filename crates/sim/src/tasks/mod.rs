@@ -153,8 +153,11 @@ pub(crate) fn body_pose(scene: &Scene, body: RigidBodyHandle) -> Pose {
         .unwrap_or(Pose::IDENTITY)
 }
 
-/// Whether any finger touches `body`.
+/// Whether the gripper holds `body` (attached) or any finger touches it.
 pub(crate) fn fingers_touch(scene: &Scene, gripper: &Gripper, body: RigidBodyHandle) -> bool {
+    if gripper.attachment().is_some_and(|a| a.object == body) {
+        return true;
+    }
     gripper.finger_colliders.iter().any(|&f| {
         scene.contacts_of(f).iter().any(|c| {
             scene

@@ -19,7 +19,7 @@ use super::{
 };
 use crate::error::Result;
 use crate::hand::Gripper;
-use crate::math::{Pose, Quat, Vec3, tcp_down, wrap_symmetric, yaw};
+use crate::math::{Pose, Quat, Vec3, tcp_down, yaw};
 use crate::rng::SimRng;
 use crate::world::{BoxPart, Scene};
 
@@ -107,7 +107,8 @@ impl Task for NutSquare {
         let grasp_tcp = nut_pose * nominal * offset.pose();
         let nut_yaw = super::yaw_of(nut_pose.rotation);
         let peg_yaw = super::yaw_of(peg_pose.rotation);
-        let goal_yaw = peg_yaw + wrap_symmetric(nut_yaw - peg_yaw, std::f32::consts::FRAC_PI_2);
+        let quarter = std::f32::consts::FRAC_PI_2;
+        let goal_yaw = peg_yaw + ((nut_yaw - peg_yaw) / quarter).round() * quarter;
         // The expert lets go with the nut's bottom 20 mm above the plate, around the peg.
         let goal = Pose::from_parts(
             peg_pose * Vec3::new(0.0, 0.0, PLATE_TOP + 0.020),

@@ -16,7 +16,7 @@
 use super::{ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, tilt_of};
 use crate::error::Result;
 use crate::hand::Gripper;
-use crate::math::{Pose, Quat, Vec3, tcp_down, wrap_symmetric, yaw};
+use crate::math::{Pose, Quat, Vec3, tcp_down, yaw};
 use crate::rng::SimRng;
 use crate::world::{BoxPart, Scene};
 
@@ -104,7 +104,8 @@ impl Task for PlugInsert {
         // Goal: prong on the hole floor, yaw matched modulo the prong's 90° symmetry.
         let plug_yaw = super::yaw_of(plug_pose.rotation);
         let socket_yaw = super::yaw_of(socket_pose.rotation);
-        let goal_yaw = socket_yaw + wrap_symmetric(plug_yaw - socket_yaw, std::f32::consts::FRAC_PI_2);
+        let quarter = std::f32::consts::FRAC_PI_2;
+        let goal_yaw = socket_yaw + ((plug_yaw - socket_yaw) / quarter).round() * quarter;
         let goal = Pose::from_parts(
             socket_pose * Vec3::new(0.0, 0.0, SOCKET_FLOOR),
             Quat::from_rotation_z(goal_yaw),
