@@ -363,25 +363,27 @@ pub(crate) fn encode_tactile(
 ) -> Result<RawImageMsg, String> {
     let (width, height) = dims(image.width, image.height)?;
     let plane = image.width * image.height;
+    let channel = |c: usize| image.data.get(c * plane..(c + 1) * plane).unwrap_or(&[]);
+    let (r, g, b) = (channel(0), channel(1), channel(2));
     // Channel-major [3, h, w] to interleaved pixels, as RawImage (and every viewer) expects.
-    let pixel = |i: usize| (0..3).map(move |c| image.data[c * plane + i]);
+    let pixels = r.iter().zip(g).zip(b).map(|((r, g), b)| [*r, *g, *b]);
     let (data, bytes_per_pixel, name) = match encoding {
-        TactileImageEncoding::Rgb8 => (
-            (0..plane)
-                .flat_map(pixel)
-                .map(quantize)
-                .collect::<Vec<u8>>(),
-            3u32,
-            RGB8,
-        ),
-        TactileImageEncoding::Float32 => (
-            (0..plane)
-                .flat_map(pixel)
-                .flat_map(f32::to_le_bytes)
-                .collect(),
-            12u32,
-            FLOAT_RGB,
-        ),
+        TactileImageEncoding::Rgb8 => {
+            let mut data = Vec::with_capacity(3 * plane);
+            for px in pixels {
+                data.extend(px.map(quantize));
+            }
+            (data, 3u32, RGB8)
+        }
+        TactileImageEncoding::Float32 => {
+            let mut data = Vec::with_capacity(12 * plane);
+            for px in pixels {
+                for v in px {
+                    data.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+            (data, 12u32, FLOAT_RGB)
+        }
     };
     let step = width
         .checked_mul(bytes_per_pixel)
@@ -411,11 +413,12 @@ pub(crate) fn decode_tactile(
         ));
     }
     let (width, height) = (msg.width as usize, msg.height as usize);
-    let plane = width * height;
     let interleaved: Vec<f32> = match expected {
         TactileImageEncoding::Rgb8 => image_rows(msg, 3)?.into_iter().map(dequantize).collect(),
         TactileImageEncoding::Float32 => f32_values("data", &image_rows(msg, 12)?)?,
     };
+    // image_rows checked the size against the data, so this is width · height.
+    let plane = interleaved.len() / 3;
     let mut data = vec![0.0; 3 * plane];
     for (i, px) in interleaved.chunks_exact(3).enumerate() {
         for c in 0..3 {

@@ -283,6 +283,10 @@ impl EpisodeWriter {
     pub fn write_episode(&mut self, episode: &Episode) -> Result<()> {
         let t = &mut self.timeline;
         check_episode(episode).map_err(|issue| t.invalid(issue))?;
+        let log_times = t.log_times(
+            episode.steps.iter().map(|s| s.observation.time_s),
+            topics::ROBOT_STATE,
+        )?;
         match &self.sensors {
             Some(first) if *first != episode.meta.sensors => {
                 return Err(t.invalid(Issue::new(
@@ -318,10 +322,6 @@ impl EpisodeWriter {
                 self.sensors = Some(s.clone());
             }
         }
-        let log_times = t.log_times(
-            episode.steps.iter().map(|s| s.observation.time_s),
-            topics::ROBOT_STATE,
-        )?;
         t.guarded(|t| {
             let e = t.count;
             let start = t.next_start_ns;
@@ -414,6 +414,10 @@ impl PoseSequenceWriter {
     pub fn write_sequence(&mut self, sequence: &PoseSequence) -> Result<()> {
         let t = &mut self.timeline;
         check_pose_sequence(sequence).map_err(|issue| t.invalid(issue))?;
+        let log_times = t.log_times(
+            sequence.samples.iter().map(|s| s.time_s),
+            topics::POSE_LABEL,
+        )?;
         match &self.tactile {
             Some(first) if *first != sequence.meta.tactile => {
                 return Err(t.invalid(Issue::new(
@@ -441,10 +445,6 @@ impl PoseSequenceWriter {
                 self.tactile = Some(sequence.meta.tactile.clone());
             }
         }
-        let log_times = t.log_times(
-            sequence.samples.iter().map(|s| s.time_s),
-            topics::POSE_LABEL,
-        )?;
         t.guarded(|t| {
             let e = t.count;
             let start = t.next_start_ns;

@@ -357,3 +357,62 @@ fn paper_sized_episode_round_trips() {
     write_episodes(&path, &episodes, float_options());
     assert_bit_identical(&episodes, &read_all(&path).unwrap());
 }
+
+#[test]
+fn file_with_no_episodes_reads_as_empty() {
+    let dir = TempDir::new("empty");
+    let path = dir.path("empty.mcap");
+    let report = EpisodeWriter::create(&path).unwrap().finish().unwrap();
+    assert_eq!(report.count, 0);
+    assert!(read_all(&path).unwrap().is_empty());
+    let s = inspect(&path).unwrap();
+    assert_eq!((s.episodes.len(), s.channels.len()), (0, 0));
+}
+
+#[test]
+fn every_message_has_exactly_the_fields_its_stored_schema_lists() {
+    // Keeps the JSON Schemas stored in the file honest about the messages next to them.
+    let dir = TempDir::new("schemas");
+    let path = dir.path("schemas.mcap");
+    write_episodes(&path, &[synthetic_episode(0, 2)], WriterOptions::default());
+    let pose = dir.path("pose.mcap");
+    let mut writer = PoseSequenceWriter::create(&pose).unwrap();
+    writer
+        .write_sequence(&synthetic_pose_sequence(0, 2))
+        .unwrap();
+    writer.finish().unwrap();
+    let mut seen = std::collections::BTreeSet::new();
+    for file in [path, pose] {
+        let bytes = std::fs::read(file).unwrap();
+        for message in mcap::MessageStream::new(&bytes).unwrap() {
+            let message = message.unwrap();
+            let schema = message.channel.schema.as_ref().unwrap();
+            assert_eq!(schema.encoding, "jsonschema");
+            let schema_json: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+            assert_eq!(schema_json["title"], schema.name.as_str());
+            let properties: std::collections::BTreeSet<&str> = schema_json["properties"]
+                .as_object()
+                .unwrap()
+                .keys()
+                .map(String::as_str)
+                .collect();
+            let required: std::collections::BTreeSet<&str> = schema_json["required"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_str().unwrap())
+                .collect();
+            let msg: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+            let keys: std::collections::BTreeSet<&str> = msg
+                .as_object()
+                .unwrap()
+                .keys()
+                .map(String::as_str)
+                .collect();
+            assert_eq!(keys, properties, "{}", message.channel.topic);
+            assert!(required.is_subset(&keys), "{}", message.channel.topic);
+            seen.insert(message.channel.topic.clone());
+        }
+    }
+    assert_eq!(seen.len(), 15, "every topic checked: {seen:?}");
+}
