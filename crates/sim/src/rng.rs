@@ -2,49 +2,34 @@
 //!
 //! Every random choice of an episode (object poses, grasp offsets, sensor noise) is drawn from
 //! one [`SimRng`] seeded by the episode seed, in a fixed order, so the same seed gives a
-//! bit-identical episode. The generator is xoshiro256** seeded through SplitMix64; it is
-//! confined to this file so that switching to `poco_tensor::Rng` is a one-line change.
+//! bit-identical episode. The bits come from `poco_tensor::Rng` (xoshiro256**), the workspace's
+//! one seeded generator; this wrapper adds the draws the simulator needs.
 
-/// A small, fast, seeded pseudo-random generator (xoshiro256**).
+/// The simulator's seeded random source.
 #[derive(Clone, Debug)]
 pub struct SimRng {
-    state: [u64; 4],
+    inner: poco_tensor::Rng,
 }
 
 impl SimRng {
     /// A generator whose whole stream is fixed by `seed`.
     pub fn new(seed: u64) -> Self {
-        let mut sm = seed;
-        let mut next = || {
-            sm = sm.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = sm;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        };
         Self {
-            state: [next(), next(), next(), next()],
+            inner: poco_tensor::Rng::new(seed),
         }
     }
 
-    /// An independent generator derived from this one's seed stream and a label, so that
-    /// adding draws to one consumer (e.g. sensor noise) does not shift another's.
+    /// An independent generator for stream `label` seeded from this one's next output, so
+    /// that adding draws to one consumer (e.g. sensor noise) does not shift another's.
     pub fn fork(&mut self, label: u64) -> Self {
-        Self::new(self.next_u64() ^ label.wrapping_mul(0xD1B5_4A32_D192_ED03))
+        Self {
+            inner: poco_tensor::Rng::with_stream(self.next_u64(), label),
+        }
     }
 
     /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        let s = &mut self.state;
-        let result = s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
-        result
+        self.inner.next_u64()
     }
 
     /// A uniform draw in `[0, 1)` with 24 random mantissa bits.

@@ -6,9 +6,9 @@
 //! contact patch's position and angle in the tactile image reveal the in-hand pose, while the
 //! fingers hide the same part from the cameras.
 
-mod nut_square;
-mod plug_insert;
-mod wrench_hang;
+pub mod nut_square;
+pub mod plug_insert;
+pub mod wrench_hang;
 
 pub use nut_square::NutSquare;
 pub use plug_insert::PlugInsert;

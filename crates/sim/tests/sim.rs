@@ -1,0 +1,211 @@
+//! Flows of poco-sim: experts, success checks, sensors, determinism.
+
+use poco_data::Observation;
+use poco_sim::math::{Pose, Quat, Vec3};
+use poco_sim::tasks::{NutSquare, PlugInsert, WrenchHang};
+use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+use poco_tactile::{ContactCalibration, ContactGate, TactileFrame};
+
+fn fast_config() -> EnvConfig {
+    EnvConfig {
+        rgb_front: None,
+        rgb_wrist: None,
+        ..EnvConfig::default()
+    }
+}
+
+/// Runs the measured-pose expert; calls `inspect` after every step.
+fn run_expert(
+    task: &str,
+    seed: u64,
+    config: EnvConfig,
+    mut inspect: impl FnMut(&SimEnv, &Observation, &ScriptedExpert),
+) -> bool {
+    let mut env = SimEnv::new(task, config).unwrap();
+    let mut obs = env.reset(seed).unwrap();
+    let plan = env.layout().unwrap().plan.clone();
+    let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+    loop {
+        let action = expert.act(&obs);
+        let (o, info) = env.step(&action).unwrap();
+        obs = o;
+        inspect(&env, &obs, &expert);
+        if info.done {
+            return info.success;
+        }
+    }
+}
+
+#[test]
+fn experts_succeed_on_fixed_seeds() {
+    for task in poco_sim::TASK_NAMES {
+        for seed in [11, 12] {
+            assert!(run_expert(task, seed, fast_config(), |_, _, _| {}), "{task} seed {seed} failed");
+        }
+    }
+}
+
+#[test]
+fn plug_success_check_rejects_near_misses() {
+    let socket = Pose::from_parts(Vec3::new(0.45, 0.1, 0.0), Quat::from_rotation_z(0.3));
+    let at = |x: f32, y: f32, z: f32, tilt: f32| {
+        socket * Pose::from_parts(Vec3::new(x, y, z), Quat::from_rotation_x(tilt))
+    };
+    assert!(PlugInsert::inserted(&socket, &at(0.0, 0.0, 0.008, 0.0)));
+    assert!(PlugInsert::inserted(&socket, &at(0.001, 0.0, 0.014, 0.0)));
+    // Resting on the rim, only 8 mm in, 3 mm off the axis, tilted 10°.
+    assert!(!PlugInsert::inserted(&socket, &at(0.0, 0.0, 0.030, 0.0)));
+    assert!(!PlugInsert::inserted(&socket, &at(0.0, 0.0, 0.022, 0.0)));
+    assert!(!PlugInsert::inserted(&socket, &at(0.003, 0.0, 0.008, 0.0)));
+    assert!(!PlugInsert::inserted(&socket, &at(0.0, 0.0, 0.008, 10f32.to_radians())));
+}
+
+#[test]
+fn nut_success_check_rejects_near_misses() {
+    let peg = Pose::from_parts(Vec3::new(0.48, 0.1, 0.0), Quat::from_rotation_z(-0.2));
+    let at = |x: f32, z: f32| peg * Pose::from_translation(Vec3::new(x, 0.0, z));
+    assert!(NutSquare::placed(&peg, &at(0.0, 0.006), false));
+    // Still held, sitting on top of the peg, beside the peg on the plate.
+    assert!(!NutSquare::placed(&peg, &at(0.0, 0.006), true));
+    assert!(!NutSquare::placed(&peg, &at(0.0, 0.056), false));
+    assert!(!NutSquare::placed(&peg, &at(0.03, 0.006), false));
+    assert!(!NutSquare::placed(&peg, &at(0.004, 0.006), false));
+}
+
+#[test]
+fn wrench_success_check_rejects_near_misses() {
+    let hook = Pose::from_translation(Vec3::new(0.53, 0.1, 0.0));
+    let flat_on_tip = |dx: f32, dz: f32| {
+        hook * Pose::from_parts(
+            Vec3::new(dx, -0.003, poco_sim::tasks::wrench_hang::ARM_TOP + dz),
+            Quat::from_rotation_z(std::f32::consts::PI),
+        )
+    };
+    assert!(WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.15, 0.0, false));
+    // Hanging down from the arm: ring plane vertical, its centre 4 mm below the arm axis.
+    let hanging = hook
+        * Pose::from_parts(
+            Vec3::new(0.0, -0.033, poco_sim::tasks::wrench_hang::ARM_TOP - 0.003 - 0.004),
+            Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2),
+        );
+    assert!(WrenchHang::hung(&hook, &hanging, 0.05, 0.0, false));
+    // Released 12 mm beside the tip: the tip is not in the hole.
+    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.012, 0.001), 0.15, 0.0, false));
+    // Hole over the tip but still held, or still swinging, or on the table.
+    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.15, 0.0, true));
+    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.15, 0.2, false));
+    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.001, 0.0, false));
+    // Resting on top of the tip (ring above the tip's end).
+    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.016), 0.15, 0.0, false));
+}
+
+#[test]
+fn point_cloud_lies_in_the_crop_box_with_np_points() {
+    let mut env = SimEnv::new("plug-insert", fast_config()).unwrap();
+    let obs = env.reset(3).unwrap();
+    let cloud = &obs.point_cloud;
+    assert_eq!(cloud.len(), 512);
+    let ws = env.workspace().clone();
+    assert!(cloud.points.iter().all(|p| ws.contains(p)), "a point lies outside the crop box (or was zero-padded)");
+    // The plug and the socket are both in view: points above 2 cm exist on both sides.
+    assert!(cloud.points.iter().any(|p| p[2] > 0.02 && p[1] < -0.03));
+    assert!(cloud.points.iter().any(|p| p[2] > 0.02 && p[1] > 0.03));
+}
+
+#[test]
+fn tactile_image_equals_reference_when_untouched() {
+    let mut config = fast_config();
+    config.tactile.noise_std = 0.0;
+    let mut env = SimEnv::new("nut-square", config).unwrap();
+    let obs = env.reset(5).unwrap();
+    let refs = env.reference_images().unwrap();
+    assert_eq!(obs.tactile.left.image, refs[0]);
+    assert_eq!(obs.tactile.right.image, refs[1]);
+    assert_eq!(obs.tactile.left.markers.current, obs.tactile.left.markers.reference);
+    // With noise the image differs from the reference by about the noise level only.
+    let mut env = SimEnv::new("nut-square", fast_config()).unwrap();
+    let obs = env.reset(5).unwrap();
+    let refs = env.reference_images().unwrap();
+    let n = refs[0].data.len() as f32;
+    let rms = (obs.tactile.left.image.data.iter().zip(&refs[0].data).map(|(a, b)| (a - b).powi(2)).sum::<f32>() / n).sqrt();
+    assert!(rms > 0.005 && rms < 0.015, "rms {rms}");
+}
+
+fn max_marker_shift(frame: &TactileFrame) -> f32 {
+    [&frame.left, &frame.right]
+        .iter()
+        .flat_map(|r| r.markers.reference.iter().zip(&r.markers.current))
+        .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn markers_move_when_pressed_and_more_under_external_force() {
+    let mut holding = Vec::new();
+    let mut pushing = Vec::new();
+    let mut no_contact = Vec::new();
+    run_expert("plug-insert", 11, fast_config(), |env, obs, expert| {
+        let f = env.last_tactile().unwrap();
+        let force = f[0].wrench.shear_force[0].hypot(f[0].wrench.shear_force[1]);
+        match expert.phase_name() {
+            "reach" => no_contact.push(max_marker_shift(&obs.tactile)),
+            "lift" | "carry" if obs.privileged.finger_contact[0] => holding.push((max_marker_shift(&obs.tactile), force)),
+            "insert" | "hold" if force > 2.0 => pushing.push((max_marker_shift(&obs.tactile), force)),
+            _ => {}
+        }
+    });
+    assert!(no_contact.iter().all(|s| *s == 0.0));
+    assert!(!holding.is_empty() && !pushing.is_empty());
+    let hold_shift = holding.iter().map(|h| h.0).fold(0.0, f32::max);
+    let push_shift = pushing.iter().map(|h| h.0).fold(0.0, f32::max);
+    assert!(hold_shift > 0.05, "dilation from pressing moves markers: {hold_shift} mm");
+    assert!(push_shift > hold_shift + 0.1, "external contact shears the gel: {push_shift} vs {hold_shift} mm");
+}
+
+#[test]
+fn contact_gate_fires_on_grasp() {
+    let mut env = SimEnv::new("plug-insert", fast_config()).unwrap();
+    let mut obs = env.reset(12).unwrap();
+    let refs = env.reference_images().unwrap();
+    let plan = env.layout().unwrap().plan.clone();
+    let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+    let mut free = vec![obs.tactile.clone()];
+    let mut grasped = Vec::new();
+    for _ in 0..60 {
+        let action = expert.act(&obs);
+        obs = env.step(&action).unwrap().0;
+        if obs.privileged.finger_contact == [true, true] {
+            grasped.push(obs.tactile.clone());
+        } else if expert.phase_name() == "reach" || expert.phase_name() == "descend" {
+            free.push(obs.tactile.clone());
+        }
+    }
+    assert!(free.len() > 5 && grasped.len() > 5);
+    let (calibrate, check) = free.split_at(free.len() / 2);
+    let gate = ContactGate::calibrate(&refs[0], &refs[1], calibrate, &ContactCalibration::default()).unwrap();
+    for f in check {
+        assert!(!gate.evaluate(f).unwrap().c(), "gate fired without contact");
+    }
+    for f in &grasped {
+        assert!(gate.evaluate(f).unwrap().c(), "gate missed a grasp");
+    }
+}
+
+#[test]
+fn same_seed_gives_bit_identical_episodes() {
+    let run = || {
+        let mut frames = Vec::new();
+        run_expert("wrench-hang", 7, EnvConfig::default(), |_, obs, _| {
+            if frames.len() < 60 {
+                frames.push(obs.clone());
+            }
+        });
+        frames
+    };
+    let a = run();
+    let b = run();
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x, y);
+    }
+}
