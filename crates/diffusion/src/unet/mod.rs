@@ -11,7 +11,10 @@
 
 mod config;
 mod kernels;
+mod linear;
+mod norm;
 mod packed;
+mod simd;
 
 pub use config::{FilmMode, ParamSpec, UnetConfig, UnetSummary};
 pub use packed::{NamedWeights, PackedUnet, WeightSource};

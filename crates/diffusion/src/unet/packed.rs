@@ -17,9 +17,10 @@ use std::collections::BTreeMap;
 
 use crate::error::{DiffusionError, Result, check_finite};
 use crate::unet::config::{FilmMode, UnetConfig};
-use crate::unet::kernels::{
-    FilmView, group_norm_mish_film, im2col, linear_rows, mish, sinusoidal_embedding,
-};
+use crate::unet::kernels::{im2col, sinusoidal_embedding};
+use crate::unet::linear::linear_rows;
+use crate::unet::norm::{FilmView, group_norm_mish_film};
+use crate::unet::simd::mish_in_place;
 
 /// Where a U-Net's parameters come from, by Diffusion Policy state-dict name.
 pub trait WeightSource {
@@ -479,15 +480,15 @@ impl PackedUnet {
         let d = c.step_embed_dim;
         let embedding = sinusoidal_embedding(times, d);
         let mut hidden = self.step_hidden.forward(&embedding, batch);
-        hidden.iter_mut().for_each(|v| *v = mish(*v));
+        mish_in_place(&mut hidden);
         let step = self.step_out.forward(&hidden, batch);
         let cond_dim = c.cond_dim();
         let mut cond = Vec::with_capacity(batch * cond_dim);
         for b in 0..batch {
-            cond.extend(step[b * d..(b + 1) * d].iter().map(|&v| mish(v)));
-            let obs = &condition[b * c.global_cond_dim..(b + 1) * c.global_cond_dim];
-            cond.extend(obs.iter().map(|&v| mish(v)));
+            cond.extend_from_slice(&step[b * d..(b + 1) * d]);
+            cond.extend_from_slice(&condition[b * c.global_cond_dim..(b + 1) * c.global_cond_dim]);
         }
+        mish_in_place(&mut cond);
         let film = self.film.forward(&cond, batch);
 
         let groups = c.n_groups;

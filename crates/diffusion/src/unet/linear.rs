@@ -1,0 +1,244 @@
+//! Dense products on rows: Linear layers and im2col convolutions of the packed U-Net.
+//!
+//! A batch-1 U-Net step is weight-bound: every weight is read once and used for only `L ≤ 16`
+//! positions. [`linear_rows`] therefore has two paths: for few rows a "skinny" kernel that
+//! streams each weight row once and forms four dot products per pass (16-lane accumulators,
+//! parallel over output channels); for many rows faer's GEMM. Both sum in an order that does
+//! not depend on the thread count.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use crate::unet::simd::{LANES, dispatch, madd, reduce};
+
+/// Rows (batch·positions) up to which the skinny kernel beats GEMM.
+pub(crate) const SKINNY_MAX_ROWS: usize = 16;
+
+/// Output channels per parallel task of the skinny kernel.
+const SKINNY_ROWS_PER_TASK: usize = 32;
+
+/// Products with fewer multiply-adds than this run on one thread.
+const PAR_MIN_FLOPS: usize = 128 * 128 * 128;
+
+/// Dot products of one weight row with four input rows, 16 lanes at a time (fixed-size chunks
+/// so the lanes compile to vector registers).
+#[inline(always)]
+fn dots4<const FMA: bool>(w: &[f32], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f32]) -> [f32; 4] {
+    let (wc, wt) = w.as_chunks::<LANES>();
+    let (c0, t0) = x0.as_chunks::<LANES>();
+    let (c1, t1) = x1.as_chunks::<LANES>();
+    let (c2, t2) = x2.as_chunks::<LANES>();
+    let (c3, t3) = x3.as_chunks::<LANES>();
+    let mut a0 = [0.0f32; LANES];
+    let mut a1 = [0.0f32; LANES];
+    let mut a2 = [0.0f32; LANES];
+    let mut a3 = [0.0f32; LANES];
+    for ((((wv, v0), v1), v2), v3) in wc.iter().zip(c0).zip(c1).zip(c2).zip(c3) {
+        for l in 0..LANES {
+            a0[l] = madd::<FMA>(wv[l], v0[l], a0[l]);
+            a1[l] = madd::<FMA>(wv[l], v1[l], a1[l]);
+            a2[l] = madd::<FMA>(wv[l], v2[l], a2[l]);
+            a3[l] = madd::<FMA>(wv[l], v3[l], a3[l]);
+        }
+    }
+    let tail = |t: &[f32]| {
+        wt.iter()
+            .zip(t)
+            .fold(0.0f32, |acc, (&a, &b)| madd::<FMA>(a, b, acc))
+    };
+    [
+        reduce(&a0) + tail(t0),
+        reduce(&a1) + tail(t1),
+        reduce(&a2) + tail(t2),
+        reduce(&a3) + tail(t3),
+    ]
+}
+
+/// The dot product of one weight row with one input row (same lane structure as [`dots4`], so
+/// a row gets the same result whichever kernel computed it).
+#[inline(always)]
+fn dot1<const FMA: bool>(w: &[f32], x: &[f32]) -> f32 {
+    let (wc, wt) = w.as_chunks::<LANES>();
+    let (xc, xt) = x.as_chunks::<LANES>();
+    let mut a = [0.0f32; LANES];
+    for (wv, v) in wc.iter().zip(xc) {
+        for l in 0..LANES {
+            a[l] = madd::<FMA>(wv[l], v[l], a[l]);
+        }
+    }
+    reduce(&a)
+        + wt.iter()
+            .zip(xt)
+            .fold(0.0f32, |acc, (&p, &q)| madd::<FMA>(p, q, acc))
+}
+
+/// `out[j] = w · x_j` for the `rows` input rows of `x` (`[rows, k]`).
+#[inline(always)]
+fn dots_row<const FMA: bool>(w: &[f32], x: &[f32], k: usize, out: &mut [f32]) {
+    let rows = out.len();
+    let mut j = 0;
+    while j + 4 <= rows {
+        let r = dots4::<FMA>(
+            w,
+            &x[j * k..(j + 1) * k],
+            &x[(j + 1) * k..(j + 2) * k],
+            &x[(j + 2) * k..(j + 3) * k],
+            &x[(j + 3) * k..(j + 4) * k],
+        );
+        out[j..j + 4].copy_from_slice(&r);
+        j += 4;
+    }
+    while j < rows {
+        out[j] = dot1::<FMA>(w, &x[j * k..(j + 1) * k]);
+        j += 1;
+    }
+}
+
+/// The skinny kernel over a block of weight rows: `out_t[r][j] = w_r · x_j`.
+#[inline(always)]
+fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) {
+    for (w_row, out_row) in w.chunks_exact(k).zip(out_t.chunks_exact_mut(rows)) {
+        dots_row::<FMA>(w_row, x, k, out_row);
+    }
+}
+
+dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block);
+
+/// `out[r·ldo + o] = Σ_i x[r·k + i] · w[o·k + i] + bias[o]` for `r < rows`, `o < m`: a Linear
+/// layer (or an im2col convolution) on `rows` input rows of width `k`, weights `[m, k]`
+/// row-major, written with output row stride `ldo ≥ m`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn linear_rows(
+    x: &[f32],
+    rows: usize,
+    k: usize,
+    w: &[f32],
+    m: usize,
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+    ldo: usize,
+) {
+    debug_assert!(x.len() >= rows * k && w.len() >= m * k && ldo >= m);
+    debug_assert!(rows == 0 || out.len() >= (rows - 1) * ldo + m);
+    if rows == 0 || m == 0 {
+        return;
+    }
+    if rows <= SKINNY_MAX_ROWS {
+        let mut out_t = vec![0.0f32; m * rows];
+        let x = &x[..rows * k];
+        let w = &w[..m * k];
+        if m * k * rows >= PAR_MIN_FLOPS / 8 && rayon::current_num_threads() > 1 {
+            out_t
+                .par_chunks_mut(SKINNY_ROWS_PER_TASK * rows)
+                .zip(w.par_chunks(SKINNY_ROWS_PER_TASK * k))
+                .for_each(|(o, wb)| skinny_block_dispatch(wb, x, k, rows, o));
+        } else {
+            skinny_block_dispatch(w, x, k, rows, &mut out_t);
+        }
+        for r in 0..rows {
+            let dst = &mut out[r * ldo..r * ldo + m];
+            for (o, d) in dst.iter_mut().enumerate() {
+                *d = out_t[o * rows + r];
+            }
+        }
+    } else {
+        let par = if rows * m * k < PAR_MIN_FLOPS || rayon::current_num_threads() < 2 {
+            Par::Seq
+        } else {
+            Par::rayon(0)
+        };
+        let lhs = MatRef::from_row_major_slice(&x[..rows * k], rows, k);
+        let rhs = MatRef::from_row_major_slice(&w[..m * k], m, k).transpose();
+        let len = (rows - 1) * ldo + m;
+        // faer 0.24.4's `MatMut::from_row_major_slice_with_stride_mut` builds a column-major
+        // view (strides 1 and row_stride swapped); the transposed column-major view is right.
+        let dst = MatMut::from_column_major_slice_with_stride_mut(&mut out[..len], m, rows, ldo)
+            .transpose_mut();
+        matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, par);
+    }
+    if let Some(bias) = bias {
+        for r in 0..rows {
+            for (d, &b) in out[r * ldo..r * ldo + m].iter_mut().zip(bias) {
+                *d += b;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(x: &[f32], rows: usize, k: usize, w: &[f32], m: usize) -> Vec<f32> {
+        let mut out = vec![0.0; rows * m];
+        for r in 0..rows {
+            for o in 0..m {
+                out[r * m + o] = (0..k)
+                    .map(|i| x[r * k + i] as f64 * w[o * k + i] as f64)
+                    .sum::<f64>() as f32;
+            }
+        }
+        out
+    }
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        (0..n)
+            .map(|i| {
+                (((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) as f32 / 16777216.0)
+                    - 0.5
+            })
+            .collect()
+    }
+
+    #[test]
+    fn skinny_and_gemm_paths_match_a_naive_product_for_odd_sizes() {
+        for &(rows, k, m) in &[
+            (1, 3, 5),
+            (3, 37, 70),
+            (5, 200, 33),
+            (16, 65, 130),
+            (17, 40, 9),
+            (40, 300, 64),
+        ] {
+            let x = values(rows * k, 1);
+            let w = values(m * k, 2);
+            let bias = values(m, 3);
+            let mut out = vec![0.0; rows * m];
+            linear_rows(&x, rows, k, &w, m, Some(&bias), &mut out, m);
+            let mut expected = naive(&x, rows, k, &w, m);
+            for r in 0..rows {
+                for o in 0..m {
+                    expected[r * m + o] += bias[o];
+                }
+            }
+            for (a, b) in out.iter().zip(&expected) {
+                assert!(
+                    (a - b).abs() < 1e-5 * (k as f32).sqrt(),
+                    "{rows}×{k}×{m}: {a} vs {b}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn strided_output_leaves_the_gaps_alone_on_both_paths() {
+        for rows in [3, 40] {
+            let (k, m) = (8, 4);
+            let x = values(rows * k, 4);
+            let w = values(m * k, 5);
+            let mut out = vec![7.0; rows * 2 * m];
+            linear_rows(&x, rows, k, &w, m, None, &mut out, 2 * m);
+            let expected = naive(&x, rows, k, &w, m);
+            for r in 0..rows {
+                for o in 0..m {
+                    assert!(
+                        (out[r * 2 * m + o] - expected[r * m + o]).abs() < 1e-5,
+                        "{rows}"
+                    );
+                    assert_eq!(out[r * 2 * m + m + o], 7.0);
+                }
+            }
+        }
+    }
+}
