@@ -164,6 +164,7 @@ mod tests {
     use super::*;
     use crate::unet::simd::mish_in_place;
 
+    #[allow(clippy::too_many_arguments)]
     fn reference(
         x: &[f32],
         batch: usize,
