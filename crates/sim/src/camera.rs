@@ -40,7 +40,7 @@ impl CameraConfig {
         Self {
             width,
             height,
-            fov_y_deg: 48.0,
+            fov_y_deg: 40.0,
             eye: [1.02, 0.0, 0.42],
             target: [0.47, 0.0, 0.04],
             up: [0.0, 0.0, 1.0],

@@ -47,7 +47,7 @@ impl Default for EnvConfig {
             gripper: GripperConfig::default(),
             motion: MotionConfig::default(),
             tactile: TactileConfig::default(),
-            depth_camera: CameraConfig::front(96, 96),
+            depth_camera: CameraConfig::front(128, 128),
             num_points: 512,
             rgb_front: Some(CameraConfig::front(84, 84)),
             rgb_wrist: Some(CameraConfig::wrist(84, 84)),

@@ -104,6 +104,12 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
     let mut env = SimEnv::new("plug-insert", fast_config()).unwrap();
     let obs = env.reset(3).unwrap();
     let cloud = &obs.point_cloud;
+    let scene = env.scene().unwrap();
+    let cam = &env.config().depth_camera;
+    let depth = poco_sim::camera::render_depth(scene, cam, &cam.local_pose(), 4.0).unwrap();
+    let full = poco_sim::camera::pinhole(cam, &cam.local_pose()).unwrap().backproject(&depth).unwrap();
+    let inside = poco_pointcloud::crop(&full, env.workspace()).unwrap();
+    assert!(inside.len() > 512, "only {} of {} points in the crop box", inside.len(), full.len());
     assert_eq!(cloud.len(), 512);
     let ws = env.workspace().clone();
     assert!(cloud.points.iter().all(|p| ws.contains(p)), "a point lies outside the crop box (or was zero-padded)");
@@ -141,25 +147,38 @@ fn max_marker_shift(frame: &TactileFrame) -> f32 {
 
 #[test]
 fn markers_move_when_pressed_and_more_under_external_force() {
-    let mut holding = Vec::new();
-    let mut pushing = Vec::new();
-    let mut no_contact = Vec::new();
-    run_expert("plug-insert", 11, fast_config(), |env, obs, expert| {
-        let f = env.last_tactile().unwrap();
-        let force = f[0].wrench.shear_force[0].hypot(f[0].wrench.shear_force[1]);
-        match expert.phase_name() {
-            "reach" => no_contact.push(max_marker_shift(&obs.tactile)),
-            "lift" | "carry" if obs.privileged.finger_contact[0] => holding.push((max_marker_shift(&obs.tactile), force)),
-            "insert" | "hold" if force > 2.0 => pushing.push((max_marker_shift(&obs.tactile), force)),
-            _ => {}
-        }
-    });
-    assert!(no_contact.iter().all(|s| *s == 0.0));
-    assert!(!holding.is_empty() && !pushing.is_empty());
-    let hold_shift = holding.iter().map(|h| h.0).fold(0.0, f32::max);
-    let push_shift = pushing.iter().map(|h| h.0).fold(0.0, f32::max);
-    assert!(hold_shift > 0.05, "dilation from pressing moves markers: {hold_shift} mm");
-    assert!(push_shift > hold_shift + 0.1, "external contact shears the gel: {push_shift} vs {hold_shift} mm");
+    let mut env = SimEnv::new("plug-insert", fast_config()).unwrap();
+    let mut obs = env.reset(11).unwrap();
+    assert_eq!(max_marker_shift(&obs.tactile), 0.0, "no contact, no marker motion");
+    let plan = env.layout().unwrap().plan.clone();
+    let target = env.layout().unwrap().target;
+    let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+    let mut action = expert.act(&obs);
+    while expert.phase_name() != "carry" {
+        obs = env.step(&action).unwrap().0;
+        action = expert.act(&obs);
+    }
+    let held = max_marker_shift(&obs.tactile);
+    assert!(held > 0.05, "pressing dilates the marker field: {held} mm");
+    // Hold still and push the plug sideways with 6 N: the gel shears, markers move further.
+    let hold = env.gripper().unwrap().tcp_pose(env.scene().unwrap());
+    let still = poco_data::Action {
+        ee_position: [hold.translation.x, hold.translation.y, hold.translation.z],
+        ee_rotation_6d: poco_sim::math::rotation_to_6d(hold.rotation),
+        gripper: 1.0,
+    };
+    obs = env.step(&still).unwrap().0;
+    let before = obs.tactile.left.markers.current.clone();
+    env.scene_mut().unwrap().world.bodies.get_mut(target).unwrap().add_force(Vec3::new(6.0, 0.0, 0.0), true);
+    obs = env.step(&still).unwrap().0;
+    let after = &obs.tactile.left.markers.current;
+    let moved = before
+        .iter()
+        .zip(after)
+        .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt())
+        .fold(0.0, f32::max);
+    assert!(moved > 0.1, "an external force shears the gel: markers moved {moved} mm");
+    assert!(obs.privileged.finger_contact == [true, true], "the grasp held");
 }
 
 #[test]

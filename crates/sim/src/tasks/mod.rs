@@ -108,7 +108,7 @@ pub trait Task: Send + Sync {
     fn max_steps(&self) -> usize;
     /// Workspace crop box for the point cloud, `(min, max)` in the base frame.
     fn workspace(&self) -> ([f32; 3], [f32; 3]) {
-        ([0.30, -0.25, 0.003], [0.68, 0.25, 0.30])
+        ([0.30, -0.25, -0.005], [0.68, 0.25, 0.30])
     }
     /// Places fixtures and objects, draws the grasp offset; `rng` is the episode's.
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout>;
