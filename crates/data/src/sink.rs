@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::error::{DataError, Location, Result};
 use crate::schemas::schema_text;
@@ -27,15 +28,18 @@ pub(crate) struct McapSink {
     failure: Option<String>,
 }
 
-/// `dir/name.mcap` → `dir/name.mcap.<pid>.partial`.
+/// `dir/name.mcap` → `dir/name.mcap.<pid>-<n>.partial`.
 fn temp_path_for(path: &Path) -> Result<PathBuf> {
     let name = path.file_name().ok_or_else(|| DataError::Io {
         file: path.to_path_buf(),
         action: "create (the path names no file)",
         source: std::io::Error::from(std::io::ErrorKind::InvalidInput),
     })?;
+    // Process id and a per-process counter: two writers never share a temporary file.
+    static NEXT: AtomicUsize = AtomicUsize::new(0);
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
     let mut temp = name.to_os_string();
-    temp.push(format!(".{}.partial", std::process::id()));
+    temp.push(format!(".{}-{n}.partial", std::process::id()));
     Ok(path.with_file_name(temp))
 }
 
@@ -225,6 +229,12 @@ impl McapSink {
         drop(file);
         std::fs::rename(temp_path, final_path)
             .map_err(io("rename the finished temporary file to"))?;
+        // Best effort: make the rename itself durable (not every platform can sync a directory).
+        if let Some(dir) = final_path.parent().filter(|d| !d.as_os_str().is_empty())
+            && let Ok(dir) = File::open(dir)
+        {
+            let _ = dir.sync_all();
+        }
         Ok(size)
     }
 }

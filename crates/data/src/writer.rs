@@ -246,7 +246,7 @@ impl Timeline {
 /// Writes episodes to an MCAP file, one channel per stream (see [`crate::topics`]).
 ///
 /// The file appears under its name only when [`finish`](Self::finish) succeeds; until then it is
-/// `NAME.<pid>.partial` beside it, removed if the writer is dropped unfinished. Every episode is
+/// `NAME.<pid>-<n>.partial` beside it, removed if the writer is dropped unfinished. Every episode is
 /// checked first (shapes against its [`SensorSettings`], finite values, increasing times) and all
 /// episodes of a file must share the same sensor settings; an episode that fails is not written
 /// and the writer stays usable. Same episodes and options give byte-identical files.
