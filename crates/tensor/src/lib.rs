@@ -51,6 +51,7 @@
 #![deny(missing_docs)]
 
 mod autograd;
+mod checkpoint;
 mod error;
 mod gemm;
 mod ops;
@@ -64,7 +65,9 @@ pub mod nn;
 pub mod optim;
 
 pub use autograd::{Gradients, is_grad_enabled, no_grad};
+pub use checkpoint::{load_tensors, save_state, save_tensors};
 pub use error::{Result, TensorError};
+pub use ops::norm::BatchNormOutput;
 pub use param::{Init, Param, ParamKind, ParamStore, VarBuilder};
 pub use rng::Rng;
 pub use shape::{MAX_RANK, Shape};

@@ -528,7 +528,6 @@ impl VarBuilder {
 
     /// Creates a BatchNorm tensor (trainable affine or buffer), tagged so EMA copies it and,
     /// for `integer`, checkpoints store it as `i64`.
-    #[allow(dead_code)] // BatchNorm2d (next commit) is its user.
     pub(crate) fn batch_norm_tensor(
         &self,
         name: &str,

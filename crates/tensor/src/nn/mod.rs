@@ -15,12 +15,24 @@
 //! trains, and nothing has to be toggled and restored.
 
 mod activation;
+mod attention_pool;
+mod conv;
+mod dropout;
 mod linear;
+mod norm;
+mod resnet;
 mod sequential;
+mod spatial_softmax;
 
 pub use activation::Activation;
+pub use attention_pool::AttentionPool2d;
+pub use conv::{Conv1d, Conv2d, ConvConfig, ConvTranspose1d};
+pub use dropout::Dropout;
 pub use linear::Linear;
+pub use norm::{BatchNorm2d, GroupNorm, LayerNorm};
+pub use resnet::{ResNet18, ResNetConfig, ResNetNorm};
 pub use sequential::Sequential;
+pub use spatial_softmax::SpatialSoftmax;
 
 use crate::error::Result;
 use crate::tensor::Tensor;

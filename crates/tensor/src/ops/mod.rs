@@ -4,9 +4,12 @@
 //! gradients and grad mode is on, records a backward closure.
 
 pub(crate) mod binary;
+pub(crate) mod conv;
 pub(crate) mod layout;
 pub(crate) mod loss;
 pub(crate) mod matmul;
+pub(crate) mod norm;
+pub(crate) mod pool;
 pub(crate) mod reduce;
 pub(crate) mod softmax;
 pub(crate) mod unary;

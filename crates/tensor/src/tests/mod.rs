@@ -6,7 +6,11 @@
 
 mod autograd;
 mod basic_ops;
+mod checkpoint;
+mod conv_norm;
+mod layers;
 mod optim;
+mod training;
 
 use crate::gradcheck::{GradCheck, check_gradients};
 use crate::{Rng, Tensor};

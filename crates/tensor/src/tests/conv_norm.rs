@@ -1,0 +1,327 @@
+use super::*;
+
+#[test]
+fn conv1d_matches_hand_worked_example() {
+    let x = t(&[1., 2., 3., 4.], &[1, 1, 4]);
+    let w = t(&[1., 0., -1.], &[1, 1, 3]);
+    // y[l] = x[l−1] − x[l+1] with zero padding.
+    assert_eq!(
+        x.conv1d(&w, None, 1, 1).unwrap().to_vec(),
+        vec![-2., -2., -2., 3.]
+    );
+    assert_eq!(x.conv1d(&w, None, 2, 1).unwrap().to_vec(), vec![-2., -2.]);
+    let b = t(&[10.], &[1]);
+    assert_eq!(x.conv1d(&w, Some(&b), 1, 0).unwrap().to_vec(), vec![8., 8.]);
+    let e = x
+        .conv1d(&t(&[1.; 6], &[1, 2, 3]), None, 1, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("conv1d: input [1, 1, 4] and weight [1, 2, 3] do not fit"),
+        "{e}"
+    );
+}
+
+#[test]
+fn conv_transpose1d_matches_hand_worked_example() {
+    let x = t(&[1., 2.], &[1, 1, 2]);
+    let w = t(&[1., 2., 3.], &[1, 1, 3]);
+    // Each input scatters x·w at stride 2: [1,2,3,0,0] + [0,0,2,4,6].
+    assert_eq!(
+        x.conv_transpose1d(&w, None, 2, 0, 0).unwrap().to_vec(),
+        vec![1., 2., 5., 4., 6.]
+    );
+    assert_eq!(
+        x.conv_transpose1d(&w, None, 2, 1, 0).unwrap().to_vec(),
+        vec![2., 5., 4.]
+    );
+    assert_eq!(
+        x.conv_transpose1d(&w, None, 2, 1, 1).unwrap().to_vec(),
+        vec![2., 5., 4., 6.]
+    );
+    // The U-Net upsampler (k 4, s 2, p 1) doubles the length.
+    let y = Tensor::zeros(&[2, 3, 8]).unwrap();
+    let wu = Tensor::zeros(&[3, 5, 4]).unwrap();
+    assert_eq!(
+        y.conv_transpose1d(&wu, None, 2, 1, 0).unwrap().dims(),
+        &[2, 5, 16]
+    );
+}
+
+#[test]
+fn conv2d_matches_hand_worked_example() {
+    let x = Tensor::arange(9).reshape(&[1, 1, 3, 3]).unwrap();
+    let w = Tensor::ones(&[1, 1, 2, 2]).unwrap();
+    assert_eq!(
+        x.conv2d(&w, None, 1, 0).unwrap().to_vec(),
+        vec![8., 12., 20., 24.]
+    );
+    // Padding 1, stride 2, kernel k = arange(9): windows centred at (0,0), (0,2), (2,0), (2,2).
+    // At (0,0) only kernel rows/cols 1–2 see the image: 0·4 + 1·5 + 3·7 + 4·8 = 58; at (0,2):
+    // 1·3 + 2·4 + 4·6 + 5·7 = 70; by symmetry 70 and 58 for the bottom row.
+    let w3 = Tensor::arange(9).reshape(&[1, 1, 3, 3]).unwrap();
+    assert_eq!(
+        x.conv2d(&w3, None, 2, 1).unwrap().to_vec(),
+        vec![58., 70., 70., 58.]
+    );
+    // Two output channels and a bias.
+    let w2 = Tensor::concat(&[&w, &w.neg().unwrap()], 0).unwrap();
+    let b = t(&[1., 2.], &[2]);
+    assert_eq!(
+        x.conv2d(&w2, Some(&b), 1, 0).unwrap().to_vec(),
+        vec![9., 13., 21., 25., -6., -10., -18., -22.]
+    );
+}
+
+#[test]
+fn conv_gradients_match_finite_differences_for_odd_shapes() {
+    for (k, (l, kk, s, p)) in [
+        (9usize, 5usize, 1usize, 2usize),
+        (7, 3, 2, 1),
+        (6, 1, 1, 0),
+        (5, 4, 3, 2),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let x = randn(&[2, 3, l], 50 + k as u64, 1.0);
+        let w = randn(&[4, 3, kk], 60 + k as u64, 0.5);
+        let b = randn(&[4], 70 + k as u64, 1.0);
+        gc(
+            |v| v[0].conv1d(&v[1], Some(&v[2]), s, p),
+            &[x.clone(), w.clone(), b.clone()],
+        );
+    }
+    for (k, (h, w_, kk, s, p)) in [
+        (5usize, 6usize, 3usize, 1usize, 1usize),
+        (7, 5, 3, 2, 1),
+        (6, 6, 1, 2, 0),
+        (4, 5, 2, 1, 0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let x = randn(&[2, 3, h, w_], 80 + k as u64, 1.0);
+        let w = randn(&[2, 3, kk, kk], 90 + k as u64, 0.5);
+        let b = randn(&[2], 100 + k as u64, 1.0);
+        gc(
+            |v| v[0].conv2d(&v[1], Some(&v[2]), s, p),
+            &[x.clone(), w.clone(), b.clone()],
+        );
+        gc(|v| v[0].conv2d(&v[1], None, s, p), &[x.clone(), w.clone()]);
+    }
+    for (k, (l, kk, s, p, op)) in [
+        (5usize, 4usize, 2usize, 1usize, 0usize),
+        (4, 3, 2, 0, 1),
+        (3, 3, 1, 1, 0),
+        (6, 5, 3, 2, 2),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let x = randn(&[2, 3, l], 110 + k as u64, 1.0);
+        let w = randn(&[3, 4, kk], 120 + k as u64, 0.5);
+        let b = randn(&[4], 130 + k as u64, 1.0);
+        gc(
+            |v| v[0].conv_transpose1d(&v[1], Some(&v[2]), s, p, op),
+            &[x.clone(), w.clone(), b.clone()],
+        );
+    }
+}
+
+#[test]
+fn conv_transpose1d_is_the_adjoint_of_conv1d() {
+    // ⟨conv1d(x, w), y⟩ = ⟨x, conv_transpose1d(y, w)⟩ for the same weight (viewed [O, C, K] as
+    // conv weight, [Cin = O, Cout = C, K] as transposed-conv weight).
+    let x = randn(&[2, 3, 11], 1, 1.0);
+    let w = randn(&[4, 3, 5], 2, 1.0);
+    let cx = x.conv1d(&w, None, 2, 2).unwrap();
+    let y = randn(cx.dims(), 3, 1.0);
+    let lhs = cx.mul(&y).unwrap().sum_all().unwrap().item().unwrap();
+    let ty = y.conv_transpose1d(&w, None, 2, 2, 0).unwrap();
+    assert_eq!(ty.dims(), x.dims());
+    let rhs = x.mul(&ty).unwrap().sum_all().unwrap().item().unwrap();
+    assert!(
+        (lhs - rhs).abs() < 1e-4 * (1.0 + lhs.abs()),
+        "{lhs} vs {rhs}"
+    );
+}
+
+#[test]
+fn large_conv2d_matches_direct_summation_and_is_reproducible() {
+    // Big enough to take the multi-threaded im2col/col2im and GEMM paths.
+    let x = randn(&[4, 16, 21, 21], 4, 1.0);
+    let w = randn(&[32, 16, 3, 3], 5, 0.2);
+    let y = x.conv2d(&w, None, 2, 1).unwrap();
+    let (xd, wd, yd) = (x.data(), w.data(), y.data());
+    let (ho, wo) = (11usize, 11usize);
+    for &(b, o, i, j) in &[
+        (0usize, 0usize, 0usize, 0usize),
+        (3, 31, 10, 10),
+        (1, 7, 5, 3),
+        (2, 12, 0, 10),
+    ] {
+        let mut s = 0.0f64;
+        for c in 0..16 {
+            for di in 0..3 {
+                for dj in 0..3 {
+                    let (yy, xx) = ((i * 2 + di) as isize - 1, (j * 2 + dj) as isize - 1);
+                    if yy < 0 || xx < 0 || yy >= 21 || xx >= 21 {
+                        continue;
+                    }
+                    s += xd[((b * 16 + c) * 21 + yy as usize) * 21 + xx as usize] as f64
+                        * wd[((o * 16 + c) * 3 + di) * 3 + dj] as f64;
+                }
+            }
+        }
+        let got = yd[((b * 32 + o) * ho + i) * wo + j];
+        assert!(
+            (got as f64 - s).abs() < 1e-4,
+            "({b},{o},{i},{j}): {got} vs {s}"
+        );
+    }
+    let xg = x.with_grad();
+    let wg = w.with_grad();
+    let run = || {
+        let g = xg
+            .conv2d(&wg, None, 2, 1)
+            .unwrap()
+            .square()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        (g.wrt(&xg).unwrap().clone(), g.wrt(&wg).unwrap().clone())
+    };
+    let (a1, b1) = run();
+    let (a2, b2) = run();
+    assert!(a1.bit_eq(&a2) && b1.bit_eq(&b2));
+}
+
+#[test]
+fn pooling_matches_hand_values_and_gradients() {
+    let x = Tensor::arange(16).reshape(&[1, 1, 4, 4]).unwrap();
+    assert_eq!(
+        x.max_pool2d(2, 2, 0).unwrap().to_vec(),
+        vec![5., 7., 13., 15.]
+    );
+    // ResNet stem pool: 3×3, stride 2, padding 1 on 4×4 → 2×2.
+    assert_eq!(
+        x.max_pool2d(3, 2, 1).unwrap().to_vec(),
+        vec![5., 7., 13., 15.]
+    );
+    assert_eq!(x.global_avg_pool2d().unwrap().to_vec(), vec![7.5]);
+    assert!(x.max_pool2d(3, 2, 2).is_err());
+    let vals: Vec<f32> = Rng::new(7)
+        .permutation(2 * 3 * 5 * 6)
+        .into_iter()
+        .map(|i| i as f32 * 0.05)
+        .collect();
+    let y = Tensor::from_vec(vals, &[2, 3, 5, 6]).unwrap();
+    gc(|v| v[0].max_pool2d(3, 2, 1), &[y.clone()]);
+    gc(|v| v[0].max_pool2d(2, 1, 0), &[y.clone()]);
+    gc(|v| v[0].global_avg_pool2d(), &[y.clone()]);
+}
+
+#[test]
+fn norms_match_hand_worked_values() {
+    let x = t(&[1., 2., 3., 4.], &[1, 2, 2]);
+    // One group over all four values: mean 2.5, biased variance 1.25.
+    let inv = 1.0 / (1.25f32 + 1e-5).sqrt();
+    let want: Vec<f32> = [-1.5, -0.5, 0.5, 1.5].iter().map(|d| d * inv).collect();
+    assert_close(
+        &x.group_norm(1, None, None, 1e-5).unwrap().to_vec(),
+        &want,
+        1e-6,
+    );
+    // Two groups (one channel each): rows [1, 2] and [3, 4] → ±0.5/√(0.25 + ε).
+    let i2 = 0.5 / (0.25f32 + 1e-5).sqrt();
+    assert_close(
+        &x.group_norm(2, None, None, 1e-5).unwrap().to_vec(),
+        &[-i2, i2, -i2, i2],
+        1e-6,
+    );
+    assert_close(
+        &x.layer_norm(&[2], None, None, 1e-5).unwrap().to_vec(),
+        &[-i2, i2, -i2, i2],
+        1e-6,
+    );
+    assert_close(
+        &x.layer_norm(&[2, 2], None, None, 1e-5).unwrap().to_vec(),
+        &want,
+        1e-6,
+    );
+    let w = t(&[2., 3.], &[2]);
+    let b = t(&[1., -1.], &[2]);
+    assert_close(
+        &x.layer_norm(&[2], Some(&w), Some(&b), 1e-5)
+            .unwrap()
+            .to_vec(),
+        &[1. - 2. * i2, -1. + 3. * i2, 1. - 2. * i2, -1. + 3. * i2],
+        1e-6,
+    );
+    // Batch norm on [B=2, C=1, 2]: statistics over all four values; unbiased var = 5/3.
+    let xb = t(&[1., 2., 3., 4.], &[2, 1, 2]);
+    let out = xb.batch_norm_train(None, None, 1e-5).unwrap();
+    assert_close(&out.output.to_vec(), &want, 1e-6);
+    assert_close(&out.mean, &[2.5], 1e-7);
+    assert_close(&out.var_unbiased, &[5.0 / 3.0], 1e-6);
+    let ev = xb
+        .batch_norm_eval(
+            &t(&[1.], &[1]),
+            &t(&[4.], &[1]),
+            Some(&t(&[2.], &[1])),
+            Some(&t(&[0.5], &[1])),
+            0.0,
+        )
+        .unwrap();
+    assert_close(&ev.to_vec(), &[0.5, 1.5, 2.5, 3.5], 1e-6);
+    assert!(x.group_norm(3, None, None, 1e-5).is_err());
+    assert!(
+        t(&[1.], &[1, 1, 1])
+            .batch_norm_train(None, None, 1e-5)
+            .is_err()
+    );
+}
+
+#[test]
+fn norm_gradients_match_finite_differences() {
+    let x = randn(&[3, 4, 5], 140, 1.0);
+    let w5 = randn(&[5], 141, 1.0);
+    let b5 = randn(&[5], 142, 1.0);
+    gc(
+        |v| v[0].layer_norm(&[5], Some(&v[1]), Some(&v[2]), 1e-5),
+        &[x.clone(), w5.clone(), b5.clone()],
+    );
+    gc(|v| v[0].layer_norm(&[4, 5], None, None, 1e-5), &[x.clone()]);
+    let w4 = randn(&[4], 143, 1.0);
+    let b4 = randn(&[4], 144, 1.0);
+    gc(
+        |v| v[0].group_norm(2, Some(&v[1]), Some(&v[2]), 1e-5),
+        &[x.clone(), w4.clone(), b4.clone()],
+    );
+    gc(
+        |v| v[0].group_norm(4, None, Some(&v[1]), 1e-5),
+        &[x.clone(), b4.clone()],
+    );
+    let x4 = randn(&[3, 4, 2, 3], 145, 1.0);
+    gc(
+        |v| {
+            Ok(v[0]
+                .batch_norm_train(Some(&v[1]), Some(&v[2]), 1e-5)?
+                .output)
+        },
+        &[x4.clone(), w4.clone(), b4.clone()],
+    );
+    let m = randn(&[4], 146, 1.0);
+    let var = randn(&[4], 147, 1.0)
+        .abs()
+        .unwrap()
+        .add_scalar(0.5)
+        .unwrap();
+    gc(
+        |v| v[0].batch_norm_eval(&m, &var, Some(&v[1]), Some(&v[2]), 1e-5),
+        &[x4.clone(), w4.clone(), b4.clone()],
+    );
+}
