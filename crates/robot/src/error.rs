@@ -184,7 +184,7 @@ pub enum IkError {
     /// The target is farther from the chain's anchor than the chain can reach (detected before
     /// iterating, from [`Robot::reach_bound`](crate::Robot::reach_bound)).
     #[error(
-        "target is unreachable for link '{link}': {distance:.4} m from the shoulder, beyond the reach bound {reach:.4} m"
+        "target is unreachable for link '{link}': {distance:.4} m from the reach anchor (the shoulder of an arm), beyond the reach bound {reach:.4} m"
     )]
     Unreachable {
         /// The target link.
