@@ -44,6 +44,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod check;
 mod codec;
 mod episode;
 mod error;

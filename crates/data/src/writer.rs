@@ -6,10 +6,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::check::{Issue, check_episode, check_pose_sequence};
 use crate::codec::{self, Time};
-use crate::episode::{
-    Episode, Issue, PoseSequence, SensorSettings, check_episode, check_pose_sequence,
-};
+use crate::episode::{Episode, PoseSequence, SensorSettings};
 use crate::error::{DataError, Location, Result};
 use crate::sink::{ContainerOptions, McapSink};
 use crate::{FileKind, topics};
