@@ -68,15 +68,24 @@ impl CameraConfig {
             ));
         }
         if !(self.fov_y_deg > 1.0 && self.fov_y_deg < 170.0) {
-            return Err(invalid(&format!("{field}.fov_y_deg"), "must be in (1, 170)"));
+            return Err(invalid(
+                &format!("{field}.fov_y_deg"),
+                "must be in (1, 170)",
+            ));
         }
         let eye = Vec3::from(self.eye);
         let fwd = Vec3::from(self.target) - eye;
         if !eye.is_finite() || !fwd.is_finite() || fwd.length() < 1e-6 {
-            return Err(invalid(&format!("{field}.eye/target"), "must be finite and distinct"));
+            return Err(invalid(
+                &format!("{field}.eye/target"),
+                "must be finite and distinct",
+            ));
         }
         if fwd.normalize().cross(Vec3::from(self.up)).length() < 1e-4 {
-            return Err(invalid(&format!("{field}.up"), "must not be parallel to the view direction"));
+            return Err(invalid(
+                &format!("{field}.up"),
+                "must not be parallel to the view direction",
+            ));
         }
         Ok(())
     }
@@ -126,9 +135,16 @@ fn pixel_ray(k: &PinholeIntrinsics, pose: &Pose, u: usize, v: usize) -> Ray {
 }
 
 /// Renders a ray-distance depth image (zero where nothing is hit within `max_range`).
-pub fn render_depth(scene: &Scene, config: &CameraConfig, pose: &Pose, max_range: f32) -> Result<DepthImage> {
+pub fn render_depth(
+    scene: &Scene,
+    config: &CameraConfig,
+    pose: &Pose,
+    max_range: f32,
+) -> Result<DepthImage> {
     let k = config.intrinsics()?;
-    let qp = scene.world.query_pipeline_with_filter(QueryFilter::default());
+    let qp = scene
+        .world
+        .query_pipeline_with_filter(QueryFilter::default());
     let mut depth = vec![0.0f32; config.width * config.height];
     for v in 0..config.height {
         for u in 0..config.width {
@@ -150,7 +166,9 @@ pub fn render_depth(scene: &Scene, config: &CameraConfig, pose: &Pose, max_range
 /// backdrop where nothing is hit.
 pub fn render_rgb(scene: &Scene, config: &CameraConfig, pose: &Pose) -> Result<RgbImage> {
     let k = config.intrinsics()?;
-    let qp = scene.world.query_pipeline_with_filter(QueryFilter::default());
+    let qp = scene
+        .world
+        .query_pipeline_with_filter(QueryFilter::default());
     let light = Vec3::new(0.4, -0.3, 0.87).normalize();
     let mut data = vec![0u8; config.width * config.height * 3];
     for v in 0..config.height {

@@ -6,8 +6,12 @@ use poco_tactile::TactileFrame;
 
 use crate::camera::{CameraConfig, point_cloud, render_rgb};
 use crate::error::{Result, SimError, invalid};
-use crate::hand::{Gripper, GripperConfig, MotionConfig, Side, force_scale, interpolate, rate_limited};
-use crate::math::{Pose, Vec3, arr, pose_to_vector, quat_arr, rotation_from_6d, rotation_to_6d, tcp_down};
+use crate::hand::{
+    Gripper, GripperConfig, MotionConfig, Side, force_scale, interpolate, rate_limited,
+};
+use crate::math::{
+    Pose, Vec3, arr, pose_to_vector, quat_arr, rotation_from_6d, rotation_to_6d, tcp_down,
+};
 use crate::rng::SimRng;
 use crate::tactile::{TactileConfig, TactileSample, TactileSensor};
 use crate::tasks::{Layout, Task, task_by_name};
@@ -67,14 +71,20 @@ impl EnvConfig {
         if (ratio - ratio.round()).abs() > 1e-3 || ratio < 1.0 {
             return Err(invalid(
                 "physics.physics_hz",
-                format!("must be a whole multiple of control_hz, got {} / {}", self.physics.physics_hz, self.control_hz),
+                format!(
+                    "must be a whole multiple of control_hz, got {} / {}",
+                    self.physics.physics_hz, self.control_hz
+                ),
             ));
         }
         self.gripper.validate()?;
         self.motion.validate()?;
         self.tactile.validate()?;
         if (self.tactile.gel_height_mm * 1e-3 - self.gripper.gel_height).abs() > 1e-6 {
-            return Err(invalid("gripper.gel_height", "must equal tactile.gel_height_mm / 1000"));
+            return Err(invalid(
+                "gripper.gel_height",
+                "must equal tactile.gel_height_mm / 1000",
+            ));
         }
         self.depth_camera.validate("depth_camera")?;
         if let Some(c) = &self.rgb_front {
@@ -255,7 +265,12 @@ impl SimEnv {
 }
 
 /// Object poses, the in-hand pose of the grasped object and the pads' contact flags.
-fn privileged_state(scene: &Scene, gripper: &Gripper, layout: &Layout, tactile: [&TactileSample; 2]) -> Privileged {
+fn privileged_state(
+    scene: &Scene,
+    gripper: &Gripper,
+    layout: &Layout,
+    tactile: [&TactileSample; 2],
+) -> Privileged {
     let object_poses = layout
         .bodies
         .iter()
@@ -294,7 +309,12 @@ fn external_force(scene: &Scene, gripper: &Gripper) -> Vec3 {
     }
     for &f in &gripper.finger_colliders {
         for c in scene.contacts_of(f) {
-            if let Some(p) = scene.world.colliders.get(c.other).and_then(|co| co.parent()) {
+            if let Some(p) = scene
+                .world
+                .colliders
+                .get(c.other)
+                .and_then(|co| co.parent())
+            {
                 if !held.contains(&p) {
                     held.push(p);
                 }
@@ -330,7 +350,10 @@ fn external_force(scene: &Scene, gripper: &Gripper) -> Vec3 {
 
 fn action_pose(action: &Action) -> Result<(Pose, f32)> {
     if action.ee_position.iter().any(|v| !v.is_finite()) {
-        return Err(SimError::InvalidAction(format!("ee_position not finite: {:?}", action.ee_position)));
+        return Err(SimError::InvalidAction(format!(
+            "ee_position not finite: {:?}",
+            action.ee_position
+        )));
     }
     let Some(rot) = rotation_from_6d(&action.ee_rotation_6d) else {
         return Err(SimError::InvalidAction(format!(
@@ -339,9 +362,15 @@ fn action_pose(action: &Action) -> Result<(Pose, f32)> {
         )));
     };
     if !(action.gripper.is_finite() && (-1e-3..=1.0 + 1e-3).contains(&action.gripper)) {
-        return Err(SimError::InvalidAction(format!("gripper must be in [0, 1], got {}", action.gripper)));
+        return Err(SimError::InvalidAction(format!(
+            "gripper must be in [0, 1], got {}",
+            action.gripper
+        )));
     }
-    Ok((Pose::from_parts(Vec3::from(action.ee_position), rot), action.gripper.clamp(0.0, 1.0)))
+    Ok((
+        Pose::from_parts(Vec3::from(action.ee_position), rot),
+        action.gripper.clamp(0.0, 1.0),
+    ))
 }
 
 impl Env for SimEnv {
@@ -390,7 +419,9 @@ impl Env for SimEnv {
             return Err(SimError::NotRunning("call reset(seed) first".into()));
         };
         if e.done {
-            return Err(SimError::NotRunning("the episode is done; call reset(seed)".into()));
+            return Err(SimError::NotRunning(
+                "the episode is done; call reset(seed)".into(),
+            ));
         }
         let control_dt = 1.0 / config.control_hz;
         let start = e.gripper.tcp_pose(&e.scene);
@@ -411,7 +442,10 @@ impl Env for SimEnv {
             e.external_force = external_force(&e.scene, &e.gripper);
         }
         if !e.scene.is_finite() {
-            return Err(SimError::Diverged(format!("non-finite body state at step {}", e.steps)));
+            return Err(SimError::Diverged(format!(
+                "non-finite body state at step {}",
+                e.steps
+            )));
         }
         e.steps += 1;
         e.success = task.success(&e.layout, &e.scene, &e.gripper);

@@ -94,10 +94,18 @@ impl ScriptedExpert {
         let from = self.target.unwrap_or(*current);
         let d = goal.translation - from.translation;
         let step = speed * 0.1;
-        let t = if d.length() > step { from.translation + d * (step / d.length()) } else { goal.translation };
+        let t = if d.length() > step {
+            from.translation + d * (step / d.length())
+        } else {
+            goal.translation
+        };
         let ang = rotation_angle((goal.rotation * from.rotation.inverse()).normalize());
         let max_a = 0.6 * 0.1;
-        let r = if ang > max_a { from.rotation.slerp(goal.rotation, max_a / ang) } else { goal.rotation };
+        let r = if ang > max_a {
+            from.rotation.slerp(goal.rotation, max_a / ang)
+        } else {
+            goal.rotation
+        };
         let cmd = Pose::from_parts(t, r.normalize());
         self.target = Some(cmd);
         let reached_cmd = (cmd.translation - goal.translation).length() < 1e-5
@@ -178,7 +186,8 @@ impl Expert for ScriptedExpert {
                 (cmd, 1.0)
             }
             Phase::Insert => {
-                self.insert_depth = (self.insert_depth - plan.insert_speed * 0.1).max(-plan.overshoot);
+                self.insert_depth =
+                    (self.insert_depth - plan.insert_speed * 0.1).max(-plan.overshoot);
                 let object_goal = Self::up(&plan.goal, self.insert_depth);
                 let goal = self.tcp_for_object(obs, &object_goal);
                 let (cmd, _) = self.approach(&current, &goal, 0.2);
@@ -203,7 +212,11 @@ impl Expert for ScriptedExpert {
                 let from = self.target.unwrap_or(current);
                 let goal = Self::up(&from, 0.0);
                 let goal = Pose::from_parts(
-                    Vec3::new(goal.translation.x, goal.translation.y, (plan.goal.translation.z + 0.12).max(goal.translation.z)),
+                    Vec3::new(
+                        goal.translation.x,
+                        goal.translation.y,
+                        (plan.goal.translation.z + 0.12).max(goal.translation.z),
+                    ),
                     goal.rotation,
                 );
                 let (cmd, done) = self.approach(&current, &goal, 0.08);

@@ -113,13 +113,19 @@ impl GripperConfig {
             ("gripper.finger_mass", self.finger_mass),
             ("gripper.pad_friction", self.pad_friction),
             ("gripper.attach_stiffness", self.attach_stiffness),
-            ("gripper.attach_twist_stiffness", self.attach_twist_stiffness),
+            (
+                "gripper.attach_twist_stiffness",
+                self.attach_twist_stiffness,
+            ),
             ("gripper.attach_tilt_stiffness", self.attach_tilt_stiffness),
             ("gripper.twist_radius", self.twist_radius),
         ];
         for (name, v) in pos {
             if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(name, format!("must be positive and finite, got {v}")));
+                return Err(invalid(
+                    name,
+                    format!("must be positive and finite, got {v}"),
+                ));
             }
         }
         if !(self.tip_margin.is_finite() && self.tip_margin >= 0.0) {
@@ -216,7 +222,15 @@ impl Gripper {
             0.0125,
         );
         let palm_part = BoxPart::at(palm_half, Vec3::new(0.0, 0.0, finger_top - palm_half.z));
-        let palm_collider = scene.attach_box(palm, &palm_part, Role::Palm, [0.25, 0.25, 0.28], 0.5, 0.0, 0);
+        let palm_collider = scene.attach_box(
+            palm,
+            &palm_part,
+            Role::Palm,
+            [0.25, 0.25, 0.28],
+            0.5,
+            0.0,
+            0,
+        );
         let mut fingers = Vec::new();
         let mut colliders = Vec::new();
         let mut joints = Vec::new();
@@ -229,13 +243,22 @@ impl Gripper {
                     .can_sleep(false)
                     .gravity_scale(1.0),
             );
-            let half = Vec3::new(0.5 * c.finger_width, 0.5 * c.finger_thickness, 0.5 * c.finger_length);
-            let part = BoxPart::at(
-                half,
-                Vec3::new(0.0, s * half.y, c.tip_z() - half.z),
+            let half = Vec3::new(
+                0.5 * c.finger_width,
+                0.5 * c.finger_thickness,
+                0.5 * c.finger_length,
             );
+            let part = BoxPart::at(half, Vec3::new(0.0, s * half.y, c.tip_z() - half.z));
             let volume = 8.0 * half.x * half.y * half.z;
-            let col = scene.attach_box(body, &part, Role::Finger, [0.75, 0.75, 0.78], c.pad_friction, c.finger_mass / volume, 0);
+            let col = scene.attach_box(
+                body,
+                &part,
+                Role::Finger,
+                [0.75, 0.75, 0.78],
+                c.pad_friction,
+                c.finger_mass / volume,
+                0,
+            );
             let joint = PrismaticJointBuilder::new(Vec3::new(0.0, s, 0.0))
                 .local_anchor1(Vec3::ZERO)
                 .local_anchor2(Vec3::ZERO)
@@ -347,7 +370,11 @@ impl Gripper {
         let dt = rel.translation - a.anchor.translation;
         let dq = (rel.rotation * a.anchor.rotation.inverse()).normalize();
         let (axis, angle) = dq.to_axis_angle();
-        let rv = if angle.is_finite() { axis * angle } else { Vec3::ZERO };
+        let rv = if angle.is_finite() {
+            axis * angle
+        } else {
+            Vec3::ZERO
+        };
         let (kl, cap) = (self.config.attach_stiffness, self.slip_force());
         let mut force = dt * kl;
         if force.length() > cap {
@@ -404,7 +431,12 @@ impl Gripper {
             }
             // Slip: keep the spring at its cap by moving the anchor toward the object.
             let tcp = self.tcp_pose(scene);
-            let obj = scene.world.bodies.get(a.object).map(|b| *b.position()).unwrap_or(tcp);
+            let obj = scene
+                .world
+                .bodies
+                .get(a.object)
+                .map(|b| *b.position())
+                .unwrap_or(tcp);
             let rel = tcp.inverse() * obj;
             let cap_lin = self.slip_force() / self.config.attach_stiffness;
             let d = rel.translation - a.anchor.translation;
@@ -414,11 +446,16 @@ impl Gripper {
                 anchor.translation = rel.translation - d * (cap_lin / d.length());
                 moved = true;
             }
-            let twist_cap = self.config.pad_friction * 2.0 * self.grip_force * self.config.twist_radius
-                / self.config.attach_twist_stiffness;
+            let twist_cap =
+                self.config.pad_friction * 2.0 * self.grip_force * self.config.twist_radius
+                    / self.config.attach_twist_stiffness;
             let dq = (rel.rotation * anchor.rotation.inverse()).normalize();
             let (axis, angle) = dq.to_axis_angle();
-            let twist = if angle.is_finite() { axis.y * angle } else { 0.0 };
+            let twist = if angle.is_finite() {
+                axis.y * angle
+            } else {
+                0.0
+            };
             if twist.abs() > twist_cap {
                 let excess = twist - twist_cap * twist.signum();
                 anchor.rotation = (Quat::from_rotation_y(excess) * anchor.rotation).normalize();
@@ -449,7 +486,8 @@ impl Gripper {
                     continue;
                 }
                 if let Some(p) = other.parent() {
-                    let total = best.filter(|(b, _)| *b == p).map(|(_, v)| v).unwrap_or(0.0) + c.normal_force;
+                    let total = best.filter(|(b, _)| *b == p).map(|(_, v)| v).unwrap_or(0.0)
+                        + c.normal_force;
                     if best.is_none_or(|(b, v)| b == p || total > v) {
                         best = Some((p, total));
                     }
@@ -484,9 +522,17 @@ impl Gripper {
                 .motor_max_force(axis, cap);
         }
         for (axis, k, limit) in [
-            (JointAxis::AngX, c.attach_tilt_stiffness, 4.0 * twist_cap.max(0.05)),
+            (
+                JointAxis::AngX,
+                c.attach_tilt_stiffness,
+                4.0 * twist_cap.max(0.05),
+            ),
             (JointAxis::AngY, c.attach_twist_stiffness, twist_cap),
-            (JointAxis::AngZ, c.attach_tilt_stiffness, 4.0 * twist_cap.max(0.05)),
+            (
+                JointAxis::AngZ,
+                c.attach_tilt_stiffness,
+                4.0 * twist_cap.max(0.05),
+            ),
         ] {
             builder = builder
                 .motor_model(axis, MotorModel::ForceBased)
@@ -494,7 +540,11 @@ impl Gripper {
                 .motor_max_force(axis, limit);
         }
         let joint = scene.world.insert_impulse_joint(self.palm, a, builder);
-        self.attachment = Some(Attachment { object: a, joint, anchor });
+        self.attachment = Some(Attachment {
+            object: a,
+            joint,
+            anchor,
+        });
         self.set_object_contacts(scene, a, false);
         self.held_half_openings = Some(self.half_openings(scene));
     }
@@ -531,9 +581,12 @@ impl Gripper {
         };
         for (j, target) in self.joints.into_iter().zip(targets) {
             if let Some(joint) = scene.world.impulse_joints.get_mut(j, false) {
-                joint
-                    .data
-                    .set_motor_position(JointAxis::LinX, target, c.motor_stiffness, c.motor_damping);
+                joint.data.set_motor_position(
+                    JointAxis::LinX,
+                    target,
+                    c.motor_stiffness,
+                    c.motor_damping,
+                );
                 joint
                     .data
                     .set_motor_max_force(JointAxis::LinX, 1.5 * self.grip_force);
@@ -557,7 +610,10 @@ impl Gripper {
         }
         for (i, side) in [Side::Left, Side::Right].into_iter().enumerate() {
             if let Some(b) = scene.world.bodies.get_mut(self.fingers[i]) {
-                b.set_position(tcp * Pose::from_translation(Vec3::new(0.0, side.sign() * max, 0.0)), true);
+                b.set_position(
+                    tcp * Pose::from_translation(Vec3::new(0.0, side.sign() * max, 0.0)),
+                    true,
+                );
                 b.set_linvel(Vec3::ZERO, true);
                 b.set_angvel(Vec3::ZERO, true);
             }
@@ -603,7 +659,10 @@ impl MotionConfig {
             ("motion.force_limit", self.force_limit),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(name, format!("must be positive and finite, got {v}")));
+                return Err(invalid(
+                    name,
+                    format!("must be positive and finite, got {v}"),
+                ));
             }
         }
         Ok(())

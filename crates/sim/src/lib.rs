@@ -1,6 +1,36 @@
 //! # poco-sim
 //!
-//! Contact-rich manipulation tasks simulated with a rigid-body engine (rapier3d).
+//! Contact-rich manipulation tasks simulated with a rigid-body engine (rapier3d 0.36, set up as
+//! research/rapier-probe.md measured: contact recycling off, `length_unit` 0.02, stiff contacts
+//! at 1000 Hz / ζ 10, Coulomb friction, 250 Hz physics with 4 substeps), seen through the sensors
+//! PoCoDP3 uses: a ray-cast depth camera turned into an `Np`-point cloud with poco-pointcloud,
+//! front and wrist RGB cameras, and a FOTS-style visuotactile sensor on each finger pad
+//! ([`tactile`]). The in-hand pose of the grasped part is hidden from the cameras by the fingers
+//! but shows in the tactile contact patch.
+//!
+//! Traits: [`Env`] (`reset(seed)`, `step(action)`), [`Expert`] (scripted demonstrators on
+//! privileged state) and [`Task`] (layout, randomisation, exact success check), with a registry
+//! by name ([`task_by_name`], [`TASK_NAMES`]: `plug-insert`, `wrench-hang`, `nut-square`).
+//! [`pose_data`] collects the pose-estimator data of paper Sec. IV-A.
+//!
+//! ```
+//! use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+//!
+//! let config = EnvConfig { rgb_front: None, rgb_wrist: None, ..EnvConfig::default() };
+//! let mut env = SimEnv::new("plug-insert", config)?;
+//! let mut obs = env.reset(0)?;
+//! assert_eq!(obs.point_cloud.len(), 512);
+//! let plan = env.layout().unwrap().plan.clone();
+//! let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+//! for _ in 0..30 {
+//!     let (next, info) = env.step(&expert.act(&obs))?;
+//!     obs = next;
+//!     if info.done { break; }
+//! }
+//! // After 3 s the plug is in hand: both pads touch it and its in-hand pose is known.
+//! assert_eq!(obs.privileged.finger_contact, [true, true]);
+//! # Ok::<(), poco_sim::SimError>(())
+//! ```
 #![deny(missing_docs)]
 
 pub mod camera;
@@ -9,6 +39,7 @@ pub mod error;
 pub mod expert;
 pub mod hand;
 pub mod math;
+pub mod pose_data;
 pub mod rng;
 pub mod tactile;
 pub mod tasks;

@@ -90,7 +90,11 @@ impl Default for TactileConfig {
             shear_compliance: 0.08,
             twist_compliance: 5.0,
             max_shear_mm: 2.0,
-            lambda_mm: [FOTS_LAMBDA_PX[0] * s, FOTS_LAMBDA_PX[1] * s, FOTS_LAMBDA_PX[2] * s],
+            lambda_mm: [
+                FOTS_LAMBDA_PX[0] * s,
+                FOTS_LAMBDA_PX[1] * s,
+                FOTS_LAMBDA_PX[2] * s,
+            ],
             noise_std: 0.01,
             shading_gain: 0.8,
         }
@@ -107,14 +111,28 @@ impl TactileConfig {
 
     /// Checks the ranges.
     pub fn validate(&self) -> Result<()> {
-        if self.image_width < 8 || self.image_height < 8 || self.image_width > 1024 || self.image_height > 1024 {
+        if self.image_width < 8
+            || self.image_height < 8
+            || self.image_width > 1024
+            || self.image_height > 1024
+        {
             return Err(invalid(
                 "tactile.image_width/image_height",
-                format!("must be in 8..=1024, got {}×{}", self.image_width, self.image_height),
+                format!(
+                    "must be in 8..=1024, got {}×{}",
+                    self.image_width, self.image_height
+                ),
             ));
         }
-        if self.marker_rows == 0 || self.marker_cols == 0 || self.marker_rows > 64 || self.marker_cols > 64 {
-            return Err(invalid("tactile.marker_rows/marker_cols", "must be in 1..=64"));
+        if self.marker_rows == 0
+            || self.marker_cols == 0
+            || self.marker_rows > 64
+            || self.marker_cols > 64
+        {
+            return Err(invalid(
+                "tactile.marker_rows/marker_cols",
+                "must be in 1..=64",
+            ));
         }
         for (name, v) in [
             ("tactile.gel_width_mm", self.gel_width_mm),
@@ -125,7 +143,10 @@ impl TactileConfig {
             ("tactile.max_shear_mm", self.max_shear_mm),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(name, format!("must be positive and finite, got {v}")));
+                return Err(invalid(
+                    name,
+                    format!("must be positive and finite, got {v}"),
+                ));
             }
         }
         for (name, v) in [
@@ -434,11 +455,18 @@ impl TactileSensor {
         let mut slip_yaw = 0.0f32;
         if in_contact {
             let obj = wrench.object;
-            let obj_pose = obj.and_then(|o| scene.world.bodies.get(o)).map(|b| *b.position());
-            match (self.anchor.object == obj, self.anchor.gel_to_object, obj_pose) {
+            let obj_pose = obj
+                .and_then(|o| scene.world.bodies.get(o))
+                .map(|b| *b.position());
+            match (
+                self.anchor.object == obj,
+                self.anchor.gel_to_object,
+                obj_pose,
+            ) {
                 (true, Some(p0), Some(p)) => {
                     let now = gel_pose.inverse() * p;
-                    let c0 = Vec3::new(self.anchor.center_mm[0], self.anchor.center_mm[1], 0.0) * 1e-3;
+                    let c0 =
+                        Vec3::new(self.anchor.center_mm[0], self.anchor.center_mm[1], 0.0) * 1e-3;
                     let moved = now * (p0.inverse() * c0);
                     slip = [(moved.x - c0.x) * 1e3, (moved.y - c0.y) * 1e3];
                     let dq = (now.rotation * p0.rotation.inverse()).normalize();
@@ -529,7 +557,13 @@ impl TactileSensor {
         out
     }
 
-    fn displace_markers(&self, indentation: &[f32], wrench: &PadWrench, slip: [f32; 2], slip_yaw: f32) -> Vec<[f32; 2]> {
+    fn displace_markers(
+        &self,
+        indentation: &[f32],
+        wrench: &PadWrench,
+        slip: [f32; 2],
+        slip_yaw: f32,
+    ) -> Vec<[f32; 2]> {
         let cfg = &self.config;
         let (w, h) = (cfg.image_width, cfg.image_height);
         let [ld, ls, lt] = cfg.lambda_mm;
@@ -537,8 +571,12 @@ impl TactileSensor {
         // Markers in contact and their local depth (mm).
         let mut in_contact = Vec::new();
         for m in refm {
-            let j = ((m[0] / cfg.gel_width_mm) * w as f32).floor().clamp(0.0, (w - 1) as f32) as usize;
-            let i = ((m[1] / cfg.gel_height_mm) * h as f32).floor().clamp(0.0, (h - 1) as f32) as usize;
+            let j = ((m[0] / cfg.gel_width_mm) * w as f32)
+                .floor()
+                .clamp(0.0, (w - 1) as f32) as usize;
+            let i = ((m[1] / cfg.gel_height_mm) * h as f32)
+                .floor()
+                .clamp(0.0, (h - 1) as f32) as usize;
             let z = indentation[i * w + j];
             if z > 0.0 {
                 in_contact.push((*m, z));
@@ -555,7 +593,10 @@ impl TactileSensor {
         ];
         let len = (shear[0] * shear[0] + shear[1] * shear[1]).sqrt();
         if len > cfg.max_shear_mm {
-            shear = [shear[0] * cfg.max_shear_mm / len, shear[1] * cfg.max_shear_mm / len];
+            shear = [
+                shear[0] * cfg.max_shear_mm / len,
+                shear[1] * cfg.max_shear_mm / len,
+            ];
         }
         let limit = 50f32.to_radians();
         let theta = (cfg.twist_compliance * wrench.twist_torque + slip_yaw).clamp(-limit, limit);
@@ -657,7 +698,9 @@ fn kernel_sigma(k: usize) -> f32 {
 fn gaussian_blur(src: &[f32], w: usize, h: usize, k: usize) -> Vec<f32> {
     let r = (k / 2) as isize;
     let sigma = kernel_sigma(k);
-    let weights: Vec<f32> = (-r..=r).map(|d| (-(d * d) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let weights: Vec<f32> = (-r..=r)
+        .map(|d| (-(d * d) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
     let norm: f32 = weights.iter().sum();
     let weights: Vec<f32> = weights.iter().map(|x| x / norm).collect();
     let clampi = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
@@ -689,7 +732,10 @@ fn gaussian_blur(src: &[f32], w: usize, h: usize, k: usize) -> Vec<f32> {
 pub fn pyramid_smooth(cfg: &TactileConfig, indentation: &[f32]) -> Vec<f32> {
     let (w, h) = (cfg.image_width, cfg.image_height);
     let kernels = cfg.pyramid_kernels();
-    let (last, levels) = kernels.split_last().map(|(l, r)| (*l, r.to_vec())).unwrap_or((3, vec![]));
+    let (last, levels) = kernels
+        .split_last()
+        .map(|(l, r)| (*l, r.to_vec()))
+        .unwrap_or((3, vec![]));
     let mut z = indentation.to_vec();
     for k in levels {
         z = gaussian_blur(&z, w, h, k);
@@ -712,7 +758,11 @@ fn shade(cfg: &TactileConfig, background: &[f32], depth_mm: &[f32]) -> Vec<f32> 
         .iter()
         .map(|a| {
             let a = a.to_radians();
-            Vec3::new(a.cos() * elevation.cos(), a.sin() * elevation.cos(), elevation.sin())
+            Vec3::new(
+                a.cos() * elevation.cos(),
+                a.sin() * elevation.cos(),
+                elevation.sin(),
+            )
         })
         .collect();
     let flat = elevation.sin();

@@ -3,7 +3,7 @@
 //! (what each collider is and what colour it renders in) and contact-force read-outs.
 
 use rapier3d::prelude::{
-    ColliderBuilder, ColliderHandle, CoefficientCombineRule, FrictionModel, Group,
+    CoefficientCombineRule, ColliderBuilder, ColliderHandle, FrictionModel, Group,
     InteractionGroups, InteractionTestMode, PairContacts, PhysicsWorld, RigidBodyBuilder,
     RigidBodyHandle, SpringCoefficients,
 };
@@ -42,8 +42,7 @@ impl Default for PhysicsConfig {
 impl PhysicsConfig {
     /// Checks the ranges.
     pub fn validate(&self) -> Result<()> {
-        if !(self.physics_hz.is_finite() && self.physics_hz >= 250.0 && self.physics_hz <= 5000.0)
-        {
+        if !(self.physics_hz.is_finite() && self.physics_hz >= 250.0 && self.physics_hz <= 5000.0) {
             return Err(invalid(
                 "physics.physics_hz",
                 format!("must be in [250, 5000], got {}", self.physics_hz),
@@ -137,7 +136,11 @@ impl Role {
 /// Packs a role, a colour and an object index into collider user data.
 fn user_data(role: Role, color: [f32; 3], object: u8) -> u128 {
     let c = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u128;
-    c(color[0]) | (c(color[1]) << 8) | (c(color[2]) << 16) | (role.code() << 24) | ((object as u128) << 32)
+    c(color[0])
+        | (c(color[1]) << 8)
+        | (c(color[2]) << 16)
+        | (role.code() << 24)
+        | ((object as u128) << 32)
 }
 
 /// The role of a collider from its user data.
@@ -192,7 +195,8 @@ impl Scene {
         p.length_unit = config.length_unit;
         p.contact_recycling = false;
         p.friction_model = FrictionModel::Coulomb;
-        let soft = SpringCoefficients::new(config.contact_frequency_hz, config.contact_damping_ratio);
+        let soft =
+            SpringCoefficients::new(config.contact_frequency_hz, config.contact_damping_ratio);
         p.contact_softness = soft;
         p.static_contact_softness = soft;
         Ok(Self {
@@ -203,7 +207,13 @@ impl Scene {
     }
 
     /// Adds a fixed body made of boxes (table, fixtures); returns the body.
-    pub fn add_fixed(&mut self, pose: Pose, parts: &[BoxPart], color: [f32; 3], friction: f32) -> RigidBodyHandle {
+    pub fn add_fixed(
+        &mut self,
+        pose: Pose,
+        parts: &[BoxPart],
+        color: [f32; 3],
+        friction: f32,
+    ) -> RigidBodyHandle {
         let body = self.world.insert_body(RigidBodyBuilder::fixed().pose(pose));
         for part in parts {
             self.attach_box(body, part, Role::Fixture, color, friction, 0.0, 0);
@@ -230,7 +240,10 @@ impl Scene {
                 .linear_damping(0.1)
                 .angular_damping(0.2),
         );
-        let volume: f32 = parts.iter().map(|p| 8.0 * p.half.x * p.half.y * p.half.z).sum();
+        let volume: f32 = parts
+            .iter()
+            .map(|p| 8.0 * p.half.x * p.half.y * p.half.z)
+            .sum();
         let density = if volume > 0.0 { mass / volume } else { 1000.0 };
         for part in parts {
             self.attach_box(body, part, Role::Object, color, friction, density, index);
@@ -287,7 +300,11 @@ impl Scene {
                 continue;
             };
             let is_first = pair.collider1 == collider;
-            let other = if is_first { pair.collider2 } else { pair.collider1 };
+            let other = if is_first {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
             let Some(c1) = self.world.colliders.get(pair.collider1) else {
                 continue;
             };

@@ -40,7 +40,10 @@ fn run_expert(
 fn experts_succeed_on_fixed_seeds() {
     for task in poco_sim::TASK_NAMES {
         for seed in [11, 12] {
-            assert!(run_expert(task, seed, fast_config(), |_, _, _| {}), "{task} seed {seed} failed");
+            assert!(
+                run_expert(task, seed, fast_config(), |_, _, _| {}),
+                "{task} seed {seed} failed"
+            );
         }
     }
 }
@@ -57,7 +60,10 @@ fn plug_success_check_rejects_near_misses() {
     assert!(!PlugInsert::inserted(&socket, &at(0.0, 0.0, 0.030, 0.0)));
     assert!(!PlugInsert::inserted(&socket, &at(0.0, 0.0, 0.022, 0.0)));
     assert!(!PlugInsert::inserted(&socket, &at(0.003, 0.0, 0.008, 0.0)));
-    assert!(!PlugInsert::inserted(&socket, &at(0.0, 0.0, 0.008, 10f32.to_radians())));
+    assert!(!PlugInsert::inserted(
+        &socket,
+        &at(0.0, 0.0, 0.008, 10f32.to_radians())
+    ));
 }
 
 #[test]
@@ -81,22 +87,62 @@ fn wrench_success_check_rejects_near_misses() {
             Quat::from_rotation_z(std::f32::consts::PI),
         )
     };
-    assert!(WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.15, 0.0, false));
+    assert!(WrenchHang::hung(
+        &hook,
+        &flat_on_tip(0.0, 0.001),
+        0.15,
+        0.0,
+        false
+    ));
     // Hanging down from the arm: ring plane vertical, its centre 4 mm below the arm axis.
     let hanging = hook
         * Pose::from_parts(
-            Vec3::new(0.0, -0.033, poco_sim::tasks::wrench_hang::ARM_TOP - 0.003 - 0.004),
+            Vec3::new(
+                0.0,
+                -0.033,
+                poco_sim::tasks::wrench_hang::ARM_TOP - 0.003 - 0.004,
+            ),
             Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2),
         );
     assert!(WrenchHang::hung(&hook, &hanging, 0.05, 0.0, false));
     // Released 12 mm beside the tip: the tip is not in the hole.
-    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.012, 0.001), 0.15, 0.0, false));
+    assert!(!WrenchHang::hung(
+        &hook,
+        &flat_on_tip(0.012, 0.001),
+        0.15,
+        0.0,
+        false
+    ));
     // Hole over the tip but still held, or still swinging, or on the table.
-    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.15, 0.0, true));
-    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.15, 0.2, false));
-    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.001), 0.001, 0.0, false));
+    assert!(!WrenchHang::hung(
+        &hook,
+        &flat_on_tip(0.0, 0.001),
+        0.15,
+        0.0,
+        true
+    ));
+    assert!(!WrenchHang::hung(
+        &hook,
+        &flat_on_tip(0.0, 0.001),
+        0.15,
+        0.2,
+        false
+    ));
+    assert!(!WrenchHang::hung(
+        &hook,
+        &flat_on_tip(0.0, 0.001),
+        0.001,
+        0.0,
+        false
+    ));
     // Resting on top of the tip (ring above the tip's end).
-    assert!(!WrenchHang::hung(&hook, &flat_on_tip(0.0, 0.016), 0.15, 0.0, false));
+    assert!(!WrenchHang::hung(
+        &hook,
+        &flat_on_tip(0.0, 0.016),
+        0.15,
+        0.0,
+        false
+    ));
 }
 
 #[test]
@@ -107,12 +153,23 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
     let scene = env.scene().unwrap();
     let cam = &env.config().depth_camera;
     let depth = poco_sim::camera::render_depth(scene, cam, &cam.local_pose(), 4.0).unwrap();
-    let full = poco_sim::camera::pinhole(cam, &cam.local_pose()).unwrap().backproject(&depth).unwrap();
+    let full = poco_sim::camera::pinhole(cam, &cam.local_pose())
+        .unwrap()
+        .backproject(&depth)
+        .unwrap();
     let inside = poco_pointcloud::crop(&full, env.workspace()).unwrap();
-    assert!(inside.len() > 512, "only {} of {} points in the crop box", inside.len(), full.len());
+    assert!(
+        inside.len() > 512,
+        "only {} of {} points in the crop box",
+        inside.len(),
+        full.len()
+    );
     assert_eq!(cloud.len(), 512);
     let ws = env.workspace().clone();
-    assert!(cloud.points.iter().all(|p| ws.contains(p)), "a point lies outside the crop box (or was zero-padded)");
+    assert!(
+        cloud.points.iter().all(|p| ws.contains(p)),
+        "a point lies outside the crop box (or was zero-padded)"
+    );
     // The plug and the socket are both in view: points above 2 cm exist on both sides.
     assert!(cloud.points.iter().any(|p| p[2] > 0.02 && p[1] < -0.03));
     assert!(cloud.points.iter().any(|p| p[2] > 0.02 && p[1] > 0.03));
@@ -127,13 +184,26 @@ fn tactile_image_equals_reference_when_untouched() {
     let refs = env.reference_images().unwrap();
     assert_eq!(obs.tactile.left.image, refs[0]);
     assert_eq!(obs.tactile.right.image, refs[1]);
-    assert_eq!(obs.tactile.left.markers.current, obs.tactile.left.markers.reference);
+    assert_eq!(
+        obs.tactile.left.markers.current,
+        obs.tactile.left.markers.reference
+    );
     // With noise the image differs from the reference by about the noise level only.
     let mut env = SimEnv::new("nut-square", fast_config()).unwrap();
     let obs = env.reset(5).unwrap();
     let refs = env.reference_images().unwrap();
     let n = refs[0].data.len() as f32;
-    let rms = (obs.tactile.left.image.data.iter().zip(&refs[0].data).map(|(a, b)| (a - b).powi(2)).sum::<f32>() / n).sqrt();
+    let rms = (obs
+        .tactile
+        .left
+        .image
+        .data
+        .iter()
+        .zip(&refs[0].data)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f32>()
+        / n)
+        .sqrt();
     assert!(rms > 0.005 && rms < 0.015, "rms {rms}");
 }
 
@@ -149,7 +219,11 @@ fn max_marker_shift(frame: &TactileFrame) -> f32 {
 fn markers_move_when_pressed_and_more_under_external_force() {
     let mut env = SimEnv::new("plug-insert", fast_config()).unwrap();
     let mut obs = env.reset(11).unwrap();
-    assert_eq!(max_marker_shift(&obs.tactile), 0.0, "no contact, no marker motion");
+    assert_eq!(
+        max_marker_shift(&obs.tactile),
+        0.0,
+        "no contact, no marker motion"
+    );
     let plan = env.layout().unwrap().plan.clone();
     let target = env.layout().unwrap().target;
     let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
@@ -169,7 +243,13 @@ fn markers_move_when_pressed_and_more_under_external_force() {
     };
     obs = env.step(&still).unwrap().0;
     let before = obs.tactile.left.markers.current.clone();
-    env.scene_mut().unwrap().world.bodies.get_mut(target).unwrap().add_force(Vec3::new(6.0, 0.0, 0.0), true);
+    env.scene_mut()
+        .unwrap()
+        .world
+        .bodies
+        .get_mut(target)
+        .unwrap()
+        .add_force(Vec3::new(6.0, 0.0, 0.0), true);
     obs = env.step(&still).unwrap().0;
     let after = &obs.tactile.left.markers.current;
     let moved = before
@@ -177,8 +257,14 @@ fn markers_move_when_pressed_and_more_under_external_force() {
         .zip(after)
         .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt())
         .fold(0.0, f32::max);
-    assert!(moved > 0.1, "an external force shears the gel: markers moved {moved} mm");
-    assert!(obs.privileged.finger_contact == [true, true], "the grasp held");
+    assert!(
+        moved > 0.1,
+        "an external force shears the gel: markers moved {moved} mm"
+    );
+    assert!(
+        obs.privileged.finger_contact == [true, true],
+        "the grasp held"
+    );
 }
 
 #[test]
@@ -201,7 +287,13 @@ fn contact_gate_fires_on_grasp() {
     }
     assert!(free.len() > 5 && grasped.len() > 5);
     let (calibrate, check) = free.split_at(free.len() / 2);
-    let gate = ContactGate::calibrate(&refs[0], &refs[1], calibrate, &ContactCalibration::default()).unwrap();
+    let gate = ContactGate::calibrate(
+        &refs[0],
+        &refs[1],
+        calibrate,
+        &ContactCalibration::default(),
+    )
+    .unwrap();
     for f in check {
         assert!(!gate.evaluate(f).unwrap().c(), "gate fired without contact");
     }

@@ -14,8 +14,7 @@
 //! the plate, within 15° of level, and no finger touching it. Step limit 250 (25 s).
 
 use super::{
-    ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, fingers_touch,
-    tilt_of,
+    ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, fingers_touch, tilt_of,
 };
 use crate::error::Result;
 use crate::hand::Gripper;
@@ -35,10 +34,22 @@ impl NutSquare {
     /// The nut's boxes in its frame.
     pub fn nut_parts() -> Vec<BoxPart> {
         vec![
-            BoxPart::at(Vec3::new(0.020, 0.0045, 0.005), Vec3::new(0.0, 0.0155, 0.005)),
-            BoxPart::at(Vec3::new(0.020, 0.0045, 0.005), Vec3::new(0.0, -0.0155, 0.005)),
-            BoxPart::at(Vec3::new(0.0045, 0.011, 0.005), Vec3::new(0.0155, 0.0, 0.005)),
-            BoxPart::at(Vec3::new(0.0045, 0.011, 0.005), Vec3::new(-0.0155, 0.0, 0.005)),
+            BoxPart::at(
+                Vec3::new(0.020, 0.0045, 0.005),
+                Vec3::new(0.0, 0.0155, 0.005),
+            ),
+            BoxPart::at(
+                Vec3::new(0.020, 0.0045, 0.005),
+                Vec3::new(0.0, -0.0155, 0.005),
+            ),
+            BoxPart::at(
+                Vec3::new(0.0045, 0.011, 0.005),
+                Vec3::new(0.0155, 0.0, 0.005),
+            ),
+            BoxPart::at(
+                Vec3::new(0.0045, 0.011, 0.005),
+                Vec3::new(-0.0155, 0.0, 0.005),
+            ),
             BoxPart::at(Vec3::new(0.018, 0.004, 0.004), Vec3::new(0.038, 0.0, 0.004)),
             BoxPart::at(Vec3::new(0.003, 0.009, 0.007), Vec3::new(0.059, 0.0, 0.007)),
         ]
@@ -47,7 +58,10 @@ impl NutSquare {
     /// The peg fixture's boxes in its frame.
     pub fn peg_parts() -> Vec<BoxPart> {
         vec![
-            BoxPart::at(Vec3::new(0.040, 0.040, 0.5 * PLATE_TOP), Vec3::new(0.0, 0.0, 0.5 * PLATE_TOP)),
+            BoxPart::at(
+                Vec3::new(0.040, 0.040, 0.5 * PLATE_TOP),
+                Vec3::new(0.0, 0.0, 0.5 * PLATE_TOP),
+            ),
             BoxPart::at(
                 Vec3::new(0.010, 0.010, 0.5 * (PEG_TOP - PLATE_TOP)),
                 Vec3::new(0.0, 0.0, 0.5 * (PEG_TOP + PLATE_TOP)),
@@ -101,7 +115,14 @@ impl Task for NutSquare {
             yaw(rng.symmetric(30f32.to_radians())),
         );
         let offset = GraspOffset::sample(rng, 0.006, (-0.0015, 0.0025), 8f32.to_radians());
-        let nut = scene.add_object(nut_pose, &Self::nut_parts(), 0.060, [0.85, 0.65, 0.15], 0.8, 1);
+        let nut = scene.add_object(
+            nut_pose,
+            &Self::nut_parts(),
+            0.060,
+            [0.85, 0.65, 0.15],
+            0.8,
+            1,
+        );
         let peg = scene.add_fixed(peg_pose, &Self::peg_parts(), [0.30, 0.55, 0.30], 0.5);
         let nominal = Self::nominal_grasp();
         let grasp_tcp = nut_pose * nominal * offset.pose();
@@ -116,8 +137,14 @@ impl Task for NutSquare {
         );
         Ok(Layout {
             bodies: vec![
-                NamedBody { name: "nut".into(), body: nut },
-                NamedBody { name: "peg".into(), body: peg },
+                NamedBody {
+                    name: "nut".into(),
+                    body: nut,
+                },
+                NamedBody {
+                    name: "peg".into(),
+                    body: peg,
+                },
             ],
             target: nut,
             fixture: peg,
@@ -137,6 +164,10 @@ impl Task for NutSquare {
 
     fn success(&self, layout: &Layout, scene: &Scene, gripper: &Gripper) -> bool {
         let touching = fingers_touch(scene, gripper, layout.target);
-        Self::placed(&body_pose(scene, layout.fixture), &body_pose(scene, layout.target), touching)
+        Self::placed(
+            &body_pose(scene, layout.fixture),
+            &body_pose(scene, layout.target),
+            touching,
+        )
     }
 }

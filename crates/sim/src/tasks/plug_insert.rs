@@ -36,7 +36,10 @@ impl PlugInsert {
     /// The plug's boxes in its frame.
     pub fn plug_parts() -> Vec<BoxPart> {
         vec![
-            BoxPart::at(Vec3::new(PRONG_HALF, PRONG_HALF, 0.012), Vec3::new(0.0, 0.0, 0.012)),
+            BoxPart::at(
+                Vec3::new(PRONG_HALF, PRONG_HALF, 0.012),
+                Vec3::new(0.0, 0.0, 0.012),
+            ),
             BoxPart::at(Vec3::new(0.010, 0.004, 0.018), Vec3::new(0.0, 0.0, 0.042)),
         ]
     }
@@ -49,11 +52,20 @@ impl PlugInsert {
         let wall_z = SOCKET_FLOOR + wall_h;
         let side = 0.5 * (o - h);
         vec![
-            BoxPart::at(Vec3::new(o, o, 0.5 * SOCKET_FLOOR), Vec3::new(0.0, 0.0, 0.5 * SOCKET_FLOOR)),
+            BoxPart::at(
+                Vec3::new(o, o, 0.5 * SOCKET_FLOOR),
+                Vec3::new(0.0, 0.0, 0.5 * SOCKET_FLOOR),
+            ),
             BoxPart::at(Vec3::new(o, side, wall_h), Vec3::new(0.0, h + side, wall_z)),
-            BoxPart::at(Vec3::new(o, side, wall_h), Vec3::new(0.0, -h - side, wall_z)),
+            BoxPart::at(
+                Vec3::new(o, side, wall_h),
+                Vec3::new(0.0, -h - side, wall_z),
+            ),
             BoxPart::at(Vec3::new(side, h, wall_h), Vec3::new(h + side, 0.0, wall_z)),
-            BoxPart::at(Vec3::new(side, h, wall_h), Vec3::new(-h - side, 0.0, wall_z)),
+            BoxPart::at(
+                Vec3::new(side, h, wall_h),
+                Vec3::new(-h - side, 0.0, wall_z),
+            ),
         ]
     }
 
@@ -97,7 +109,14 @@ impl Task for PlugInsert {
             yaw(rng.symmetric(30f32.to_radians())),
         );
         let offset = GraspOffset::sample(rng, 0.003, (-0.0025, 0.0025), 10f32.to_radians());
-        let plug = scene.add_object(plug_pose, &Self::plug_parts(), 0.040, [0.85, 0.20, 0.15], 0.8, 1);
+        let plug = scene.add_object(
+            plug_pose,
+            &Self::plug_parts(),
+            0.040,
+            [0.85, 0.20, 0.15],
+            0.8,
+            1,
+        );
         let socket = scene.add_fixed(socket_pose, &Self::socket_parts(), [0.15, 0.35, 0.75], 0.5);
         let nominal = Self::nominal_grasp();
         let grasp_tcp = plug_pose * nominal * offset.pose();
@@ -112,8 +131,14 @@ impl Task for PlugInsert {
         );
         Ok(Layout {
             bodies: vec![
-                NamedBody { name: "plug".into(), body: plug },
-                NamedBody { name: "socket".into(), body: socket },
+                NamedBody {
+                    name: "plug".into(),
+                    body: plug,
+                },
+                NamedBody {
+                    name: "socket".into(),
+                    body: socket,
+                },
             ],
             target: plug,
             fixture: socket,
@@ -132,6 +157,9 @@ impl Task for PlugInsert {
     }
 
     fn success(&self, layout: &Layout, scene: &Scene, _gripper: &Gripper) -> bool {
-        Self::inserted(&body_pose(scene, layout.fixture), &body_pose(scene, layout.target))
+        Self::inserted(
+            &body_pose(scene, layout.fixture),
+            &body_pose(scene, layout.target),
+        )
     }
 }

@@ -16,7 +16,9 @@
 //! radius less the hook's half width), the wrench's lowest point is more than 5 mm above the
 //! table, no finger touches it, and it moves slower than 3 cm/s. Step limit 250 (25 s).
 
-use super::{ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, fingers_touch};
+use super::{
+    ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, fingers_touch,
+};
 use crate::error::Result;
 use crate::hand::Gripper;
 use crate::math::{Pose, Quat, Vec3, tcp_down, yaw};
@@ -57,8 +59,14 @@ impl WrenchHang {
                 pose,
             });
         }
-        parts.push(BoxPart::at(Vec3::new(0.067, 0.006, 0.003), Vec3::new(0.084, 0.0, 0.003)));
-        parts.push(BoxPart::at(Vec3::new(0.003, 0.009, 0.005), Vec3::new(0.070, 0.0, 0.005)));
+        parts.push(BoxPart::at(
+            Vec3::new(0.067, 0.006, 0.003),
+            Vec3::new(0.084, 0.0, 0.003),
+        ));
+        parts.push(BoxPart::at(
+            Vec3::new(0.003, 0.009, 0.005),
+            Vec3::new(0.070, 0.0, 0.005),
+        ));
         parts
     }
 
@@ -67,10 +75,22 @@ impl WrenchHang {
         let post_y = -ARM_LENGTH;
         let arm_z = ARM_TOP - 0.003;
         vec![
-            BoxPart::at(Vec3::new(0.040, 0.040, 0.003), Vec3::new(0.0, post_y, 0.003)),
-            BoxPart::at(Vec3::new(0.008, 0.008, 0.5 * ARM_TOP), Vec3::new(0.0, post_y, 0.5 * ARM_TOP)),
-            BoxPart::at(Vec3::new(0.004, 0.5 * ARM_LENGTH, 0.003), Vec3::new(0.0, -0.5 * ARM_LENGTH, arm_z)),
-            BoxPart::at(Vec3::new(0.003, 0.003, 0.5 * TIP_HEIGHT), Vec3::new(0.0, -0.003, ARM_TOP + 0.5 * TIP_HEIGHT)),
+            BoxPart::at(
+                Vec3::new(0.040, 0.040, 0.003),
+                Vec3::new(0.0, post_y, 0.003),
+            ),
+            BoxPart::at(
+                Vec3::new(0.008, 0.008, 0.5 * ARM_TOP),
+                Vec3::new(0.0, post_y, 0.5 * ARM_TOP),
+            ),
+            BoxPart::at(
+                Vec3::new(0.004, 0.5 * ARM_LENGTH, 0.003),
+                Vec3::new(0.0, -0.5 * ARM_LENGTH, arm_z),
+            ),
+            BoxPart::at(
+                Vec3::new(0.003, 0.003, 0.5 * TIP_HEIGHT),
+                Vec3::new(0.0, -0.003, ARM_TOP + 0.5 * TIP_HEIGHT),
+            ),
         ]
     }
 
@@ -87,9 +107,15 @@ impl WrenchHang {
         let tip_axis_x = -0.003;
         let segments = [
             // Arm axis, from the post to the tip.
-            (Vec3::new(0.0, -ARM_LENGTH, ARM_TOP - 0.003), Vec3::new(0.0, 0.0, ARM_TOP - 0.003)),
+            (
+                Vec3::new(0.0, -ARM_LENGTH, ARM_TOP - 0.003),
+                Vec3::new(0.0, 0.0, ARM_TOP - 0.003),
+            ),
             // Tip axis.
-            (Vec3::new(0.0, tip_axis_x, ARM_TOP - 0.006), Vec3::new(0.0, tip_axis_x, ARM_TOP + TIP_HEIGHT)),
+            (
+                Vec3::new(0.0, tip_axis_x, ARM_TOP - 0.006),
+                Vec3::new(0.0, tip_axis_x, ARM_TOP + TIP_HEIGHT),
+            ),
         ];
         let to_ring = wrench.inverse() * *hook;
         for (a, b) in segments {
@@ -138,9 +164,17 @@ impl Task for WrenchHang {
             Vec3::new(rng.range(0.50, 0.56), rng.range(-0.16, -0.08), 0.0),
             yaw(std::f32::consts::PI + rng.symmetric(25f32.to_radians())),
         );
-        let hook_pose = Pose::from_translation(Vec3::new(rng.range(0.50, 0.56), rng.range(0.08, 0.14), 0.0));
+        let hook_pose =
+            Pose::from_translation(Vec3::new(rng.range(0.50, 0.56), rng.range(0.08, 0.14), 0.0));
         let offset = GraspOffset::sample(rng, 0.007, (-0.001, 0.002), 8f32.to_radians());
-        let wrench = scene.add_object(wrench_pose, &Self::wrench_parts(), 0.080, [0.62, 0.64, 0.70], 0.8, 1);
+        let wrench = scene.add_object(
+            wrench_pose,
+            &Self::wrench_parts(),
+            0.080,
+            [0.62, 0.64, 0.70],
+            0.8,
+            1,
+        );
         let hook = scene.add_fixed(hook_pose, &Self::hook_parts(), [0.35, 0.25, 0.15], 0.5);
         let nominal = Self::nominal_grasp();
         let grasp_tcp = wrench_pose * nominal * offset.pose();
@@ -151,8 +185,14 @@ impl Task for WrenchHang {
         );
         Ok(Layout {
             bodies: vec![
-                NamedBody { name: "wrench".into(), body: wrench },
-                NamedBody { name: "hook".into(), body: hook },
+                NamedBody {
+                    name: "wrench".into(),
+                    body: wrench,
+                },
+                NamedBody {
+                    name: "hook".into(),
+                    body: hook,
+                },
             ],
             target: wrench,
             fixture: hook,
