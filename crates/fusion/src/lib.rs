@@ -1,6 +1,147 @@
 //! # poco-fusion
 //!
-//! Fusion of the point-cloud feature `F_pc`, the pose-aware feature `F_pose` and the contact-aware
-//! feature `F_contact` into one condition vector, behind the `Fusion` trait: contact-driven
-//! attention (PoCoDP3 paper, Sec. III-B, eqs. 5–8) and concatenation baselines.
+//! Fusion of the point-cloud feature `F_pc`, the pose-aware feature `F_pose` and the
+//! contact-aware feature `F_contact` into one condition vector per observation step, behind
+//! the [`Fusion`] trait (PoCoDP3 paper, Sec. III-B, eqs. 5–8; DESIGN.md §3.4):
+//!
+//! - [`ContactAttention`]: contact-driven cross-modal attention; `F_contact` is the query, the
+//!   two modality tokens are keys and values, and the weights `(α_pc, α_pose)` are returned;
+//! - [`ConcatFusion`]: concatenation, as the "w/o Attn" ablation (`[F_pc; F_pose]`), the
+//!   variant that keeps `F_contact`, or any other list of features.
+//!
+//! [`FusionConfig`] picks one by name, so an ablation is a config change.
+//!
+//! ```
+//! use poco_fusion::{Features, Fusion, FusionConfig};
+//! use poco_tensor::{ParamStore, Tensor};
+//!
+//! let store = ParamStore::new(0);
+//! let fusion = FusionConfig::default().build(&store.root().pp("fusion"))?; // contact attention
+//! let f = Tensor::ones(&[2, 64])?;
+//! let out = fusion.fuse(&Features { f_pc: &f, f_pose: Some(&f), f_contact: Some(&f) })?;
+//! assert_eq!(out.fused.dims(), &[2, 64]);
+//! let alpha = out.attention.expect("attention reports its weights");
+//! assert_eq!(alpha.dims(), &[2, 2]); // (α_pc, α_pose) per sample, summing to 1
+//! # Ok::<(), poco_fusion::FusionError>(())
+//! ```
 #![deny(missing_docs)]
+
+mod attention;
+mod concat;
+mod error;
+mod layer_norm;
+
+pub use attention::ContactAttention;
+pub use concat::{ConcatFusion, FeatureKind};
+pub use error::{FusionError, Result};
+
+use poco_tensor::{Tensor, VarBuilder};
+
+/// The features of one batch of observation steps, each `[B, d]`. `F_pose` and `F_contact`
+/// are optional because some tactile encoders (and plain DP3) do not produce them; a fusion
+/// that needs a missing one fails with [`FusionError::MissingFeature`].
+#[derive(Clone, Copy, Debug)]
+pub struct Features<'a> {
+    /// The point-cloud feature `F_pc`.
+    pub f_pc: &'a Tensor,
+    /// The pose-aware feature `F_pose`.
+    pub f_pose: Option<&'a Tensor>,
+    /// The contact-aware feature `F_contact`.
+    pub f_contact: Option<&'a Tensor>,
+}
+
+/// What a fusion returns.
+#[derive(Clone, Debug)]
+pub struct FusionOutput {
+    /// The fused feature `[B, out_dim]` (`F_fus` for attention).
+    pub fused: Tensor,
+    /// The attention weights `[B, 2]` (`α_pc`, `α_pose`) when the fusion has them.
+    pub attention: Option<Tensor>,
+}
+
+/// Combines `F_pc`, `F_pose` and `F_contact` into one feature per sample.
+pub trait Fusion: Send + Sync {
+    /// Fuses one batch.
+    fn fuse(&self, features: &Features<'_>) -> Result<FusionOutput>;
+    /// Size of the fused feature.
+    fn out_dim(&self) -> usize;
+    /// The config name of this fusion.
+    fn name(&self) -> &'static str;
+}
+
+/// Which fusion to build, by name.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
+pub enum FusionConfig {
+    /// [`ContactAttention`] (PoCoDP3's default).
+    ContactAttention {
+        /// Feature size `d` (default 64).
+        #[serde(default = "default_dim")]
+        dim: usize,
+    },
+    /// [`ConcatFusion`] of the listed features (default `[point_cloud, pose]`, "w/o Attn").
+    Concat {
+        /// Feature size of each part (default 64).
+        #[serde(default = "default_dim")]
+        dim: usize,
+        /// The features, in order.
+        #[serde(default = "default_parts")]
+        parts: Vec<FeatureKind>,
+    },
+}
+
+fn default_dim() -> usize {
+    64
+}
+
+fn default_parts() -> Vec<FeatureKind> {
+    vec![FeatureKind::PointCloud, FeatureKind::Pose]
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        FusionConfig::ContactAttention { dim: 64 }
+    }
+}
+
+impl FusionConfig {
+    /// Builds the fusion, its parameters (if any) under `vb`.
+    pub fn build(&self, vb: &VarBuilder) -> Result<Box<dyn Fusion>> {
+        Ok(match self {
+            FusionConfig::ContactAttention { dim } => Box::new(ContactAttention::new(vb, *dim)?),
+            FusionConfig::Concat { dim, parts } => {
+                Box::new(ConcatFusion::new(parts.clone(), *dim)?)
+            }
+        })
+    }
+}
+
+pub(crate) fn require<'a>(
+    fusion: &'static str,
+    feature: &'static str,
+    t: Option<&'a Tensor>,
+) -> Result<&'a Tensor> {
+    t.ok_or(FusionError::MissingFeature { fusion, feature })
+}
+
+/// Checks `t` is `[B, dim]` (with `B = batch` when given) and returns `B`.
+pub(crate) fn check_shape(
+    fusion: &'static str,
+    feature: &'static str,
+    t: &Tensor,
+    dim: usize,
+    batch: Option<usize>,
+) -> Result<usize> {
+    let d = t.dims();
+    let ok = d.len() == 2 && d[1] == dim && batch.is_none_or(|b| b == d[0]);
+    if ok {
+        Ok(d[0])
+    } else {
+        Err(FusionError::FeatureShape {
+            fusion,
+            feature,
+            expected: dim,
+            got: d.to_vec(),
+        })
+    }
+}

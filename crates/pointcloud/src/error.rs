@@ -1,7 +1,7 @@
 //! The error type of poco-pointcloud.
 
 /// Everything that can go wrong in poco-pointcloud, each naming what was wrong and where.
-#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[derive(Debug, thiserror::Error)]
 pub enum PointCloudError {
     /// A per-point list (colours) does not have one entry per point.
     #[error("{what} has {got} entries but the cloud has {expected} points")]
@@ -58,6 +58,9 @@ pub enum PointCloudError {
     /// A normaliser was fitted on no points at all.
     #[error("cannot fit a normaliser on an empty set of points")]
     EmptyFit,
+    /// An error from poco-tensor (shapes inside a network, checkpoints).
+    #[error(transparent)]
+    Tensor(#[from] poco_tensor::TensorError),
 }
 
 /// Result alias of poco-pointcloud.

@@ -29,13 +29,18 @@
 mod cloud;
 mod crop;
 mod depth;
+mod encoder;
 mod error;
+mod layer_norm;
 mod normalize;
 mod sampling;
 
 pub use cloud::PointCloud;
 pub use crop::{Aabb, crop};
 pub use depth::{DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics};
+pub use encoder::{
+    PointCloudEncoder, PointNetConfig, PointNetEncoder, PointNetVariant, StateMlp, clouds_to_tensor,
+};
 pub use error::{PointCloudError, Result};
 pub use normalize::{AxisNormalizer, RANGE_EPS};
 pub use sampling::{

@@ -110,10 +110,10 @@ mod tests {
 
     #[test]
     fn normalizer_rejects_empty_and_nonfinite() {
-        assert_eq!(
+        assert!(matches!(
             AxisNormalizer::fit([&PointCloud::default()]),
             Err(PointCloudError::EmptyFit)
-        );
+        ));
         let bad = PointCloud::from_points(vec![[f32::INFINITY, 0.0, 0.0]]);
         assert!(AxisNormalizer::fit([&bad]).is_err());
     }

@@ -1,6 +1,8 @@
 //! Downsampling a cloud to a fixed number of points: farthest point sampling, seeded random
 //! sampling, and zero-padding when there are too few points (reported, never silent).
 
+use poco_tensor::Rng;
+
 use crate::cloud::PointCloud;
 use crate::error::{PointCloudError, Result};
 
@@ -129,19 +131,14 @@ pub fn farthest_point_sample(cloud: &PointCloud, n: usize, start: FpsStart) -> R
 }
 
 /// `n` distinct points drawn uniformly at random (a partial Fisher–Yates shuffle driven by
-/// `rng`), zero-padding (and reporting it) when the cloud has fewer. The same seed gives the
-/// same points.
-pub fn random_sample<R: rand::Rng + ?Sized>(
-    cloud: &PointCloud,
-    n: usize,
-    rng: &mut R,
-) -> Result<Sampled> {
-    use rand::RngExt;
+/// poco's seeded [`Rng`]), zero-padding (and reporting it) when the cloud has fewer. The same
+/// seed gives the same points.
+pub fn random_sample(cloud: &PointCloud, n: usize, rng: &mut Rng) -> Result<Sampled> {
     cloud.validate()?;
     let take = n.min(cloud.len());
     let mut order: Vec<usize> = (0..cloud.len()).collect();
     for i in 0..take {
-        let j = rng.random_range(i..order.len());
+        let j = rng.int_range(i, order.len());
         order.swap(i, j);
     }
     order.truncate(take);
@@ -178,18 +175,15 @@ fn assemble(cloud: &PointCloud, indices: Vec<usize>, n: usize) -> Result<Sampled
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
 
     fn grid_cloud(seed: u64, n: usize) -> Vec<[f32; 3]> {
-        use rand::RngExt;
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut rng = Rng::new(seed);
         (0..n)
             .map(|_| {
                 [
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
-                    rng.random_range(-1.0..1.0),
+                    rng.uniform_range(-1.0, 1.0),
+                    rng.uniform_range(-1.0, 1.0),
+                    rng.uniform_range(-1.0, 1.0),
                 ]
             })
             .collect()
@@ -254,7 +248,7 @@ mod tests {
         let fps = farthest_point_sample(&cloud, 64, FpsStart::First).unwrap();
         let d_fps = min_pairwise(&fps.cloud.points);
         for seed in 0..10 {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let mut rng = Rng::new(seed);
             let rnd = random_sample(&cloud, 64, &mut rng).unwrap();
             let d_rnd = min_pairwise(&rnd.cloud.points);
             assert!(d_fps > d_rnd, "seed {seed}: fps {d_fps} vs random {d_rnd}");
@@ -295,7 +289,7 @@ mod tests {
         assert_eq!(s.cloud.len(), 5);
         assert_eq!(s.indices, vec![0, 1]);
         assert_eq!(s.cloud.colors.as_ref().unwrap()[4], [0.0; 3]);
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut rng = Rng::new(3);
         let r = random_sample(&cloud, 4, &mut rng).unwrap();
         assert_eq!(r.padded, 2);
         let p = pad_with_zeros(&cloud, 2).unwrap();
@@ -308,9 +302,9 @@ mod tests {
     #[test]
     fn random_sample_same_seed_same_points_and_distinct() {
         let cloud = PointCloud::from_points(grid_cloud(2, 500));
-        let a = random_sample(&cloud, 100, &mut ChaCha8Rng::seed_from_u64(9)).unwrap();
-        let b = random_sample(&cloud, 100, &mut ChaCha8Rng::seed_from_u64(9)).unwrap();
-        let c = random_sample(&cloud, 100, &mut ChaCha8Rng::seed_from_u64(10)).unwrap();
+        let a = random_sample(&cloud, 100, &mut Rng::new(9)).unwrap();
+        let b = random_sample(&cloud, 100, &mut Rng::new(9)).unwrap();
+        let c = random_sample(&cloud, 100, &mut Rng::new(10)).unwrap();
         assert_eq!(a, b);
         assert_ne!(a.indices, c.indices);
         let mut sorted = a.indices.clone();

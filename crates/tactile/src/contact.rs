@@ -344,7 +344,7 @@ mod tests {
     fn calibration_errors_name_the_problem() {
         let reference = TactileImage::filled(16, 16, 0.5);
         let none: Vec<TactileImage> = vec![];
-        assert_eq!(
+        assert!(matches!(
             FingerGate::calibrate(
                 &reference,
                 &none,
@@ -352,7 +352,7 @@ mod tests {
                 Finger::Right
             ),
             Err(TactileError::NoCalibrationFrames { finger: "right" })
-        );
+        ));
         let bad = ContactCalibration { margin: f64::NAN };
         assert!(FingerGate::calibrate(&reference, [&reference], &bad, Finger::Left).is_err());
         assert!(FingerGate::new(&reference, f64::INFINITY).is_err());

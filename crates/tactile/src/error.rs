@@ -1,7 +1,7 @@
 //! The error type of poco-tactile.
 
 /// Everything that can go wrong in poco-tactile, each naming what was wrong and where.
-#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[derive(Debug, thiserror::Error)]
 pub enum TactileError {
     /// An image buffer does not hold the number of values its size needs.
     #[error("{what} is {width}×{height} and needs {expected} values, got {got}")]
@@ -73,6 +73,12 @@ pub enum TactileError {
         /// Which finger.
         finger: &'static str,
     },
+    /// An error from poco-pointcloud (the shared PointNet).
+    #[error(transparent)]
+    PointCloud(#[from] poco_pointcloud::PointCloudError),
+    /// An error from poco-tensor (shapes inside a network, checkpoints).
+    #[error(transparent)]
+    Tensor(#[from] poco_tensor::TensorError),
 }
 
 /// Result alias of poco-tactile.

@@ -34,12 +34,18 @@
 mod contact;
 mod error;
 mod frame;
+mod gated;
+mod markers;
+mod pose_branch;
 mod rotation;
 mod ssim;
 
 pub use contact::{ContactCalibration, ContactGate, ContactState, FingerGate};
 pub use error::{Result, TactileError};
 pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
+pub use gated::GatedFusion;
+pub use markers::{ContactBranch, MARKER_CHANNELS, marker_features, markers_to_tensor};
+pub use pose_branch::PoseBranch;
 pub use rotation::{
     SwingTwist, from_rotation_vector, pose_from_vector, pose_to_vector, pose_to_vector_f32,
     pose_without_twist, quat_exp, quat_from_6d, quat_log, quat_to_6d, rotation_from_6d,

@@ -1,0 +1,256 @@
+#!/usr/bin/env python3
+"""PyTorch reference for poco's perception encoders (poco-pointcloud, poco-tactile, poco-fusion).
+
+The same architectures as the Rust crates, written from their descriptions (DESIGN.md §3.1–3.4,
+../shared/research/dp-dp3-architecture.md §2, PoCoDP3 eqs. 1–8) with the Rust parameter names, which
+for the DP3 encoder are DP3's own (`mlp.0.weight`, `final_projection.0.weight`, `state_mlp.0.weight`):
+
+  PointNetXYZ        DP3's PointNetEncoderXYZ: per-point 3→64→128→256 (Linear→LayerNorm→ReLU),
+                     max-pool, final_projection Linear 256→64 → LayerNorm
+  PointNetXYZRGB     DP3's PointNetEncoderXYZRGB: 6→64→128→256 (LN+ReLU) →512 (plain), max-pool,
+                     Linear 512→64 → LayerNorm
+  StateMlp           Linear(state, 64) → ReLU → Linear(64, 64)
+  ContactBranch      per-marker (u_ref, v_ref, u_cur, v_cur) → PointNetXYZ-like encoder with 4 inputs
+                     (shared by both fingers) → 64 each → concat 128 → Linear → F_contact 64
+  PoseBranch         [T̂; c] (7) → Linear 64 → ReLU → Linear 64 → ReLU → Linear 64 = F_pose
+  ContactAttention   eqs. 5–8: F̂ = LayerNorm(F + E) per modality, Q = F_contact W_Q,
+                     K/V = [F̂_pc, F̂_pose] W_K/W_V (two tokens), α = softmax(Q Kᵀ / √64), F_fus = Σ α V
+
+Jobs:
+  fixture  write each module's weights, an input/output pair, and the gradient of
+           L = Σ output·direction (a stored random direction) for every parameter, to safetensors,
+           for the Rust tests that check poco's modules against these (crates/*/tests/fixtures/)
+  time     batch-1 latency with two observation steps (eval mode, inference_mode)
+
+Setup: python3 -m venv venv && venv/bin/pip install torch numpy
+Examples (from the repository root):
+  /work/venv/bin/python bench/torch_encoders.py fixture
+  /work/venv/bin/python bench/torch_encoders.py time --threads 2
+"""
+
+import argparse
+import json
+import math
+import os
+import statistics
+import struct
+import time
+
+import torch
+from torch import nn
+
+
+class PointNetXYZ(nn.Module):
+    def __init__(self, in_channels=3, widths=(64, 128, 256), out=64):
+        super().__init__()
+        layers = []
+        c = in_channels
+        for w in widths:
+            layers += [nn.Linear(c, w), nn.LayerNorm(w), nn.ReLU()]
+            c = w
+        self.mlp = nn.Sequential(*layers)
+        self.final_projection = nn.Sequential(nn.Linear(c, out), nn.LayerNorm(out))
+
+    def forward(self, x):  # [B, N, C] -> [B, out]
+        return self.final_projection(self.mlp(x).max(dim=1).values)
+
+
+class PointNetXYZRGB(nn.Module):
+    def __init__(self, in_channels=6, out=64):
+        super().__init__()
+        self.mlp = nn.Sequential(
+            nn.Linear(in_channels, 64), nn.LayerNorm(64), nn.ReLU(),
+            nn.Linear(64, 128), nn.LayerNorm(128), nn.ReLU(),
+            nn.Linear(128, 256), nn.LayerNorm(256), nn.ReLU(),
+            nn.Linear(256, 512),
+        )
+        self.final_projection = nn.Sequential(nn.Linear(512, out), nn.LayerNorm(out))
+
+    def forward(self, x):
+        return self.final_projection(self.mlp(x).max(dim=1).values)
+
+
+class StateMlp(nn.Module):
+    def __init__(self, state_dim, hidden=64, out=64):
+        super().__init__()
+        self.state_mlp = nn.Sequential(nn.Linear(state_dim, hidden), nn.ReLU(), nn.Linear(hidden, out))
+
+    def forward(self, s):
+        return self.state_mlp(s)
+
+
+class ContactBranch(nn.Module):
+    def __init__(self, out=64):
+        super().__init__()
+        self.marker_encoder = PointNetXYZ(in_channels=4, out=out)
+        self.projection = nn.Linear(2 * out, out)
+
+    def forward(self, left, right):  # [B, M, 4] each -> [B, 64]
+        return self.projection(torch.cat([self.marker_encoder(left), self.marker_encoder(right)], dim=-1))
+
+
+class PoseBranch(nn.Module):
+    def __init__(self, hidden=64, out=64):
+        super().__init__()
+        self.pose_mlp = nn.Sequential(nn.Linear(7, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                      nn.Linear(hidden, out))
+
+    def forward(self, pose, c):  # pose [B, 6], c [B, 1]; the pose is zeroed where c = 0
+        return self.pose_mlp(torch.cat([pose * c, c], dim=-1))
+
+
+class ContactAttention(nn.Module):
+    def __init__(self, dim=64):
+        super().__init__()
+        self.embed_pc = nn.Parameter(torch.zeros(dim))
+        self.embed_pose = nn.Parameter(torch.zeros(dim))
+        self.norm_pc = nn.LayerNorm(dim)
+        self.norm_pose = nn.LayerNorm(dim)
+        self.w_q = nn.Linear(dim, dim, bias=False)
+        self.w_k = nn.Linear(dim, dim, bias=False)
+        self.w_v = nn.Linear(dim, dim, bias=False)
+        self.dim = dim
+
+    def forward(self, f_pc, f_pose, f_contact):
+        tokens = torch.stack([self.norm_pc(f_pc + self.embed_pc), self.norm_pose(f_pose + self.embed_pose)], dim=1)
+        q = self.w_q(f_contact).unsqueeze(1)  # [B, 1, d]
+        k = self.w_k(tokens)  # [B, 2, d]
+        v = self.w_v(tokens)
+        alpha = torch.softmax((q @ k.transpose(1, 2)) / math.sqrt(self.dim), dim=-1)  # [B, 1, 2]
+        return (alpha @ v).squeeze(1), alpha.squeeze(1)
+
+
+def write_safetensors(path, tensors, metadata):
+    """The safetensors layout: u64 LE header length, JSON header, raw little-endian f32 data."""
+    header = {"__metadata__": {k: str(v) for k, v in metadata.items()}}
+    blobs = []
+    offset = 0
+    for name, tensor in tensors.items():
+        data = tensor.detach().contiguous().to(torch.float32).numpy().astype("<f4").tobytes()
+        header[name] = {"dtype": "F32", "shape": list(tensor.shape), "data_offsets": [offset, offset + len(data)]}
+        blobs.append(data)
+        offset += len(data)
+    raw = json.dumps(header, separators=(",", ":")).encode()
+    raw += b" " * (-len(raw) % 8)
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(struct.pack("<Q", len(raw)))
+        f.write(raw)
+        for blob in blobs:
+            f.write(blob)
+    os.replace(tmp, path)
+
+
+def perturb_norms(model):
+    """LayerNorm starts at weight 1, bias 0 and embeddings at 0: perturb them so that a swapped or
+    ignored affine, or a missing embedding, shows in the output."""
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if "norm" in name or "embed" in name or p.dim() == 1:
+                p.add_(0.3 * torch.randn_like(p))
+
+
+def cmd_fixture(args):
+    torch.manual_seed(args.seed)
+    jobs = []
+    pc = PointNetXYZ().eval()
+    jobs.append(("crates/pointcloud/tests/fixtures", "dp3_xyz", pc, lambda: (torch.randn(2, 37, 3),), {}))
+    rgb = PointNetXYZRGB().eval()
+    jobs.append(("crates/pointcloud/tests/fixtures", "dp3_xyzrgb", rgb, lambda: (torch.randn(2, 29, 6),), {}))
+    st = StateMlp(9).eval()
+    jobs.append(("crates/pointcloud/tests/fixtures", "state_mlp", st, lambda: (torch.randn(3, 9),), {}))
+    cb = ContactBranch().eval()
+    jobs.append(("crates/tactile/tests/fixtures", "contact_branch", cb,
+                 lambda: (torch.rand(2, 121, 4) * 2 - 1, torch.rand(2, 121, 4) * 2 - 1), {}))
+    pb = PoseBranch().eval()
+    jobs.append(("crates/tactile/tests/fixtures", "pose_branch", pb,
+                 lambda: (torch.randn(3, 6), torch.tensor([[1.0], [0.0], [1.0]])), {}))
+    ca = ContactAttention().eval()
+    jobs.append(("crates/fusion/tests/fixtures", "contact_attention", ca,
+                 lambda: (torch.randn(3, 64), torch.randn(3, 64), torch.randn(3, 64)), {}))
+    for folder, name, model, make_inputs, meta in jobs:
+        perturb_norms(model)
+        inputs = make_inputs()
+        out = model(*inputs)
+        main_out = out[0] if isinstance(out, tuple) else out
+        # Gradients of L = Σ output·direction with respect to every parameter, by autograd.
+        direction = torch.randn_like(main_out)
+        model.zero_grad()
+        (main_out * direction).sum().backward()
+        tensors = {k: v.detach() for k, v in model.state_dict().items()}
+        for i, x in enumerate(inputs):
+            tensors[f"fixture.input{i}"] = x
+        tensors["fixture.output"] = main_out.detach()
+        if isinstance(out, tuple):
+            tensors["fixture.attention"] = out[1].detach()
+        tensors["fixture.direction"] = direction
+        for pname, p in model.named_parameters():
+            tensors[f"fixture.grad.{pname}"] = p.grad
+        os.makedirs(folder, exist_ok=True)
+        path = os.path.join(folder, name + ".safetensors")
+        meta = dict(meta, parameters=sum(p.numel() for p in model.parameters()), seed=args.seed)
+        write_safetensors(path, tensors, meta)
+        print(f"{path}: {meta['parameters']} parameters, {os.path.getsize(path)} bytes")
+
+
+def timed(fn, warmup, repeat):
+    with torch.inference_mode():
+        for _ in range(warmup):
+            fn()
+        times = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+    return statistics.median(times), min(times)
+
+
+def cmd_time(args):
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    to = args.obs_steps
+    rows = []
+
+    def report(name, fn):
+        med, lo = timed(fn, args.warmup, args.repeat)
+        rows.append(dict(name=name, median_ms=med * 1e3, min_ms=lo * 1e3, threads=args.threads, obs_steps=to,
+                         torch=torch.__version__))
+        print(f"torch {torch.__version__} threads {args.threads} {name}: median {med * 1e3:.3f} ms, "
+              f"min {lo * 1e3:.3f} ms ({args.repeat} runs)")
+
+    pc = PointNetXYZ().eval()
+    points = torch.randn(to, args.points, 3)
+    report(f"dp3_xyz_{args.points}pts", lambda: pc(points))
+    rgb = PointNetXYZRGB().eval()
+    points6 = torch.randn(to, args.points, 6)
+    report(f"dp3_xyzrgb_{args.points}pts", lambda: rgb(points6))
+    cb = ContactBranch().eval()
+    left = torch.rand(to, 121, 4)
+    right = torch.rand(to, 121, 4)
+    report("contact_branch_121_markers", lambda: cb(left, right))
+    ca = ContactAttention().eval()
+    f = torch.randn(to, 64)
+    report("contact_attention", lambda: ca(f, f, f))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("fixture")
+    p.add_argument("--seed", type=int, default=0)
+    q = sub.add_parser("time")
+    q.add_argument("--threads", type=int, default=2)
+    q.add_argument("--obs-steps", type=int, default=2)
+    q.add_argument("--points", type=int, default=512)
+    q.add_argument("--warmup", type=int, default=10)
+    q.add_argument("--repeat", type=int, default=200)
+    q.add_argument("--json")
+    args = parser.parse_args()
+    {"fixture": cmd_fixture, "time": cmd_time}[args.cmd](args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,159 @@
+//! The DP3 encoders against PyTorch (fixtures from `bench/torch_encoders.py fixture`), order
+//! invariance, and finite-difference gradients on tiny sizes.
+
+mod common;
+
+use poco_pointcloud::{PointCloudEncoder, PointNetConfig, PointNetEncoder, StateMlp};
+use poco_tensor::gradcheck::{GradCheck, check_param_gradients};
+use poco_tensor::{ParamStore, Rng, Tensor};
+
+fn assert_close(a: &Tensor, b: &Tensor, tol: f32, what: &str) {
+    assert_eq!(a.dims(), b.dims(), "{what}");
+    let d = a.max_abs_diff(b).expect("same shape");
+    assert!(d < tol, "{what}: max |diff| {d}");
+}
+
+#[test]
+fn dp3_xyz_encoder_and_its_gradients_match_pytorch_with_dp3_parameter_names() {
+    let fx = common::read_fixture(include_bytes!("fixtures/dp3_xyz.safetensors"));
+    let store = ParamStore::new(0);
+    let enc = PointNetEncoder::new(&store.root(), PointNetConfig::default()).unwrap();
+    common::load_into(&store, &fx);
+    assert_eq!(store.num_parameters(), 59_072); // DP3's count (research notes §1)
+    let out = enc.encode(&common::tensor(&fx, "fixture.input0")).unwrap();
+    assert_close(
+        &out,
+        &common::tensor(&fx, "fixture.output"),
+        2e-5,
+        "dp3_xyz",
+    );
+    common::assert_gradients_match(&store, &fx, &out);
+}
+
+#[test]
+fn dp3_xyzrgb_encoder_and_its_gradients_match_pytorch() {
+    let fx = common::read_fixture(include_bytes!("fixtures/dp3_xyzrgb.safetensors"));
+    let store = ParamStore::new(0);
+    let enc = PointNetEncoder::new(&store.root(), PointNetConfig::xyzrgb()).unwrap();
+    common::load_into(&store, &fx);
+    let out = enc.encode(&common::tensor(&fx, "fixture.input0")).unwrap();
+    assert_close(
+        &out,
+        &common::tensor(&fx, "fixture.output"),
+        2e-5,
+        "dp3_xyzrgb",
+    );
+    common::assert_gradients_match(&store, &fx, &out);
+}
+
+#[test]
+fn state_mlp_and_its_gradients_match_pytorch() {
+    let fx = common::read_fixture(include_bytes!("fixtures/state_mlp.safetensors"));
+    let store = ParamStore::new(0);
+    let mlp = StateMlp::new(&store.root().pp("state_mlp"), 9, 64, 64).unwrap();
+    common::load_into(&store, &fx);
+    assert_eq!(store.num_parameters(), 4_800);
+    let out = mlp.forward(&common::tensor(&fx, "fixture.input0")).unwrap();
+    assert_close(
+        &out,
+        &common::tensor(&fx, "fixture.output"),
+        1e-5,
+        "state_mlp",
+    );
+    common::assert_gradients_match(&store, &fx, &out);
+}
+
+#[test]
+fn pointnet_is_invariant_to_point_order() {
+    let store = ParamStore::new(3);
+    let enc = PointNetEncoder::new(&store.root(), PointNetConfig::default()).unwrap();
+    let mut rng = Rng::new(4);
+    let (b, n) = (2, 50);
+    let x = Tensor::randn(&[b, n, 3], &mut rng).unwrap();
+    let perm = rng.permutation(n);
+    let xd = x.to_vec();
+    let mut yd = Vec::with_capacity(xd.len());
+    for s in 0..b {
+        for &j in &perm {
+            yd.extend_from_slice(&xd[(s * n + j) * 3..(s * n + j + 1) * 3]);
+        }
+    }
+    let y = Tensor::from_vec(yd, &[b, n, 3]).unwrap();
+    let (fx, fy) = (enc.encode(&x).unwrap(), enc.encode(&y).unwrap());
+    assert_close(&fx, &fy, 1e-6, "permuted points");
+}
+
+#[test]
+fn pointnet_rejects_wrong_input_shapes() {
+    let store = ParamStore::new(0);
+    let enc = PointNetEncoder::new(&store.root(), PointNetConfig::default()).unwrap();
+    assert!(enc.encode(&Tensor::zeros(&[2, 10, 6]).unwrap()).is_err());
+    assert!(enc.encode(&Tensor::zeros(&[10, 3]).unwrap()).is_err());
+    let bad = PointNetConfig {
+        widths: Some(vec![]),
+        ..PointNetConfig::default()
+    };
+    assert!(PointNetEncoder::new(&store.root().pp("x"), bad).is_err());
+}
+
+fn tiny(variant_rgb: bool) -> PointNetConfig {
+    let mut c = if variant_rgb {
+        PointNetConfig::xyzrgb()
+    } else {
+        PointNetConfig::default()
+    };
+    c.widths = Some(if variant_rgb {
+        vec![4, 5, 6]
+    } else {
+        vec![4, 5]
+    });
+    c.out_dim = 3;
+    c
+}
+
+#[test]
+fn pointnet_gradients_reach_every_parameter_and_match_finite_differences() {
+    for rgb in [false, true] {
+        let store = ParamStore::new(11);
+        let cfg = tiny(rgb);
+        let c = cfg.in_channels;
+        let enc = PointNetEncoder::new(&store.root(), cfg).unwrap();
+        let x = Tensor::randn(&[2, 5, c], &mut Rng::new(12)).unwrap();
+        let params = store.trainable();
+        let loss = enc.encode(&x).unwrap().square().unwrap().sum_all().unwrap();
+        let grads = loss.backward().unwrap();
+        for p in &params {
+            let g = grads
+                .get(p)
+                .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
+            assert!(
+                g.data().iter().any(|v| *v != 0.0),
+                "zero gradient for {}",
+                p.name()
+            );
+        }
+        // ReLU and the max-pool are piecewise linear, so finite differences are valid only
+        // where no ReLU input or max-pool winner lies within ±h: at the default step (1e-2)
+        // one perturbation of this XYZRGB net crosses a kink, and below 1e-3 the f32 rounding
+        // of the forward pass, divided by h, exceeds the tolerance; at 3e-3 neither happens
+        // for this seed. The PyTorch fixtures check the gradients at full size, kinks or not.
+        let check = GradCheck {
+            step: 3e-3,
+            ..GradCheck::default()
+        };
+        check_param_gradients(|| Ok(enc.encode(&x).expect("encodes")), &params, check).unwrap();
+    }
+}
+
+#[test]
+fn state_mlp_gradients_match_finite_differences() {
+    let store = ParamStore::new(5);
+    let mlp = StateMlp::new(&store.root(), 4, 6, 3).unwrap();
+    let s = Tensor::randn(&[3, 4], &mut Rng::new(6)).unwrap();
+    check_param_gradients(
+        || Ok(mlp.forward(&s).expect("runs")),
+        &store.trainable(),
+        GradCheck::default(),
+    )
+    .unwrap();
+}

@@ -1,0 +1,242 @@
+//! The contact-aware branch, the pose-aware branch's MLP and the gated fusion of eq. 1:
+//! against PyTorch (fixtures from `bench/torch_encoders.py fixture`), invariances, and
+//! finite-difference gradients on tiny sizes.
+
+mod common;
+
+use poco_tactile::{
+    ContactBranch, GatedFusion, MarkerField, PoseBranch, SensorSpec, marker_features,
+    markers_to_tensor,
+};
+use poco_tensor::gradcheck::{GradCheck, check_param_gradients};
+use poco_tensor::{ParamStore, Rng, Tensor};
+
+fn assert_close(a: &Tensor, b: &Tensor, tol: f32, what: &str) {
+    assert_eq!(a.dims(), b.dims(), "{what}");
+    let d = a.max_abs_diff(b).expect("same shape");
+    assert!(d < tol, "{what}: max |diff| {d}");
+}
+
+/// Reorders the markers (axis 1) of a `[B, M, 4]` tensor.
+fn permute_markers(x: &Tensor, perm: &[usize]) -> Tensor {
+    x.index_select(1, perm).expect("valid permutation")
+}
+
+#[test]
+fn contact_branch_and_its_gradients_match_pytorch() {
+    let fx = common::read_fixture(include_bytes!("fixtures/contact_branch.safetensors"));
+    let store = ParamStore::new(0);
+    let branch = ContactBranch::new(&store.root(), 64).unwrap();
+    common::load_into(&store, &fx);
+    let out = branch
+        .forward(
+            &common::tensor(&fx, "fixture.input0"),
+            &common::tensor(&fx, "fixture.input1"),
+        )
+        .unwrap();
+    assert_close(
+        &out,
+        &common::tensor(&fx, "fixture.output"),
+        2e-5,
+        "contact branch",
+    );
+    common::assert_gradients_match(&store, &fx, &out);
+}
+
+#[test]
+fn pose_branch_and_its_gradients_match_pytorch() {
+    let fx = common::read_fixture(include_bytes!("fixtures/pose_branch.safetensors"));
+    let store = ParamStore::new(0);
+    let branch = PoseBranch::new(&store.root(), 64).unwrap();
+    common::load_into(&store, &fx);
+    let out = branch
+        .forward(
+            &common::tensor(&fx, "fixture.input0"),
+            &common::tensor(&fx, "fixture.input1"),
+        )
+        .unwrap();
+    assert_close(
+        &out,
+        &common::tensor(&fx, "fixture.output"),
+        1e-5,
+        "pose branch",
+    );
+    common::assert_gradients_match(&store, &fx, &out);
+}
+
+#[test]
+fn marker_encoder_is_invariant_to_marker_order() {
+    let store = ParamStore::new(2);
+    let branch = ContactBranch::new(&store.root(), 64).unwrap();
+    let mut rng = Rng::new(3);
+    let left = Tensor::rand_uniform(&[2, 121, 4], -1.0, 1.0, &mut rng).unwrap();
+    let right = Tensor::rand_uniform(&[2, 121, 4], -1.0, 1.0, &mut rng).unwrap();
+    let base = branch.forward(&left, &right).unwrap();
+    // Each finger's markers reordered independently: F_contact must not change.
+    let (pl, pr) = (rng.permutation(121), rng.permutation(121));
+    let shuffled = branch
+        .forward(&permute_markers(&left, &pl), &permute_markers(&right, &pr))
+        .unwrap();
+    assert_close(&base, &shuffled, 1e-6, "permuted markers");
+    // But swapping the fingers is not a symmetry: left and right are told apart.
+    let swapped = branch.forward(&right, &left).unwrap();
+    assert!(base.max_abs_diff(&swapped).unwrap() > 1e-3);
+}
+
+#[test]
+fn contact_branch_gradients_reach_every_parameter_and_match_finite_differences() {
+    // One marker per finger: the max-pool is then the identity (its gradient is checked in
+    // poco-tensor and, at full size, against PyTorch above), which removes the argmax ties
+    // that make finite differences meaningless. ReLU kinks remain; for this seed no ReLU
+    // input lies within ±h at either step tried (1e-2 and 3e-3).
+    let store = ParamStore::new(7);
+    let branch = ContactBranch::with_widths(&store.root(), 3, Some(vec![8, 8])).unwrap();
+    let mut rng = Rng::new(8);
+    let left = Tensor::rand_uniform(&[2, 1, 4], -1.0, 1.0, &mut rng).unwrap();
+    let right = Tensor::rand_uniform(&[2, 1, 4], -1.0, 1.0, &mut rng).unwrap();
+    let params = store.trainable();
+    let grads = branch
+        .forward(&left, &right)
+        .unwrap()
+        .square()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    for p in &params {
+        let g = grads
+            .get(p)
+            .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
+        assert!(
+            g.data().iter().any(|v| *v != 0.0),
+            "zero gradient for {}",
+            p.name()
+        );
+    }
+    check_param_gradients(
+        || Ok(branch.forward(&left, &right).expect("runs")),
+        &params,
+        GradCheck::default(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn pose_branch_zeroes_the_pose_without_contact() {
+    let store = ParamStore::new(1);
+    let branch = PoseBranch::new(&store.root(), 64).unwrap();
+    let mut rng = Rng::new(2);
+    let p1 = Tensor::randn(&[2, 6], &mut rng).unwrap();
+    let p2 = Tensor::randn(&[2, 6], &mut rng).unwrap();
+    let none = Tensor::zeros(&[2, 1]).unwrap();
+    let zero_pose = Tensor::zeros(&[2, 6]).unwrap();
+    let a = branch.forward(&p1, &none).unwrap();
+    let b = branch.forward(&p2, &none).unwrap();
+    let z = branch.forward(&zero_pose, &none).unwrap();
+    assert!(a.bit_eq(&b) && a.bit_eq(&z));
+    let touching = Tensor::ones(&[2, 1]).unwrap();
+    let c1 = branch.forward(&p1, &touching).unwrap();
+    let c2 = branch.forward(&p2, &touching).unwrap();
+    assert!(c1.max_abs_diff(&c2).unwrap() > 1e-4);
+    assert!(
+        branch
+            .forward(&p1, &Tensor::zeros(&[3, 1]).unwrap())
+            .is_err()
+    );
+}
+
+#[test]
+fn pose_branch_gradients_match_finite_differences() {
+    let store = ParamStore::new(4);
+    let branch = PoseBranch::new(&store.root(), 5).unwrap();
+    let mut rng = Rng::new(5);
+    let pose = Tensor::randn(&[3, 6], &mut rng).unwrap();
+    let c = Tensor::from_vec(vec![1.0, 0.0, 1.0], &[3, 1]).unwrap();
+    check_param_gradients(
+        || Ok(branch.forward(&pose, &c).expect("runs")),
+        &store.trainable(),
+        GradCheck::default(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn gated_fusion_weights_lie_in_unit_interval_and_mix_the_fingers_convexly() {
+    let store = ParamStore::new(9);
+    let gate = GatedFusion::new(&store.root(), 16).unwrap();
+    let mut rng = Rng::new(10);
+    let l = Tensor::randn(&[4, 16], &mut rng)
+        .unwrap()
+        .mul_scalar(3.0)
+        .unwrap();
+    let r = Tensor::randn(&[4, 16], &mut rng)
+        .unwrap()
+        .mul_scalar(3.0)
+        .unwrap();
+    let (fused, g) = gate.forward(&l, &r).unwrap();
+    for ((&gv, &f), (&lv, &rv)) in g
+        .data()
+        .iter()
+        .zip(fused.data())
+        .zip(l.data().iter().zip(r.data()))
+    {
+        // The left weight g and the right weight 1 − g are in [0, 1] and sum to 1, so each
+        // fused value lies between the two fingers' values.
+        assert!((0.0..=1.0).contains(&gv));
+        assert!((gv + (1.0 - gv) - 1.0).abs() < 1e-7);
+        assert!((f - (gv * lv + (1.0 - gv) * rv)).abs() < 1e-5);
+        assert!(f >= lv.min(rv) - 1e-5 && f <= lv.max(rv) + 1e-5);
+    }
+    assert!(gate.forward(&l, &Tensor::zeros(&[4, 15]).unwrap()).is_err());
+}
+
+#[test]
+fn gated_fusion_gradients_match_finite_differences() {
+    let store = ParamStore::new(3);
+    let gate = GatedFusion::new(&store.root(), 4).unwrap();
+    let mut rng = Rng::new(4);
+    let l = Tensor::randn(&[3, 4], &mut rng).unwrap();
+    let r = Tensor::randn(&[3, 4], &mut rng).unwrap();
+    check_param_gradients(
+        || Ok(gate.forward(&l, &r).expect("runs").0),
+        &store.trainable(),
+        GradCheck::default(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn marker_features_are_normalised_by_the_gel_size() {
+    let spec = SensorSpec {
+        gel_width_mm: 20.0,
+        gel_height_mm: 10.0,
+        image_width: 84,
+        image_height: 84,
+        marker_rows: 1,
+        marker_cols: 2,
+    };
+    let field = MarkerField {
+        rows: 1,
+        cols: 2,
+        reference: vec![[0.0, 0.0], [10.0, 5.0]],
+        current: vec![[20.0, 10.0], [11.0, 5.5]],
+    };
+    let f = marker_features(&field, &spec).unwrap();
+    let expected = [-1.0, -1.0, 1.0, 1.0, 0.0, 0.0, 0.1, 0.1];
+    for (a, b) in f.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-6, "{f:?}");
+    }
+    let t = markers_to_tensor(&[&field, &field], &spec).unwrap();
+    assert_eq!(t.dims(), &[2, 2, 4]);
+    let broken = MarkerField {
+        current: vec![[0.0, 0.0]],
+        ..field.clone()
+    };
+    assert!(marker_features(&broken, &spec).is_err());
+    let nan = MarkerField {
+        current: vec![[f32::NAN, 0.0], [0.0, 0.0]],
+        ..field
+    };
+    assert!(marker_features(&nan, &spec).is_err());
+}
