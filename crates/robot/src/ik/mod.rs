@@ -24,7 +24,7 @@
 //! reach a point whose free coordinates lie within their bounds with zero gradient and whose
 //! bounded coordinates have gradients of the right sign. Only when neither verifies is the QP
 //! handed to clarabel (`verbose(false)`, status checked: anything but `Solved`/`AlmostSolved` is
-//! [`IkError::QpFailed`](crate::IkError::QpFailed)). clarabel is an interior-point method and
+//! [`IkError::QpFailed`]). clarabel is an interior-point method and
 //! stops a hair inside active bounds; coordinates within 1e-7 of a bound are put on it.
 //! [`QpIkSettings::active_set_shortcut`] = `false` sends every step to clarabel (the benchmark
 //! reports both).
