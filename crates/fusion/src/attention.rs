@@ -1,8 +1,6 @@
 //! Contact-driven attention fusion (PoCoDP3 Sec. III-B, eqs. 5–8; DESIGN.md §3.4).
 
-use poco_tensor::nn::{Linear, Module};
-
-use crate::layer_norm::LayerNorm;
+use poco_tensor::nn::{LayerNorm, Linear, Module};
 use poco_tensor::{Init, Param, Tensor, VarBuilder};
 
 use crate::error::Result;

@@ -29,7 +29,6 @@
 mod attention;
 mod concat;
 mod error;
-mod layer_norm;
 
 pub use attention::ContactAttention;
 pub use concat::{ConcatFusion, FeatureKind};

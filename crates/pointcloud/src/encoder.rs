@@ -1,9 +1,7 @@
 //! The [`PointCloudEncoder`] trait and DP3's PointNet encoders (DP3 `pointnet_extractor.py`;
 //! PoCoDP3 Fig. 2a; DESIGN.md §3.1).
 
-use poco_tensor::nn::{Linear, Module};
-
-use crate::layer_norm::LayerNorm;
+use poco_tensor::nn::{LayerNorm, Linear, Module};
 use poco_tensor::{Tensor, VarBuilder};
 
 use crate::cloud::PointCloud;

@@ -31,7 +31,6 @@ mod crop;
 mod depth;
 mod encoder;
 mod error;
-mod layer_norm;
 mod normalize;
 mod sampling;
 

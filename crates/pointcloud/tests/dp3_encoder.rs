@@ -132,16 +132,21 @@ fn pointnet_gradients_reach_every_parameter_and_match_finite_differences() {
                 p.name()
             );
         }
-        // ReLU and the max-pool are piecewise linear, so finite differences are valid only
-        // where no ReLU input or max-pool winner lies within ±h: at the default step (1e-2)
-        // one perturbation of this XYZRGB net crosses a kink, and below 1e-3 the f32 rounding
-        // of the forward pass, divided by h, exceeds the tolerance; at 3e-3 neither happens
-        // for this seed. The PyTorch fixtures check the gradients at full size, kinks or not.
-        let check = GradCheck {
-            step: 3e-3,
-            ..GradCheck::default()
-        };
-        check_param_gradients(|| Ok(enc.encode(&x).expect("encodes")), &params, check).unwrap();
+        // ReLU and the max-pool are piecewise linear: where a kink lies within ±h the
+        // one-sided difference from the kink-free side is used (see the helper). The PyTorch
+        // fixtures check all gradients at full size.
+        let (central, one_sided) = common::check_gradients_away_from_kinks(
+            || enc.encode(&x).expect("encodes"),
+            &params,
+            3e-3,
+            2e-4,
+            2e-3,
+        );
+        // Most elements must be checked by the central difference, away from any kink.
+        assert!(
+            one_sided * 2 < central,
+            "{one_sided} one-sided vs {central} central"
+        );
     }
 }
 

@@ -85,15 +85,11 @@ fn marker_encoder_is_invariant_to_marker_order() {
 
 #[test]
 fn contact_branch_gradients_reach_every_parameter_and_match_finite_differences() {
-    // One marker per finger: the max-pool is then the identity (its gradient is checked in
-    // poco-tensor and, at full size, against PyTorch above), which removes the argmax ties
-    // that make finite differences meaningless. ReLU kinks remain; for this seed no ReLU
-    // input lies within ±h at either step tried (1e-2 and 3e-3).
     let store = ParamStore::new(7);
-    let branch = ContactBranch::with_widths(&store.root(), 3, Some(vec![8, 8])).unwrap();
+    let branch = ContactBranch::with_widths(&store.root(), 3, Some(vec![4, 5])).unwrap();
     let mut rng = Rng::new(8);
-    let left = Tensor::rand_uniform(&[2, 1, 4], -1.0, 1.0, &mut rng).unwrap();
-    let right = Tensor::rand_uniform(&[2, 1, 4], -1.0, 1.0, &mut rng).unwrap();
+    let left = Tensor::rand_uniform(&[2, 6, 4], -1.0, 1.0, &mut rng).unwrap();
+    let right = Tensor::rand_uniform(&[2, 6, 4], -1.0, 1.0, &mut rng).unwrap();
     let params = store.trainable();
     let grads = branch
         .forward(&left, &right)
@@ -114,12 +110,21 @@ fn contact_branch_gradients_reach_every_parameter_and_match_finite_differences()
             p.name()
         );
     }
-    check_param_gradients(
-        || Ok(branch.forward(&left, &right).expect("runs")),
+    // ReLU and the max-pool over markers are piecewise linear: where a kink lies within ±h
+    // the one-sided difference from the kink-free side is used (see the helper); the PyTorch
+    // fixture above checks all gradients at full size.
+    let (central, one_sided) = common::check_gradients_away_from_kinks(
+        || branch.forward(&left, &right).expect("runs"),
         &params,
-        GradCheck::default(),
-    )
-    .unwrap();
+        3e-3,
+        2e-4,
+        2e-3,
+    );
+    // Most elements must be checked by the central difference, away from any kink.
+    assert!(
+        one_sided * 2 < central,
+        "{one_sided} one-sided vs {central} central"
+    );
 }
 
 #[test]

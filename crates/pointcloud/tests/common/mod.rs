@@ -78,3 +78,86 @@ pub fn assert_gradients_match(
         );
     }
 }
+
+/// Finite-difference check of parameter gradients for networks with ReLU and max-pool kinks.
+///
+/// `L = Σ f()·r` for a fixed random `r`. Each parameter element is compared with three
+/// Richardson-extrapolated differences built from `L` at `x`, `x ± h/2`, `x ± h`: the central
+/// one, and the one-sided ones from the right and from the left. Where no kink lies within
+/// ±h all three agree with the gradient; where one does, the central difference mixes the two
+/// slopes but the one-sided difference from the kink-free side still equals the slope at `x`,
+/// which is what backpropagation returns. An element passes when the analytic value is within
+/// `atol + rtol·|numeric|` of the central value or, failing that, of a one-sided value.
+/// Returns `(central, one_sided)`: how many elements passed each way (the caller bounds the
+/// second); a wrong gradient matches none of the three and panics.
+pub fn check_gradients_away_from_kinks(
+    f: impl Fn() -> Tensor,
+    params: &[poco_tensor::Param],
+    h: f32,
+    atol: f64,
+    rtol: f64,
+) -> (usize, usize) {
+    let y = f();
+    let mut rng = poco_tensor::Rng::new(99);
+    let r: Vec<f32> = (0..y.numel())
+        .map(|_| rng.uniform_range(-1.0, 1.0))
+        .collect();
+    let rt = Tensor::from_vec(r.clone(), y.dims()).expect("shape");
+    let grads = y
+        .mul(&rt)
+        .and_then(|t| t.sum_all())
+        .and_then(|l| l.backward())
+        .expect("backward");
+    let project = |y: &Tensor| -> f64 {
+        y.data()
+            .iter()
+            .zip(&r)
+            .map(|(&a, &b)| a as f64 * b as f64)
+            .sum()
+    };
+    let l0 = poco_tensor::no_grad(|| project(&f()));
+    let (mut central, mut one_sided) = (0, 0);
+    for p in params {
+        let analytic = grads
+            .get(p)
+            .unwrap_or_else(|| panic!("no gradient for {}", p.name()))
+            .to_vec();
+        let base = p.detached();
+        let bv = base.to_vec();
+        for i in 0..bv.len() {
+            let x = bv[i];
+            // L at x + step, with the step actually representable in f32.
+            let eval = |step: f32| -> (f64, f64) {
+                let mut v = bv.clone();
+                v[i] = x + step;
+                let real = (v[i] as f64) - (x as f64);
+                p.set_data(v).expect("size");
+                let out = poco_tensor::no_grad(|| project(&f()));
+                p.set(&base).expect("restore");
+                (out, real)
+            };
+            let (lp1, sp1) = eval(h);
+            let (lm1, sm1) = eval(-h);
+            let (lp2, sp2) = eval(h / 2.0);
+            let (lm2, sm2) = eval(-h / 2.0);
+            let c1 = (lp1 - lm1) / (sp1 - sm1);
+            let c2 = (lp2 - lm2) / (sp2 - sm2);
+            let centre = (4.0 * c2 - c1) / 3.0;
+            let right = 2.0 * (lp2 - l0) / sp2 - (lp1 - l0) / sp1;
+            let left = 2.0 * (l0 - lm2) / -sm2 - (l0 - lm1) / -sm1;
+            let a = analytic[i] as f64;
+            let ok = |n: f64| (a - n).abs() <= atol + rtol * n.abs();
+            if ok(centre) {
+                central += 1;
+            } else if ok(right) || ok(left) {
+                one_sided += 1;
+            } else {
+                panic!(
+                    "{} element {i}: analytic {a}, numeric {centre} (right {right}, left {left})",
+                    p.name()
+                );
+            }
+        }
+    }
+    (central, one_sided)
+}
