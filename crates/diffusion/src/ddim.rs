@@ -7,13 +7,21 @@
 //! `A_p = √ᾱ_p Â_0 + √(1 − ᾱ_p − σ²) ε̂ + σ z`,
 //! `σ = η √((1 − ᾱ_p)/(1 − ᾱ_t)) √(1 − ᾱ_t/ᾱ_p)` (eq. 16).
 
+use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::chunk::StepOutput;
-use crate::ddpm_objective::{DiffusionConfig, Prediction, clean_and_noise, clip_unit};
+use crate::chunk::{ChunkShape, StepOutput};
+use crate::ddpm_objective::{
+    DiffusionConfig, Prediction, clean_and_noise, clip_unit, diffusion_training_loss,
+};
+use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
+use crate::generator::{
+    ActionGenerator, Recorder, check_condition, check_denoiser_fits, normal_noise,
+};
 use crate::noise_schedule::{NoiseSchedule, check_same_len};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
+use crate::trace::SamplingTrace;
 
 /// Which noise estimate ε̂ the DDIM step uses with a sample-predicting (DP3-style) denoiser.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -122,6 +130,113 @@ pub fn ddim_step(
         next,
         clean_estimate: clean,
     })
+}
+
+/// The DDIM generator: DDPM's objective (a DDPM-trained denoiser samples with either), DDIM
+/// sampling from `A ~ N(0, I)` on a sub-grid chosen at sampling time.
+#[derive(Clone, Debug)]
+pub struct Ddim {
+    config: DdimConfig,
+    chunk: ChunkShape,
+    schedule: NoiseSchedule,
+}
+
+impl Ddim {
+    /// The generator for chunks of shape `chunk`.
+    pub fn new(config: DdimConfig, chunk: ChunkShape) -> Result<Self> {
+        chunk.validate()?;
+        config.validate()?;
+        Ok(Self {
+            schedule: config.objective.schedule()?,
+            config,
+            chunk,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DdimConfig {
+        &self.config
+    }
+
+    /// The noise schedule.
+    pub fn schedule(&self) -> &NoiseSchedule {
+        &self.schedule
+    }
+}
+
+impl ActionGenerator for Ddim {
+    fn name(&self) -> &'static str {
+        "ddim"
+    }
+
+    fn chunk(&self) -> ChunkShape {
+        self.chunk
+    }
+
+    fn denoiser_output_dim(&self) -> usize {
+        self.chunk.action_dim
+    }
+
+    fn default_steps(&self) -> usize {
+        15
+    }
+
+    fn training_loss(
+        &self,
+        denoiser: &dyn Denoiser,
+        actions: &Tensor,
+        condition: &Tensor,
+        rng: &mut Rng,
+    ) -> Result<Tensor> {
+        diffusion_training_loss(
+            self,
+            &self.schedule,
+            self.config.objective.prediction,
+            denoiser,
+            actions,
+            condition,
+            rng,
+        )
+    }
+
+    fn sample_traced(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+        trace: Option<&mut SamplingTrace>,
+    ) -> Result<Tensor> {
+        check_denoiser_fits(self, denoiser)?;
+        let batch = check_condition("ddim", denoiser, condition)?;
+        let grid = ddim_grid(&self.config, steps)?;
+        let dims = self.chunk.dims(batch);
+        let n = batch * self.chunk.len();
+        let mut state = normal_noise(rng, n);
+        let mut recorder = Recorder(trace);
+        recorder.start(dims);
+        recorder.state(grid[0] as f32, &state);
+        for (k, &t) in grid.iter().enumerate() {
+            let prev = grid.get(k + 1).copied();
+            let times = vec![t as f32; batch];
+            let output =
+                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
+            let noise = (self.config.eta > 0.0 && prev.is_some()).then(|| normal_noise(rng, n));
+            let step = ddim_step(
+                &self.schedule,
+                &self.config,
+                t,
+                prev,
+                &state,
+                &output,
+                noise.as_deref(),
+            )?;
+            recorder.step(&step.clean_estimate, None);
+            state = step.next;
+            recorder.state(prev.map_or(-1.0, |p| p as f32), &state);
+        }
+        Ok(Tensor::from_vec(state, &dims)?)
+    }
 }
 
 #[cfg(test)]

@@ -11,13 +11,19 @@
 //! On the full grid this is DDPM's Algorithm 2 exactly; on a sub-grid (diffusers 0.11.1 skips
 //! steps the same way) it is the posterior of the sub-sampled chain.
 
+use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::chunk::StepOutput;
-use crate::ddpm_objective::{DiffusionConfig, clean_and_noise, clip_unit};
+use crate::chunk::{ChunkShape, StepOutput};
+use crate::ddpm_objective::{DiffusionConfig, clean_and_noise, clip_unit, diffusion_training_loss};
+use crate::denoiser::Denoiser;
 use crate::error::Result;
+use crate::generator::{
+    ActionGenerator, Recorder, check_condition, check_denoiser_fits, normal_noise,
+};
 use crate::noise_schedule::{NoiseSchedule, check_same_len};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
+use crate::trace::SamplingTrace;
 
 /// Configuration of the DDPM generator. Defaults: Diffusion Policy's objective; a sub-grid, if
 /// fewer than T steps are asked for, spaced as diffusers 0.11.1 spaces it.
@@ -77,6 +83,112 @@ pub fn ddpm_step(
 /// The grid DDPM visits with `steps` steps (`steps = T` is the full chain `T−1, …, 0`).
 pub fn ddpm_timesteps(config: &DdpmConfig, steps: usize) -> Result<Vec<usize>> {
     ddim_timesteps(config.objective.num_train_steps, steps, config.spacing)
+}
+
+/// The DDPM generator: [`DiffusionConfig`]'s objective, ancestral sampling from `A ~ N(0, I)`
+/// with the posterior variance over the grid (all T steps by default).
+#[derive(Clone, Debug)]
+pub struct Ddpm {
+    config: DdpmConfig,
+    chunk: ChunkShape,
+    schedule: NoiseSchedule,
+}
+
+impl Ddpm {
+    /// The generator for chunks of shape `chunk`.
+    pub fn new(config: DdpmConfig, chunk: ChunkShape) -> Result<Self> {
+        chunk.validate()?;
+        Ok(Self {
+            schedule: config.objective.schedule()?,
+            config,
+            chunk,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DdpmConfig {
+        &self.config
+    }
+
+    /// The noise schedule.
+    pub fn schedule(&self) -> &NoiseSchedule {
+        &self.schedule
+    }
+}
+
+impl ActionGenerator for Ddpm {
+    fn name(&self) -> &'static str {
+        "ddpm"
+    }
+
+    fn chunk(&self) -> ChunkShape {
+        self.chunk
+    }
+
+    fn denoiser_output_dim(&self) -> usize {
+        self.chunk.action_dim
+    }
+
+    fn default_steps(&self) -> usize {
+        self.config.objective.num_train_steps
+    }
+
+    fn training_loss(
+        &self,
+        denoiser: &dyn Denoiser,
+        actions: &Tensor,
+        condition: &Tensor,
+        rng: &mut Rng,
+    ) -> Result<Tensor> {
+        diffusion_training_loss(
+            self,
+            &self.schedule,
+            self.config.objective.prediction,
+            denoiser,
+            actions,
+            condition,
+            rng,
+        )
+    }
+
+    fn sample_traced(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+        trace: Option<&mut SamplingTrace>,
+    ) -> Result<Tensor> {
+        check_denoiser_fits(self, denoiser)?;
+        let batch = check_condition("ddpm", denoiser, condition)?;
+        let grid = ddpm_timesteps(&self.config, steps)?;
+        let dims = self.chunk.dims(batch);
+        let n = batch * self.chunk.len();
+        let mut state = normal_noise(rng, n);
+        let mut recorder = Recorder(trace);
+        recorder.start(dims);
+        recorder.state(grid[0] as f32, &state);
+        for (k, &t) in grid.iter().enumerate() {
+            let prev = grid.get(k + 1).copied();
+            let times = vec![t as f32; batch];
+            let output =
+                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
+            let noise = prev.map(|_| normal_noise(rng, n));
+            let step = ddpm_step(
+                &self.schedule,
+                &self.config.objective,
+                t,
+                prev,
+                &state,
+                &output,
+                noise.as_deref(),
+            )?;
+            recorder.step(&step.clean_estimate, None);
+            state = step.next;
+            recorder.state(prev.map_or(-1.0, |p| p as f32), &state);
+        }
+        Ok(Tensor::from_vec(state, &dims)?)
+    }
 }
 
 #[cfg(test)]

@@ -5,9 +5,14 @@
 //! on `ε` ([`Prediction::Epsilon`], Diffusion Policy) or on `A_0` ([`Prediction::Sample`], DP3)
 //! with a mean squared error.
 
+use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
+use crate::denoiser::Denoiser;
 use crate::error::Result;
+use crate::generator::{
+    ActionGenerator, check_actions, check_condition, check_denoiser_fits, normal_noise,
+};
 use crate::noise_schedule::{BetaSchedule, NoiseSchedule, check_same_len};
 
 /// What the denoiser is trained to output.
@@ -144,6 +149,41 @@ pub fn training_pair(
         Prediction::Sample => clean.to_vec(),
     };
     Ok((noisy, target))
+}
+
+/// The DDPM/DDIM training loss (Ho et al. Algorithm 1): per batch entry `t ~ U{0 … T−1}` and
+/// `ε ~ N(0, I)` (drawn in that order from `rng`), `A_t = √ᾱ_t A_0 + √(1 − ᾱ_t) ε`, and the mean
+/// squared error of the denoiser's output against ε or A_0.
+pub(crate) fn diffusion_training_loss(
+    generator: &dyn ActionGenerator,
+    schedule: &NoiseSchedule,
+    prediction: Prediction,
+    denoiser: &dyn Denoiser,
+    actions: &Tensor,
+    condition: &Tensor,
+    rng: &mut Rng,
+) -> Result<Tensor> {
+    check_denoiser_fits(generator, denoiser)?;
+    let batch = check_condition(generator.name(), denoiser, condition)?;
+    let chunk = generator.chunk();
+    check_actions(generator.name(), chunk, actions, batch)?;
+    let n = chunk.len();
+    let mut noisy = vec![0.0f32; batch * n];
+    let mut target = Vec::with_capacity(batch * n);
+    let mut times = Vec::with_capacity(batch);
+    for (b, clean) in actions.data().chunks_exact(n).enumerate() {
+        let t = rng.below(schedule.num_train_steps() as u64) as usize;
+        let noise = normal_noise(rng, n);
+        schedule.add_noise(clean, &noise, t, &mut noisy[b * n..(b + 1) * n])?;
+        target.extend_from_slice(match prediction {
+            Prediction::Epsilon => &noise,
+            Prediction::Sample => clean,
+        });
+        times.push(t as f32);
+    }
+    let dims = chunk.dims(batch);
+    let output = denoiser.forward(&Tensor::from_vec(noisy, &dims)?, &times, condition)?;
+    Ok(output.mse_loss(&Tensor::from_vec(target, &dims)?)?)
 }
 
 #[cfg(test)]

@@ -43,6 +43,9 @@ pub enum DiffusionError {
     /// A parameter is missing from, or has the wrong shape in, a set of named weights.
     #[error("weights: {0}")]
     Weights(String),
+    /// An error reported by poco-tensor.
+    #[error(transparent)]
+    Tensor(#[from] poco_tensor::TensorError),
 }
 
 /// Shorthand for results in this crate.

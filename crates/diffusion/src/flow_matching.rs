@@ -7,11 +7,17 @@
 //! `A_{τ+h} = A_τ + h v̂`. The denoiser sees the time as `τ · time_scale` so that the sinusoidal
 //! step embedding gets the same range as the discrete-step generators' `0 … T`.
 
+use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::chunk::StepOutput;
+use crate::chunk::{ChunkShape, StepOutput};
+use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
+use crate::generator::{
+    ActionGenerator, Recorder, check_actions, check_condition, check_denoiser_fits, normal_noise,
+};
 use crate::noise_schedule::check_same_len;
+use crate::trace::SamplingTrace;
 
 /// Configuration of the flow-matching generator.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +98,103 @@ pub fn euler_step(tau: f32, tau_next: f32, sample: &[f32], velocity: &[f32]) -> 
         next,
         clean_estimate,
     })
+}
+
+/// The flow-matching generator: velocity regression on the straight path, Euler sampling
+/// from `A_0 ~ N(0, I)` at τ = 0 to τ = 1.
+#[derive(Clone, Debug)]
+pub struct FlowMatching {
+    config: FlowMatchingConfig,
+    chunk: ChunkShape,
+}
+
+impl FlowMatching {
+    /// The generator for chunks of shape `chunk`.
+    pub fn new(config: FlowMatchingConfig, chunk: ChunkShape) -> Result<Self> {
+        chunk.validate()?;
+        config.validate()?;
+        Ok(Self { config, chunk })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FlowMatchingConfig {
+        &self.config
+    }
+}
+
+impl ActionGenerator for FlowMatching {
+    fn name(&self) -> &'static str {
+        "flow_matching"
+    }
+
+    fn chunk(&self) -> ChunkShape {
+        self.chunk
+    }
+
+    fn denoiser_output_dim(&self) -> usize {
+        self.chunk.action_dim
+    }
+
+    fn default_steps(&self) -> usize {
+        5
+    }
+
+    /// Per batch entry `τ ~ U[0, 1)` and `ε ~ N(0, I)` (in that order from `rng`),
+    /// `A_τ = (1 − τ) ε + τ A_0`, and the MSE of the predicted velocity against `A_0 − ε`.
+    fn training_loss(
+        &self,
+        denoiser: &dyn Denoiser,
+        actions: &Tensor,
+        condition: &Tensor,
+        rng: &mut Rng,
+    ) -> Result<Tensor> {
+        check_denoiser_fits(self, denoiser)?;
+        let batch = check_condition(self.name(), denoiser, condition)?;
+        check_actions(self.name(), self.chunk, actions, batch)?;
+        let n = self.chunk.len();
+        let mut points = Vec::with_capacity(batch * n);
+        let mut velocities = Vec::with_capacity(batch * n);
+        let mut times = Vec::with_capacity(batch);
+        for clean in actions.data().chunks_exact(n) {
+            let tau = rng.uniform();
+            let noise = normal_noise(rng, n);
+            let (point, velocity) = flow_training_pair(clean, &noise, tau)?;
+            points.extend(point);
+            velocities.extend(velocity);
+            times.push(tau * self.config.time_scale);
+        }
+        let dims = self.chunk.dims(batch);
+        let output = denoiser.forward(&Tensor::from_vec(points, &dims)?, &times, condition)?;
+        Ok(output.mse_loss(&Tensor::from_vec(velocities, &dims)?)?)
+    }
+
+    fn sample_traced(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+        trace: Option<&mut SamplingTrace>,
+    ) -> Result<Tensor> {
+        check_denoiser_fits(self, denoiser)?;
+        let batch = check_condition(self.name(), denoiser, condition)?;
+        let grid = flow_times(steps)?;
+        let dims = self.chunk.dims(batch);
+        let mut state = normal_noise(rng, batch * self.chunk.len());
+        let mut recorder = Recorder(trace);
+        recorder.start(dims);
+        recorder.state(grid[0], &state);
+        for pair in grid.windows(2) {
+            let times = vec![pair[0] * self.config.time_scale; batch];
+            let velocity =
+                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
+            let step = euler_step(pair[0], pair[1], &state, &velocity)?;
+            recorder.step(&step.clean_estimate, None);
+            state = step.next;
+            recorder.state(pair[1], &state);
+        }
+        Ok(Tensor::from_vec(state, &dims)?)
+    }
 }
 
 #[cfg(test)]

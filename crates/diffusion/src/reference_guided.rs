@@ -18,11 +18,20 @@
 //!   estimate of eq. 11 and the reference head's own estimate `−Â_ref`. Zero when the heads
 //!   agree; it carries straight into the sampled chunk, so the analysis hooks record it.
 
+use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
+use crate::chunk::ChunkShape;
+use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
+use crate::generator::{
+    ActionGenerator, Recorder, check_actions, check_condition, check_denoiser_fits, normal_noise,
+    weighted_channel_mse,
+};
 use crate::noise_schedule::check_same_len;
 use crate::reference_schedule::{ReferenceSchedule, ReferenceScheduleConfig};
+use crate::timesteps::reference_timesteps;
+use crate::trace::SamplingTrace;
 
 /// Configuration of the reference-guided generator. Defaults (DESIGN.md §3.6): T = 100, α
 /// decreasing and β² increasing linearly, λ_ref = λ_ε = 1, `Â_ref` clipped to [−1, 1],
@@ -156,6 +165,164 @@ pub fn reference_step(
         clean_estimate,
         disagreement,
     })
+}
+
+/// The reference-guided generator (eqs. 9–14). The denoiser outputs `2·Da` channels per
+/// step, `[Â_ref, ε̂]`; its time input is the step `t ∈ 1 … T`.
+#[derive(Clone, Debug)]
+pub struct ReferenceGuided {
+    config: ReferenceGuidedConfig,
+    chunk: ChunkShape,
+    schedule: ReferenceSchedule,
+}
+
+impl ReferenceGuided {
+    /// The generator for chunks of shape `chunk`.
+    pub fn new(config: ReferenceGuidedConfig, chunk: ChunkShape) -> Result<Self> {
+        chunk.validate()?;
+        Ok(Self {
+            schedule: config.build_schedule()?,
+            config,
+            chunk,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ReferenceGuidedConfig {
+        &self.config
+    }
+
+    /// The α / β schedules.
+    pub fn schedule(&self) -> &ReferenceSchedule {
+        &self.schedule
+    }
+
+    /// Splits a `[B, H, 2·Da]` output into the two heads `Â_ref` and `ε̂` (each `[B, H, Da]`).
+    pub fn split_heads(&self, output: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let da = self.chunk.action_dim;
+        let mut reference = Vec::with_capacity(output.len() / 2);
+        let mut noise = Vec::with_capacity(output.len() / 2);
+        for row in output.chunks_exact(2 * da) {
+            reference.extend_from_slice(&row[..da]);
+            noise.extend_from_slice(&row[da..]);
+        }
+        (reference, noise)
+    }
+}
+
+impl ActionGenerator for ReferenceGuided {
+    fn name(&self) -> &'static str {
+        "reference_guided"
+    }
+
+    fn chunk(&self) -> ChunkShape {
+        self.chunk
+    }
+
+    fn denoiser_output_dim(&self) -> usize {
+        2 * self.chunk.action_dim
+    }
+
+    fn default_steps(&self) -> usize {
+        5
+    }
+
+    /// Eq. 13 with the input of eq. 14: per batch entry `t ~ U{1 … T}` and `ε ~ N(0, I)` (in
+    /// that order from `rng`), `A_ref = −A_0`, `A_t = (ᾱ_t − 1) A_ref + β̄_t ε`, and
+    /// `λ_ref · MSE(Â_ref, A_ref) + λ_ε · MSE(ε̂, ε)`.
+    fn training_loss(
+        &self,
+        denoiser: &dyn Denoiser,
+        actions: &Tensor,
+        condition: &Tensor,
+        rng: &mut Rng,
+    ) -> Result<Tensor> {
+        check_denoiser_fits(self, denoiser)?;
+        let batch = check_condition(self.name(), denoiser, condition)?;
+        check_actions(self.name(), self.chunk, actions, batch)?;
+        let n = self.chunk.len();
+        let da = self.chunk.action_dim;
+        let mut noisy = vec![0.0f32; batch * n];
+        let mut target = Vec::with_capacity(2 * batch * n);
+        let mut times = Vec::with_capacity(batch);
+        for (b, clean) in actions.data().chunks_exact(n).enumerate() {
+            let t = 1 + rng.below(self.schedule.num_train_steps() as u64) as usize;
+            let noise = normal_noise(rng, n);
+            let reference: Vec<f32> = clean.iter().map(|a| -a).collect();
+            self.schedule
+                .add_noise(&reference, &noise, t, &mut noisy[b * n..(b + 1) * n])?;
+            for (r, e) in reference.chunks_exact(da).zip(noise.chunks_exact(da)) {
+                target.extend_from_slice(r);
+                target.extend_from_slice(e);
+            }
+            times.push(t as f32);
+        }
+        let output = denoiser.forward(
+            &Tensor::from_vec(noisy, &self.chunk.dims(batch))?,
+            &times,
+            condition,
+        )?;
+        let weights: Vec<f32> = (0..2 * da)
+            .map(|j| {
+                let lambda = if j < da {
+                    self.config.lambda_ref
+                } else {
+                    self.config.lambda_eps
+                };
+                lambda / da as f32
+            })
+            .collect();
+        weighted_channel_mse(&output, &target, &weights)
+    }
+
+    /// Starts from `A_T = β̄_T ε` and applies [`reference_step`] on
+    /// [`reference_timesteps`]`(T, steps)`, ending with the clean step to t = 0. The trace
+    /// records the heads' disagreement δ at every step.
+    fn sample_traced(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+        trace: Option<&mut SamplingTrace>,
+    ) -> Result<Tensor> {
+        check_denoiser_fits(self, denoiser)?;
+        let batch = check_condition(self.name(), denoiser, condition)?;
+        let total = self.schedule.num_train_steps();
+        let grid = reference_timesteps(total, steps)?;
+        let dims = self.chunk.dims(batch);
+        let n = batch * self.chunk.len();
+        let start_scale = self.schedule.beta_bar(total) as f32;
+        let mut state: Vec<f32> = normal_noise(rng, n)
+            .iter()
+            .map(|e| start_scale * e)
+            .collect();
+        let mut recorder = Recorder(trace);
+        recorder.start(dims);
+        recorder.state(grid[0] as f32, &state);
+        for pair in grid.windows(2) {
+            let (t, s) = (pair[0], pair[1]);
+            let times = vec![t as f32; batch];
+            let output =
+                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
+            let (reference, noise_hat) = self.split_heads(&output);
+            let z = (self.config.eta > 0.0 && s > 0).then(|| normal_noise(rng, n));
+            let step = reference_step(
+                &self.schedule,
+                &self.config,
+                t,
+                s,
+                &state,
+                &reference,
+                &noise_hat,
+                z.as_deref(),
+            )?;
+            recorder.step(&step.clean_estimate, Some(&step.disagreement));
+            state = step.next;
+            recorder.state(s as f32, &state);
+        }
+        Ok(Tensor::from_vec(state, &dims)?)
+    }
 }
 
 #[cfg(test)]

@@ -3,7 +3,9 @@
 
 use std::collections::BTreeMap;
 
-use poco_diffusion::unet::{FilmMode, NamedWeights, PackedUnet, UnetConfig};
+use poco_diffusion::Denoiser;
+use poco_diffusion::unet::{ConditionalUnet1D, FilmMode, NamedWeights, PackedUnet, UnetConfig};
+use poco_tensor::{ParamStore, Tensor};
 
 struct Fixture {
     config: UnetConfig,
@@ -98,6 +100,64 @@ fn check_fixture(name: &str) {
         .map(|(_, (s, _))| s.iter().product::<usize>())
         .sum();
     assert_eq!(params, f.config.parameter_count());
+}
+
+/// The trainable U-Net with the fixture's weights loaded by name gives PyTorch's outputs too.
+fn check_autodiff_fixture(name: &str) {
+    let f = load(name);
+    let store = ParamStore::new(0);
+    let unet =
+        ConditionalUnet1D::new(&store.root().pp("policy").pp("unet"), f.config.clone()).unwrap();
+    unet.load_weights(&f.weights).unwrap();
+    let c = &f.config;
+    let sample = Tensor::from_slice(
+        tensor(&f, "fixture.sample"),
+        &[f.batch, f.horizon, c.action_dim],
+    )
+    .unwrap();
+    let cond = Tensor::from_slice(
+        tensor(&f, "fixture.global_cond"),
+        &[f.batch, c.global_cond_dim],
+    )
+    .unwrap();
+    let out = unet
+        .forward(&sample, tensor(&f, "fixture.timestep"), &cond)
+        .unwrap();
+    assert_eq!(out.dims(), &[f.batch, f.horizon, c.output_dim()]);
+    let expected = tensor(&f, "fixture.output");
+    let worst = out
+        .data()
+        .iter()
+        .zip(expected)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    eprintln!("{name} (autodiff): max |Δ| = {worst:e}");
+    assert!(worst < 1e-5, "{name}: autodiff U-Net max |Δ| = {worst}");
+    // Names carry the builder's prefix in the store; the U-Net resolves DP names under it.
+    assert!(store.get("policy.unet.final_conv.1.bias").is_some());
+    // Packing the trained model gives the packed path the same weights.
+    let packed = unet.pack().unwrap();
+    let fast = packed
+        .forward(
+            sample.data(),
+            f.batch,
+            f.horizon,
+            tensor(&f, "fixture.timestep"),
+            cond.data(),
+        )
+        .unwrap();
+    let gap = fast
+        .iter()
+        .zip(out.data())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(gap < 1e-5, "{name}: packed vs autodiff max |Δ| = {gap}");
+}
+
+#[test]
+fn autodiff_unet_matches_pytorch_and_the_packed_unet() {
+    check_autodiff_fixture("unet_tiny_film");
+    check_autodiff_fixture("unet_tiny_bias_two_heads");
 }
 
 #[test]

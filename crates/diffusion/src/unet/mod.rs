@@ -1,5 +1,6 @@
 //! The conditional 1-D U-Net of Diffusion Policy and DP3 (DESIGN.md §3.5): configuration and
-//! parameter names ([`UnetConfig`]), and the packed inference forward pass ([`PackedUnet`]).
+//! parameter names ([`UnetConfig`]), the trainable network ([`ConditionalUnet1D`]) and the packed
+//! inference forward pass ([`PackedUnet`]), which compute the same function.
 //!
 //! Topology (`research/dp-dp3-architecture.md` §1): a sinusoidal step embedding
 //! d → Linear(d, 4d) → Mish → Linear(4d, d), concatenated with the observation condition and fed
@@ -12,9 +13,13 @@
 mod config;
 mod kernels;
 mod linear;
+mod model;
 mod norm;
 mod packed;
 mod simd;
 
 pub use config::{FilmMode, ParamSpec, UnetConfig, UnetSummary};
+pub use model::ConditionalUnet1D;
 pub use packed::{NamedWeights, PackedUnet, WeightSource};
+
+pub(crate) use kernels::sinusoidal_embedding;

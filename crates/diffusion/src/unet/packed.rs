@@ -30,8 +30,36 @@ pub trait WeightSource {
 }
 
 /// Named weights held in memory: `name → (shape, values)`.
+///
+/// A Diffusion Policy or DP3 checkpoint's U-Net, exported to safetensors with its state-dict
+/// names (strip the `model.` prefix the policy adds), becomes one with
+/// `NamedWeights::from_tensors(poco_tensor::load_tensors(path)?)`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct NamedWeights(pub BTreeMap<String, (Vec<usize>, Vec<f32>)>);
+
+impl NamedWeights {
+    /// Collects named tensors (e.g. from `poco_tensor::load_tensors`).
+    pub fn from_tensors(tensors: impl IntoIterator<Item = (String, poco_tensor::Tensor)>) -> Self {
+        Self(
+            tensors
+                .into_iter()
+                .map(|(name, t)| (name, (t.dims().to_vec(), t.to_vec())))
+                .collect(),
+        )
+    }
+
+    /// The same weights with `prefix.` removed from every name that has it (others dropped),
+    /// e.g. `strip_prefix("model")` on a Diffusion Policy state dict.
+    pub fn strip_prefix(&self, prefix: &str) -> Self {
+        let lead = format!("{prefix}.");
+        Self(
+            self.0
+                .iter()
+                .filter_map(|(n, v)| n.strip_prefix(&lead).map(|s| (s.to_string(), v.clone())))
+                .collect(),
+        )
+    }
+}
 
 impl WeightSource for NamedWeights {
     fn fetch(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {

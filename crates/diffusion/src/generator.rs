@@ -1,0 +1,209 @@
+//! The [`ActionGenerator`] trait (objective + sampler) and what its implementations share.
+
+use poco_tensor::{Rng, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::chunk::ChunkShape;
+use crate::ddim::{Ddim, DdimConfig};
+use crate::ddpm::{Ddpm, DdpmConfig};
+use crate::denoiser::Denoiser;
+use crate::error::{DiffusionError, Result, check_finite};
+use crate::flow_matching::{FlowMatching, FlowMatchingConfig};
+use crate::reference_guided::{ReferenceGuided, ReferenceGuidedConfig};
+use crate::trace::SamplingTrace;
+
+/// An action generator: how a [`Denoiser`] is trained (the objective) and how it turns an
+/// observation condition into action chunks (the sampler). The number of sampling steps is
+/// chosen at sampling time, not at training time.
+pub trait ActionGenerator: Send + Sync {
+    /// A short name (`"ddpm"`, `"ddim"`, `"reference_guided"`, `"flow_matching"`).
+    fn name(&self) -> &'static str;
+
+    /// The shape of the chunks this generator produces.
+    fn chunk(&self) -> ChunkShape;
+
+    /// The output channels per step the denoiser must have (Da, or 2·Da for two heads).
+    fn denoiser_output_dim(&self) -> usize;
+
+    /// The step count the paper uses with this generator (100 DDPM, 15 DDIM, 5 reference-guided,
+    /// 5 flow matching).
+    fn default_steps(&self) -> usize;
+
+    /// The training loss for clean chunks `actions` (`[B, H, Da]`) under `condition`
+    /// (`[B, C]`): a scalar tensor whose gradients reach the denoiser's parameters and the
+    /// condition. Noise levels and noise are drawn from `rng`.
+    fn training_loss(
+        &self,
+        denoiser: &dyn Denoiser,
+        actions: &Tensor,
+        condition: &Tensor,
+        rng: &mut Rng,
+    ) -> Result<Tensor>;
+
+    /// Samples one chunk per row of `condition` (`[B, C]`) with `steps` denoiser calls,
+    /// recording every intermediate state into `trace` when given. Returns `[B, H, Da]`
+    /// (no gradients).
+    fn sample_traced(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+        trace: Option<&mut SamplingTrace>,
+    ) -> Result<Tensor>;
+
+    /// [`ActionGenerator::sample_traced`] without a trace.
+    fn sample(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+    ) -> Result<Tensor> {
+        self.sample_traced(denoiser, condition, steps, rng, None)
+    }
+}
+
+/// Any of the four generators, as a config file names it (`kind = "ddim"` plus that
+/// generator's fields).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum GeneratorConfig {
+    /// DDPM ([`DdpmConfig`]).
+    Ddpm(DdpmConfig),
+    /// DDIM ([`DdimConfig`]).
+    Ddim(DdimConfig),
+    /// Reference-guided diffusion ([`ReferenceGuidedConfig`]).
+    ReferenceGuided(ReferenceGuidedConfig),
+    /// Flow matching ([`FlowMatchingConfig`]).
+    FlowMatching(FlowMatchingConfig),
+}
+
+impl GeneratorConfig {
+    /// Builds the generator for chunks of shape `chunk`.
+    pub fn build(&self, chunk: ChunkShape) -> Result<Box<dyn ActionGenerator>> {
+        Ok(match self {
+            GeneratorConfig::Ddpm(c) => Box::new(Ddpm::new(*c, chunk)?),
+            GeneratorConfig::Ddim(c) => Box::new(Ddim::new(*c, chunk)?),
+            GeneratorConfig::ReferenceGuided(c) => Box::new(ReferenceGuided::new(*c, chunk)?),
+            GeneratorConfig::FlowMatching(c) => Box::new(FlowMatching::new(*c, chunk)?),
+        })
+    }
+}
+
+/// Fails unless `denoiser` takes and produces what `generator` needs.
+pub(crate) fn check_denoiser_fits(
+    generator: &dyn ActionGenerator,
+    denoiser: &dyn Denoiser,
+) -> Result<()> {
+    let chunk = generator.chunk();
+    if denoiser.action_dim() != chunk.action_dim
+        || denoiser.output_dim() != generator.denoiser_output_dim()
+    {
+        return Err(DiffusionError::Shape {
+            op: generator.name(),
+            expected: format!(
+                "a denoiser with {} action inputs and {} outputs per step",
+                chunk.action_dim,
+                generator.denoiser_output_dim()
+            ),
+            got: format!(
+                "{} inputs and {} outputs",
+                denoiser.action_dim(),
+                denoiser.output_dim()
+            ),
+        });
+    }
+    denoiser.check_horizon(chunk.horizon)
+}
+
+/// Checks a condition batch `[B, C]` for `denoiser`; returns B.
+pub(crate) fn check_condition(
+    op: &'static str,
+    denoiser: &dyn Denoiser,
+    condition: &Tensor,
+) -> Result<usize> {
+    let dims = condition.dims();
+    if dims.len() != 2 || dims[1] != denoiser.condition_dim() || dims[0] == 0 {
+        return Err(DiffusionError::Shape {
+            op,
+            expected: format!("condition [B ≥ 1, {}]", denoiser.condition_dim()),
+            got: format!("{dims:?}"),
+        });
+    }
+    check_finite("condition", condition.data())?;
+    Ok(dims[0])
+}
+
+/// Checks clean training chunks `[B, H, Da]` against the generator and the condition's batch.
+pub(crate) fn check_actions(
+    op: &'static str,
+    chunk: ChunkShape,
+    actions: &Tensor,
+    batch: usize,
+) -> Result<()> {
+    if actions.dims() != chunk.dims(batch) {
+        return Err(DiffusionError::Shape {
+            op,
+            expected: format!("actions {:?}", chunk.dims(batch)),
+            got: format!("{:?}", actions.dims()),
+        });
+    }
+    check_finite("actions", actions.data())
+}
+
+/// `n` standard-normal numbers.
+pub(crate) fn normal_noise(rng: &mut Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.normal()).collect()
+}
+
+/// Records states into an optional trace.
+pub(crate) struct Recorder<'a>(pub Option<&'a mut SamplingTrace>);
+
+impl Recorder<'_> {
+    pub fn start(&mut self, shape: [usize; 3]) {
+        if let Some(trace) = self.0.as_deref_mut() {
+            *trace = SamplingTrace::new(shape);
+        }
+    }
+
+    pub fn state(&mut self, time: f32, state: &[f32]) {
+        if let Some(trace) = self.0.as_deref_mut() {
+            trace.times.push(time);
+            trace.states.push(state.to_vec());
+        }
+    }
+
+    pub fn step(&mut self, clean_estimate: &[f32], disagreement: Option<&[f32]>) {
+        if let Some(trace) = self.0.as_deref_mut() {
+            trace.clean_estimates.push(clean_estimate.to_vec());
+            if let Some(d) = disagreement {
+                trace.disagreements.push(d.to_vec());
+            }
+        }
+    }
+}
+
+/// The mean squared error between `prediction` and the constant `target`, weighted per output
+/// channel: `Σ_j w_j · mean over (b, h) of (pred − target)²_j`, i.e. one MSE per head.
+pub(crate) fn weighted_channel_mse(
+    prediction: &Tensor,
+    target: &[f32],
+    channel_weights: &[f32],
+) -> Result<Tensor> {
+    let dims = prediction.dims().to_vec();
+    let channels = *dims.last().unwrap_or(&1);
+    let target = Tensor::from_vec(target.to_vec(), &dims)?;
+    let per_element = prediction.sub(&target)?.square()?;
+    // Each head's MSE averages over its own elements, so a weight w on `Da` of the `Dout`
+    // channels contributes w·(Dout/Da)·mean over all elements of that head's squares.
+    let rows = prediction.numel() / channels.max(1);
+    let scale: Vec<f32> = (0..rows)
+        .flat_map(|_| channel_weights.iter().copied())
+        .collect();
+    let weights = Tensor::from_vec(scale, &dims)?;
+    Ok(per_element
+        .mul(&weights)?
+        .sum_all()?
+        .mul_scalar(1.0 / rows as f32)?)
+}
