@@ -222,7 +222,7 @@ impl SimEnv {
     /// The observation of the current state.
     pub fn observe(&mut self) -> Result<Observation> {
         let config = self.config.clone();
-        let workspace = self.workspace.clone();
+        let workspace = self.workspace;
         let e = self.running()?;
         let tcp = e.gripper.tcp_pose(&e.scene);
         let cloud = point_cloud(
@@ -314,10 +314,9 @@ fn external_force(scene: &Scene, gripper: &Gripper) -> Vec3 {
                 .colliders
                 .get(c.other)
                 .and_then(|co| co.parent())
+                && !held.contains(&p)
             {
-                if !held.contains(&p) {
-                    held.push(p);
-                }
+                held.push(p);
             }
         }
     }

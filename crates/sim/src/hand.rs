@@ -563,10 +563,10 @@ impl Gripper {
         // Latch the squeeze target once the fingers are blocked by an object (they lag the
         // ramped command by the squeeze offset); a fixed target keeps the grasp centred and
         // free of the creep a moving target causes. Opening past the latch releases it.
-        if let Some(l) = self.latched {
-            if q_cmd > l + squeeze_offset || self.ramped_half_opening > l + squeeze_offset {
-                self.latched = None;
-            }
+        if let Some(l) = self.latched
+            && (q_cmd > l + squeeze_offset || self.ramped_half_opening > l + squeeze_offset)
+        {
+            self.latched = None;
         }
         if self.latched.is_none() && mean - self.ramped_half_opening > squeeze_offset {
             self.latched = Some(mean - squeeze_offset);

@@ -56,7 +56,7 @@ impl SimRng {
 
     /// A uniform index in `0..n` (`n > 0`).
     pub fn index(&mut self, n: usize) -> usize {
-        ((self.next_u64() >> 32) * n as u64 >> 32) as usize
+        (((self.next_u64() >> 32) * n as u64) >> 32) as usize
     }
 }
 

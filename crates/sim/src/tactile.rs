@@ -203,7 +203,7 @@ impl TactileConfig {
         let mut out: Vec<usize> = Vec::new();
         for k in [51.0f32, 21.0, 11.0, 5.0] {
             let mut s = (k * scale).round() as usize;
-            if s % 2 == 0 {
+            if s.is_multiple_of(2) {
                 s += 1;
             }
             let s = s.max(3);
@@ -395,10 +395,10 @@ impl TactileSensor {
             center[0] += fn_ * g.x;
             center[1] += fn_ * g.y;
             fsum += c.force;
-            if let Some(p) = parent {
-                if best.is_none_or(|(f, _)| fn_ > f) {
-                    best = Some((fn_, *p));
-                }
+            if let Some(p) = parent
+                && best.is_none_or(|(f, _)| fn_ > f)
+            {
+                best = Some((fn_, *p));
             }
         }
         if weight <= 0.0 {

@@ -165,7 +165,7 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
         full.len()
     );
     assert_eq!(cloud.len(), 512);
-    let ws = env.workspace().clone();
+    let ws = *env.workspace();
     assert!(
         cloud.points.iter().all(|p| ws.contains(p)),
         "a point lies outside the crop box (or was zero-padded)"
