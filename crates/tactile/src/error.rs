@@ -73,6 +73,22 @@ pub enum TactileError {
         /// Which finger.
         finger: &'static str,
     },
+    /// A pose-estimator checkpoint could not be written or read.
+    #[error("pose-estimator checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// The file or directory.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A batch has no sample that may be used (e.g. no frame in contact).
+    #[error("{what}: no usable sample in the batch ({reason})")]
+    EmptyBatch {
+        /// What was being computed.
+        what: &'static str,
+        /// Why.
+        reason: &'static str,
+    },
     /// An error from poco-pointcloud (the shared PointNet).
     #[error(transparent)]
     PointCloud(#[from] poco_pointcloud::PointCloudError),

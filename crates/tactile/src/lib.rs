@@ -32,20 +32,33 @@
 #![deny(missing_docs)]
 
 mod contact;
+mod encoder;
 mod error;
 mod frame;
 mod gated;
+mod image_encoder;
 mod markers;
 mod pose_branch;
+mod pose_estimator;
+mod pose_training;
 mod rotation;
 mod ssim;
 
 pub use contact::{ContactCalibration, ContactGate, ContactState, FingerGate};
+pub use encoder::{
+    ContactOnlyEncoder, DualBranchEncoder, ImageFeatureEncoder, TactileEncoder,
+    TactileEncoderConfig, TactileFeatures, TactileInput,
+};
 pub use error::{Result, TactileError};
 pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
 pub use gated::GatedFusion;
+pub use image_encoder::{BackboneNorm, TactileImageEncoder, TactileImageEncoderConfig};
 pub use markers::{ContactBranch, MARKER_CHANNELS, marker_features, markers_to_tensor};
 pub use pose_branch::PoseBranch;
+pub use pose_estimator::{
+    CONFIG_FILE, PoseBatch, PoseEstimator, PoseEstimatorConfig, PoseLabelScale, WEIGHTS_FILE,
+};
+pub use pose_training::{PoseErrors, PoseTrainer, evaluate_pose, pose_error};
 pub use rotation::{
     SwingTwist, from_rotation_vector, pose_from_vector, pose_to_vector, pose_to_vector_f32,
     pose_without_twist, quat_exp, quat_from_6d, quat_log, quat_to_6d, rotation_from_6d,

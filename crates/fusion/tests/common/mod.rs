@@ -1,3 +1,4 @@
+#![allow(dead_code)] // each test binary uses a different subset of these helpers
 //! Loads a PyTorch fixture written by `bench/torch_encoders.py` into a `ParamStore`.
 
 use std::collections::BTreeMap;

@@ -1,0 +1,342 @@
+//! The in-hand pose estimator learns a synthetic task: each finger sees an elongated blob whose
+//! position is the object's translation and whose orientation is its rotation about the gel
+//! normal. Also: checkpoints round-trip, and inside the dual-branch encoder the estimator is
+//! frozen.
+
+mod common;
+
+use poco_tactile::{
+    BackboneNorm, DualBranchEncoder, PoseBatch, PoseEstimator, PoseEstimatorConfig, PoseTrainer,
+    TactileEncoder, TactileImageEncoderConfig, TactileInput, evaluate_pose,
+};
+use poco_tensor::nn::Mode;
+use poco_tensor::optim::AdamWConfig;
+use poco_tensor::{ParamStore, Rng, Tensor};
+
+const SIZE: usize = 32;
+/// Translation range ±10 mm (x and z), rotation about y ±0.6 rad.
+const T_MAX: f32 = 0.01;
+const PHI_MAX: f32 = 0.6;
+
+/// An elongated Gaussian blob (σ 4 px along its axis, 1.5 px across) at `(u, v)` turned by
+/// `phi`, on a grey background, slightly different per channel.
+fn render(u: f32, v: f32, phi: f32, out: &mut Vec<f32>) {
+    let (c, s) = (phi.cos(), phi.sin());
+    for (ch, gain) in [0.6f32, 0.5, 0.7].into_iter().enumerate() {
+        let _ = ch;
+        for y in 0..SIZE {
+            for x in 0..SIZE {
+                let (dx, dy) = (x as f32 - u, y as f32 - v);
+                let (a, b) = (c * dx + s * dy, -s * dx + c * dy);
+                let e = (-(a * a) / (2.0 * 16.0) - (b * b) / (2.0 * 2.25)).exp();
+                out.push(0.3 + gain * e);
+            }
+        }
+    }
+}
+
+/// A batch of `n` samples: both fingers' images, the 6-D pose `[t; log q]`, all in contact.
+fn batch(n: usize, rng: &mut Rng) -> PoseBatch {
+    let (mut left, mut right, mut target) = (Vec::new(), Vec::new(), Vec::new());
+    let centre = (SIZE as f32 - 1.0) / 2.0;
+    let px_per_t = 10.0 / T_MAX;
+    for _ in 0..n {
+        let tx = rng.uniform_range(-T_MAX, T_MAX);
+        let tz = rng.uniform_range(-T_MAX, T_MAX);
+        let phi = rng.uniform_range(-PHI_MAX, PHI_MAX);
+        // The right finger faces the left one: mirrored along u, rotation reversed.
+        render(
+            centre + px_per_t * tx,
+            centre + px_per_t * tz,
+            phi,
+            &mut left,
+        );
+        render(
+            centre - px_per_t * tx,
+            centre + px_per_t * tz,
+            -phi,
+            &mut right,
+        );
+        // Rotation by phi about y: log map (0, phi/2, 0).
+        target.extend_from_slice(&[tx, 0.0, tz, 0.0, phi / 2.0, 0.0]);
+    }
+    PoseBatch {
+        left: Tensor::from_vec(left, &[n, 3, SIZE, SIZE]).unwrap(),
+        right: Tensor::from_vec(right, &[n, 3, SIZE, SIZE]).unwrap(),
+        target: Tensor::from_vec(target, &[n, 6]).unwrap(),
+        mask: Tensor::ones(&[n, 1]).unwrap(),
+    }
+}
+
+fn tiny_config() -> PoseEstimatorConfig {
+    PoseEstimatorConfig {
+        image: TactileImageEncoderConfig {
+            image_size: [SIZE, SIZE],
+            base_width: 8,
+            norm: BackboneNorm::BatchNorm,
+            heads: Some(1),
+            feature_dim: 32,
+        },
+        head_hidden: 32,
+        ..PoseEstimatorConfig::default()
+    }
+}
+
+#[test]
+fn pose_estimator_learns_blob_position_and_orientation() {
+    let store = ParamStore::new(1);
+    let estimator = PoseEstimator::new(&store.root(), tiny_config()).unwrap();
+    let mut trainer = PoseTrainer::new(
+        &estimator,
+        AdamWConfig {
+            lr: 3e-3,
+            weight_decay: 0.0,
+            ..AdamWConfig::default()
+        },
+        Some(5.0),
+    )
+    .unwrap();
+    let mut rng = Rng::new(2);
+    let test: Vec<PoseBatch> = (0..4).map(|_| batch(32, &mut rng)).collect();
+    let before = evaluate_pose(&estimator, &test).unwrap();
+    let steps = 200;
+    let mut losses = Vec::new();
+    for _ in 0..steps {
+        losses.push(trainer.step(&estimator, &batch(16, &mut rng)).unwrap());
+    }
+    let after = evaluate_pose(&estimator, &test).unwrap();
+    println!(
+        "before {before:?}\nafter {after:?}\nloss {} → {}",
+        losses[0],
+        losses[steps - 1]
+    );
+    // Predicting the mean pose (zero) gives 7.6 mm and 17.1° on this test set (`before`,
+    // measured); after 200 steps of batch 16 the estimator reached 1.29 mm and 1.88°
+    // (measured 2026-12-13).
+    assert!(before.translation_mm_mean > 6.0 && before.rotation_deg_mean > 14.0);
+    assert!(after.translation_mm_mean < 2.0, "{after:?}");
+    assert!(after.rotation_deg_mean < 5.0, "{after:?}");
+}
+
+fn micro_config(norm: BackboneNorm) -> PoseEstimatorConfig {
+    PoseEstimatorConfig {
+        image: TactileImageEncoderConfig {
+            image_size: [SIZE, SIZE],
+            base_width: 2,
+            norm,
+            heads: Some(1),
+            feature_dim: 4,
+        },
+        head_hidden: 5,
+        ..PoseEstimatorConfig::default()
+    }
+}
+
+#[test]
+fn pose_estimator_gradients_reach_every_parameter_and_match_finite_differences() {
+    let store = ParamStore::new(3);
+    let estimator =
+        PoseEstimator::new(&store.root(), micro_config(BackboneNorm::BatchNorm)).unwrap();
+    let b = batch(1, &mut Rng::new(4));
+    let params = estimator.trainable();
+    let grads = estimator.loss(&b, Mode::Train).unwrap().backward().unwrap();
+    for p in &params {
+        let g = grads
+            .get(p)
+            .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
+        assert!(
+            g.data().iter().any(|v| *v != 0.0),
+            "zero gradient for {}",
+            p.name()
+        );
+    }
+    // Finite differences on the small tensors (every norm, bias, the gate, the head, the
+    // pooling's projections and the stem), in evaluation mode so BatchNorm is a fixed affine
+    // map; kinks handled as for the PointNets.
+    let small: Vec<_> = params
+        .iter()
+        .filter(|p| p.numel() <= 300)
+        .cloned()
+        .collect();
+    assert!(small.len() > 40, "{}", small.len());
+    let (central, one_sided) = common::check_gradients_away_from_kinks(
+        || {
+            estimator
+                .forward_scaled(&b.left, &b.right, Mode::Eval)
+                .expect("runs")
+        },
+        &small,
+        3e-4,
+        2e-4,
+        2e-3,
+    );
+    assert!(
+        one_sided * 2 < central,
+        "{one_sided} one-sided vs {central} central"
+    );
+}
+
+#[test]
+fn pose_loss_ignores_masked_samples_and_rejects_empty_batches() {
+    let store = ParamStore::new(5);
+    let estimator = PoseEstimator::new(
+        &store.root(),
+        micro_config(BackboneNorm::GroupNorm {
+            channels_per_group: 2,
+        }),
+    )
+    .unwrap();
+    let mut rng = Rng::new(6);
+    let mut b = batch(3, &mut rng);
+    b.mask = Tensor::from_vec(vec![1.0, 0.0, 1.0], &[3, 1]).unwrap();
+    let l1 = estimator.loss(&b, Mode::Eval).unwrap().item().unwrap();
+    // Changing the masked sample's target changes nothing.
+    let mut t = b.target.to_vec();
+    t[6..12].copy_from_slice(&[1.0; 6]);
+    b.target = Tensor::from_vec(t, &[3, 6]).unwrap();
+    let l2 = estimator.loss(&b, Mode::Eval).unwrap().item().unwrap();
+    assert_eq!(l1, l2);
+    b.mask = Tensor::zeros(&[3, 1]).unwrap();
+    assert!(estimator.loss(&b, Mode::Eval).is_err());
+}
+
+#[test]
+fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
+    let dir = std::env::temp_dir().join(format!("poco-pose-ckpt-{}", std::process::id()));
+    let store = ParamStore::new(7);
+    let estimator = PoseEstimator::new(
+        &store.root().pp("pose"),
+        micro_config(BackboneNorm::BatchNorm),
+    )
+    .unwrap();
+    let mut rng = Rng::new(8);
+    let b = batch(2, &mut rng);
+    // One training step so BatchNorm's running statistics differ from their initial values.
+    let mut trainer = PoseTrainer::new(&estimator, AdamWConfig::default(), None).unwrap();
+    trainer.step(&estimator, &b).unwrap();
+    let before = estimator.predict(&b.left, &b.right).unwrap();
+    estimator.save(&dir).unwrap();
+
+    let fresh = ParamStore::new(99);
+    let loaded = PoseEstimator::load(&dir, &fresh.root()).unwrap();
+    assert_eq!(loaded.config(), estimator.config());
+    assert!(loaded.predict(&b.left, &b.right).unwrap().bit_eq(&before));
+
+    // Inside the policy: under `pose_estimator`, frozen; gradients reach the branches only.
+    let policy = ParamStore::new(10);
+    let enc = DualBranchEncoder::with_checkpoint(&policy.root().pp("tactile"), 8, &dir).unwrap();
+    let markers = Tensor::rand_uniform(&[2, 5, 4], -1.0, 1.0, &mut rng).unwrap();
+    let contact = Tensor::from_vec(vec![1.0, 0.0], &[2, 1]).unwrap();
+    let input = TactileInput {
+        left_image: &b.left,
+        right_image: &b.right,
+        left_markers: &markers,
+        right_markers: &markers,
+        contact: &contact,
+    };
+    let out = enc.encode(&input, Mode::Train).unwrap();
+    let pose = out.pose.clone().unwrap();
+    assert!(
+        pose.narrow(0, 0, 1)
+            .unwrap()
+            .bit_eq(&before.narrow(0, 0, 1).unwrap())
+    );
+    assert!(
+        pose.narrow(0, 1, 1)
+            .unwrap()
+            .data()
+            .iter()
+            .all(|v| *v == 0.0)
+    );
+    let loss = out
+        .f_pose
+        .unwrap()
+        .add(&out.f_contact.unwrap())
+        .unwrap()
+        .square()
+        .unwrap()
+        .sum_all()
+        .unwrap();
+    let grads = loss.backward().unwrap();
+    for p in policy.all() {
+        let frozen = p.name().starts_with("tactile.pose_estimator.");
+        assert_eq!(
+            p.is_frozen(),
+            frozen && p.kind() == poco_tensor::ParamKind::Trainable,
+            "{}",
+            p.name()
+        );
+        if frozen {
+            assert!(grads.get(&p).is_none(), "{} received a gradient", p.name());
+        } else if p.kind() == poco_tensor::ParamKind::Trainable {
+            assert!(grads.get(&p).is_some(), "{} received no gradient", p.name());
+        }
+    }
+    // Frozen means unchanged by a policy step as well as by evaluation.
+    assert!(
+        enc.estimator()
+            .predict(&b.left, &b.right)
+            .unwrap()
+            .bit_eq(&before)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn pose_checkpoint_errors_name_the_file() {
+    let dir = std::env::temp_dir().join(format!("poco-pose-missing-{}", std::process::id()));
+    let store = ParamStore::new(0);
+    let err = PoseEstimator::load(&dir, &store.root())
+        .err()
+        .expect("missing checkpoint");
+    assert!(err.to_string().contains("pose_estimator.json"), "{err}");
+}
+
+#[test]
+fn without_pose_estimator_and_contact_only_encoders_train_end_to_end() {
+    use poco_tactile::{ContactOnlyEncoder, ImageFeatureEncoder, TactileEncoderConfig};
+    let store = ParamStore::new(11);
+    let image = micro_config(BackboneNorm::GroupNorm {
+        channels_per_group: 2,
+    })
+    .image;
+    let enc = ImageFeatureEncoder::new(&store.root().pp("wo"), 4, image).unwrap();
+    let only = ContactOnlyEncoder::new(&store.root().pp("co"), 4).unwrap();
+    let mut rng = Rng::new(12);
+    let b = batch(2, &mut rng);
+    let markers = Tensor::rand_uniform(&[2, 5, 4], -1.0, 1.0, &mut rng).unwrap();
+    let contact = Tensor::zeros(&[2, 1]).unwrap();
+    let input = TactileInput {
+        left_image: &b.left,
+        right_image: &b.right,
+        left_markers: &markers,
+        right_markers: &markers,
+        contact: &contact,
+    };
+    let out = enc.encode(&input, Mode::Train).unwrap();
+    assert!(out.pose.is_none());
+    let f_image = out.f_pose.unwrap();
+    assert_eq!(f_image.dims(), &[2, 4]);
+    // No contact gate: the image feature is not zeroed when c = 0.
+    assert!(f_image.data().iter().any(|v| *v != 0.0));
+    let grads = f_image
+        .square()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    for p in store.under("wo.image") {
+        if p.kind() == poco_tensor::ParamKind::Trainable {
+            assert!(grads.get(&p).is_some(), "{} received no gradient", p.name());
+        }
+    }
+    let co = only.encode(&input, Mode::Train).unwrap();
+    assert!(co.f_pose.is_none() && co.f_contact.is_some());
+    let cfg: TactileEncoderConfig = serde_json::from_str("{\"kind\": \"contact_only\"}").unwrap();
+    assert_eq!(
+        cfg.build(&store.root().pp("x")).unwrap().name(),
+        "contact_only"
+    );
+    assert!(serde_json::from_str::<TactileEncoderConfig>("{\"kind\": \"dual_branch\"}").is_err());
+}
