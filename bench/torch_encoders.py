@@ -15,6 +15,9 @@ for the DP3 encoder are DP3's own (`mlp.0.weight`, `final_projection.0.weight`, 
   PoseBranch         [T̂; c] (7) → Linear 64 → ReLU → Linear 64 → ReLU → Linear 64 = F_pose
   ContactAttention   eqs. 5–8: F̂ = LayerNorm(F + E) per modality, Q = F_contact W_Q,
                      K/V = [F̂_pc, F̂_pose] W_K/W_V (two tokens), α = softmax(Q Kᵀ / √64), F_fus = Σ α V
+  PoseEstimator      eqs. 1–2: ResNet-18 (torchvision layout, configurable width, no fc) shared by both
+                     fingers → CLIP-style AttentionPool2d → 64 per finger → gated fusion
+                     g = σ(W_g[F_l; F_r] + b_g) → head Linear 64→64 → ReLU → Linear 64→6
 
 Jobs:
   fixture  write each module's weights, an input/output pair, and the gradient of
@@ -120,6 +123,104 @@ class ContactAttention(nn.Module):
         return (alpha @ v).squeeze(1), alpha.squeeze(1)
 
 
+class BasicBlock(nn.Module):
+    def __init__(self, cin, cout, stride):
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.downsample = None
+        if stride != 1 or cin != cout:
+            self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x):
+        out = torch.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        identity = x if self.downsample is None else self.downsample(x)
+        return torch.relu(out + identity)
+
+
+class ResNet18Features(nn.Module):
+    """torchvision's resnet18 up to layer4 (no avgpool, no fc), base width w."""
+
+    def __init__(self, w=64):
+        super().__init__()
+        self.conv1 = nn.Conv2d(3, w, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(w)
+        self.maxpool = nn.MaxPool2d(3, 2, 1)
+        cin = w
+        for i, mult in enumerate([1, 2, 4, 8]):
+            cout = w * mult
+            stride = 1 if i == 0 else 2
+            setattr(self, f"layer{i + 1}", nn.Sequential(BasicBlock(cin, cout, stride), BasicBlock(cout, cout, 1)))
+            cin = cout
+
+    def forward(self, x):
+        x = self.maxpool(torch.relu(self.bn1(self.conv1(x))))
+        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+
+
+class AttentionPool2d(nn.Module):
+    """CLIP's AttentionPool2d: the mean token (plus positional embeddings) queries all tokens."""
+
+    def __init__(self, spatial, channels, heads, out):
+        super().__init__()
+        self.positional_embedding = nn.Parameter(torch.randn(spatial + 1, channels) / channels ** 0.5)
+        self.q_proj = nn.Linear(channels, channels)
+        self.k_proj = nn.Linear(channels, channels)
+        self.v_proj = nn.Linear(channels, channels)
+        self.c_proj = nn.Linear(channels, out)
+        self.heads = heads
+
+    def forward(self, x):  # [B, C, H, W]
+        b, c = x.shape[:2]
+        t = x.flatten(2).transpose(1, 2)  # [B, HW, C]
+        t = torch.cat([t.mean(dim=1, keepdim=True), t], dim=1) + self.positional_embedding
+        n, h = t.shape[1], self.heads
+        q = self.q_proj(t[:, :1]).reshape(b, 1, h, c // h).transpose(1, 2)
+        k = self.k_proj(t).reshape(b, n, h, c // h).transpose(1, 2)
+        v = self.v_proj(t).reshape(b, n, h, c // h).transpose(1, 2)
+        alpha = torch.softmax(q @ k.transpose(2, 3) / math.sqrt(c // h), dim=-1)
+        return self.c_proj((alpha @ v).reshape(b, c))
+
+
+class GatedFusion(nn.Module):
+    def __init__(self, d):
+        super().__init__()
+        self.gate = nn.Linear(2 * d, d)
+
+    def forward(self, l, r):
+        g = torch.sigmoid(self.gate(torch.cat([l, r], dim=-1)))
+        return g * l + (1 - g) * r
+
+
+class TactileImageEncoder(nn.Module):
+    def __init__(self, size=84, w=64, heads=None, d=64):
+        super().__init__()
+        self.backbone = ResNet18Features(w)
+        f = size
+        for _ in range(5):
+            f = (f + 1) // 2
+        self.pool = AttentionPool2d(f * f, 8 * w, heads or max(1, 8 * w // 64), d)
+        self.fusion = GatedFusion(d)
+
+    def forward(self, left, right):
+        b = left.shape[0]
+        pooled = self.pool(self.backbone(torch.cat([left, right], dim=0)))
+        return self.fusion(pooled[:b], pooled[b:])
+
+
+class PoseEstimator(nn.Module):
+    def __init__(self, size=84, w=64, heads=None, d=64, hidden=64):
+        super().__init__()
+        self.encoder = TactileImageEncoder(size, w, heads, d)
+        self.head = nn.Sequential(nn.Linear(d, hidden), nn.ReLU(), nn.Linear(hidden, 6))
+
+    def forward(self, left, right):
+        return self.head(self.encoder(left, right))
+
+
 def write_safetensors(path, tensors, metadata):
     """The safetensors layout: u64 LE header length, JSON header, raw little-endian f32 data."""
     header = {"__metadata__": {k: str(v) for k, v in metadata.items()}}
@@ -150,6 +251,21 @@ def perturb_norms(model):
                 p.add_(0.3 * torch.randn_like(p))
 
 
+def pose_estimator_job(seed):
+    torch.manual_seed(seed)
+    pe = PoseEstimator(size=32, w=8, heads=2, d=16, hidden=12).eval()
+    with torch.no_grad():
+        # Eval-mode BatchNorm uses running statistics: make them non-trivial.
+        for m in pe.modules():
+            if isinstance(m, nn.BatchNorm2d):
+                m.running_mean.copy_(0.2 * torch.randn_like(m.running_mean))
+                m.running_var.copy_(0.5 + torch.rand_like(m.running_var))
+                m.num_batches_tracked.fill_(7)
+    return ("crates/tactile/tests/fixtures", "pose_estimator_tiny", pe,
+            lambda: (torch.rand(2, 3, 32, 32), torch.rand(2, 3, 32, 32)),
+            dict(image_size=32, base_width=8, heads=2, feature_dim=16, head_hidden=12))
+
+
 def cmd_fixture(args):
     torch.manual_seed(args.seed)
     jobs = []
@@ -168,7 +284,11 @@ def cmd_fixture(args):
     ca = ContactAttention().eval()
     jobs.append(("crates/fusion/tests/fixtures", "contact_attention", ca,
                  lambda: (torch.randn(3, 64), torch.randn(3, 64), torch.randn(3, 64)), {}))
-    for folder, name, model, make_inputs, meta in jobs:
+    jobs.append(None)  # the pose estimator is built after the others, from its own seed
+    for job in jobs:
+        if job is None:
+            job = pose_estimator_job(args.seed + 1)
+        folder, name, model, make_inputs, meta = job
         perturb_norms(model)
         inputs = make_inputs()
         out = model(*inputs)
@@ -231,6 +351,11 @@ def cmd_time(args):
     ca = ContactAttention().eval()
     f = torch.randn(to, 64)
     report("contact_attention", lambda: ca(f, f, f))
+    for size in args.pose_sizes:
+        pe = PoseEstimator(size=size).eval()
+        left = torch.rand(to, 3, size, size)
+        right = torch.rand(to, 3, size, size)
+        report(f"pose_estimator_{size}px", lambda: pe(left, right))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
@@ -247,6 +372,7 @@ def main():
     q.add_argument("--points", type=int, default=512)
     q.add_argument("--warmup", type=int, default=10)
     q.add_argument("--repeat", type=int, default=200)
+    q.add_argument("--pose-sizes", type=int, nargs="*", default=[32, 84, 224])
     q.add_argument("--json")
     args = parser.parse_args()
     {"fixture": cmd_fixture, "time": cmd_time}[args.cmd](args)

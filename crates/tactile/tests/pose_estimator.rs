@@ -340,3 +340,37 @@ fn without_pose_estimator_and_contact_only_encoders_train_end_to_end() {
     );
     assert!(serde_json::from_str::<TactileEncoderConfig>("{\"kind\": \"dual_branch\"}").is_err());
 }
+
+#[test]
+fn pose_estimator_and_its_gradients_match_pytorch_in_evaluation_mode() {
+    // bench/torch_encoders.py: torchvision ResNet-18 layout at width 8, CLIP's
+    // AttentionPool2d with 2 heads, gated fusion, head 16→12→6; BatchNorm running statistics
+    // and affine parameters perturbed.
+    let fx = common::read_fixture(include_bytes!("fixtures/pose_estimator_tiny.safetensors"));
+    let store = ParamStore::new(0);
+    let config = PoseEstimatorConfig {
+        image: TactileImageEncoderConfig {
+            image_size: [32, 32],
+            base_width: 8,
+            norm: BackboneNorm::BatchNorm,
+            heads: Some(2),
+            feature_dim: 16,
+        },
+        head_hidden: 12,
+        ..PoseEstimatorConfig::default()
+    };
+    let estimator = PoseEstimator::new(&store.root(), config).unwrap();
+    common::load_into(&store, &fx);
+    let out = estimator
+        .forward_scaled(
+            &common::tensor(&fx, "fixture.input0"),
+            &common::tensor(&fx, "fixture.input1"),
+            Mode::Eval,
+        )
+        .unwrap();
+    let d = out
+        .max_abs_diff(&common::tensor(&fx, "fixture.output"))
+        .unwrap();
+    assert!(d < 2e-5, "pose estimator differs from PyTorch by {d}");
+    common::assert_gradients_match(&store, &fx, &out);
+}
