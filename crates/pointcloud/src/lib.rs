@@ -3,7 +3,8 @@
 //! Point clouds for 3D policies (PoCoDP3 paper, Sec. III-A; DESIGN.md §3.1, §4): cropping to a
 //! workspace box, farthest point sampling, seeded random downsampling, zero-padding that is
 //! reported, depth-image back-projection through a pinhole camera, per-axis normalisation, and
-//! (with poco-tensor) the DP3 point-cloud encoder behind the `PointCloudEncoder` trait.
+//! the DP3 point-cloud encoder [`PointNetEncoder`] (XYZ and XYZRGB, DP3's parameter names)
+//! behind the [`PointCloudEncoder`] trait, with DP3's [`StateMlp`].
 //!
 //! The camera pipeline of poco's simulator is: depth image → [`PinholeCamera::backproject`] →
 //! [`crop`] to the workspace → [`farthest_point_sample`] to `Np` points.

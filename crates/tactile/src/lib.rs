@@ -11,8 +11,12 @@
 //! - rotation maps: the quaternion log map of eq. 3 ([`quat_log`], half angle), rotation
 //!   vectors, the continuous 6-D rotation representation, the 6-D pose vector
 //!   `[t; log q]`, and swing–twist removal of unobservable rotations;
-//! - (with poco-tensor) the contact-aware marker encoder, the in-hand pose estimator and the
-//!   dual-branch tactile encoder behind the `TactileEncoder` trait.
+//! - the contact-aware branch ([`ContactBranch`]: markers → `F_contact`), the in-hand pose
+//!   estimator ([`PoseEstimator`], eqs. 1–2, trained by [`PoseTrainer`], evaluated in mm and
+//!   degrees by [`evaluate_pose`], saved as its own checkpoint), the pose-aware MLP
+//!   ([`PoseBranch`]: `[T̂; c]` → `F_pose`), and the [`TactileEncoder`] trait with the
+//!   dual-branch encoder, the "w/o PoseEst" ablation and contact only, picked by
+//!   [`TactileEncoderConfig`].
 //!
 //! ```
 //! use nalgebra::{UnitQuaternion, Vector3};
