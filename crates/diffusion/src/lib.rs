@@ -1,9 +1,61 @@
 //! # poco-diffusion
 //!
-//! Turns an observation condition into an action chunk `[H, Da]`: the conditional 1-D U-Net of
-//! Diffusion Policy behind the `Denoiser` trait, and interchangeable action generators behind the
-//! `ActionGenerator` trait — DDPM, DDIM, reference-guided diffusion (PoCoDP3 paper, Sec. III-C,
-//! eqs. 9–14) and flow matching.
+//! Turns an observation condition into an action chunk `[H, Da]`: the denoising networks and the
+//! four interchangeable action generators of the PoCoDP3 study (DESIGN.md §3.5–3.6).
+//!
+//! ## The two traits
+//!
+//! - [`Denoiser`]: `(noisy actions [B, H, Da], time per entry, condition [B, C]) → [B, H, Dout]`.
+//!   Implemented by the conditional 1-D U-Net of Diffusion Policy / DP3
+//!   ([`unet::ConditionalUnet1D`], trainable, Diffusion Policy's parameter names; and
+//!   [`unet::PackedUnet`], the same function packed for fast inference), by a small
+//!   [`MlpDenoiser`] for toy problems, and by [`DenoiserPair`] (two networks side by side).
+//! - [`ActionGenerator`]: an objective and its sampler — `training_loss(denoiser, A0, condition,
+//!   rng)` and `sample(denoiser, condition, steps, rng)`, the step count chosen at sampling time:
+//!   - [`Ddpm`]: ε- or sample-prediction, squared-cosine or linear β, ancestral sampling with the
+//!     posterior variance (Diffusion Policy);
+//!   - [`Ddim`]: the same trained model, deterministic (η = 0) or stochastic sampling on any
+//!     sub-grid, "leading" (the baselines' diffusers) or trailing spacing;
+//!   - [`ReferenceGuided`]: the paper's reference-guided diffusion (Sec. III-C, eqs. 9–14): two
+//!     heads `[Â_ref, ε̂]`, loss λ_ref‖A_ref − Â_ref‖² + λ_ε‖ε − ε̂‖², exact few-step sampler;
+//!   - [`FlowMatching`]: straight noise→data path, velocity prediction, Euler steps.
+//!
+//! [`GeneratorConfig`] picks one by name from a config file. The step math of every sampler is
+//! also public on plain slices ([`ddpm::ddpm_step`], [`ddim::ddim_step`],
+//! [`reference_guided::reference_step`], [`flow_matching::euler_step`]), and sampling can record
+//! every intermediate state ([`SamplingTrace`], with the paper's distance-to-target and
+//! update-cosine analyses) and summarise many samples ([`DiversityStats`], [`ModeCoverage`]).
+//!
+//! ## Example: train a reference-guided MLP for a step, then sample with 5 steps
+//!
+//! ```
+//! use poco_diffusion::{
+//!     ActionGenerator, ChunkShape, MlpDenoiser, MlpDenoiserConfig, ReferenceGuided,
+//!     ReferenceGuidedConfig, SamplingTrace,
+//! };
+//! use poco_tensor::{ParamStore, Rng, Tensor};
+//!
+//! let chunk = ChunkShape::new(4, 2)?; // H = 4 steps of Da = 2
+//! let generator = ReferenceGuided::new(ReferenceGuidedConfig::default(), chunk)?;
+//! let store = ParamStore::new(0);
+//! let denoiser = MlpDenoiser::new(&store.root().pp("denoiser"), MlpDenoiserConfig {
+//!     horizon: 4, action_dim: 2, output_dim: generator.denoiser_output_dim(),
+//!     condition_dim: 3, hidden: vec![32, 32], time_embed_dim: 16,
+//! })?;
+//!
+//! let mut rng = Rng::new(1);
+//! let actions = Tensor::rand_uniform(&[8, 4, 2], -1.0, 1.0, &mut rng)?;
+//! let condition = Tensor::randn(&[8, 3], &mut rng)?;
+//! let loss = generator.training_loss(&denoiser, &actions, &condition, &mut rng)?;
+//! let grads = loss.backward()?;
+//! assert!(grads.len() > 0);
+//!
+//! let mut trace = SamplingTrace::default();
+//! let chunks = generator.sample_traced(&denoiser, &condition, 5, &mut rng, Some(&mut trace))?;
+//! assert_eq!(chunks.dims(), &[8, 4, 2]);
+//! assert_eq!(trace.steps(), 5); // states at t = 100, 80, 60, 40, 20 and the clean 0
+//! # Ok::<(), poco_diffusion::DiffusionError>(())
+//! ```
 #![deny(missing_docs)]
 
 mod chunk;
