@@ -112,6 +112,11 @@ impl BasicBlock {
         stride: usize,
         norm: ResNetNorm,
     ) -> Result<BasicBlock> {
+        // Creation order = torchvision's state-dict order: conv1, bn1, conv2, bn2, downsample.
+        let conv1 = conv(&vb.pp("conv1"), cin, cout, 3, stride, 1)?;
+        let bn1 = Norm::new(&vb.pp("bn1"), cout, norm)?;
+        let conv2 = conv(&vb.pp("conv2"), cout, cout, 3, 1, 1)?;
+        let bn2 = Norm::new(&vb.pp("bn2"), cout, norm)?;
         let downsample = if stride != 1 || cin != cout {
             let d = vb.pp("downsample");
             Some((
@@ -122,10 +127,10 @@ impl BasicBlock {
             None
         };
         Ok(BasicBlock {
-            conv1: conv(&vb.pp("conv1"), cin, cout, 3, stride, 1)?,
-            bn1: Norm::new(&vb.pp("bn1"), cout, norm)?,
-            conv2: conv(&vb.pp("conv2"), cout, cout, 3, 1, 1)?,
-            bn2: Norm::new(&vb.pp("bn2"), cout, norm)?,
+            conv1,
+            bn1,
+            conv2,
+            bn2,
             downsample,
         })
     }

@@ -1,11 +1,13 @@
 //! Convolutions: conv1d, conv-transpose1d and conv2d (stride, zero padding, dilation 1,
 //! groups 1), all as im2col + one GEMM over the whole batch.
 //!
-//! The batch is folded into the GEMM's columns (`[O, K] × [K, B·Ho·Wo]`), so even the deep
-//! layers of a ResNet at 84×84 (3×3 maps) run as one well-shaped product instead of B skinny
-//! ones. im2col and col2im split over threads by rows of the column matrix (input channels),
-//! each thread writing its own rows (im2col) or its own input channels (col2im), so results
-//! do not depend on scheduling.
+//! The batch is processed in chunks of whole images: a chunk's column matrix
+//! (`[C·kh·kw, g·Ho·Wo]`, kept near 1 MiB so it stays in cache) is built, multiplied by the
+//! weight `[O, C·kh·kw]` and written to the chunk's output images. Large maps use one image
+//! per chunk (the product writes the output image in place); small maps group images, so the
+//! deep layers of a ResNet at 84×84 (3×3 maps) still run as usefully shaped products. Chunks are spread over threads; each output value is computed by one thread, and
+//! weight gradients are summed over fixed image ranges in a fixed order, so results are
+//! identical between runs at the same thread count.
 
 use crate::autograd::tracking;
 use crate::error::{Result, arg_err, shape_err};
@@ -13,9 +15,6 @@ use crate::gemm::{Operand, gemm};
 use crate::shape::Shape;
 use crate::tensor::Tensor;
 use rayon::prelude::*;
-
-/// Below this many column-matrix elements im2col/col2im run on one thread.
-const PAR_COL: usize = 1 << 15;
 
 /// The geometry of a 2-D convolution over a `[b, c, h, w]` input.
 #[derive(Clone, Copy, Debug)]
@@ -65,23 +64,29 @@ impl Geom {
     }
 }
 
-/// `col[(c, i, j), (b, oh, ow)] = x[b, c, oh·sh + i − ph, ow·sw + j − pw]` (0 outside).
-pub(crate) fn im2col(x: &[f32], g: &Geom) -> Vec<f32> {
-    let n = g.n();
-    let mut col = vec![0.0f32; g.k() * n];
-    let fill_row = |r: usize, row: &mut [f32]| {
-        let c = r / (g.kh * g.kw);
+/// `col[(c, i, j), (b′, oh, ow)] = x[b0 + b′, c, oh·sh + i − ph, ow·sw + j − pw]` (0 outside)
+/// for the `nb` images from `b0`; every entry of `col` (`[k, nb·ho·wo]`) is written.
+fn im2col_into(x: &[f32], g: &Geom, b0: usize, nb: usize, col: &mut [f32]) {
+    let hw = g.hw_out();
+    let n = nb * hw;
+    let kk = g.kh * g.kw;
+    for (r, row) in col.chunks_mut(n.max(1)).enumerate().take(g.k()) {
+        let c = r / kk;
         let i = (r / g.kw) % g.kh;
         let j = r % g.kw;
         let (lo, hi) = g.valid_cols(j);
-        for b in 0..g.b {
+        for bi in 0..nb {
+            let b = b0 + bi;
             let plane = &x[(b * g.c + c) * g.h * g.w..(b * g.c + c + 1) * g.h * g.w];
             for oh in 0..g.ho {
-                let dst = &mut row[(b * g.ho + oh) * g.wo..(b * g.ho + oh + 1) * g.wo];
+                let dst = &mut row[bi * hw + oh * g.wo..bi * hw + (oh + 1) * g.wo];
                 let y = (oh * g.sh + i) as isize - g.ph as isize;
                 if y < 0 || y >= g.h as isize || lo >= hi {
-                    continue; // already zero
+                    dst.fill(0.0);
+                    continue;
                 }
+                dst[..lo].fill(0.0);
+                dst[hi..].fill(0.0);
                 let src = &plane[y as usize * g.w..(y as usize + 1) * g.w];
                 let x0 = lo * g.sw + j - g.pw;
                 if g.sw == 1 {
@@ -93,77 +98,47 @@ pub(crate) fn im2col(x: &[f32], g: &Geom) -> Vec<f32> {
                 }
             }
         }
-    };
-    if col.len() >= PAR_COL && n > 0 {
-        col.par_chunks_mut(n)
-            .enumerate()
-            .for_each(|(r, row)| fill_row(r, row));
-    } else if n > 0 {
-        col.chunks_mut(n)
-            .enumerate()
-            .for_each(|(r, row)| fill_row(r, row));
     }
-    col
 }
 
-/// The adjoint of [`im2col`]: sums each column entry back into the input position it came
-/// from. Threads own input channels, so every output value is summed in the same order.
-pub(crate) fn col2im(col: &[f32], g: &Geom) -> Vec<f32> {
-    let n = g.n();
+/// The adjoint of [`im2col_into`]: adds each entry of `col` (`[k, nb·ho·wo]`) into the input
+/// position it came from, in `dx` (the `nb` images' `[nb, c, h, w]` block).
+fn col2im_add(col: &[f32], g: &Geom, nb: usize, dx: &mut [f32]) {
+    let hw = g.hw_out();
+    let n = nb * hw;
     let plane = g.h * g.w;
-    let mut x = vec![0.0f32; g.b * g.c * plane];
     let kk = g.kh * g.kw;
-    // Lay x out as [c][b][h·w] while accumulating so each channel is one contiguous chunk.
-    let mut by_c = vec![0.0f32; g.c * g.b * plane];
-    let do_channel = |c: usize, dst: &mut [f32]| {
-        for r in c * kk..(c + 1) * kk {
-            let i = (r / g.kw) % g.kh;
-            let j = r % g.kw;
-            let (lo, hi) = g.valid_cols(j);
-            if lo >= hi {
-                continue;
-            }
-            let row = &col[r * n..(r + 1) * n];
-            for b in 0..g.b {
-                let img = &mut dst[b * plane..(b + 1) * plane];
-                for oh in 0..g.ho {
-                    let y = (oh * g.sh + i) as isize - g.ph as isize;
-                    if y < 0 || y >= g.h as isize {
-                        continue;
+    for r in 0..g.k() {
+        let c = r / kk;
+        let i = (r / g.kw) % g.kh;
+        let j = r % g.kw;
+        let (lo, hi) = g.valid_cols(j);
+        if lo >= hi {
+            continue;
+        }
+        let row = &col[r * n..(r + 1) * n];
+        for bi in 0..nb {
+            let img = &mut dx[(bi * g.c + c) * plane..(bi * g.c + c + 1) * plane];
+            for oh in 0..g.ho {
+                let y = (oh * g.sh + i) as isize - g.ph as isize;
+                if y < 0 || y >= g.h as isize {
+                    continue;
+                }
+                let src = &row[bi * hw + oh * g.wo..bi * hw + (oh + 1) * g.wo];
+                let line = &mut img[y as usize * g.w..(y as usize + 1) * g.w];
+                let x0 = lo * g.sw + j - g.pw;
+                if g.sw == 1 {
+                    for (d, s) in line[x0..x0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
+                        *d += s;
                     }
-                    let src = &row[(b * g.ho + oh) * g.wo..(b * g.ho + oh + 1) * g.wo];
-                    let line = &mut img[y as usize * g.w..(y as usize + 1) * g.w];
-                    let x0 = lo * g.sw + j - g.pw;
-                    if g.sw == 1 {
-                        for (d, s) in line[x0..x0 + (hi - lo)].iter_mut().zip(&src[lo..hi]) {
-                            *d += s;
-                        }
-                    } else {
-                        for (k, s) in src[lo..hi].iter().enumerate() {
-                            line[x0 + k * g.sw] += s;
-                        }
+                } else {
+                    for (k, s) in src[lo..hi].iter().enumerate() {
+                        line[x0 + k * g.sw] += s;
                     }
                 }
             }
         }
-    };
-    let chunk = (g.b * plane).max(1);
-    if col.len() >= PAR_COL {
-        by_c.par_chunks_mut(chunk)
-            .enumerate()
-            .for_each(|(c, d)| do_channel(c, d));
-    } else {
-        by_c.chunks_mut(chunk)
-            .enumerate()
-            .for_each(|(c, d)| do_channel(c, d));
     }
-    for c in 0..g.c {
-        for b in 0..g.b {
-            x[(b * g.c + c) * plane..(b * g.c + c + 1) * plane]
-                .copy_from_slice(&by_c[(c * g.b + b) * plane..(c * g.b + b + 1) * plane]);
-        }
-    }
-    x
 }
 
 /// `[b, o, hw] → [o, b·hw]`.
@@ -178,9 +153,15 @@ pub(crate) fn to_channel_major(y: &[f32], b: usize, o: usize, hw: usize) -> Vec<
     t
 }
 
-/// `[o, b·hw] → [b, o, hw]`, adding `bias[o]`.
-fn from_channel_major(t: &[f32], b: usize, o: usize, hw: usize, bias: Option<&[f32]>) -> Vec<f32> {
-    let mut y = vec![0.0f32; t.len()];
+/// `[o, b·hw] → [b, o, hw]` into `y`, adding `bias[o]`.
+fn scatter_channel_major(
+    t: &[f32],
+    b: usize,
+    o: usize,
+    hw: usize,
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+) {
     for bi in 0..b {
         for oi in 0..o {
             let dst = &mut y[(bi * o + oi) * hw..(bi * o + oi + 1) * hw];
@@ -196,7 +177,6 @@ fn from_channel_major(t: &[f32], b: usize, o: usize, hw: usize, bias: Option<&[f
             }
         }
     }
-    y
 }
 
 /// Σ over b and positions of `gy [b, o, hw]` → `[o]`, in f64.
@@ -214,6 +194,189 @@ fn bias_grad(gy: &[f32], b: usize, o: usize, hw: usize) -> Vec<f32> {
     acc.into_iter().map(|v| v as f32).collect()
 }
 
+/// Images per work chunk: as many as keep the chunk's column matrix (`k × g·ho·wo` floats)
+/// near 1 MiB, at least one. Large maps get one image per chunk (the product then writes the
+/// output image in place); the deep layers of a ResNet at 84×84 (3×3 maps) group a few images.
+/// Measured on the 2-core build machine, faer's products slow down two- to four-fold once
+/// their right operand outgrows the 2 MiB L2 cache, so chunks stay below it.
+fn images_per_chunk(g: &Geom) -> usize {
+    let hw = g.hw_out().max(1);
+    let target_cols = (262_144 / g.k().max(1)).clamp(64, 4096);
+    (target_cols / hw).clamp(1, g.b.max(1))
+}
+
+/// Whether to spread the chunks over threads (each chunk's products then run sequentially).
+fn parallel_chunks(g: &Geom, o: usize, chunks: usize) -> bool {
+    chunks > 1 && rayon::current_num_threads() > 1 && o * g.k() * g.n() >= PAR_WORK
+}
+
+/// Multiply-adds from which a convolution is spread over threads.
+const PAR_WORK: usize = 1 << 21;
+
+/// Forward convolution: `y [b, o, ho·wo] = w [o, k] ⋆ x` (+ bias), chunk by chunk.
+fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
+    let (k, hw) = (g.k(), g.hw_out());
+    let per = images_per_chunk(g);
+    let chunks = g.b.div_ceil(per);
+    let mut y = vec![0.0f32; g.b * o * hw];
+    let par = parallel_chunks(g, o, chunks);
+    let run = |ci: usize, ychunk: &mut [f32]| {
+        let nb = ychunk.len() / (o * hw).max(1);
+        let n = nb * hw;
+        let mut col = vec![0.0f32; k * n];
+        im2col_into(x, g, ci * per, nb, &mut col);
+        let gp = if par { Some(faer::Par::Seq) } else { None };
+        if nb == 1 {
+            if let Some(bs) = bias {
+                for (row, &v) in ychunk.chunks_mut(hw.max(1)).zip(bs) {
+                    row.fill(v);
+                }
+            }
+            gemm(
+                ychunk,
+                hw,
+                Operand::new(w, o, k),
+                Operand::new(&col, k, n),
+                bias.is_some(),
+                gp,
+            );
+        } else {
+            let mut t = vec![0.0f32; o * n];
+            gemm(
+                &mut t,
+                n,
+                Operand::new(w, o, k),
+                Operand::new(&col, k, n),
+                false,
+                gp,
+            );
+            scatter_channel_major(&t, nb, o, hw, bias, ychunk);
+        }
+    };
+    let step = (per * o * hw).max(1);
+    if par {
+        y.par_chunks_mut(step)
+            .enumerate()
+            .for_each(|(ci, c)| run(ci, c));
+    } else {
+        y.chunks_mut(step)
+            .enumerate()
+            .for_each(|(ci, c)| run(ci, c));
+    }
+    y
+}
+
+/// Input gradient of a convolution (also the forward of a transposed convolution):
+/// `dx = col2im(wᵀ · gy)`, chunk by chunk into disjoint images.
+fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+    let (k, hw) = (g.k(), g.hw_out());
+    let per = images_per_chunk(g);
+    let chunks = g.b.div_ceil(per);
+    let img = g.c * g.h * g.w;
+    let mut dx = vec![0.0f32; g.b * img];
+    let par = parallel_chunks(g, o, chunks);
+    // wᵀ as a dense [k, o] matrix once, so every product sees an untransposed left operand.
+    let wt = {
+        let mut t = vec![0.0f32; k * o];
+        for oi in 0..o {
+            for ki in 0..k {
+                t[ki * o + oi] = w[oi * k + ki];
+            }
+        }
+        t
+    };
+    let run = |ci: usize, dxchunk: &mut [f32]| {
+        let nb = dxchunk.len() / img.max(1);
+        let n = nb * hw;
+        let b0 = ci * per;
+        let gp = if par { Some(faer::Par::Seq) } else { None };
+        let gslice = &gy[b0 * o * hw..(b0 + nb) * o * hw];
+        let gt_owned;
+        let gt: &[f32] = if nb == 1 {
+            gslice
+        } else {
+            gt_owned = to_channel_major(gslice, nb, o, hw);
+            &gt_owned
+        };
+        let mut dcol = vec![0.0f32; k * n];
+        gemm(
+            &mut dcol,
+            n,
+            Operand::new(&wt, k, o),
+            Operand::new(gt, o, n),
+            false,
+            gp,
+        );
+        col2im_add(&dcol, g, nb, dxchunk);
+    };
+    let step = (per * img).max(1);
+    if par {
+        dx.par_chunks_mut(step)
+            .enumerate()
+            .for_each(|(ci, c)| run(ci, c));
+    } else {
+        dx.chunks_mut(step)
+            .enumerate()
+            .for_each(|(ci, c)| run(ci, c));
+    }
+    dx
+}
+
+/// Weight gradient of a convolution: `dw [o, k] = Σ_chunks gy_chunk · im2col(x_chunk)ᵀ`.
+/// The images are split into one contiguous range per thread, each summed in order, and the
+/// partial sums are added in range order: identical results at the same thread count.
+fn conv_dw(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+    let (k, hw) = (g.k(), g.hw_out());
+    let per = images_per_chunk(g);
+    let chunks = g.b.div_ceil(per);
+    let par = parallel_chunks(g, o, chunks);
+    let parts = if par {
+        rayon::current_num_threads().min(chunks)
+    } else {
+        1
+    };
+    let partial = |p: usize| -> Vec<f32> {
+        let (c0, c1) = (p * chunks / parts, (p + 1) * chunks / parts);
+        let gp = if par { Some(faer::Par::Seq) } else { None };
+        let mut dw = vec![0.0f32; o * k];
+        for ci in c0..c1 {
+            let b0 = ci * per;
+            let nb = per.min(g.b - b0);
+            let n = nb * hw;
+            let mut col = vec![0.0f32; k * n];
+            im2col_into(x, g, b0, nb, &mut col);
+            let gslice = &gy[b0 * o * hw..(b0 + nb) * o * hw];
+            let gt_owned;
+            let gt: &[f32] = if nb == 1 {
+                gslice
+            } else {
+                gt_owned = to_channel_major(gslice, nb, o, hw);
+                &gt_owned
+            };
+            gemm(
+                &mut dw,
+                k,
+                Operand::new(gt, o, n),
+                Operand::new(&col, k, n).t(),
+                ci > c0,
+                gp,
+            );
+        }
+        dw
+    };
+    if parts <= 1 {
+        return partial(0);
+    }
+    let sums: Vec<Vec<f32>> = (0..parts).into_par_iter().map(partial).collect();
+    let mut dw = sums[0].clone();
+    for s in &sums[1..] {
+        for (a, b) in dw.iter_mut().zip(s) {
+            *a += b;
+        }
+    }
+    dw
+}
+
 /// A convolution given as the geometry of the input and a weight `[o, c·kh·kw]`.
 fn conv_forward(
     x: &Tensor,
@@ -224,19 +387,8 @@ fn conv_forward(
     out_shape: Shape,
     name: &'static str,
 ) -> Tensor {
-    let (k, n, hw) = (g.k(), g.n(), g.hw_out());
-    let col = im2col(x.data(), &g);
-    let mut t = vec![0.0f32; o * n];
-    gemm(
-        &mut t,
-        n,
-        Operand::new(weight.data(), o, k),
-        Operand::new(&col, k, n),
-        false,
-        None,
-    );
-    drop(col);
-    let y = from_channel_major(&t, g.b, o, hw, bias.map(|b| b.data()));
+    let hw = g.hw_out();
+    let y = conv_fwd(x.data(), weight.data(), bias.map(|b| b.data()), &g, o);
     let mut inputs = vec![x, weight];
     if let Some(b) = bias {
         inputs.push(b);
@@ -250,34 +402,8 @@ fn conv_forward(
         name,
         inputs.into_iter().cloned().collect(),
         Box::new(move |gy, ins, needs| {
-            let gt = to_channel_major(gy, g.b, o, hw);
-            let gx = needs[0].then(|| {
-                let mut dcol = vec![0.0f32; k * n];
-                gemm(
-                    &mut dcol,
-                    n,
-                    Operand::new(ins[1].data(), o, k).t(),
-                    Operand::new(&gt, o, n),
-                    false,
-                    None,
-                );
-                col2im(&dcol, &g)
-            });
-            let gw = needs[1].then(|| {
-                // Recomputing the columns costs one memory pass; keeping them from the forward
-                // would hold c·kh·kw·b·ho·wo floats per layer until backward.
-                let col = im2col(ins[0].data(), &g);
-                let mut d = vec![0.0f32; o * k];
-                gemm(
-                    &mut d,
-                    k,
-                    Operand::new(&gt, o, n),
-                    Operand::new(&col, k, n).t(),
-                    false,
-                    None,
-                );
-                d
-            });
+            let gx = needs[0].then(|| conv_dx(gy, ins[1].data(), &g, o));
+            let gw = needs[1].then(|| conv_dw(ins[0].data(), gy, &g, o));
             let mut grads = vec![gx, gw];
             if ins.len() > 2 {
                 grads.push(needs[2].then(|| bias_grad(gy, g.b, o, hw)));
@@ -456,7 +582,8 @@ impl Tensor {
             );
         }
         let lout = full - 2 * padding;
-        // The equivalent conv maps [B, Cout, lout] → [B, Cin, l] with the same weight.
+        // The equivalent conv maps [B, Cout, lout] → [B, Cin, l] with the same weight
+        // ([Cin, Cout·K] as a conv weight); this op is that conv's input gradient.
         let g = Geom {
             b,
             c: cout,
@@ -471,25 +598,11 @@ impl Tensor {
             ho: 1,
             wo: l,
         };
-        let (kk, n) = (g.k(), g.n());
-        let xt = to_channel_major(self.data(), b, cin, l);
-        let mut dcol = vec![0.0f32; kk * n];
-        gemm(
-            &mut dcol,
-            n,
-            Operand::new(weight.data(), cin, kk).t(),
-            Operand::new(&xt, cin, n),
-            false,
-            None,
-        );
-        let mut y = col2im(&dcol, &g);
-        drop(dcol);
+        let mut y = conv_dx(self.data(), weight.data(), &g, cin);
         if let Some(bs) = bias {
-            for bi in 0..b {
-                for (co, &v) in bs.data().iter().enumerate() {
-                    for e in &mut y[(bi * cout + co) * lout..(bi * cout + co + 1) * lout] {
-                        *e += v;
-                    }
+            for (row, &v) in y.chunks_mut(lout).zip(bs.data().iter().cycle()) {
+                for e in row {
+                    *e += v;
                 }
             }
         }
@@ -507,32 +620,8 @@ impl Tensor {
             op,
             inputs.into_iter().cloned().collect(),
             Box::new(move |gy, ins, needs| {
-                let col = im2col(gy, &g);
-                let gx = needs[0].then(|| {
-                    let mut t = vec![0.0f32; cin * n];
-                    gemm(
-                        &mut t,
-                        n,
-                        Operand::new(ins[1].data(), cin, kk),
-                        Operand::new(&col, kk, n),
-                        false,
-                        None,
-                    );
-                    from_channel_major(&t, b, cin, l, None)
-                });
-                let gw = needs[1].then(|| {
-                    let xt = to_channel_major(ins[0].data(), b, cin, l);
-                    let mut d = vec![0.0f32; cin * kk];
-                    gemm(
-                        &mut d,
-                        kk,
-                        Operand::new(&xt, cin, n),
-                        Operand::new(&col, kk, n).t(),
-                        false,
-                        None,
-                    );
-                    d
-                });
+                let gx = needs[0].then(|| conv_fwd(gy, ins[1].data(), None, &g, cin));
+                let gw = needs[1].then(|| conv_dw(gy, ins[0].data(), &g, cin));
                 let mut grads = vec![gx, gw];
                 if ins.len() > 2 {
                     grads.push(needs[2].then(|| bias_grad(gy, b, cout, lout)));

@@ -1,5 +1,5 @@
-//! Element-wise functions and activations: exp, log, sqrt, pow, abs, clamp, relu, mish,
-//! sigmoid, tanh, silu, softplus, square.
+//! Element-wise functions and activations: exp, log, sqrt, pow, abs, clamp, sin, cos, recip,
+//! relu, mish, sigmoid, tanh, silu, softplus, square.
 
 use crate::autograd::tracking;
 use crate::error::{Result, arg_err};
@@ -90,6 +90,21 @@ impl Tensor {
     /// √x element-wise.
     pub fn sqrt(&self) -> Result<Tensor> {
         Ok(unary(self, "sqrt", f32::sqrt, Saved::Output(|y| 0.5 / y)))
+    }
+
+    /// sin x element-wise.
+    pub fn sin(&self) -> Result<Tensor> {
+        Ok(unary(self, "sin", f32::sin, Saved::Input(f32::cos)))
+    }
+
+    /// cos x element-wise.
+    pub fn cos(&self) -> Result<Tensor> {
+        Ok(unary(self, "cos", f32::cos, Saved::Input(|x| -x.sin())))
+    }
+
+    /// 1/x element-wise.
+    pub fn recip(&self) -> Result<Tensor> {
+        Ok(unary(self, "recip", |x| 1.0 / x, Saved::Output(|y| -y * y)))
     }
 
     /// x² element-wise.

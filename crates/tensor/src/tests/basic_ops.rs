@@ -86,6 +86,21 @@ fn unary_values_match_hand_computation() {
     assert_eq!(x.relu().unwrap().to_vec(), vec![0.0, 0.0, 1.0]);
     assert_eq!(x.abs().unwrap().to_vec(), vec![1.0, 0.0, 1.0]);
     assert_eq!(x.clamp(-0.5, 0.5).unwrap().to_vec(), vec![-0.5, 0.0, 0.5]);
+    let half_pi = std::f32::consts::FRAC_PI_2;
+    assert_close(
+        &t(&[0.0, half_pi], &[2]).sin().unwrap().to_vec(),
+        &[0.0, 1.0],
+        1e-7,
+    );
+    assert_close(
+        &t(&[0.0, half_pi], &[2]).cos().unwrap().to_vec(),
+        &[1.0, 0.0],
+        1e-7,
+    );
+    assert_eq!(
+        t(&[2.0, -0.5], &[2]).recip().unwrap().to_vec(),
+        vec![0.5, -2.0]
+    );
     let p = t(&[1.0, 4.0, 9.0], &[3]);
     assert_eq!(p.sqrt().unwrap().to_vec(), vec![1.0, 2.0, 3.0]);
     assert_close(&p.pow(1.5).unwrap().to_vec(), &[1.0, 8.0, 27.0], 1e-6);
@@ -117,6 +132,9 @@ fn unary_gradients_match_finite_differences() {
     gc(|v| v[0].pow(2.5), &[pos.clone()]);
     gc(|v| v[0].pow(-1.0), &[pos.clone()]);
     gc(|v| v[0].square(), &[x.clone()]);
+    gc(|v| v[0].sin(), &[x.clone()]);
+    gc(|v| v[0].cos(), &[x.clone()]);
+    gc(|v| v[0].recip(), &[pos.clone()]);
     gc(|v| v[0].abs(), &[x.clone()]);
     gc(|v| v[0].relu(), &[x.clone()]);
     gc(|v| v[0].sigmoid(), &[x.clone()]);
@@ -242,6 +260,40 @@ fn large_matmul_matches_naive_product() {
     assert_close(c.data(), &naive, 1e-4);
     // Same inputs, same thread count: bit-identical.
     assert!(a.matmul(&b).unwrap().bit_eq(&c));
+}
+
+#[test]
+fn skinny_products_match_naive_sums_in_every_layout() {
+    // Products with ≤ 16 rows or columns take the dot-product path; check it against f64 sums
+    // for both orientations, transposed operands and odd inner sizes.
+    let naive = |a: &Tensor, b: &Tensor| {
+        let (m, k, n) = (a.dims()[0], a.dims()[1], b.dims()[1]);
+        let mut c = vec![0.0f32; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                let mut s = 0.0f64;
+                for p in 0..k {
+                    s += a.data()[i * k + p] as f64 * b.data()[p * n + j] as f64;
+                }
+                c[i * n + j] = s as f32;
+            }
+        }
+        c
+    };
+    for (m, k, n) in [
+        (300usize, 701usize, 5usize),
+        (3, 701, 300),
+        (1, 1024, 1024),
+        (16, 17, 16),
+        (1, 3, 1),
+    ] {
+        let a = randn(&[m, k], 1, 1.0);
+        let b = randn(&[k, n], 2, 1.0);
+        assert_close(a.matmul(&b).unwrap().data(), &naive(&a, &b), 1e-4);
+        // x·Wᵀ with W stored [n, k], as Linear does.
+        let w = b.t().unwrap();
+        assert_close(a.linear(&w, None).unwrap().data(), &naive(&a, &b), 1e-4);
+    }
 }
 
 #[test]

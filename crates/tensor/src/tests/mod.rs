@@ -8,6 +8,7 @@ mod autograd;
 mod basic_ops;
 mod checkpoint;
 mod conv_norm;
+mod fixtures;
 mod layers;
 mod optim;
 mod training;
