@@ -167,3 +167,57 @@ impl TactileImageEncoder {
         self.fusion.forward(&fl, &fr)
     }
 }
+
+/// Stacks tactile images of one size into `[B, 3, H, W]` (their channel-major layout is already
+/// the tensor's), checking sizes and values.
+pub fn images_to_tensor(images: &[&crate::frame::TactileImage]) -> Result<Tensor> {
+    let Some(first) = images.first() else {
+        return Err(TactileError::InvalidParameter {
+            what: "tactile image batch",
+            reason: "no images given".into(),
+        });
+    };
+    let (w, h) = (first.width, first.height);
+    let mut data = Vec::with_capacity(images.len() * 3 * w * h);
+    for (i, img) in images.iter().enumerate() {
+        if !img.is_consistent() || img.width != w || img.height != h {
+            return Err(TactileError::InvalidParameter {
+                what: "tactile image batch",
+                reason: format!(
+                    "image {i} is {}×{} with {} values; the batch is {w}×{h} (3·{w}·{h} values)",
+                    img.width,
+                    img.height,
+                    img.data.len()
+                ),
+            });
+        }
+        if let Some(index) = img.data.iter().position(|v| !v.is_finite()) {
+            return Err(TactileError::NonFinite {
+                what: "tactile image",
+                index,
+            });
+        }
+        data.extend_from_slice(&img.data);
+    }
+    Ok(Tensor::from_vec(data, &[images.len(), 3, h, w])?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::TactileImage;
+
+    #[test]
+    fn images_stack_channel_major_and_mismatches_are_named() {
+        let a = TactileImage::filled(4, 2, 0.25);
+        let mut b = TactileImage::filled(4, 2, 0.0);
+        b.data[3 * 4 * 2 - 1] = 1.0; // last blue pixel
+        let t = images_to_tensor(&[&a, &b]).unwrap();
+        assert_eq!(t.dims(), &[2, 3, 2, 4]);
+        assert_eq!(t.data()[47], 1.0);
+        assert_eq!(t.data()[0], 0.25);
+        let c = TactileImage::filled(3, 2, 0.0);
+        assert!(images_to_tensor(&[&a, &c]).is_err());
+        assert!(images_to_tensor(&[]).is_err());
+    }
+}

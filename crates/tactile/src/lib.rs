@@ -56,7 +56,9 @@ pub use encoder::{
 pub use error::{Result, TactileError};
 pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
 pub use gated::GatedFusion;
-pub use image_encoder::{BackboneNorm, TactileImageEncoder, TactileImageEncoderConfig};
+pub use image_encoder::{
+    BackboneNorm, TactileImageEncoder, TactileImageEncoderConfig, images_to_tensor,
+};
 pub use markers::{ContactBranch, MARKER_CHANNELS, marker_features, markers_to_tensor};
 pub use pose_branch::PoseBranch;
 pub use pose_estimator::{
