@@ -39,11 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         i += 1;
     }
-    let config = EnvConfig {
-        rgb_front: None,
-        rgb_wrist: None,
-        ..EnvConfig::default()
-    };
+    let config = EnvConfig::default();
     let mut env = SimEnv::new(&task, config)?;
     for k in knowledge {
         let mut ok = 0;

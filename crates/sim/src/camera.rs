@@ -8,8 +8,7 @@
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use poco_data::RgbImage;
 use poco_pointcloud::{
-    Aabb, DepthImage, DepthKind, FpsStart, PinholeCamera, PinholeIntrinsics, PointCloud, crop,
-    farthest_point_sample,
+    Aabb, DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics, PointCloud, crop,
 };
 use rapier3d::prelude::{QueryFilter, Ray};
 
@@ -202,7 +201,7 @@ pub fn render_rgb(scene: &Scene, config: &CameraConfig, pose: &Pose) -> Result<R
 }
 
 /// Depth render → back-projection → crop to `workspace` → farthest point sampling to `n`
-/// points (zero-padded, and reported by poco-pointcloud, when fewer remain).
+/// points ([`crate::fps`], identical to poco-pointcloud's), zero-padded when fewer remain.
 pub fn point_cloud(
     scene: &Scene,
     config: &CameraConfig,
@@ -213,5 +212,9 @@ pub fn point_cloud(
     let depth = render_depth(scene, config, pose, 4.0)?;
     let cloud = pinhole(config, pose)?.backproject(&depth)?;
     let inside = crop(&cloud, workspace)?;
-    Ok(farthest_point_sample(&inside, n, FpsStart::First)?.cloud)
+    inside.validate()?;
+    let indices = crate::fps::farthest_point_indices(&inside.points, n);
+    let mut points: Vec<[f32; 3]> = indices.iter().map(|&i| inside.points[i]).collect();
+    points.resize(n, [0.0; 3]);
+    Ok(PointCloud::from_points(points))
 }

@@ -18,7 +18,14 @@ use crate::tasks::{Layout, Task, task_by_name};
 use crate::world::{PhysicsConfig, Scene};
 use crate::{Env, StepInfo};
 
-/// Everything that configures a [`SimEnv`]; defaults are the paper-like CPU setup.
+/// Everything that configures a [`SimEnv`].
+///
+/// [`EnvConfig::default`] is the CPU configuration: every sensor PoCoDP3 reads is on at a size
+/// that keeps a control step well inside its 100 ms period on one core — 32 × 32 tactile images,
+/// a 64 × 64 depth camera cropped and farthest-point sampled to `Np = 512`, and no RGB cameras
+/// (only the image baseline reads them; a config that needs them sets `rgb_front`/`rgb_wrist`).
+/// [`EnvConfig::paper`] is the paper's simulation resolution: 84 × 84 tactile and RGB (front and
+/// wrist), a 128 × 128 depth camera, 512 points.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EnvConfig {
     /// Control rate, Hz (default 10).
@@ -29,19 +36,24 @@ pub struct EnvConfig {
     pub gripper: GripperConfig,
     /// TCP motion limits.
     pub motion: MotionConfig,
-    /// Tactile sensor settings (both fingers).
+    /// Tactile sensor settings (both fingers; default 32 × 32 pixels).
     pub tactile: TactileConfig,
-    /// The depth camera behind the point cloud.
+    /// The depth camera behind the point cloud (default 64 × 64).
     pub depth_camera: CameraConfig,
     /// Points per cloud, `Np` (default 512).
     pub num_points: usize,
-    /// Front RGB camera, `None` to skip it.
+    /// Front RGB camera, `None` to skip it (default `None`).
     pub rgb_front: Option<CameraConfig>,
-    /// Wrist RGB camera (pose in the TCP frame), `None` to skip it.
+    /// Wrist RGB camera (pose in the TCP frame), `None` to skip it (default `None`).
     pub rgb_wrist: Option<CameraConfig>,
     /// Override of the task's step limit.
     pub max_steps: Option<usize>,
 }
+
+/// Tactile image side of the default (CPU) configuration, pixels.
+pub const DEFAULT_TACTILE_SIZE: usize = 32;
+/// Depth image side of the default (CPU) configuration, pixels.
+pub const DEFAULT_DEPTH_SIZE: usize = 64;
 
 impl Default for EnvConfig {
     fn default() -> Self {
@@ -50,12 +62,26 @@ impl Default for EnvConfig {
             physics: PhysicsConfig::default(),
             gripper: GripperConfig::default(),
             motion: MotionConfig::default(),
+            tactile: TactileConfig::default().with_resolution(DEFAULT_TACTILE_SIZE),
+            depth_camera: CameraConfig::front(DEFAULT_DEPTH_SIZE, DEFAULT_DEPTH_SIZE),
+            num_points: 512,
+            rgb_front: None,
+            rgb_wrist: None,
+            max_steps: None,
+        }
+    }
+}
+
+impl EnvConfig {
+    /// The paper's simulated sensors (Sec. V "Implementation Details"): 84 × 84 tactile images
+    /// and front and wrist RGB cameras, 512 points (from a 128 × 128 depth camera).
+    pub fn paper() -> Self {
+        Self {
             tactile: TactileConfig::default(),
             depth_camera: CameraConfig::front(128, 128),
-            num_points: 512,
             rgb_front: Some(CameraConfig::front(84, 84)),
             rgb_wrist: Some(CameraConfig::wrist(84, 84)),
-            max_steps: None,
+            ..Self::default()
         }
     }
 }

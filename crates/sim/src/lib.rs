@@ -16,8 +16,8 @@
 //! ```
 //! use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 //!
-//! let config = EnvConfig { rgb_front: None, rgb_wrist: None, ..EnvConfig::default() };
-//! let mut env = SimEnv::new("plug-insert", config)?;
+//! // The CPU configuration: 32 × 32 tactile images, 512 points, no RGB.
+//! let mut env = SimEnv::new("plug-insert", EnvConfig::default())?;
 //! let mut obs = env.reset(0)?;
 //! assert_eq!(obs.point_cloud.len(), 512);
 //! let plan = env.layout().unwrap().plan.clone();
@@ -37,6 +37,7 @@ pub mod camera;
 pub mod env;
 pub mod error;
 pub mod expert;
+pub mod fps;
 pub mod hand;
 pub mod math;
 pub mod pose_data;

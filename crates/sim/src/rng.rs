@@ -54,6 +54,19 @@ impl SimRng {
         ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
     }
 
+    /// Two independent standard normal draws from one 64-bit output (Box–Muller in f32 on two
+    /// 24-bit uniforms; the tails are cut at √(−2 ln 2⁻²⁵) ≈ 5.9 σ). Half the cost per draw
+    /// of [`SimRng::normal`]; the tactile pixel noise uses it.
+    pub fn normal_pair(&mut self) -> [f32; 2] {
+        let bits = self.next_u64();
+        let scale = 1.0 / (1u32 << 24) as f32;
+        let u1 = ((bits >> 40) as f32 + 0.5) * scale;
+        let u2 = ((bits >> 8) & 0xff_ffff) as f32 * scale;
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f32::consts::TAU * u2).sin_cos();
+        [r * c, r * s]
+    }
+
     /// A uniform index in `0..n` (`n > 0`).
     pub fn index(&mut self, n: usize) -> usize {
         (((self.next_u64() >> 32) * n as u64) >> 32) as usize
@@ -91,5 +104,26 @@ mod tests {
         assert!((su / n - 0.5).abs() < 0.005);
         assert!((sn / n).abs() < 0.01);
         assert!((sn2 / n - 1.0).abs() < 0.02);
+    }
+
+    #[test]
+    fn normal_pairs_have_unit_variance_and_are_uncorrelated() {
+        let mut r = SimRng::new(2);
+        let n = 100_000;
+        let (mut s, mut s2, mut sxy) = ([0.0f64; 2], [0.0f64; 2], 0.0f64);
+        for _ in 0..n {
+            let z = r.normal_pair();
+            for k in 0..2 {
+                s[k] += z[k] as f64;
+                s2[k] += (z[k] as f64).powi(2);
+            }
+            sxy += z[0] as f64 * z[1] as f64;
+        }
+        let n = n as f64;
+        for k in 0..2 {
+            assert!((s[k] / n).abs() < 0.01, "mean {}", s[k] / n);
+            assert!((s2[k] / n - 1.0).abs() < 0.02, "variance {}", s2[k] / n);
+        }
+        assert!((sxy / n).abs() < 0.01, "correlation {}", sxy / n);
     }
 }

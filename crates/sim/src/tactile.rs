@@ -433,7 +433,7 @@ impl TactileSensor {
         let mut contact_pixels = 0;
         if in_contact {
             delta = (wrench.normal_force / cfg.press_stiffness).min(cfg.max_depth_mm);
-            let heights = self.height_map(scene, gripper, &gel);
+            let heights = self.height_map(scene, &gel, true);
             let (mut su, mut sv, mut sw) = (0.0f32, 0.0f32, 0.0f32);
             for (k, (z, hm)) in indentation.iter_mut().zip(&heights).enumerate() {
                 if *hm < delta {
@@ -500,8 +500,11 @@ impl TactileSensor {
         };
         draw_markers(cfg, &mut img, &markers);
         if cfg.noise_std > 0.0 {
-            for v in img.iter_mut() {
-                *v = (*v + cfg.noise_std * rng.normal()).clamp(0.0, 1.0);
+            for pair in img.chunks_mut(2) {
+                let z = rng.normal_pair();
+                for (v, z) in pair.iter_mut().zip(z) {
+                    *v = (*v + cfg.noise_std * z).clamp(0.0, 1.0);
+                }
             }
         }
         TactileSample {
@@ -526,26 +529,48 @@ impl TactileSensor {
 
     /// Distance (mm) from the gel surface to the nearest object along the normal at each
     /// pixel; `f32::INFINITY` where nothing is within reach.
-    fn height_map(&self, scene: &Scene, gripper: &Gripper, gel: &GelFrame) -> Vec<f32> {
+    ///
+    /// Rays are cast only over the pixel rectangle that the objects' bounding boxes cover in
+    /// the gel plane (their corners projected onto the gel), and not at all when no object's
+    /// box reaches the slab the rays sweep; pixels outside cannot be hit, so the map is the
+    /// same as casting every pixel (`cull = false`, kept for the test that checks this).
+    fn height_map(&self, scene: &Scene, gel: &GelFrame, cull: bool) -> Vec<f32> {
         let cfg = &self.config;
         let (w, h) = (cfg.image_width, cfg.image_height);
         let back = 0.002f32;
         let reach = back + 0.001 * (cfg.max_depth_mm + 0.5);
+        let mut out = vec![f32::INFINITY; w * h];
+        let du = cfg.gel_width_mm / w as f32;
+        let dv = cfg.gel_height_mm / h as f32;
+        let (mut i0, mut i1, mut j0, mut j1) = (0usize, h, 0usize, w);
+        if cull {
+            let Some([u_lo, u_hi, v_lo, v_hi]) = object_extent_on_gel(scene, gel, back, reach)
+            else {
+                return out;
+            };
+            // Pixel centres (j + 0.5)·du − W/2 inside [u_lo, u_hi], one pixel of margin.
+            let to_col = |u: f32| (u + 0.5 * cfg.gel_width_mm) / du - 0.5;
+            let to_row = |v: f32| (v + 0.5 * cfg.gel_height_mm) / dv - 0.5;
+            let clamp = |x: f32, n: usize| x.clamp(0.0, n as f32) as usize;
+            j0 = clamp(to_col(u_lo).floor() - 1.0, w);
+            j1 = clamp(to_col(u_hi).ceil() + 2.0, w);
+            i0 = clamp(to_row(v_lo).floor() - 1.0, h);
+            i1 = clamp(to_row(v_hi).ceil() + 2.0, h);
+            if j0 >= j1 || i0 >= i1 {
+                return out;
+            }
+        }
         let predicate = |_: rapier3d::prelude::ColliderHandle, c: &rapier3d::prelude::Collider| {
             role_of(c.user_data) == Role::Object
         };
-        let _ = gripper;
         let filter = QueryFilter {
             predicate: Some(&predicate),
             ..QueryFilter::default()
         };
         let qp = scene.world.query_pipeline_with_filter(filter);
-        let mut out = vec![f32::INFINITY; w * h];
-        let du = cfg.gel_width_mm / w as f32;
-        let dv = cfg.gel_height_mm / h as f32;
-        for i in 0..h {
+        for i in i0..i1 {
             let vm = (i as f32 + 0.5) * dv - 0.5 * cfg.gel_height_mm;
-            for j in 0..w {
+            for j in j0..j1 {
                 let um = (j as f32 + 0.5) * du - 0.5 * cfg.gel_width_mm;
                 let p = gel.origin + gel.u * (um * 1e-3) + gel.v * (vm * 1e-3) - gel.n * back;
                 let ray = Ray::new(p, gel.n);
@@ -631,6 +656,56 @@ impl TactileSensor {
             })
             .collect()
     }
+}
+
+/// The `[u_lo, u_hi, v_lo, v_hi]` extent (mm, gel coordinates) of the object colliders whose
+/// world bounding boxes reach the slab `n ∈ [−back, reach − back]` (metres) the height-map rays
+/// sweep, from the boxes' corners projected onto the gel; `None` when no object reaches it.
+fn object_extent_on_gel(scene: &Scene, gel: &GelFrame, back: f32, reach: f32) -> Option<[f32; 4]> {
+    let (n_lo, n_hi) = (-back * 1000.0, (reach - back) * 1000.0);
+    let mut extent: Option<[f32; 4]> = None;
+    for (_, c) in scene.world.colliders.iter() {
+        if role_of(c.user_data) != Role::Object {
+            continue;
+        }
+        let aabb = c.compute_aabb();
+        let (lo, hi) = (aabb.mins, aabb.maxs);
+        let mut box_n = (f32::INFINITY, f32::NEG_INFINITY);
+        let mut box_uv = [
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        for k in 0..8 {
+            let corner = Vec3::new(
+                if k & 1 == 0 { lo.x } else { hi.x },
+                if k & 2 == 0 { lo.y } else { hi.y },
+                if k & 4 == 0 { lo.z } else { hi.z },
+            );
+            let g = gel.to_gel_mm(corner);
+            box_n = (box_n.0.min(g.z), box_n.1.max(g.z));
+            box_uv = [
+                box_uv[0].min(g.x),
+                box_uv[1].max(g.x),
+                box_uv[2].min(g.y),
+                box_uv[3].max(g.y),
+            ];
+        }
+        if box_n.1 < n_lo || box_n.0 > n_hi {
+            continue;
+        }
+        extent = Some(match extent {
+            None => box_uv,
+            Some(e) => [
+                e[0].min(box_uv[0]),
+                e[1].max(box_uv[1]),
+                e[2].min(box_uv[2]),
+                e[3].max(box_uv[3]),
+            ],
+        });
+    }
+    extent
 }
 
 /// A smooth, sensor-specific background: a lit gel with a soft vignette (channel-major).
@@ -786,4 +861,46 @@ fn shade(cfg: &TactileConfig, background: &[f32], depth_mm: &[f32]) -> Vec<f32> 
         }
     }
     img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+
+    #[test]
+    fn culled_height_map_equals_casting_every_pixel() {
+        let config = EnvConfig::default();
+        let mut env = SimEnv::new("plug-insert", config.clone()).unwrap();
+        let mut obs = env.reset(11).unwrap();
+        let plan = env.layout().unwrap().plan.clone();
+        let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+        let mut checked_far = false;
+        while expert.phase_name() != "carry" {
+            let action = expert.act(&obs);
+            obs = env.step(&action).unwrap().0;
+            let (scene, gripper) = (env.scene().unwrap(), env.gripper().unwrap());
+            for side in [Side::Left, Side::Right] {
+                let sensor = TactileSensor::new(config.tactile.clone(), side).unwrap();
+                let gel = GelFrame::of_pad(&gripper.pad_pose(scene, side), side);
+                let culled = sensor.height_map(scene, &gel, true);
+                let full = sensor.height_map(scene, &gel, false);
+                let differing = culled.iter().zip(&full).filter(|(a, b)| a != b).count();
+                assert_eq!(differing, 0, "{side:?}: pixels differ");
+                checked_far |= full.iter().all(|h| h.is_infinite());
+            }
+        }
+        assert!(
+            checked_far,
+            "some steps had the plug out of the rays' reach"
+        );
+        let (scene, gripper) = (env.scene().unwrap(), env.gripper().unwrap());
+        let sensor = TactileSensor::new(config.tactile.clone(), Side::Left).unwrap();
+        let gel = GelFrame::of_pad(&gripper.pad_pose(scene, Side::Left), Side::Left);
+        let held = sensor.height_map(scene, &gel, true);
+        assert!(
+            held.iter().filter(|h| h.is_finite()).count() > 10,
+            "the held plug is within reach of the rays"
+        );
+    }
 }

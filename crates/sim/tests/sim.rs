@@ -1,17 +1,15 @@
 //! Flows of poco-sim: experts, success checks, sensors, determinism.
 
 use poco_data::Observation;
+use poco_sim::camera::CameraConfig;
 use poco_sim::math::{Pose, Quat, Vec3};
 use poco_sim::tasks::{NutSquare, PlugInsert, WrenchHang};
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 use poco_tactile::{ContactCalibration, ContactGate, TactileFrame};
 
+/// The default (CPU) configuration: every PoCoDP3 sensor on, no RGB.
 fn fast_config() -> EnvConfig {
-    EnvConfig {
-        rgb_front: None,
-        rgb_wrist: None,
-        ..EnvConfig::default()
-    }
+    EnvConfig::default()
 }
 
 /// Runs the measured-pose expert; calls `inspect` after every step.
@@ -165,6 +163,15 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
         full.len()
     );
     assert_eq!(cloud.len(), 512);
+    // poco-sim's vectorised sampling picks exactly poco-pointcloud's points.
+    let reference =
+        poco_pointcloud::farthest_point_sample(&inside, 512, poco_pointcloud::FpsStart::First)
+            .unwrap();
+    assert_eq!(
+        poco_sim::fps::farthest_point_indices(&inside.points, 512),
+        reference.indices
+    );
+    assert_eq!(cloud.points, reference.cloud.points);
     let ws = *env.workspace();
     assert!(
         cloud.points.iter().all(|p| ws.contains(p)),
@@ -306,7 +313,12 @@ fn contact_gate_fires_on_grasp() {
 fn same_seed_gives_bit_identical_episodes() {
     let run = || {
         let mut frames = Vec::new();
-        run_expert("wrench-hang", 7, EnvConfig::default(), |_, obs, _| {
+        let config = EnvConfig {
+            rgb_front: Some(CameraConfig::front(32, 32)),
+            rgb_wrist: Some(CameraConfig::wrist(32, 32)),
+            ..EnvConfig::default()
+        };
+        run_expert("wrench-hang", 7, config, |_, obs, _| {
             if frames.len() < 60 {
                 frames.push(obs.clone());
             }
