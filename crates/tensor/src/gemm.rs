@@ -241,7 +241,7 @@ fn dots(
         dot_rows(&big[p * k..(p + 1) * k], small, nq, k, out);
     };
     let mut vals = vec![0.0f32; np * nq];
-    if may_par && np >= 64 && np * nq * k >= 1 << 18 && rayon::current_num_threads() > 1 {
+    if may_par && np >= 64 && np * nq * k >= 1 << 20 && rayon::current_num_threads() > 1 {
         let per = np.div_ceil(2 * rayon::current_num_threads()).max(16);
         vals.par_chunks_mut(per * nq)
             .enumerate()

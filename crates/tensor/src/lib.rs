@@ -20,6 +20,49 @@
 //! - [`optim`]: [`AdamW`](optim::AdamW) (PyTorch semantics), [`LrSchedule`](optim::LrSchedule)
 //!   and [`Ema`](optim::Ema) (Diffusion Policy's schedule).
 //! - [`Rng`]: the one seeded generator of poco (xoshiro256**).
+//! - Checkpoints: [`ParamStore::save`] / [`ParamStore::load`] (strict, atomic safetensors;
+//!   `save_under` / `load_under` for a sub-model), [`save_tensors`] / [`load_tensors`] for
+//!   optimiser and EMA state.
+//! - [`gradcheck`]: finite-difference gradient checks for layers built on this crate.
+//!
+//! ## Cheat-sheet
+//!
+//! ```
+//! use poco_tensor::{ParamStore, Tensor, no_grad, nn::{Conv1d, ConvConfig, GroupNorm, Linear, Mode, Module, ModuleT}};
+//! use poco_tensor::optim::{AdamW, AdamWConfig, Ema, EmaConfig, LrSchedule};
+//! # fn main() -> poco_tensor::Result<()> {
+//! let store = ParamStore::new(42);                          // seed of every initialiser
+//! let vb = store.root().pp("down_modules").pp(0);           // prefix "down_modules.0"
+//! let conv = Conv1d::new(&vb.pp("conv"), 4, 8, 5, ConvConfig { padding: 2, ..Default::default() })?;
+//! let norm = GroupNorm::new(&vb.pp("norm"), 2, 8)?;         // → down_modules.0.norm.weight
+//! let head = Linear::new(&store.root().pp("head"), 8, 1)?;
+//!
+//! let x = Tensor::zeros(&[2, 4, 16])?;
+//! let h = norm.forward(&conv.forward(&x)?)?.mish()?;        // [2, 8, 16]
+//! let y = head.forward(&h.mean(&[2], false)?)?;            // [2, 1]
+//! let loss = y.mse_loss(&Tensor::ones(&[2, 1])?)?;
+//!
+//! let mut opt = AdamW::new(store.trainable(), AdamWConfig { lr: 1e-4, beta1: 0.95, weight_decay: 1e-6, ..Default::default() })?;
+//! let sched = LrSchedule::cosine_with_warmup(1e-4, 500, 10_000)?;
+//! let mut ema = Ema::new(&store, EmaConfig::default())?;
+//! let mut grads = loss.backward()?;                         // Gradients, by Param
+//! assert!(grads.get(conv.weight()).is_some());
+//! grads.clip_global_norm(1.0)?;
+//! opt.set_lr(sched.lr(opt.steps()))?;
+//! opt.step(&grads)?;
+//! ema.step()?;
+//!
+//! store.freeze("down_modules")?;                           // no gradients below this prefix
+//! let inference = no_grad(|| head.forward_t(&h.mean(&[2], false)?, Mode::Eval))?;
+//! assert!(!inference.tracks_grad());
+//! # let dir = std::env::temp_dir().join(format!("poco-tensor-doc-{}", std::process::id()));
+//! # std::fs::create_dir_all(&dir).unwrap();
+//! store.save(dir.join("model.safetensors"))?;             // atomic; names = PyTorch state dict
+//! store.load(dir.join("model.safetensors"))?;             // checks every name and shape
+//! # std::fs::remove_dir_all(&dir).unwrap();
+//! # Ok(())
+//! # }
+//! ```
 //!
 //! ## Example: a 2-layer MLP learns y = 2x − 1
 //!

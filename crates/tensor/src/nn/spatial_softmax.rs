@@ -10,7 +10,7 @@ use crate::tensor::Tensor;
 ///
 /// A 1×1 convolution `nets` maps the `[B, C, H, W]` feature map to K keypoint maps; each map
 /// is flattened, divided by the temperature τ and soft-maxed over the H·W positions, and the
-/// expected position is returned: `[B, K, 2]` holding (E[x], E[y]) in [−1, 1], with x running
+/// expected position is returned: `[B, K, 2]` holding (𝔼x, 𝔼y) in [−1, 1], with x running
 /// along W and y along H (`pos_x`, `pos_y` are `linspace(−1, 1)` grids, stored as buffers
 /// `[1, H·W]` as robomimic registers them).
 ///

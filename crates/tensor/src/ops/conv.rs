@@ -194,15 +194,17 @@ fn bias_grad(gy: &[f32], b: usize, o: usize, hw: usize) -> Vec<f32> {
     acc.into_iter().map(|v| v as f32).collect()
 }
 
-/// Images per work chunk: as many as keep the chunk's column matrix (`k × g·ho·wo` floats)
-/// near 1 MiB, at least one. Large maps get one image per chunk (the product then writes the
-/// output image in place); the deep layers of a ResNet at 84×84 (3×3 maps) group a few images.
-/// Measured on the 2-core build machine, faer's products slow down two- to four-fold once
-/// their right operand outgrows the 2 MiB L2 cache, so chunks stay below it.
-fn images_per_chunk(g: &Geom) -> usize {
+/// Images per work chunk. Two costs pull in opposite directions: a chunk's column matrix
+/// (`k × g·ho·wo` floats) should stay near the 2 MiB L2 cache (measured on the 2-core build
+/// machine, faer's products slow down two- to four-fold once their right operand outgrows
+/// it), and every chunk streams the weight `[o, k]` once more (twice in the weight gradient),
+/// so a chunk should have at least `o` columns. Large maps end up with one image per chunk
+/// (the product then writes the output image in place); the deep layers of a ResNet at 84×84
+/// (3×3 maps, 512 channels) take the whole batch.
+fn images_per_chunk(g: &Geom, o: usize) -> usize {
     let hw = g.hw_out().max(1);
-    let target_cols = (262_144 / g.k().max(1)).clamp(64, 4096);
-    (target_cols / hw).clamp(1, g.b.max(1))
+    let target_cols = (262_144 / g.k().max(1)).max(o).clamp(64, 4096);
+    ((target_cols + hw / 2) / hw).clamp(1, g.b.max(1))
 }
 
 /// Whether to spread the chunks over threads (each chunk's products then run sequentially).
@@ -216,7 +218,7 @@ const PAR_WORK: usize = 1 << 21;
 /// Forward convolution: `y [b, o, ho·wo] = w [o, k] ⋆ x` (+ bias), chunk by chunk.
 fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
     let (k, hw) = (g.k(), g.hw_out());
-    let per = images_per_chunk(g);
+    let per = images_per_chunk(g, o);
     let chunks = g.b.div_ceil(per);
     let mut y = vec![0.0f32; g.b * o * hw];
     let par = parallel_chunks(g, o, chunks);
@@ -270,7 +272,7 @@ fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> V
 /// `dx = col2im(wᵀ · gy)`, chunk by chunk into disjoint images.
 fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
     let (k, hw) = (g.k(), g.hw_out());
-    let per = images_per_chunk(g);
+    let per = images_per_chunk(g, o);
     let chunks = g.b.div_ceil(per);
     let img = g.c * g.h * g.w;
     let mut dx = vec![0.0f32; g.b * img];
@@ -327,7 +329,7 @@ fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
 /// partial sums are added in range order: identical results at the same thread count.
 fn conv_dw(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
     let (k, hw) = (g.k(), g.hw_out());
-    let per = images_per_chunk(g);
+    let per = images_per_chunk(g, o);
     let chunks = g.b.div_ceil(per);
     let par = parallel_chunks(g, o, chunks);
     let parts = if par {

@@ -3,8 +3,14 @@
 //!
 //! With x̂ = (x − μ)/√(σ² + ε) over a group of n elements and ĝ = g·γ (the output gradient
 //! times the scale), the input gradient is
-//! `dx = (n·ĝ − Σĝ − x̂·Σ(ĝ·x̂)) / (n·√(σ² + ε))`; dγ = Σ g·x̂ and dβ = Σ g over every element
+//! `dx = (ĝ − Σĝ/n − x̂·Σ(ĝ·x̂)/n) / √(σ² + ε)`; dγ = Σ g·x̂ and dβ = Σ g over every element
 //! that shares the channel. Statistics accumulate in f64.
+//!
+//! GroupNorm and BatchNorm work in place on the `[B, C, S]` layout: a group is a set of
+//! (sample, channel) planes (consecutive channels of one sample for GroupNorm, one channel of
+//! every sample for BatchNorm). Statistics are computed per group, outputs and input
+//! gradients per plane, both spread over threads; the per-channel sums for dγ and dβ are
+//! added in plane order, so results do not depend on scheduling.
 
 use crate::autograd::tracking;
 use crate::error::{Result, arg_err, shape_err};
@@ -12,84 +18,153 @@ use crate::tensor::Tensor;
 use rayon::prelude::*;
 use std::sync::Arc;
 
-/// Groups of `len` contiguous elements; element j of group gi uses affine channel
-/// `(gi % groups_per_sample)·channels_per_group + j / spatial`.
+/// Which (sample, channel) planes of a `[B, C, S]` tensor form one normalisation group.
 #[derive(Clone, Copy)]
-struct Layout {
-    groups: usize,
-    len: usize,
-    groups_per_sample: usize,
-    channels_per_group: usize,
-    spatial: usize,
+enum Grouping {
+    /// GroupNorm / LayerNorm-as-one-group: group `b·G + g` is the `C/G` consecutive planes
+    /// `b·C + g·C/G …` (contiguous memory).
+    Consecutive { groups: usize },
+    /// BatchNorm: group `c` is the planes `b·C + c` for every b (strided).
+    PerChannel,
 }
 
-impl Layout {
-    #[inline]
-    fn channel(&self, gi: usize, j: usize) -> usize {
-        (gi % self.groups_per_sample) * self.channels_per_group + j / self.spatial
+/// The layout of a channel normalisation over `[b, c, s]`.
+#[derive(Clone, Copy)]
+struct Planes {
+    b: usize,
+    c: usize,
+    s: usize,
+    grouping: Grouping,
+}
+
+impl Planes {
+    fn group_count(&self) -> usize {
+        match self.grouping {
+            Grouping::Consecutive { groups } => self.b * groups,
+            Grouping::PerChannel => self.c,
+        }
+    }
+    fn planes_per_group(&self) -> usize {
+        match self.grouping {
+            Grouping::Consecutive { groups } => self.c / groups,
+            Grouping::PerChannel => self.b,
+        }
+    }
+    /// The t-th plane of group gi.
+    fn plane(&self, gi: usize, t: usize) -> usize {
+        match self.grouping {
+            Grouping::Consecutive { groups } => {
+                let cpg = self.c / groups;
+                (gi / groups) * self.c + (gi % groups) * cpg + t
+            }
+            Grouping::PerChannel => t * self.c + gi,
+        }
+    }
+    /// The group of plane p.
+    fn group_of(&self, p: usize) -> usize {
+        match self.grouping {
+            Grouping::Consecutive { groups } => {
+                let cpg = self.c / groups;
+                (p / self.c) * groups + (p % self.c) / cpg
+            }
+            Grouping::PerChannel => p % self.c,
+        }
+    }
+    fn elems_per_group(&self) -> usize {
+        self.planes_per_group() * self.s
     }
 }
 
-/// Mean and 1/√(var + ε) of a slice (biased variance), in f64.
-fn stats(x: &[f32], eps: f64) -> (f64, f64, f64) {
-    let n = x.len().max(1) as f64;
-    let mean = x.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let var = x.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
-    (mean, 1.0 / (var + eps).sqrt(), var)
+/// Runs `f(index, item)` over a mutable slice, on threads when `par`.
+fn for_each_mut<T: Send>(items: &mut [T], par: bool, f: impl Fn(usize, &mut T) + Sync + Send) {
+    if par {
+        items.par_iter_mut().enumerate().for_each(|(i, t)| f(i, t));
+    } else {
+        items.iter_mut().enumerate().for_each(|(i, t)| f(i, t));
+    }
 }
 
-fn contiguous_norm(
+/// Runs `f(index, chunk)` over `len`-sized chunks, on threads when `par`.
+fn for_each_chunk(
+    data: &mut [f32],
+    len: usize,
+    par: bool,
+    f: impl Fn(usize, &mut [f32]) + Sync + Send,
+) {
+    if len == 0 {
+        return;
+    }
+    if par {
+        data.par_chunks_mut(len)
+            .enumerate()
+            .for_each(|(i, c)| f(i, c));
+    } else {
+        data.chunks_mut(len).enumerate().for_each(|(i, c)| f(i, c));
+    }
+}
+
+/// Channel normalisation (GroupNorm, BatchNorm): statistics per group of planes, affine per
+/// channel. Returns the op output and, per group, (mean, 1/√(var + ε), biased var).
+fn plane_norm(
     x: &Tensor,
     weight: Option<&Tensor>,
     bias: Option<&Tensor>,
     eps: f32,
-    lay: Layout,
+    lay: Planes,
     name: &'static str,
-) -> Tensor {
+) -> (Tensor, Vec<(f64, f64, f64)>) {
     let xd = x.data();
-    let len = lay.len;
-    let mut y = vec![0.0f32; xd.len()];
-    let mut mean_rstd = vec![(0.0f64, 0.0f64); lay.groups];
-    let w = weight.map(|t| t.data());
-    let b = bias.map(|t| t.data());
-    let run = |gi: usize, out: &mut [f32], mr: &mut (f64, f64)| {
-        let src = &xd[gi * len..(gi + 1) * len];
-        let (mean, rstd, _) = stats(src, eps as f64);
-        *mr = (mean, rstd);
-        let (m, r) = (mean as f32, rstd as f32);
-        for (j, (o, &v)) in out.iter_mut().zip(src).enumerate() {
-            let c = lay.channel(gi, j);
-            let mut h = (v - m) * r;
-            if let Some(w) = w {
-                h *= w[c];
-            }
-            if let Some(b) = b {
-                h += b[c];
-            }
-            *o = h;
+    let (s, ng, ppg) = (lay.s, lay.group_count(), lay.planes_per_group());
+    let par = xd.len() >= 1 << 15;
+    let mut stats = vec![(0.0f64, 0.0f64, 0.0f64); ng];
+    for_each_mut(&mut stats, par, |gi, st| {
+        let n = (ppg * s).max(1) as f64;
+        let mut sum = 0.0f64;
+        for t in 0..ppg {
+            let p = lay.plane(gi, t);
+            sum += xd[p * s..(p + 1) * s]
+                .iter()
+                .map(|&v| v as f64)
+                .sum::<f64>();
         }
-    };
-    if xd.len() >= 1 << 15 && len > 0 {
-        y.par_chunks_mut(len)
-            .zip(mean_rstd.par_iter_mut())
-            .enumerate()
-            .for_each(|(gi, (o, mr))| run(gi, o, mr));
-    } else if len > 0 {
-        y.chunks_mut(len)
-            .zip(mean_rstd.iter_mut())
-            .enumerate()
-            .for_each(|(gi, (o, mr))| run(gi, o, mr));
-    }
+        let mean = sum / n;
+        let mut sq = 0.0f64;
+        for t in 0..ppg {
+            let p = lay.plane(gi, t);
+            sq += xd[p * s..(p + 1) * s]
+                .iter()
+                .map(|&v| (v as f64 - mean).powi(2))
+                .sum::<f64>();
+        }
+        let var = sq / n;
+        *st = (mean, 1.0 / (var + eps as f64).sqrt(), var);
+    });
+    let (w, b) = (weight.map(|t| t.data()), bias.map(|t| t.data()));
+    let mut y = vec![0.0f32; xd.len()];
+    for_each_chunk(&mut y, s, par, |p, out| {
+        let (mean, rstd, _) = stats[lay.group_of(p)];
+        let c = p % lay.c;
+        // y = x·a + d with a = γ·rstd, d = β − mean·a.
+        let a = (rstd * w.map_or(1.0, |w| w[c] as f64)) as f32;
+        let d = (b.map_or(0.0, |b| b[c] as f64) - mean * a as f64) as f32;
+        for (o, &v) in out.iter_mut().zip(&xd[p * s..(p + 1) * s]) {
+            *o = v * a + d;
+        }
+    });
     let mut inputs = vec![x];
     inputs.extend(weight);
     inputs.extend(bias);
     if !tracking(&inputs) {
-        return Tensor::from_parts(y, x.shape);
+        return (Tensor::from_parts(y, x.shape), stats);
     }
     let (has_w, has_b) = (weight.is_some(), bias.is_some());
-    let channels = weight.or(bias).map(|t| t.numel()).unwrap_or(0);
-    let stats = Arc::new(mean_rstd);
-    Tensor::from_op(
+    let saved = Arc::new(
+        stats
+            .iter()
+            .map(|&(m, r, _)| (m as f32, r as f32))
+            .collect::<Vec<_>>(),
+    );
+    let out = Tensor::from_op(
         y,
         x.shape,
         name,
@@ -97,54 +172,149 @@ fn contiguous_norm(
         Box::new(move |g, ins, needs| {
             let xd = ins[0].data();
             let w = has_w.then(|| ins[1].data());
-            let xhat = |gi: usize, j: usize| {
-                let (m, r) = stats[gi];
-                ((xd[gi * len + j] as f64 - m) * r) as f32
-            };
-            let gx = needs[0].then(|| {
-                let mut gx = vec![0.0f32; xd.len()];
-                let run = |gi: usize, out: &mut [f32]| {
-                    let n = len as f64;
-                    let (mut s1, mut s2) = (0.0f64, 0.0f64);
-                    for j in 0..len {
-                        let gh = g[gi * len + j] * w.map_or(1.0, |w| w[lay.channel(gi, j)]);
-                        s1 += gh as f64;
-                        s2 += gh as f64 * xhat(gi, j) as f64;
-                    }
-                    let r = stats[gi].1;
-                    for (j, o) in out.iter_mut().enumerate() {
-                        let gh = g[gi * len + j] * w.map_or(1.0, |w| w[lay.channel(gi, j)]);
-                        *o = ((n * gh as f64 - s1 - xhat(gi, j) as f64 * s2) * r / n) as f32;
-                    }
-                };
-                if xd.len() >= 1 << 15 && len > 0 {
-                    gx.par_chunks_mut(len)
-                        .enumerate()
-                        .for_each(|(gi, o)| run(gi, o));
-                } else if len > 0 {
-                    gx.chunks_mut(len)
-                        .enumerate()
-                        .for_each(|(gi, o)| run(gi, o));
+            let planes = lay.b * lay.c;
+            // Per plane: Σ g·x̂ and Σ g (for dγ, dβ), and Σ ĝ, Σ ĝ·x̂ with ĝ = g·γ.
+            let mut sums = vec![[0.0f64; 4]; planes];
+            for_each_mut(&mut sums, par, |p, acc| {
+                let (m, r) = saved[lay.group_of(p)];
+                let wc = w.map_or(1.0, |w| w[p % lay.c]);
+                let (mut sgx, mut sg) = (0.0f64, 0.0f64);
+                for (&gv, &xv) in g[p * s..(p + 1) * s].iter().zip(&xd[p * s..(p + 1) * s]) {
+                    let xh = (xv - m) * r;
+                    sgx += (gv * xh) as f64;
+                    sg += gv as f64;
                 }
+                *acc = [sgx, sg, sg * wc as f64, sgx * wc as f64];
+            });
+            let gx = needs[0].then(|| {
+                // Group sums of ĝ and ĝ·x̂, added over the group's planes in order.
+                let n = lay.elems_per_group() as f64;
+                let coef: Vec<(f32, f32)> = (0..lay.group_count())
+                    .map(|gi| {
+                        let (mut s1, mut s2) = (0.0f64, 0.0f64);
+                        for t in 0..lay.planes_per_group() {
+                            let a = sums[lay.plane(gi, t)];
+                            s1 += a[2];
+                            s2 += a[3];
+                        }
+                        ((s1 / n) as f32, (s2 / n) as f32)
+                    })
+                    .collect();
+                let mut gx = vec![0.0f32; xd.len()];
+                for_each_chunk(&mut gx, s, par, |p, out| {
+                    let gi = lay.group_of(p);
+                    let (m, r) = saved[gi];
+                    let (c1, c2) = coef[gi];
+                    let wc = w.map_or(1.0, |w| w[p % lay.c]);
+                    for ((o, &gv), &xv) in out
+                        .iter_mut()
+                        .zip(&g[p * s..(p + 1) * s])
+                        .zip(&xd[p * s..(p + 1) * s])
+                    {
+                        let xh = (xv - m) * r;
+                        *o = r * (gv * wc - c1 - xh * c2);
+                    }
+                });
                 gx
             });
+            let per_channel = |k: usize| -> Vec<f32> {
+                let mut acc = vec![0.0f64; lay.c];
+                for (p, a) in sums.iter().enumerate() {
+                    acc[p % lay.c] += a[k];
+                }
+                acc.into_iter().map(|v| v as f32).collect()
+            };
             let mut grads = vec![gx];
+            if has_w {
+                grads.push(needs[1].then(|| per_channel(0)));
+            }
+            if has_b {
+                grads.push(needs[if has_w { 2 } else { 1 }].then(|| per_channel(1)));
+            }
+            Ok(grads)
+        }),
+    );
+    (out, stats)
+}
+
+/// Layer normalisation over rows of `d` contiguous elements, affine per position.
+fn row_norm(
+    x: &Tensor,
+    weight: Option<&Tensor>,
+    bias: Option<&Tensor>,
+    eps: f32,
+    d: usize,
+) -> Tensor {
+    let xd = x.data();
+    let rows = xd.len() / d.max(1);
+    let par = xd.len() >= 1 << 15;
+    let mut stats = vec![(0.0f32, 0.0f32); rows];
+    for_each_mut(&mut stats, par, |r, st| {
+        let row = &xd[r * d..(r + 1) * d];
+        let n = d.max(1) as f64;
+        let mean = row.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        *st = (mean as f32, (1.0 / (var + eps as f64).sqrt()) as f32);
+    });
+    let (w, b) = (weight.map(|t| t.data()), bias.map(|t| t.data()));
+    let mut y = vec![0.0f32; xd.len()];
+    for_each_chunk(&mut y, d, par, |r, out| {
+        let (m, rs) = stats[r];
+        for (j, (o, &v)) in out.iter_mut().zip(&xd[r * d..(r + 1) * d]).enumerate() {
+            let h = (v - m) * rs;
+            *o = h * w.map_or(1.0, |w| w[j]) + b.map_or(0.0, |b| b[j]);
+        }
+    });
+    let mut inputs = vec![x];
+    inputs.extend(weight);
+    inputs.extend(bias);
+    if !tracking(&inputs) {
+        return Tensor::from_parts(y, x.shape);
+    }
+    let (has_w, has_b) = (weight.is_some(), bias.is_some());
+    let stats = Arc::new(stats);
+    Tensor::from_op(
+        y,
+        x.shape,
+        "layer_norm",
+        inputs.into_iter().cloned().collect(),
+        Box::new(move |g, ins, needs| {
+            let xd = ins[0].data();
+            let w = has_w.then(|| ins[1].data());
+            let gx = needs[0].then(|| {
+                let mut gx = vec![0.0f32; xd.len()];
+                for_each_chunk(&mut gx, d, par, |r, out| {
+                    let (m, rs) = stats[r];
+                    let (gr, xr) = (&g[r * d..(r + 1) * d], &xd[r * d..(r + 1) * d]);
+                    let (mut s1, mut s2) = (0.0f64, 0.0f64);
+                    for j in 0..d {
+                        let gh = gr[j] * w.map_or(1.0, |w| w[j]);
+                        s1 += gh as f64;
+                        s2 += (gh * ((xr[j] - m) * rs)) as f64;
+                    }
+                    let (c1, c2) = ((s1 / d as f64) as f32, (s2 / d as f64) as f32);
+                    for j in 0..d {
+                        let gh = gr[j] * w.map_or(1.0, |w| w[j]);
+                        out[j] = rs * (gh - c1 - (xr[j] - m) * rs * c2);
+                    }
+                });
+                gx
+            });
             let need_w = has_w && needs[1];
             let need_b = has_b && needs[if has_w { 2 } else { 1 }];
-            let (mut gw, mut gb) = (vec![0.0f64; channels], vec![0.0f64; channels]);
+            let (mut gw, mut gb) = (vec![0.0f64; d], vec![0.0f64; d]);
             if need_w || need_b {
-                for gi in 0..lay.groups {
-                    for j in 0..len {
-                        let c = lay.channel(gi, j);
-                        let gv = g[gi * len + j] as f64;
-                        if need_w {
-                            gw[c] += gv * xhat(gi, j) as f64;
-                        }
-                        gb[c] += gv;
+                for r in 0..rows {
+                    let (m, rs) = stats[r];
+                    for j in 0..d {
+                        let gv = g[r * d + j];
+                        gw[j] += (gv * ((xd[r * d + j] - m) * rs)) as f64;
+                        gb[j] += gv as f64;
                     }
                 }
             }
             let to32 = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+            let mut grads = vec![gx];
             if has_w {
                 grads.push(need_w.then(|| to32(gw)));
             }
@@ -213,14 +383,7 @@ impl Tensor {
         check_affine(op, weight, "weight", normalized_shape)?;
         check_affine(op, bias, "bias", normalized_shape)?;
         let len: usize = normalized_shape.iter().product();
-        let lay = Layout {
-            groups: self.numel() / len.max(1),
-            len,
-            groups_per_sample: 1,
-            channels_per_group: 0,
-            spatial: 1,
-        };
-        Ok(contiguous_norm(self, weight, bias, eps, lay, op))
+        Ok(row_norm(self, weight, bias, eps, len))
     }
 
     /// Group normalisation (PyTorch `group_norm`): input `[B, C, *]`, the C channels split into
@@ -248,15 +411,13 @@ impl Tensor {
         check_affine(op, weight, "weight", &[c])?;
         check_affine(op, bias, "bias", &[c])?;
         let spatial: usize = self.dims()[2..].iter().product();
-        let cpg = c / groups;
-        let lay = Layout {
-            groups: self.shape[0] * groups,
-            len: cpg * spatial,
-            groups_per_sample: groups,
-            channels_per_group: cpg,
-            spatial: spatial.max(1),
+        let lay = Planes {
+            b: self.shape[0],
+            c,
+            s: spatial,
+            grouping: Grouping::Consecutive { groups },
         };
-        Ok(contiguous_norm(self, weight, bias, eps, lay, op))
+        Ok(plane_norm(self, weight, bias, eps, lay, op).0)
     }
 
     /// Batch normalisation with batch statistics (training mode) over `[B, C, *]`: per
@@ -288,39 +449,28 @@ impl Tensor {
                 ),
             );
         }
-        // Gather each channel contiguously ([C, B·S]) and reuse the contiguous kernel.
-        let xt = crate::ops::conv::to_channel_major(self.data(), b, c, s);
-        let mut mean = vec![0.0f32; c];
-        let mut var_u = vec![0.0f32; c];
-        for ci in 0..c {
-            let (m, _, v) = stats(&xt[ci * n..(ci + 1) * n], eps as f64);
-            mean[ci] = m as f32;
-            var_u[ci] = (v * n as f64 / (n - 1) as f64) as f32;
-        }
-        let xt = Tensor::from_parts(xt, crate::shape::Shape::from_known(&[1, c, n]));
-        let xt = if self.tracks_grad() && crate::is_grad_enabled() {
-            self.permute_channels_first_tracked(&xt)?
-        } else {
-            xt
+        let lay = Planes {
+            b,
+            c,
+            s,
+            grouping: Grouping::PerChannel,
         };
-        let lay = Layout {
-            groups: c,
-            len: n,
-            groups_per_sample: c,
-            channels_per_group: 1,
-            spatial: n,
-        };
-        let yt = contiguous_norm(&xt, weight, bias, eps, lay, op);
-        let output = yt.channels_first_back(b, c, s, self.shape)?;
+        let (output, stats) = plane_norm(self, weight, bias, eps, lay, op);
+        let mean = stats.iter().map(|st| st.0 as f32).collect();
+        let var_unbiased = stats
+            .iter()
+            .map(|st| (st.2 * n as f64 / (n - 1) as f64) as f32)
+            .collect();
         Ok(BatchNormOutput {
             output,
             mean,
-            var_unbiased: var_u,
+            var_unbiased,
         })
     }
 
     /// Batch normalisation with given statistics (evaluation mode) over `[B, C, *]`:
-    /// y = (x − mean)/√(var + ε)·γ + β per channel.
+    /// y = (x − mean)/√(var + ε)·γ + β per channel. Differentiable in x, γ and β (the
+    /// statistics are treated as constants).
     pub fn batch_norm_eval(
         &self,
         mean: &Tensor,
@@ -343,74 +493,67 @@ impl Tensor {
         ] {
             check_affine(op, t, what, &[c])?;
         }
-        // y = x·scale + shift with scale = γ/√(var + ε), shift = β − mean·scale: two broadcast
-        // ops keep the gradient with respect to x, γ and β exact and simple.
-        let mut shape = vec![1usize; self.rank()];
-        shape[1] = c;
-        let inv: Vec<f32> = var.data().iter().map(|&v| 1.0 / (v + eps).sqrt()).collect();
-        let inv = Tensor::from_vec(inv, &[c])?;
-        let scale = match weight {
-            Some(w) => w.mul(&inv)?,
-            None => inv,
-        };
-        let shift = mean.detach().mul(&scale)?.neg()?;
-        let shift = match bias {
-            Some(b) => shift.add(b)?,
-            None => shift,
-        };
-        self.mul(&scale.reshape(&shape)?)?
-            .add(&shift.reshape(&shape)?)
-    }
-
-    /// `[B, C, *]` viewed as `[1, C, B·S]` with a gradient path back to `self` (internal).
-    fn permute_channels_first_tracked(&self, plain: &Tensor) -> Result<Tensor> {
-        let (b, c) = (self.shape[0], self.shape[1]);
-        let s = self.numel() / (b * c).max(1);
-        Ok(Tensor::from_op_shared(
-            plain.data.clone(),
-            plain.shape,
-            "channels_first",
-            vec![self.clone()],
-            Box::new(move |g, _, _| {
-                // g is [C, B·S]; back to [B, C, S].
-                let mut out = vec![0.0f32; g.len()];
-                for bi in 0..b {
-                    for ci in 0..c {
-                        out[(bi * c + ci) * s..(bi * c + ci + 1) * s]
-                            .copy_from_slice(&g[(ci * b + bi) * s..(ci * b + bi) * s + s]);
+        // y = x·a[c] + d[c] with a = γ/√(var + ε), d = β − mean·a, in one pass per plane.
+        let (b, s) = (self.shape[0], self.dims()[2..].iter().product::<usize>());
+        let rstd: Vec<f32> = var.data().iter().map(|&v| 1.0 / (v + eps).sqrt()).collect();
+        let md = mean.data().to_vec();
+        let a: Vec<f32> = (0..c)
+            .map(|ci| rstd[ci] * weight.map_or(1.0, |w| w.data()[ci]))
+            .collect();
+        let d: Vec<f32> = (0..c)
+            .map(|ci| bias.map_or(0.0, |b| b.data()[ci]) - md[ci] * a[ci])
+            .collect();
+        let xd = self.data();
+        let par = xd.len() >= 1 << 15;
+        let mut y = vec![0.0f32; xd.len()];
+        for_each_chunk(&mut y, s, par, |p, out| {
+            let ci = p % c;
+            for (o, &v) in out.iter_mut().zip(&xd[p * s..(p + 1) * s]) {
+                *o = v * a[ci] + d[ci];
+            }
+        });
+        let mut inputs = vec![self];
+        inputs.extend(weight);
+        inputs.extend(bias);
+        if !tracking(&inputs) {
+            return Ok(Tensor::from_parts(y, self.shape));
+        }
+        let (has_w, has_b) = (weight.is_some(), bias.is_some());
+        Ok(Tensor::from_op(
+            y,
+            self.shape,
+            op,
+            inputs.into_iter().cloned().collect(),
+            Box::new(move |g, ins, needs| {
+                let xd = ins[0].data();
+                let gx = needs[0].then(|| {
+                    let mut gx = vec![0.0f32; g.len()];
+                    for_each_chunk(&mut gx, s, par, |p, out| {
+                        let ai = a[p % c];
+                        for (o, &gv) in out.iter_mut().zip(&g[p * s..(p + 1) * s]) {
+                            *o = gv * ai;
+                        }
+                    });
+                    gx
+                });
+                // dγ = Σ g·(x − mean)·rstd, dβ = Σ g, per channel over every sample.
+                let (mut gw, mut gb) = (vec![0.0f64; c], vec![0.0f64; c]);
+                for p in 0..b * c {
+                    let ci = p % c;
+                    for (&gv, &xv) in g[p * s..(p + 1) * s].iter().zip(&xd[p * s..(p + 1) * s]) {
+                        gw[ci] += (gv * ((xv - md[ci]) * rstd[ci])) as f64;
+                        gb[ci] += gv as f64;
                     }
                 }
-                Ok(vec![Some(out)])
-            }),
-        ))
-    }
-
-    /// `[1, C, B·S]` back to `[B, C, *]` (internal; the inverse of the above).
-    fn channels_first_back(
-        &self,
-        b: usize,
-        c: usize,
-        s: usize,
-        shape: crate::shape::Shape,
-    ) -> Result<Tensor> {
-        let g = self.data();
-        let mut out = vec![0.0f32; g.len()];
-        for bi in 0..b {
-            for ci in 0..c {
-                out[(bi * c + ci) * s..(bi * c + ci + 1) * s]
-                    .copy_from_slice(&g[(ci * b + bi) * s..(ci * b + bi) * s + s]);
-            }
-        }
-        if !tracking(&[self]) {
-            return Ok(Tensor::from_parts(out, shape));
-        }
-        Ok(Tensor::from_op(
-            out,
-            shape,
-            "channels_last_back",
-            vec![self.clone()],
-            Box::new(move |gy, _, _| {
-                Ok(vec![Some(crate::ops::conv::to_channel_major(gy, b, c, s))])
+                let to32 = |v: Vec<f64>| v.into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+                let mut grads = vec![gx];
+                if has_w {
+                    grads.push(needs[1].then(|| to32(gw)));
+                }
+                if has_b {
+                    grads.push(needs[if has_w { 2 } else { 1 }].then(|| to32(gb)));
+                }
+                Ok(grads)
             }),
         ))
     }
