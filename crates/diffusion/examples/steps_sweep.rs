@@ -6,7 +6,7 @@
 //! CARGO_TARGET_DIR=/work/targets/diffusion cargo run -p poco-diffusion --release --example steps_sweep
 //! # options: --train-steps N (default 3000)  --samples N (default 1000)  --seed N (default 0)
 //! #          --width N (MLP hidden width, 128)  --lr-e4 N (peak lr in 1e-4, 30)
-//! #          --sigma-e3 N (mode σ in 1e-3, 50)
+//! #          --sigma-e3 N (mode σ in 1e-3, 50)  --threads N (1)  --only eps|ref|flow
 //! ```
 //!
 //! Metrics per (generator, steps), averaged over the mixture's two conditions:
@@ -56,6 +56,17 @@ fn denoiser(store: &ParamStore, output_dim: usize, width: usize) -> MlpDenoiser 
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // Small products run faster on one thread than split across two (and a busy machine makes
+    // waiting threads spin): one thread unless asked otherwise.
+    let threads = arg("--threads", 1);
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?
+        .install(run)
+        .map_err(|e| e as Box<dyn std::error::Error>)
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let train_steps = arg("--train-steps", 3000);
     let samples = arg("--samples", 1000);
     let seed = arg("--seed", 0) as u64;
@@ -102,7 +113,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!("| sampler | steps | near | out | w_err |");
     println!("| --- | ---: | ---: | ---: | ---: |");
-    for (label, trainer, samplers) in objectives {
+    let only = std::env::args()
+        .skip_while(|a| a != "--only")
+        .nth(1)
+        .unwrap_or_default();
+    let keys = ["eps", "ref", "flow"];
+    for ((label, trainer, samplers), key) in objectives.into_iter().zip(keys) {
+        if !only.is_empty() && only != key {
+            continue;
+        }
         let store = ParamStore::new(seed);
         let model = denoiser(&store, trainer.denoiser_output_dim(), width);
         let mut rng = Rng::new(seed + 1);

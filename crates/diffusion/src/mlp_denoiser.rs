@@ -5,7 +5,7 @@ use poco_tensor::{Tensor, VarBuilder};
 
 use crate::denoiser::{Denoiser, check_denoiser_inputs};
 use crate::error::{DiffusionError, Result};
-use crate::unet::sinusoidal_embedding;
+use crate::unet::{clear_upper_simd_state, sinusoidal_embedding};
 
 /// Configuration of [`MlpDenoiser`].
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -121,6 +121,10 @@ impl Denoiser for MlpDenoiser {
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {
             h = layer.forward(&h)?;
+            // poco-tensor's products run faer's AVX-512 kernels, which leave the vector
+            // registers' upper halves dirty and slow the SiLU that follows ~50× (see
+            // `clear_upper_simd_state`).
+            clear_upper_simd_state();
             if i < last {
                 h = h.silu()?;
             }

@@ -190,6 +190,9 @@ impl ConditionalMixture {
             let loss = generator.training_loss(denoiser, &actions, &condition, rng)?;
             losses.push(loss.item()?);
             let grads = loss.backward()?;
+            // The backward pass ends in faer products: clean the vector state before the
+            // optimiser's scalar loops (see `clear_upper_simd_state`).
+            crate::unet::clear_upper_simd_state();
             optimiser.step(&grads)?;
         }
         Ok(losses)

@@ -10,7 +10,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
-use crate::unet::simd::{LANES, dispatch, madd, reduce};
+use crate::unet::simd::{LANES, clear_upper_simd_state, dispatch, madd, reduce};
 
 /// Rows (batch·positions) up to which the skinny kernel beats GEMM.
 pub(crate) const SKINNY_MAX_ROWS: usize = 16;
@@ -156,6 +156,7 @@ pub(crate) fn linear_rows(
         let dst = MatMut::from_column_major_slice_with_stride_mut(&mut out[..len], m, rows, ldo)
             .transpose_mut();
         matmul(dst, Accum::Replace, lhs, rhs, 1.0f32, par);
+        clear_upper_simd_state();
     }
     if let Some(bias) = bias {
         for r in 0..rows {

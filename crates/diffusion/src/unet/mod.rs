@@ -21,5 +21,6 @@ mod simd;
 pub use config::{FilmMode, ParamSpec, UnetConfig, UnetSummary};
 pub use model::ConditionalUnet1D;
 pub use packed::{NamedWeights, PackedUnet, WeightSource};
+pub use simd::clear_upper_simd_state;
 
 pub(crate) use kernels::sinusoidal_embedding;

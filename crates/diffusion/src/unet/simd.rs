@@ -74,6 +74,28 @@ macro_rules! dispatch {
 }
 pub(crate) use dispatch;
 
+/// Executes `vzeroupper` when the CPU has AVX.
+///
+/// faer 0.24's AVX-512 matrix kernels return with the upper halves of the vector registers
+/// still dirty; until the next `vzeroupper`, every legacy-SSE instruction the rest of the
+/// program runs (the default x86-64 target compiles all scalar f32 code to SSE, libm's `expf`
+/// included) pays a state-transition penalty. Measured on this crate's 2-core Xeon: a loop of
+/// 32 768 `x/(1 + e⁻ˣ)` took 5.0 ms after a faer product and 0.10 ms after `vzeroupper`.
+/// Call this after every faer product.
+pub fn clear_upper_simd_state() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx")]
+        fn zero_upper() {
+            std::arch::x86_64::_mm256_zeroupper();
+        }
+        if simd_level() != SimdLevel::Portable {
+            // SAFETY: every non-portable level includes AVX, detected at run time.
+            unsafe { zero_upper() }
+        }
+    }
+}
+
 /// `a·b + c`, fused when the kernel was compiled with FMA.
 #[inline(always)]
 pub(crate) fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
