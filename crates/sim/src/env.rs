@@ -4,6 +4,7 @@ use poco_data::{Action, ObjectPose, Observation, Privileged, RobotState};
 use poco_pointcloud::Aabb;
 use poco_tactile::TactileFrame;
 
+use crate::arm::{Arm, ArmConfig, ArmModel, ArmTracking, lerp_joints};
 use crate::camera::{CameraConfig, point_cloud, render_rgb};
 use crate::error::{Result, SimError, invalid};
 use crate::hand::{
@@ -36,6 +37,8 @@ pub struct EnvConfig {
     pub gripper: GripperConfig,
     /// TCP motion limits.
     pub motion: MotionConfig,
+    /// The UR5 arm carrying the gripper.
+    pub arm: ArmConfig,
     /// Tactile sensor settings (both fingers; default 32 × 32 pixels).
     pub tactile: TactileConfig,
     /// The depth camera behind the point cloud (default 64 × 64).
@@ -62,6 +65,7 @@ impl Default for EnvConfig {
             physics: PhysicsConfig::default(),
             gripper: GripperConfig::default(),
             motion: MotionConfig::default(),
+            arm: ArmConfig::default(),
             tactile: TactileConfig::default().with_resolution(DEFAULT_TACTILE_SIZE),
             depth_camera: CameraConfig::front(DEFAULT_DEPTH_SIZE, DEFAULT_DEPTH_SIZE),
             num_points: 512,
@@ -105,6 +109,7 @@ impl EnvConfig {
         }
         self.gripper.validate()?;
         self.motion.validate()?;
+        self.arm.validate()?;
         self.tactile.validate()?;
         if (self.tactile.gel_height_mm * 1e-3 - self.gripper.gel_height).abs() > 1e-6 {
             return Err(invalid(
@@ -152,6 +157,8 @@ struct Episode {
     success: bool,
     external_force: Vec3,
     last_tactile: Option<[TactileSample; 2]>,
+    arm: Option<Arm>,
+    tracking: ArmTracking,
 }
 
 /// A poco task in rapier3d with all of poco's sensors.
@@ -159,6 +166,7 @@ pub struct SimEnv {
     config: EnvConfig,
     task: Box<dyn Task>,
     workspace: Aabb,
+    arm_model: Option<ArmModel>,
     episode: Option<Episode>,
 }
 
@@ -169,10 +177,16 @@ impl SimEnv {
         let task = task_by_name(task)?;
         let (lo, hi) = task.workspace();
         let workspace = Aabb::new(lo, hi)?;
+        let arm_model = if config.arm.enabled {
+            Some(ArmModel::new(&config.arm, &home_pose())?)
+        } else {
+            None
+        };
         Ok(Self {
             config,
             task,
             workspace,
+            arm_model,
             episode: None,
         })
     }
@@ -205,6 +219,11 @@ impl SimEnv {
     /// The physics scene, mutably (tests push objects with it).
     pub fn scene_mut(&mut self) -> Option<&mut Scene> {
         self.episode.as_mut().map(|e| &mut e.scene)
+    }
+
+    /// The arm, once reset (`None` when [`ArmConfig::enabled`] is off).
+    pub fn arm(&self) -> Option<&Arm> {
+        self.episode.as_ref().and_then(|e| e.arm.as_ref())
     }
 
     /// The gripper, once reset.
@@ -404,6 +423,10 @@ impl Env for SimEnv {
         let mut scene = Scene::new(self.config.physics.clone())?;
         let layout = self.task.setup(&mut scene, &mut rng)?;
         let gripper = Gripper::build(&mut scene, self.config.gripper.clone(), home_pose())?;
+        let arm = match &self.arm_model {
+            Some(model) => Some(model.build(&mut scene, &self.config.arm)?),
+            None => None,
+        };
         let sensors = [
             TactileSensor::new(self.config.tactile.clone(), Side::Left)?,
             TactileSensor::new(self.config.tactile.clone(), Side::Right)?,
@@ -421,6 +444,8 @@ impl Env for SimEnv {
             success: false,
             external_force: Vec3::ZERO,
             last_tactile: None,
+            arm,
+            tracking: ArmTracking::default(),
         };
         // Let the objects settle on the table (0.2 s).
         let home = home_pose();
@@ -452,20 +477,53 @@ impl Env for SimEnv {
         let start = e.gripper.tcp_pose(&e.scene);
         let goal = rate_limited(&start, &target, &config.motion, control_dt);
         e.gripper.set_command(grip);
+        // The arm's servo plans the tick's joint motion toward the goal; without an arm the
+        // palm moves along the straight Cartesian path to it.
+        let plan = e.arm.as_ref().map(|arm| {
+            (
+                arm.joints().to_vec(),
+                arm.plan_tick(&goal, control_dt as f64),
+            )
+        });
+        let pose_at = |arm: Option<&Arm>, s: f32| -> Result<Pose> {
+            match (arm, &plan) {
+                (Some(arm), Some((q0, (q1, _)))) => arm.tcp_at(&lerp_joints(q0, q1, s as f64)),
+                _ => Ok(interpolate(&start, &goal, s)),
+            }
+        };
         let mut progress = 0.0f32;
         let mut current = start;
         for _ in 0..n {
-            let next_full = interpolate(&start, &goal, (progress + 1.0 / n as f32).min(1.0));
+            let next_full = pose_at(e.arm.as_ref(), (progress + 1.0 / n as f32).min(1.0))?;
             let motion = next_full.translation - current.translation;
             let scale = force_scale(e.external_force, motion, config.motion.force_limit);
             progress = (progress + scale / n as f32).min(1.0);
-            current = interpolate(&start, &goal, progress);
+            current = match (e.arm.as_mut(), &plan) {
+                (Some(arm), Some((q0, (q1, _)))) => {
+                    arm.drive(&mut e.scene, &lerp_joints(q0, q1, progress as f64))?
+                }
+                _ => interpolate(&start, &goal, progress),
+            };
             e.gripper.drive_palm(&mut e.scene, current);
             e.gripper.update_motors(&mut e.scene);
             e.scene.step();
             e.gripper.update_attachment(&mut e.scene);
             e.external_force = external_force(&e.scene, &e.gripper);
         }
+        e.tracking = match (&e.arm, plan) {
+            (Some(arm), Some((_, (_, mut tracking)))) => {
+                // Measured at the configuration reached (the force limit may stop it early).
+                let reached = arm.tcp_at(arm.joints())?;
+                tracking.position_error = (reached.translation - goal.translation).length();
+                tracking.rotation_error = crate::math::rotation_angle(
+                    (reached.rotation * goal.rotation.inverse()).normalize(),
+                );
+                tracking.target_error = (reached.translation - target.translation).length();
+                tracking.contact = arm.touches_object(&e.scene);
+                tracking
+            }
+            _ => ArmTracking::default(),
+        };
         if !e.scene.is_finite() {
             return Err(SimError::Diverged(format!(
                 "non-finite body state at step {}",
@@ -476,6 +534,7 @@ impl Env for SimEnv {
         e.success = task.success(&e.layout, &e.scene, &e.gripper);
         e.done = e.success || e.steps >= max_steps;
         let (steps, success, done, force) = (e.steps, e.success, e.done, e.external_force);
+        let arm = e.tracking.clone();
         let obs = self.observe()?;
         let info = StepInfo {
             step: steps,
@@ -483,6 +542,7 @@ impl Env for SimEnv {
             done,
             finger_contact: obs.privileged.finger_contact,
             external_force: arr(force),
+            arm,
         };
         Ok((obs, info))
     }

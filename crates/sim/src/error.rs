@@ -30,6 +30,10 @@ pub enum SimError {
     /// The physics produced a non-finite state (a body was quarantined by rapier).
     #[error("physics diverged: {0}")]
     Diverged(String),
+    /// The arm model or its inverse kinematics could not be set up (e.g. the home pose is out
+    /// of reach of the configured base).
+    #[error("arm: {0}")]
+    Arm(String),
     /// A point-cloud operation failed.
     #[error("point cloud: {0}")]
     PointCloud(#[from] poco_pointcloud::PointCloudError),

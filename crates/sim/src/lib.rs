@@ -2,7 +2,9 @@
 //!
 //! Contact-rich manipulation tasks simulated with a rigid-body engine (rapier3d 0.36, set up as
 //! research/rapier-probe.md measured: contact recycling off, `length_unit` 0.02, stiff contacts
-//! at 1000 Hz / ζ 10, Coulomb friction, 250 Hz physics with 4 substeps), seen through the sensors
+//! at 1000 Hz / ζ 10, Coulomb friction, 250 Hz physics with 4 substeps), with the gripper on a
+//! UR5 whose kinematic links follow poco-robot's rate-limited IK at the control rate ([`arm`]),
+//! seen through the sensors
 //! PoCoDP3 uses: a ray-cast depth camera turned into an `Np`-point cloud with poco-pointcloud,
 //! front and wrist RGB cameras, and a FOTS-style visuotactile sensor on each finger pad
 //! ([`tactile`]). The in-hand pose of the grasped part is hidden from the cameras by the fingers
@@ -33,6 +35,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod arm;
 pub mod camera;
 pub mod env;
 pub mod error;
@@ -66,6 +69,9 @@ pub struct StepInfo {
     pub finger_contact: [bool; 2],
     /// External force on the hand and what it holds, newtons, base frame.
     pub external_force: [f32; 3],
+    /// How the arm followed the tick's TCP target (IK residual, limits, failure, contact with
+    /// objects); all zero without an arm.
+    pub arm: arm::ArmTracking,
 }
 
 /// A simulated environment stepped at the control rate.

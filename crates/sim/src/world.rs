@@ -274,6 +274,32 @@ impl Scene {
         self.world.insert_collider(collider, Some(body))
     }
 
+    /// Attaches a collider of any shape to a body with a role's collision groups (or, with
+    /// `collides = false`, colliding with nothing: seen by the cameras only).
+    pub fn attach_collider(
+        &mut self,
+        body: RigidBodyHandle,
+        collider: ColliderBuilder,
+        role: Role,
+        color: [f32; 3],
+        collides: bool,
+    ) -> ColliderHandle {
+        let groups = if collides {
+            role.groups()
+        } else {
+            InteractionGroups::new(
+                role.groups().memberships,
+                Group::NONE,
+                InteractionTestMode::And,
+            )
+        };
+        let collider = collider
+            .density(0.0)
+            .collision_groups(groups)
+            .user_data(user_data(role, color, 0));
+        self.world.insert_collider(collider, Some(body))
+    }
+
     /// One physics step.
     pub fn step(&mut self) {
         self.world.step();
