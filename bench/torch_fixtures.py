@@ -213,6 +213,23 @@ def model_fixtures():
             with torch.no_grad():
                 t["resnet18_bn.logits_train_f64"] = m64(x.double()).float()
 
+    # Gradients of Σ logits·r through a training-mode ResNet-18 (width 8, 64×64 input so that
+    # layer4's batch statistics cover 8 values per channel), for a selection of parameters;
+    # computed in f32 (as PyTorch trains) and in f64 (the reference the test compares with).
+    x64 = formula_fill("grad_input", [2, 3, 64, 64], scale=1.0)  # not stored
+    r = formula_fill("grad_r", [2, 5], scale=1.0)
+    picks = ["conv1.weight", "bn1.weight", "bn1.bias", "layer1.0.conv1.weight", "layer2.0.downsample.0.weight",
+             "layer3.0.downsample.1.weight", "layer4.1.bn2.weight", "fc.weight", "fc.bias"]
+    for tag, norm in [("bn", torch.nn.BatchNorm2d), ("gn", lambda c: torch.nn.GroupNorm(c // 4, c))]:
+        for dtype, suffix in [(torch.float32, ""), (torch.float64, "_f64")]:
+            m = ResNet18(8, norm, 5).to(dtype)
+            fill_model(m)
+            m.train()
+            (m(x64.to(dtype)) * r.to(dtype)).sum().backward()
+            named = dict(m.named_parameters())
+            for n in picks:
+                t[f"resnet18_{tag}.grad{suffix}.{n}"] = named[n].grad.float()
+
     # robomimic SpatialSoftmax (num_kp 6, temperature 0.7, not learnable).
     feat = formula_fill("feat", [2, 4, 3, 5], scale=1.0)
     w = formula_fill("nets.weight", [6, 4, 1, 1], scale=1.0)

@@ -138,6 +138,60 @@ pub fn check_param_gradients(
     Ok(())
 }
 
+/// Like [`check_param_gradients`], but checks only `per_param` elements of each parameter,
+/// spread evenly over it (always including the first and the last): for networks too large
+/// to perturb every weight, such as a ResNet.
+pub fn check_param_gradients_sampled(
+    f: impl Fn() -> Result<Tensor>,
+    params: &[Param],
+    cfg: GradCheck,
+    per_param: usize,
+) -> Result<()> {
+    let y = f()?;
+    let mut rng = Rng::new(cfg.seed);
+    let r: Vec<f32> = (0..y.numel())
+        .map(|_| rng.uniform_range(-1.0, 1.0))
+        .collect();
+    let rt = Tensor::from_vec(r.clone(), y.dims())?;
+    let grads = y.mul(&rt)?.sum_all()?.backward()?;
+    for p in params {
+        let analytic = grads
+            .get(p)
+            .map(|g| g.to_vec())
+            .unwrap_or_else(|| vec![0.0; p.numel()]);
+        let base = p.detached();
+        let bv = base.to_vec();
+        let n = bv.len();
+        let picks: Vec<usize> = if n <= per_param {
+            (0..n).collect()
+        } else if per_param <= 1 {
+            vec![0]
+        } else {
+            (0..per_param)
+                .map(|i| i * (n - 1) / (per_param - 1))
+                .collect()
+        };
+        for i in picks {
+            let eval = |value: f32| -> Result<f64> {
+                let mut v = bv.clone();
+                v[i] = value;
+                p.set_data(v)?;
+                let out = no_grad(&f).map(|y| projection(&y, &r));
+                p.set(&base)?;
+                out
+            };
+            let numeric = numeric_derivative(eval, bv[i], cfg.step)?;
+            compare(
+                &format!("{} element {i}", p.name()),
+                analytic[i] as f64,
+                numeric,
+                &cfg,
+            )?;
+        }
+    }
+    Ok(())
+}
+
 fn numeric_derivative(eval: impl Fn(f32) -> Result<f64>, x: f32, h: f32) -> Result<f64> {
     // Divide by the perturbation actually representable in f32, not the nominal one.
     let d = |h: f32| -> Result<f64> {

@@ -243,6 +243,65 @@ fn resnet18_matches_pytorch_with_batch_norm_and_group_norm() {
 }
 
 #[test]
+fn resnet18_training_gradients_match_pytorch() {
+    let fx = fixtures("models.safetensors");
+    let x = formula("grad_input", &[2, 3, 64, 64], 1.0);
+    let r = formula("grad_r", &[2, 5], 1.0);
+    for (tag, norm) in [
+        ("bn", ResNetNorm::BatchNorm),
+        (
+            "gn",
+            ResNetNorm::GroupNorm {
+                channels_per_group: 4,
+            },
+        ),
+    ] {
+        let store = ParamStore::new(0);
+        let cfg = ResNetConfig {
+            base_width: 8,
+            norm,
+            num_classes: Some(5),
+            ..Default::default()
+        };
+        let net = ResNet18::new(&store.root(), cfg).unwrap();
+        fill_model(&store);
+        let g = net
+            .forward_t(&x, Mode::Train)
+            .unwrap()
+            .mul(&r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        for n in [
+            "conv1.weight",
+            "bn1.weight",
+            "bn1.bias",
+            "layer1.0.conv1.weight",
+            "layer2.0.downsample.0.weight",
+            "layer3.0.downsample.1.weight",
+            "layer4.1.bn2.weight",
+            "fc.weight",
+            "fc.bias",
+        ] {
+            let ours = g.get(&store.get(n).unwrap()).unwrap();
+            let exact = &fx[&format!("resnet18_{tag}.grad_f64.{n}")];
+            let torch = &fx[&format!("resnet18_{tag}.grad.{n}")];
+            // Relative to the gradient's scale; PyTorch's own f32 error calibrates the bound
+            // (batch statistics make the deep layers' gradients sensitive to rounding).
+            let scale = exact.data().iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let e_ours = ours.max_abs_diff(exact).unwrap();
+            let e_torch = torch.max_abs_diff(exact).unwrap();
+            assert!(
+                e_ours <= 2.0 * e_torch + 1e-5 * scale,
+                "{tag} {n}: error {e_ours} vs PyTorch f32's {e_torch} (scale {scale})"
+            );
+        }
+    }
+}
+
+#[test]
 fn spatial_softmax_matches_robomimic() {
     let fx = fixtures("models.safetensors");
     let feat = formula("feat", &[2, 4, 3, 5], 1.0);

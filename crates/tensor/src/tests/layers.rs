@@ -333,6 +333,49 @@ fn resnet18_names_match_torchvision_and_shapes_follow_input_size() {
 }
 
 #[test]
+fn sampled_gradient_check_covers_a_unet_style_stack() {
+    // Conv1d → GroupNorm → Mish twice: smooth, so the default step is accurate; the sampled
+    // check is the one other crates use on networks too large to perturb every weight.
+    let store = ParamStore::new(12);
+    let vb = store.root();
+    let c1 = Conv1d::new(
+        &vb.pp("c1"),
+        4,
+        8,
+        5,
+        ConvConfig {
+            padding: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let g1 = GroupNorm::new(&vb.pp("g1"), 4, 8).unwrap();
+    let c2 = Conv1d::new(
+        &vb.pp("c2"),
+        8,
+        8,
+        3,
+        ConvConfig {
+            padding: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let g2 = GroupNorm::new(&vb.pp("g2"), 2, 8).unwrap();
+    let x = randn(&[3, 4, 9], 13, 1.0);
+    crate::gradcheck::check_param_gradients_sampled(
+        || {
+            g2.forward(&c2.forward(&g1.forward(&c1.forward(&x)?)?.mish()?)?)?
+                .mish()
+        },
+        &store.trainable(),
+        GradCheck::default(),
+        5,
+    )
+    .unwrap();
+}
+
+#[test]
 fn resnet18_gradients_reach_every_parameter() {
     let store = ParamStore::new(2);
     let net = ResNet18::new(
