@@ -1,0 +1,118 @@
+//! Training throughput of the CPU-sized configs: one optimiser step (encoders, U-Net, generator
+//! loss, backward, AdamW) on a batch of the config's size, on synthetic data with the config's
+//! sensor sizes (11×11 markers, its point count and tactile image size).
+//!
+//! ```sh
+//! CARGO_TARGET_DIR=target cargo bench -p poco-eval --bench train_step
+//! ```
+//!
+//! Samples per second = batch size / time per step (printed after the criterion report).
+
+use std::path::Path;
+use std::time::Instant;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use poco_data::EpisodeWriter;
+use poco_eval::PolicyConfig;
+use poco_eval::config::TactileEncoderKind;
+use poco_eval::dataset::Dataset;
+use poco_eval::policy::Policy;
+use poco_eval::pose::PoseFrontEnd;
+use poco_eval::testing::{TempDir, sane_episode_with, untrained_pose_dir};
+use poco_tactile::SensorSpec;
+use poco_tensor::Rng;
+use poco_tensor::optim::{AdamW, AdamWConfig};
+
+struct Setup {
+    policy: Policy,
+    dataset: Dataset,
+    _dir: TempDir,
+}
+
+fn setup(config_file: &str) -> Setup {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/cpu");
+    let mut config = PolicyConfig::from_file(root.join(config_file)).expect("config");
+    config.training.val_fraction = 0.0;
+    let dir = TempDir::new("bench-train");
+    let sensor = SensorSpec {
+        gel_width_mm: 15.0,
+        gel_height_mm: 15.0,
+        image_width: config.tactile.image_size,
+        image_height: config.tactile.image_size,
+        marker_rows: 11,
+        marker_cols: 11,
+    };
+    let data = dir.path().join("data.mcap");
+    let mut writer = EpisodeWriter::create(&data).expect("create");
+    for seed in 0..4 {
+        writer
+            .write_episode(&sane_episode_with(seed, 60, config.point_cloud.points, &sensor))
+            .expect("write");
+    }
+    writer.finish().expect("finish");
+    let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
+        let pose_dir = dir.path().join("pose");
+        untrained_pose_dir(&config, &pose_dir, 0).expect("pose dir");
+        Some(PoseFrontEnd::load(&pose_dir).expect("pose"))
+    } else {
+        None
+    };
+    let dataset = Dataset::load(&data, &config, pose.as_ref(), &mut |_, _| {}).expect("dataset");
+    let policy = Policy::new(
+        config,
+        dataset.spec().clone(),
+        dataset.normalizer().clone(),
+        pose,
+    )
+    .expect("policy");
+    Setup {
+        policy,
+        dataset,
+        _dir: dir,
+    }
+}
+
+fn bench_train_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("train_step");
+    group.sample_size(10);
+    for file in ["pocodp3.toml", "dp3.toml"] {
+        let s = setup(file);
+        let batch_size = s.policy.config().training.batch_size;
+        let windows: Vec<_> = s.dataset.train_windows()[..batch_size].to_vec();
+        let batch = s.dataset.batch(&windows, s.policy.normalizer()).expect("batch");
+        let mut optimizer =
+            AdamW::new(s.policy.store().trainable(), AdamWConfig::default()).expect("adamw");
+        let mut rng = Rng::new(0);
+        let mut step = || {
+            let loss = s.policy.training_loss(&batch, &mut rng).expect("loss");
+            let grads = loss.backward().expect("backward");
+            optimizer.step(&grads).expect("step");
+        };
+        group.bench_function(format!("{file} batch {batch_size}"), |b| b.iter(&mut step));
+        // A plain-timer figure in samples/s for docs/benchmarks.md.
+        let reps = 10;
+        let t = Instant::now();
+        for _ in 0..reps {
+            step();
+        }
+        let per_step = t.elapsed().as_secs_f64() / reps as f64;
+        println!(
+            "{file}: {:.1} ms per step of {batch_size} windows = {:.0} samples/s",
+            per_step * 1e3,
+            batch_size as f64 / per_step
+        );
+        // Batch assembly (gather + normalise) per step, for comparison.
+        let t = Instant::now();
+        for _ in 0..reps {
+            std::hint::black_box(s.dataset.batch(&windows, s.policy.normalizer()).expect("batch"));
+        }
+        println!(
+            "{file}: batch assembly {:.2} ms",
+            t.elapsed().as_secs_f64() * 1e3 / reps as f64
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_train_step);
+criterion_main!(benches);

@@ -1,0 +1,164 @@
+//! `poco train` and `poco train-pose`. Thin over poco-eval's `train` and `train_pose` modules.
+//!
+//! Ctrl-C during `poco train` finishes the current optimiser step, writes a checkpoint and
+//! exits with status 130; `--resume` continues exactly where it stopped. A second Ctrl-C exits
+//! at once (the previous checkpoint stays valid: checkpoints are written atomically).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use poco_eval::PolicyConfig;
+use poco_eval::progress::ProgressMode;
+use poco_eval::train::{TrainOptions, TrainOutcome, train};
+use poco_eval::train_pose::train_pose;
+
+/// Exit status after an interrupted (and checkpointed) training run.
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// Train a policy on recorded demonstrations.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Policy config (TOML); optional with --resume (the run's own is used).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Demonstrations (MCAP from `poco collect`).
+    #[arg(long, value_name = "FILE.mcap")]
+    data: PathBuf,
+    /// Trained pose estimator (`poco train-pose --out DIR`), for the dual-branch encoder.
+    #[arg(long, value_name = "DIR")]
+    pose: Option<PathBuf>,
+    /// Run directory (checkpoints, metrics, loss curve, summary).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Continue the run in --out from its newest checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Override training.epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Stop with a checkpoint after this many epochs of this invocation (continue with
+    /// --resume).
+    #[arg(long, value_name = "N")]
+    stop_after: Option<usize>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn interrupt_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let handler_flag = flag.clone();
+    ctrlc::set_handler(move || {
+        if handler_flag.swap(true, Ordering::SeqCst) {
+            eprintln!("second interrupt: exiting without a new checkpoint");
+            std::process::exit(i32::from(EXIT_INTERRUPTED));
+        }
+        eprintln!("interrupt: finishing the current step and writing a checkpoint …");
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    Ok(flag)
+}
+
+/// Runs `poco train`.
+pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
+    let config = match &args.config {
+        Some(path) => Some(PolicyConfig::from_file(path)?),
+        None => None,
+    };
+    let options = TrainOptions {
+        config,
+        data: args.data.clone(),
+        pose: args.pose.clone(),
+        out: args.out.clone(),
+        resume: args.resume,
+        epochs: args.epochs,
+        stop_after: args.stop_after,
+        progress: ProgressMode::Auto,
+        interrupt: Some(interrupt_flag()?),
+    };
+    let summary = train(&options).with_context(|| format!("poco train --out {}", args.out.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "{} ({}): {:?} after {}/{} epochs, {} steps; train loss {}, validation loss {}; \
+             {:.1} samples/s; checkpoint {}",
+            summary.name,
+            summary.run_dir.display(),
+            summary.outcome,
+            summary.epochs[0],
+            summary.epochs[1],
+            summary.steps[0],
+            fmt_loss(summary.final_train_loss),
+            fmt_loss(summary.final_val_loss),
+            summary.samples_per_second,
+            summary.checkpoint.display()
+        );
+    }
+    Ok(match summary.outcome {
+        TrainOutcome::Interrupted => ExitCode::from(EXIT_INTERRUPTED),
+        TrainOutcome::Finished | TrainOutcome::Stopped => ExitCode::SUCCESS,
+    })
+}
+
+fn fmt_loss(loss: Option<f32>) -> String {
+    loss.map_or_else(|| "-".to_string(), |l| format!("{l:.5}"))
+}
+
+/// Train the in-hand pose estimator on labelled tactile samples.
+#[derive(Args, Debug)]
+pub struct TrainPoseArgs {
+    /// Pose sequences (`poco collect-pose`) or demonstrations (`poco collect`).
+    #[arg(long, value_name = "FILE.mcap")]
+    data: PathBuf,
+    /// Output directory (estimator, contact gate, metrics, report).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Policy config whose [tactile] section sets the estimator's architecture and whose
+    /// [pose_training] section the training (default: paper-sized defaults).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override pose_training.epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `poco train-pose`.
+pub fn run_train_pose(args: TrainPoseArgs) -> Result<ExitCode> {
+    let mut config = match &args.config {
+        Some(path) => PolicyConfig::from_file(path)?,
+        None => PolicyConfig::default(),
+    };
+    if let Some(e) = args.epochs {
+        config.pose_training.epochs = e;
+        config.validate()?;
+    }
+    let report = train_pose(&config, &args.data, &args.out, ProgressMode::Auto)
+        .with_context(|| format!("poco train-pose --out {}", args.out.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let e = &report.errors;
+        println!(
+            "{}: {} error over {} samples: translation {:.2} mm mean ({:.2} median), rotation \
+             {:.2}° mean ({:.2}° median); gate thresholds {:.4} / {:.4}",
+            report.out.display(),
+            report.evaluated_on,
+            e.count,
+            e.translation_mm_mean,
+            e.translation_mm_median,
+            e.rotation_deg_mean,
+            e.rotation_deg_median,
+            report.gate_thresholds[0],
+            report.gate_thresholds[1]
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

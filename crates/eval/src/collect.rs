@@ -1,0 +1,397 @@
+//! Demonstrations and pose-estimator data from the simulator, written as MCAP (`poco collect`,
+//! `poco collect-pose`).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use poco_data::{
+    CameraResolution, Episode, EpisodeMeta, EpisodeWriter, PoseSample, PoseSequence,
+    PoseSequenceMeta, PoseSequenceWriter, SensorSettings, Step,
+};
+use poco_sim::camera::CameraConfig;
+use poco_sim::pose_data::{PoseCollection, collect_pose_sequences};
+use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+
+use crate::config::{Camera, ImageEncoderKind, PointCloudEncoderKind, PolicyConfig};
+use crate::error::{EvalError, Result};
+use crate::progress::{Progress, ProgressMode};
+
+/// The scripted experts `--expert` can name.
+pub const EXPERT_NAMES: [&str; 2] = ["scripted", "scripted-nominal"];
+
+/// Sensor sizes of recorded data (what the simulator renders).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct SensorSizes {
+    /// Points per cloud (default 512).
+    pub points: usize,
+    /// Tactile image height and width (default 84).
+    pub tactile_size: usize,
+    /// RGB image size of the front and wrist cameras; `None` records no RGB (default 84).
+    pub camera_size: Option<usize>,
+}
+
+impl Default for SensorSizes {
+    fn default() -> Self {
+        Self {
+            points: 512,
+            tactile_size: 84,
+            camera_size: Some(84),
+        }
+    }
+}
+
+impl SensorSizes {
+    /// The sizes a policy config reads (cameras only for the image baseline; point count and
+    /// tactile size from its sections).
+    pub fn for_config(config: &PolicyConfig) -> Self {
+        let mut sizes = Self {
+            points: config.point_cloud.points,
+            tactile_size: config.tactile.image_size,
+            camera_size: None,
+        };
+        if config.image.encoder == ImageEncoderKind::Resnet18 {
+            sizes.camera_size = Some(config.image.image_size);
+        }
+        if config.point_cloud.encoder == PointCloudEncoderKind::None {
+            sizes.points = SensorSizes::default().points;
+        }
+        sizes
+    }
+
+    /// The simulator settings that render these sizes (everything else at poco-sim's defaults).
+    pub fn env_config(&self) -> EnvConfig {
+        let mut config = EnvConfig {
+            num_points: self.points,
+            rgb_front: self.camera_size.map(|s| CameraConfig::front(s, s)),
+            rgb_wrist: self.camera_size.map(|s| CameraConfig::wrist(s, s)),
+            ..EnvConfig::default()
+        };
+        config.tactile = config.tactile.with_resolution(self.tactile_size);
+        // poco-sim's default depth image suits its default 256-point-or-fewer clouds; larger
+        // clouds take the paper setup's denser depth camera so they are not padded.
+        if self.points > 256 {
+            config.depth_camera = EnvConfig::paper().depth_camera;
+        }
+        config
+    }
+
+    /// The settings every episode of such a file carries.
+    fn sensor_settings(&self, env: &EnvConfig) -> SensorSettings {
+        let res = |c: &Option<CameraConfig>| {
+            c.as_ref().map(|c| CameraResolution {
+                width: c.width,
+                height: c.height,
+            })
+        };
+        SensorSettings {
+            num_points: env.num_points,
+            point_colors: false,
+            rgb_front: res(&env.rgb_front),
+            rgb_wrist: res(&env.rgb_wrist),
+            tactile: env.tactile.spec(),
+        }
+    }
+}
+
+/// An [`EnvConfig`] for a policy config: what `poco eval` rolls out in.
+pub fn env_config_for(config: &PolicyConfig) -> EnvConfig {
+    SensorSizes::for_config(config).env_config()
+}
+
+/// What `poco collect` does.
+#[derive(Clone, Debug)]
+pub struct CollectOptions {
+    /// Task name.
+    pub task: String,
+    /// Successful episodes wanted.
+    pub episodes: usize,
+    /// First seed; attempt k uses `seed + k`.
+    pub seed: u64,
+    /// Expert name (one of [`EXPERT_NAMES`]).
+    pub expert: String,
+    /// Sensor sizes.
+    pub sizes: SensorSizes,
+    /// Attempts at most (failed episodes are dropped); default 3 × episodes.
+    pub max_attempts: usize,
+    /// Output file.
+    pub out: PathBuf,
+}
+
+/// What `poco collect` did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CollectReport {
+    /// The file written.
+    pub file: PathBuf,
+    /// Task.
+    pub task: String,
+    /// Expert.
+    pub expert: String,
+    /// Episodes kept (successful).
+    pub kept: usize,
+    /// Episodes that failed and were dropped.
+    pub failed: usize,
+    /// Seeds of the failed episodes.
+    pub failed_seeds: Vec<u64>,
+    /// Steps written.
+    pub steps: usize,
+    /// File size, bytes.
+    pub bytes: u64,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+fn expert_knowledge(name: &str) -> Result<InHandKnowledge> {
+    match name {
+        "scripted" => Ok(InHandKnowledge::Measured),
+        "scripted-nominal" => Ok(InHandKnowledge::Nominal),
+        other => Err(EvalError::Input {
+            what: "--expert",
+            message: format!(
+                "unknown expert `{other}`; allowed: {}",
+                EXPERT_NAMES.join(", ")
+            ),
+        }),
+    }
+}
+
+/// Runs one expert episode from `seed` and records it.
+pub fn record_episode(env: &mut SimEnv, seed: u64, expert_name: &str) -> Result<Episode> {
+    let knowledge = expert_knowledge(expert_name)?;
+    let mut obs = env.reset(seed)?;
+    let plan = env
+        .layout()
+        .map(|l| l.plan.clone())
+        .ok_or_else(|| EvalError::Input {
+            what: "simulator",
+            message: "no task layout after reset".into(),
+        })?;
+    let mut expert = ScriptedExpert::new(plan, knowledge);
+    let mut steps = Vec::new();
+    let success = loop {
+        let action = expert.act(&obs);
+        let (next, info) = env.step(&action)?;
+        steps.push(Step {
+            observation: std::mem::replace(&mut obs, next),
+            action,
+        });
+        if info.done {
+            break info.success;
+        }
+    };
+    let config = env.config().clone();
+    let sizes = SensorSizes {
+        points: config.num_points,
+        tactile_size: config.tactile.image_width,
+        camera_size: config.rgb_front.as_ref().map(|c| c.width),
+    };
+    let mut extra = BTreeMap::new();
+    extra.insert("tactile_noise_std".into(), config.tactile.noise_std.to_string());
+    extra.insert("physics_hz".into(), config.physics.physics_hz.to_string());
+    Ok(Episode {
+        meta: EpisodeMeta {
+            task: env.task().name().to_string(),
+            seed,
+            success,
+            control_rate_hz: f64::from(config.control_hz),
+            expert: expert_name.to_string(),
+            sensors: sizes.sensor_settings(&config),
+            extra,
+        },
+        steps,
+    })
+}
+
+/// Collects `options.episodes` successful demonstrations into `options.out`.
+pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectReport> {
+    expert_knowledge(&options.expert)?;
+    if options.episodes == 0 {
+        return Err(EvalError::Input {
+            what: "--episodes",
+            message: "must be at least 1".into(),
+        });
+    }
+    let started = std::time::Instant::now();
+    let mut env = SimEnv::new(&options.task, options.sizes.env_config())?;
+    let mut writer = EpisodeWriter::create(&options.out)?;
+    let mut progress = Progress::new(mode, "collect", options.episodes as u64);
+    let (mut kept, mut steps) = (0usize, 0usize);
+    let mut failed_seeds = Vec::new();
+    let mut attempt = 0usize;
+    while kept < options.episodes && attempt < options.max_attempts.max(options.episodes) {
+        let seed = options.seed + attempt as u64;
+        attempt += 1;
+        let episode = record_episode(&mut env, seed, &options.expert)?;
+        if episode.meta.success {
+            writer.write_episode(&episode)?;
+            kept += 1;
+            steps += episode.steps.len();
+        } else {
+            failed_seeds.push(seed);
+        }
+        progress.set(
+            kept as u64,
+            &format!("{} failed, seed {seed}", failed_seeds.len()),
+        );
+    }
+    if kept == 0 {
+        return Err(EvalError::Input {
+            what: "poco collect",
+            message: format!(
+                "the {} expert failed all {attempt} episodes on {}; nothing written",
+                options.expert, options.task
+            ),
+        });
+    }
+    let report = writer.finish()?;
+    progress.finish(&format!("{kept} kept, {} failed", failed_seeds.len()));
+    Ok(CollectReport {
+        file: report.path,
+        task: options.task.clone(),
+        expert: options.expert.clone(),
+        kept,
+        failed: failed_seeds.len(),
+        failed_seeds,
+        steps,
+        bytes: report.bytes,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// What `poco collect-pose` does.
+#[derive(Clone, Debug)]
+pub struct CollectPoseOptions {
+    /// Task (and so object).
+    pub task: String,
+    /// Sequences (grasps) to record.
+    pub sequences: usize,
+    /// First seed.
+    pub seed: u64,
+    /// Tactile image size.
+    pub tactile_size: usize,
+    /// Seconds per grasp (paper: 10).
+    pub seconds_per_grasp: f32,
+    /// Output file.
+    pub out: PathBuf,
+}
+
+/// What `poco collect-pose` did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CollectPoseReport {
+    /// The file written.
+    pub file: PathBuf,
+    /// Sequences written.
+    pub sequences: usize,
+    /// Samples written.
+    pub samples: usize,
+    /// Samples with both fingers in contact.
+    pub in_contact: usize,
+    /// File size, bytes.
+    pub bytes: u64,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// Records pose-estimator data: randomised grasps, shaking, re-grasps (paper Sec. IV-A).
+pub fn collect_pose(options: &CollectPoseOptions, mode: ProgressMode) -> Result<CollectPoseReport> {
+    if options.sequences == 0 {
+        return Err(EvalError::Input {
+            what: "--sequences",
+            message: "must be at least 1".into(),
+        });
+    }
+    if !(options.seconds_per_grasp.is_finite() && options.seconds_per_grasp > 0.0) {
+        return Err(EvalError::Input {
+            what: "--seconds",
+            message: format!("must be > 0, got {}", options.seconds_per_grasp),
+        });
+    }
+    let started = std::time::Instant::now();
+    let sizes = SensorSizes {
+        points: 64,
+        tactile_size: options.tactile_size,
+        camera_size: None,
+    };
+    let env_config = sizes.env_config();
+    let mut env = SimEnv::new(&options.task, env_config.clone())?;
+    let settings = PoseCollection {
+        regrasp_period_s: options.seconds_per_grasp,
+        ..PoseCollection::default()
+    };
+    let mut writer = PoseSequenceWriter::create(&options.out)?;
+    let mut progress = Progress::new(mode, "collect-pose", options.sequences as u64);
+    let (mut samples, mut in_contact) = (0usize, 0usize);
+    for k in 0..options.sequences {
+        let seed = options.seed + k as u64;
+        let mut recorded = collect_pose_sequences(&mut env, seed, 1, &settings)?;
+        let Some(sequence) = recorded.pop() else {
+            continue;
+        };
+        let object = env
+            .layout()
+            .and_then(|l| l.bodies.iter().find(|b| b.body == l.target))
+            .map(|b| b.name.clone())
+            .unwrap_or_else(|| "object".into());
+        let samples_k: Vec<PoseSample> = sequence
+            .into_iter()
+            .map(|s| PoseSample {
+                time_s: s.time_s,
+                tactile: s.tactile,
+                in_hand_pose: s.in_hand_pose,
+                finger_contact: s.finger_contact,
+            })
+            .collect();
+        samples += samples_k.len();
+        in_contact += samples_k
+            .iter()
+            .filter(|s| s.finger_contact[0] && s.finger_contact[1])
+            .count();
+        let mut extra = BTreeMap::new();
+        extra.insert("regrasp_period_s".into(), settings.regrasp_period_s.to_string());
+        extra.insert("tactile_noise_std".into(), env_config.tactile.noise_std.to_string());
+        writer.write_sequence(&PoseSequence {
+            meta: PoseSequenceMeta {
+                task: options.task.clone(),
+                seed,
+                object,
+                sample_rate_hz: f64::from(env_config.control_hz),
+                generator: "poco-sim pose_data (grasp, shake, re-grasp)".into(),
+                tactile: env_config.tactile.spec(),
+                extra,
+            },
+            samples: samples_k,
+        })?;
+        progress.set(k as u64 + 1, &format!("{samples} samples"));
+    }
+    let report = writer.finish()?;
+    progress.finish(&format!("{samples} samples, {in_contact} in contact"));
+    Ok(CollectPoseReport {
+        file: report.path,
+        sequences: report.count,
+        samples,
+        in_contact,
+        bytes: report.bytes,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The file, checked to exist (for clear messages before long work).
+pub fn existing_file(path: &Path, what: &str) -> Result<()> {
+    if path.is_file() {
+        Ok(())
+    } else {
+        Err(EvalError::data(path, format!("{what} not found")))
+    }
+}
+
+/// The camera names of a config's image section.
+pub fn camera_names(cameras: &[Camera]) -> Vec<&'static str> {
+    cameras
+        .iter()
+        .map(|c| match c {
+            Camera::Front => "front",
+            Camera::Wrist => "wrist",
+        })
+        .collect()
+}

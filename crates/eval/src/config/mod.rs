@@ -1,0 +1,200 @@
+//! [`PolicyConfig`]: a typed TOML file naming every component and size of a policy, its
+//! sampler and its training. Unknown keys and bad values fail before any work starts, with the
+//! dotted key path and the allowed values in the message.
+//!
+//! Every section has `#[serde(default, deny_unknown_fields)]`: a key left out takes the default
+//! documented on its field (the defaults are PoCoDP3 at paper size), a key that does not exist is
+//! an error. `docs/configs.md` lists every key.
+//!
+//! ```
+//! use poco_eval::PolicyConfig;
+//! let config = PolicyConfig::from_toml_str(
+//!     "[denoiser]\ndown_dims = [64, 128, 256]\n[training]\nepochs = 3\n",
+//! )?;
+//! assert_eq!(config.training.epochs, 3);
+//! assert_eq!(config.horizon.prediction, 16); // default
+//! let bad = PolicyConfig::from_toml_str("[training]\nlearning_rate = 1e-4\n").unwrap_err();
+//! assert!(bad.to_string().contains("training.learning_rate"), "{bad}");
+//! # Ok::<(), poco_eval::EvalError>(())
+//! ```
+
+mod sections;
+mod training;
+mod validate;
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use poco_diffusion::{GeneratorConfig, ReferenceGuidedConfig};
+
+use crate::error::{EvalError, Result};
+
+pub use sections::{
+    Camera, DenoiserConfig, FusionConfig, FusionKind, HeadNetworks, HorizonConfig, ImageConfig,
+    ImageEncoderKind, NormKind, PointCloudConfig, PointCloudEncoderKind, SamplingConfig,
+    StateConfig, StateEncoderKind, TactileConfig, TactileEncoderKind,
+};
+pub use training::{LrScheduleKind, PoseTrainingConfig, TrainingConfig};
+
+/// Everything that defines a policy and how it is trained. Defaults: PoCoDP3 at paper size
+/// (DP3's U-Net, 512 points, 84×84 tactile images, ResNet-18 width 64, reference-guided
+/// sampling in 5 steps, 1000 epochs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PolicyConfig {
+    /// A short name for reports (default `"pocodp3"`).
+    pub name: String,
+    /// The simulated task the policy is for (default `"plug-insert"`; one of poco-sim's
+    /// `TASK_NAMES`).
+    pub task: String,
+    /// Seed of the parameter initialisation, the batch order and the diffusion noise (default 0).
+    pub seed: u64,
+    /// To, H, Ta.
+    pub horizon: HorizonConfig,
+    /// Point-cloud encoder.
+    pub point_cloud: PointCloudConfig,
+    /// Tactile encoder (and the pose estimator's architecture).
+    pub tactile: TactileConfig,
+    /// RGB image encoder (DP baseline).
+    pub image: ImageConfig,
+    /// Robot-state encoder.
+    pub state: StateConfig,
+    /// Fusion of the modality features.
+    pub fusion: FusionConfig,
+    /// The U-Net.
+    pub denoiser: DenoiserConfig,
+    /// Objective and sampler: poco-diffusion's `GeneratorConfig` (`kind = "ddpm" | "ddim" |
+    /// "reference_guided" | "flow_matching"` plus that generator's keys; default
+    /// reference-guided with its defaults).
+    pub generator: GeneratorConfig,
+    /// Sampling steps.
+    pub sampling: SamplingConfig,
+    /// Policy training.
+    pub training: TrainingConfig,
+    /// Pose-estimator training (`poco train-pose`).
+    pub pose_training: PoseTrainingConfig,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self {
+            name: "pocodp3".into(),
+            task: "plug-insert".into(),
+            seed: 0,
+            horizon: HorizonConfig::default(),
+            point_cloud: PointCloudConfig::default(),
+            tactile: TactileConfig::default(),
+            image: ImageConfig::default(),
+            state: StateConfig::default(),
+            fusion: FusionConfig::default(),
+            denoiser: DenoiserConfig::default(),
+            generator: GeneratorConfig::ReferenceGuided(ReferenceGuidedConfig::default()),
+            sampling: SamplingConfig::default(),
+            training: TrainingConfig::default(),
+            pose_training: PoseTrainingConfig::default(),
+        }
+    }
+}
+
+impl PolicyConfig {
+    /// Parses and validates a config from TOML text.
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let deserializer = toml::Deserializer::parse(text)
+            .map_err(|e| EvalError::config("", one_line(&e.to_string())))?;
+        let config: PolicyConfig = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let key = e.path().to_string();
+            let key = if key == "." { String::new() } else { key };
+            EvalError::config(key, one_line(&e.into_inner().to_string()))
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads, parses and validates a config file; errors name the file and the key.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| EvalError::io(path, "read the config", e))?;
+        Self::from_toml_str(&text).map_err(|e| e.in_file(path))
+    }
+
+    /// The config as TOML text (what a run directory stores).
+    pub fn to_toml_string(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| EvalError::config("", e.to_string()))
+    }
+
+    /// Checks every value and every rule across sections (see `docs/configs.md`), naming the key.
+    pub fn validate(&self) -> Result<()> {
+        validate::validate(self)
+    }
+
+    /// The sampling steps in effect: `sampling.steps` or the generator's paper default.
+    pub fn sampling_steps(&self) -> usize {
+        self.sampling
+            .steps
+            .unwrap_or_else(|| default_steps(&self.generator))
+    }
+
+    /// A 64-bit FNV-1a hash of everything that fixes the network's architecture and the meaning
+    /// of its outputs (horizons, encoders, fusion, denoiser, generator) — not the training
+    /// hyper-parameters, seeds or sampling steps. A checkpoint records it; loading it into a
+    /// policy with another fingerprint is refused.
+    pub fn architecture_fingerprint(&self) -> String {
+        #[derive(Serialize)]
+        struct Architecture<'a> {
+            horizon: &'a HorizonConfig,
+            point_cloud: &'a PointCloudConfig,
+            tactile: &'a TactileConfig,
+            image: &'a ImageConfig,
+            state: &'a StateConfig,
+            fusion: &'a FusionConfig,
+            denoiser: &'a DenoiserConfig,
+            generator: &'a GeneratorConfig,
+        }
+        let text = serde_json::to_string(&Architecture {
+            horizon: &self.horizon,
+            point_cloud: &self.point_cloud,
+            tactile: &self.tactile,
+            image: &self.image,
+            state: &self.state,
+            fusion: &self.fusion,
+            denoiser: &self.denoiser,
+            generator: &self.generator,
+        })
+        .unwrap_or_default();
+        format!("{:016x}", fnv1a(text.as_bytes()))
+    }
+}
+
+/// The paper's step count per generator (Sec. IV-B: DDIM 15, reference-guided 5, FM 5; DDPM
+/// samples with all its training steps).
+pub fn default_steps(generator: &GeneratorConfig) -> usize {
+    match generator {
+        GeneratorConfig::Ddpm(c) => c.objective.num_train_steps,
+        GeneratorConfig::Ddim(_) => 15,
+        GeneratorConfig::ReferenceGuided(_) => 5,
+        GeneratorConfig::FlowMatching(_) => 5,
+    }
+}
+
+/// FNV-1a, 64 bits: a stable hash (std's `DefaultHasher` may change between releases).
+pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+fn one_line(text: &str) -> String {
+    text.split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,298 @@
+//! What a policy reads from one observation ([`InputSpec`]) and the extraction of those streams
+//! ([`StepInputs`]), shared by the data set (training) and the policy (inference) so both see
+//! exactly the same numbers.
+//!
+//! Tactile images are kept as 8-bit values (`round(clamp(v, 0, 1) · 255)`), the resolution of
+//! poco-data's default `rgb8` storage and of a real sensor's camera: images recorded in a file
+//! and images straight from the simulator go through the same quantisation.
+
+use serde::{Deserialize, Serialize};
+
+use poco_data::{Observation, RgbImage, STATE_DIM};
+use poco_tactile::{SensorSpec, marker_features};
+
+use crate::config::{Camera, ImageEncoderKind, PointCloudEncoderKind, PolicyConfig};
+use crate::error::{EvalError, Result};
+
+/// The streams (and their sizes) a policy reads from each observation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InputSpec {
+    /// Points per cloud (`None`: no point cloud).
+    pub points: Option<usize>,
+    /// Channels per point: 3 (XYZ) or 6 (XYZRGB, colours in [0, 1]).
+    pub point_channels: usize,
+    /// Whether the marker fields are read (contact branch).
+    pub markers: bool,
+    /// Tactile image size (`None`: images not read).
+    pub tactile_image: Option<usize>,
+    /// RGB cameras read, in condition order.
+    pub cameras: Vec<Camera>,
+    /// RGB image size.
+    pub camera_size: usize,
+    /// The fingertip sensors' geometry (gel size normalises marker positions).
+    pub sensor: SensorSpecDef,
+}
+
+/// [`SensorSpec`] in a serialisable form (stored in run directories).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SensorSpecDef {
+    /// Gel width, mm.
+    pub gel_width_mm: f32,
+    /// Gel height, mm.
+    pub gel_height_mm: f32,
+    /// Image width, px.
+    pub image_width: usize,
+    /// Image height, px.
+    pub image_height: usize,
+    /// Marker rows.
+    pub marker_rows: usize,
+    /// Marker columns.
+    pub marker_cols: usize,
+}
+
+impl From<&SensorSpec> for SensorSpecDef {
+    fn from(s: &SensorSpec) -> Self {
+        Self {
+            gel_width_mm: s.gel_width_mm,
+            gel_height_mm: s.gel_height_mm,
+            image_width: s.image_width,
+            image_height: s.image_height,
+            marker_rows: s.marker_rows,
+            marker_cols: s.marker_cols,
+        }
+    }
+}
+
+impl SensorSpecDef {
+    /// Back to poco-tactile's type.
+    pub fn to_spec(&self) -> SensorSpec {
+        SensorSpec {
+            gel_width_mm: self.gel_width_mm,
+            gel_height_mm: self.gel_height_mm,
+            image_width: self.image_width,
+            image_height: self.image_height,
+            marker_rows: self.marker_rows,
+            marker_cols: self.marker_cols,
+        }
+    }
+
+    /// Markers per finger.
+    pub fn markers(&self) -> usize {
+        self.marker_rows * self.marker_cols
+    }
+}
+
+impl InputSpec {
+    /// What `config` reads, for sensors described by `sensor` (from the data file).
+    pub fn new(config: &PolicyConfig, sensor: &SensorSpec) -> Self {
+        let pc = &config.point_cloud;
+        let t = &config.tactile;
+        Self {
+            points: (pc.encoder == PointCloudEncoderKind::Dp3).then_some(pc.points),
+            point_channels: if pc.color { 6 } else { 3 },
+            markers: t.has_contact_feature(),
+            tactile_image: t.uses_images().then_some(t.image_size),
+            cameras: if config.image.encoder == ImageEncoderKind::Resnet18 {
+                config.image.cameras.clone()
+            } else {
+                Vec::new()
+            },
+            camera_size: config.image.image_size,
+            sensor: SensorSpecDef::from(sensor),
+        }
+    }
+
+    /// Floats of one cloud.
+    pub fn point_len(&self) -> usize {
+        self.points.unwrap_or(0) * self.point_channels
+    }
+
+    /// Floats of both fingers' marker inputs (`2 · M · 4`).
+    pub fn marker_len(&self) -> usize {
+        if self.markers {
+            2 * self.sensor.markers() * poco_tactile::MARKER_CHANNELS
+        } else {
+            0
+        }
+    }
+
+    /// Bytes of both fingers' tactile images (`2 · 3 · h · w`).
+    pub fn tactile_len(&self) -> usize {
+        self.tactile_image.map_or(0, |s| 2 * 3 * s * s)
+    }
+
+    /// Bytes of all cameras' images (`cameras · 3 · s · s`, channel-major).
+    pub fn rgb_len(&self) -> usize {
+        self.cameras.len() * 3 * self.camera_size * self.camera_size
+    }
+}
+
+/// One observation's streams as the policy reads them (raw: not normalised).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepInputs {
+    /// Points `[Np, C]` row-major (empty without a point cloud).
+    pub points: Vec<f32>,
+    /// Robot state.
+    pub state: [f32; STATE_DIM],
+    /// Marker inputs `[2, M, 4]` (left, then right), positions normalised by the gel size.
+    pub markers: Vec<f32>,
+    /// Tactile images `[2, 3, h, w]` (left, then right), 8-bit.
+    pub tactile: Vec<u8>,
+    /// Camera images `[cameras, 3, s, s]`, channel-major, 8-bit.
+    pub rgb: Vec<u8>,
+}
+
+/// Quantises a value in [0, 1] to 8 bits as poco-data's `rgb8` encoding does.
+pub fn quantize_unit(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+impl StepInputs {
+    /// Extracts what `spec` needs from `obs`, checking every size and value.
+    pub fn extract(obs: &Observation, spec: &InputSpec) -> Result<Self> {
+        let bad = |message: String| EvalError::Input {
+            what: "observation",
+            message,
+        };
+        let state = obs.state.to_vector();
+        if let Some(i) = state.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("robot state value {i} is {}", state[i])));
+        }
+        let mut points = Vec::new();
+        if let Some(np) = spec.points {
+            let cloud = &obs.point_cloud;
+            if cloud.len() != np {
+                return Err(bad(format!(
+                    "point cloud has {} points, the policy needs {np} (point_cloud.points)",
+                    cloud.len()
+                )));
+            }
+            points = if spec.point_channels == 6 {
+                cloud.xyzrgb_flat().ok_or_else(|| {
+                    bad("point cloud has no colours but point_cloud.color = true".into())
+                })?
+            } else {
+                cloud.xyz_flat()
+            };
+            if let Some(i) = points.iter().position(|v| !v.is_finite()) {
+                return Err(bad(format!(
+                    "point {} is not finite",
+                    i / spec.point_channels
+                )));
+            }
+        }
+        let mut markers = Vec::new();
+        if spec.markers {
+            let sensor = spec.sensor.to_spec();
+            for (name, reading) in [("left", &obs.tactile.left), ("right", &obs.tactile.right)] {
+                if reading.markers.rows * reading.markers.cols != spec.sensor.markers() {
+                    return Err(bad(format!(
+                        "{name} marker field has {}×{} markers, the policy was built for {}×{}",
+                        reading.markers.rows,
+                        reading.markers.cols,
+                        spec.sensor.marker_rows,
+                        spec.sensor.marker_cols
+                    )));
+                }
+                markers.extend(marker_features(&reading.markers, &sensor)?);
+            }
+        }
+        let mut tactile = Vec::new();
+        if let Some(size) = spec.tactile_image {
+            for (name, reading) in [("left", &obs.tactile.left), ("right", &obs.tactile.right)] {
+                let image = &reading.image;
+                if image.width != size || image.height != size || !image.is_consistent() {
+                    return Err(bad(format!(
+                        "{name} tactile image is {}×{} ({} values), the policy needs {size}×{size} \
+                         (tactile.image_size)",
+                        image.width,
+                        image.height,
+                        image.data.len()
+                    )));
+                }
+                if let Some(i) = image.data.iter().position(|v| !v.is_finite()) {
+                    return Err(bad(format!("{name} tactile image value {i} is not finite")));
+                }
+                tactile.extend(image.data.iter().map(|&v| quantize_unit(v)));
+            }
+        }
+        let mut rgb = Vec::with_capacity(spec.rgb_len());
+        for camera in &spec.cameras {
+            let (name, image) = match camera {
+                Camera::Front => ("front", &obs.rgb_front),
+                Camera::Wrist => ("wrist", &obs.rgb_wrist),
+            };
+            let image = image.as_ref().ok_or_else(|| {
+                bad(format!(
+                    "the {name} camera image is missing (image.cameras names it)"
+                ))
+            })?;
+            push_chw(&mut rgb, image, spec.camera_size, name)?;
+        }
+        Ok(Self {
+            points,
+            state,
+            markers,
+            tactile,
+            rgb,
+        })
+    }
+}
+
+/// Appends an interleaved HWC image as channel-major CHW.
+fn push_chw(out: &mut Vec<u8>, image: &RgbImage, size: usize, name: &str) -> Result<()> {
+    if image.width != size || image.height != size || !image.is_consistent() {
+        return Err(EvalError::Input {
+            what: "observation",
+            message: format!(
+                "the {name} camera image is {}×{}, the policy needs {size}×{size} \
+                 (image.image_size)",
+                image.width, image.height
+            ),
+        });
+    }
+    for c in 0..3 {
+        out.extend(image.data.iter().skip(c).step_by(3));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantisation_matches_the_rgb8_encoding() {
+        assert_eq!(quantize_unit(0.0), 0);
+        assert_eq!(quantize_unit(1.0), 255);
+        assert_eq!(quantize_unit(0.5), 128); // 127.5 rounds away from zero
+        assert_eq!(quantize_unit(-0.2), 0);
+        assert_eq!(quantize_unit(1.7), 255);
+    }
+
+    #[test]
+    fn interleaved_image_becomes_channel_major() {
+        let image = RgbImage {
+            width: 2,
+            height: 1,
+            data: vec![1, 2, 3, 4, 5, 6],
+        };
+        let mut out = Vec::new();
+        push_chw(&mut out, &image, 2, "front").unwrap_err();
+        let image = RgbImage {
+            width: 1,
+            height: 1,
+            data: vec![7, 8, 9],
+        };
+        push_chw(&mut out, &image, 1, "front").unwrap();
+        assert_eq!(out, vec![7, 8, 9]);
+        let square = RgbImage {
+            width: 2,
+            height: 2,
+            data: (0..12).collect(),
+        };
+        let mut out = Vec::new();
+        push_chw(&mut out, &square, 2, "front").unwrap();
+        assert_eq!(out, vec![0, 3, 6, 9, 1, 4, 7, 10, 2, 5, 8, 11]);
+    }
+}

@@ -1,0 +1,414 @@
+//! The training data set: recorded episodes turned into windows of `To` observations and `H`
+//! actions (Diffusion Policy's sampler, [`windows`]), split by episode, with the min–max
+//! [`Normalizer`] fitted on the training episodes.
+//!
+//! Memory: every observation is kept once, and only the streams the config reads
+//! ([`InputSpec`]) — for the dual-branch encoder not even the tactile images, only the frozen
+//! estimator's `[T̂; c]` (7 numbers); windows are (episode, start) pairs. 200 episodes of 150
+//! steps at paper size (512 points, 2 × 121 markers) take about 45 MB.
+
+mod batch;
+mod inputs;
+mod normalizer;
+pub mod windows;
+
+use std::path::{Path, PathBuf};
+
+use poco_data::{ACTION_DIM, EpisodeReader, STATE_DIM};
+
+use crate::config::{PolicyConfig, TactileEncoderKind};
+use crate::error::{EvalError, Result};
+use crate::pose::{POSE_INPUT_DIM, PoseFrontEnd};
+
+pub use batch::{Batch, ObsBatch, StepView};
+pub use inputs::{InputSpec, SensorSpecDef, StepInputs, quantize_unit};
+pub use normalizer::{AffineNormalizer, Normalizer, RANGE_EPS};
+pub use windows::{Window, episode_windows, split_episodes};
+
+/// One episode of the data set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeInfo {
+    /// Index of its first observation in the columns.
+    pub first: usize,
+    /// Steps.
+    pub len: usize,
+    /// The seed it was recorded with.
+    pub seed: u64,
+    /// Whether the task succeeded.
+    pub success: bool,
+}
+
+/// Every observation's streams, column by column.
+#[derive(Clone, Debug, Default)]
+struct Columns {
+    points: Vec<f32>,
+    state: Vec<f32>,
+    markers: Vec<f32>,
+    pose_input: Vec<f32>,
+    tactile: Vec<u8>,
+    rgb: Vec<u8>,
+    actions: Vec<f32>,
+}
+
+/// Windows over the episodes of one MCAP file, for one policy config.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    file: PathBuf,
+    spec: InputSpec,
+    obs_steps: usize,
+    horizon: usize,
+    pose: bool,
+    episodes: Vec<EpisodeInfo>,
+    train_episodes: Vec<usize>,
+    val_episodes: Vec<usize>,
+    train_windows: Vec<Window>,
+    val_windows: Vec<Window>,
+    normalizer: Normalizer,
+    columns: Columns,
+}
+
+impl Dataset {
+    /// Reads `path` (checking it), keeps what `config` needs, splits by episode
+    /// (`training.val_fraction`, `training.split_seed`) and fits the normaliser on the training
+    /// episodes. The dual-branch encoder needs its `pose` front end (the frozen estimator and
+    /// gate) to turn tactile images into `[T̂; c]`. `progress(done, total)` is called after each
+    /// episode.
+    pub fn load(
+        path: impl AsRef<Path>,
+        config: &PolicyConfig,
+        pose: Option<&PoseFrontEnd>,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Self> {
+        let path = path.as_ref();
+        let dual = config.tactile.encoder == TactileEncoderKind::DualBranch;
+        if dual && pose.is_none() {
+            return Err(EvalError::config(
+                "tactile.encoder",
+                "\"dual_branch\" needs the trained pose estimator: pass --pose DIR \
+                 (written by `poco train-pose`)",
+            ));
+        }
+        let reader = EpisodeReader::open(path)?;
+        let total = reader.episode_count();
+        let mut spec: Option<InputSpec> = None;
+        let mut columns = Columns::default();
+        let mut episodes = Vec::new();
+        let mut observations = 0usize;
+        for (index, episode) in reader.enumerate() {
+            let episode = episode?;
+            let settings = &episode.meta.sensors;
+            let spec = match &spec {
+                Some(s) => s,
+                None => {
+                    let s = InputSpec::new(config, &settings.tactile);
+                    check_settings(path, config, settings, &s, pose)?;
+                    spec.insert(s)
+                }
+            };
+            let mut tactile = Vec::new();
+            for (step_index, step) in episode.steps.iter().enumerate() {
+                let inputs = StepInputs::extract(&step.observation, spec).map_err(|e| {
+                    EvalError::data(path, format!("episode {index} step {step_index}: {e}"))
+                })?;
+                columns.points.extend_from_slice(&inputs.points);
+                columns.state.extend_from_slice(&inputs.state);
+                columns.markers.extend_from_slice(&inputs.markers);
+                if dual {
+                    tactile.extend_from_slice(&inputs.tactile);
+                } else {
+                    columns.tactile.extend_from_slice(&inputs.tactile);
+                }
+                columns.rgb.extend_from_slice(&inputs.rgb);
+                let action = step.action.to_vector();
+                if let Some(i) = action.iter().position(|v| !v.is_finite()) {
+                    return Err(EvalError::data(
+                        path,
+                        format!("episode {index} step {step_index}: action value {i} is not finite"),
+                    ));
+                }
+                columns.actions.extend_from_slice(&action);
+            }
+            if let Some(front) = pose.filter(|_| dual) {
+                columns
+                    .pose_input
+                    .extend(front.pose_inputs(&tactile, episode.steps.len())?);
+            }
+            episodes.push(EpisodeInfo {
+                first: observations,
+                len: episode.steps.len(),
+                seed: episode.meta.seed,
+                success: episode.meta.success,
+            });
+            observations += episode.steps.len();
+            progress(index + 1, total);
+        }
+        let Some(spec) = spec else {
+            return Err(EvalError::data(path, "the file holds no episodes"));
+        };
+        let t = &config.training;
+        let (train_episodes, val_episodes) =
+            split_episodes(episodes.len(), t.val_fraction, t.split_seed);
+        let h = &config.horizon;
+        let windows_of = |list: &[usize]| -> Vec<Window> {
+            list.iter()
+                .flat_map(|&e| {
+                    episode_windows(e, episodes[e].len, h.prediction, h.obs_steps - 1, h.action_steps - 1)
+                })
+                .collect()
+        };
+        let train_windows = windows_of(&train_episodes);
+        let val_windows = windows_of(&val_episodes);
+        if train_windows.is_empty() {
+            return Err(EvalError::data(
+                path,
+                format!(
+                    "no training window: the {} training episodes are shorter than H − (To − 1) \
+                     − (Ta − 1) = {} steps",
+                    train_episodes.len(),
+                    h.prediction as isize - h.obs_steps as isize - h.action_steps as isize + 2
+                ),
+            ));
+        }
+        let normalizer = fit_normalizer(&spec, &columns, &episodes, &train_episodes)?;
+        Ok(Self {
+            file: path.to_path_buf(),
+            obs_steps: h.obs_steps,
+            horizon: h.prediction,
+            pose: dual,
+            spec,
+            episodes,
+            train_episodes,
+            val_episodes,
+            train_windows,
+            val_windows,
+            normalizer,
+            columns,
+        })
+    }
+
+    /// The data file.
+    pub fn file(&self) -> &Path {
+        &self.file
+    }
+
+    /// What is read from each observation.
+    pub fn spec(&self) -> &InputSpec {
+        &self.spec
+    }
+
+    /// Every episode.
+    pub fn episodes(&self) -> &[EpisodeInfo] {
+        &self.episodes
+    }
+
+    /// Indices of the training episodes.
+    pub fn train_episodes(&self) -> &[usize] {
+        &self.train_episodes
+    }
+
+    /// Indices of the validation episodes.
+    pub fn val_episodes(&self) -> &[usize] {
+        &self.val_episodes
+    }
+
+    /// Training windows.
+    pub fn train_windows(&self) -> &[Window] {
+        &self.train_windows
+    }
+
+    /// Validation windows.
+    pub fn val_windows(&self) -> &[Window] {
+        &self.val_windows
+    }
+
+    /// The normaliser fitted on the training episodes.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.normalizer
+    }
+
+    /// Observations held.
+    pub fn observations(&self) -> usize {
+        self.columns.state.len() / STATE_DIM
+    }
+
+    /// Bytes held by the columns.
+    pub fn memory_bytes(&self) -> usize {
+        let c = &self.columns;
+        4 * (c.points.len() + c.state.len() + c.markers.len() + c.pose_input.len() + c.actions.len())
+            + c.tactile.len()
+            + c.rgb.len()
+    }
+
+    /// The streams of observation `i` (global index).
+    fn view(&self, i: usize) -> StepView<'_> {
+        let c = &self.columns;
+        let s = &self.spec;
+        let pose_len = if self.pose { POSE_INPUT_DIM } else { 0 };
+        let tactile_len = if self.pose { 0 } else { s.tactile_len() };
+        StepView {
+            points: row(&c.points, i, s.point_len()),
+            state: &c.state[i * STATE_DIM..(i + 1) * STATE_DIM],
+            markers: row(&c.markers, i, s.marker_len()),
+            pose_input: row(&c.pose_input, i, pose_len),
+            tactile: if tactile_len == 0 {
+                &[]
+            } else {
+                &c.tactile[i * tactile_len..(i + 1) * tactile_len]
+            },
+            rgb: if s.rgb_len() == 0 {
+                &[]
+            } else {
+                &c.rgb[i * s.rgb_len()..(i + 1) * s.rgb_len()]
+            },
+        }
+    }
+
+    /// The windows as one training batch, normalised with `normalizer` (the data set's own, or
+    /// a checkpoint's when resuming).
+    pub fn batch(&self, windows: &[Window], normalizer: &Normalizer) -> Result<Batch> {
+        let b = windows.len();
+        let mut views = Vec::with_capacity(b * self.obs_steps);
+        let mut actions = Vec::with_capacity(b * self.horizon * ACTION_DIM);
+        for w in windows {
+            let e = self.episodes.get(w.episode).ok_or_else(|| EvalError::Input {
+                what: "window",
+                message: format!("episode {} does not exist", w.episode),
+            })?;
+            for k in 0..self.obs_steps {
+                views.push(self.view(e.first + w.step(k, e.len)));
+            }
+            for k in 0..self.horizon {
+                let i = e.first + w.step(k, e.len);
+                actions.extend_from_slice(&self.columns.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+            }
+        }
+        normalizer.action.normalize_in_place(&mut actions);
+        let obs = ObsBatch::build(&views, b, self.obs_steps, &self.spec, normalizer, self.pose)?;
+        Ok(Batch {
+            obs,
+            actions: poco_tensor::Tensor::from_vec(actions, &[b, self.horizon, ACTION_DIM])?,
+        })
+    }
+
+    /// The raw (unnormalised) action of observation `step` of episode `episode`.
+    pub fn action(&self, episode: usize, step: usize) -> Option<[f32; ACTION_DIM]> {
+        let e = self.episodes.get(episode)?;
+        if step >= e.len {
+            return None;
+        }
+        let i = (e.first + step) * ACTION_DIM;
+        let mut a = [0.0; ACTION_DIM];
+        a.copy_from_slice(&self.columns.actions[i..i + ACTION_DIM]);
+        Some(a)
+    }
+}
+
+/// Row `i` of a column with `len` values per row (empty when `len` is 0).
+fn row(column: &[f32], i: usize, len: usize) -> &[f32] {
+    if len == 0 {
+        &[]
+    } else {
+        &column[i * len..(i + 1) * len]
+    }
+}
+
+/// Checks that the file's sensors give what the config reads.
+fn check_settings(
+    path: &Path,
+    config: &PolicyConfig,
+    settings: &poco_data::SensorSettings,
+    spec: &InputSpec,
+    pose: Option<&PoseFrontEnd>,
+) -> Result<()> {
+    let fail = |message: String| Err(EvalError::data(path, message));
+    if let Some(np) = spec.points {
+        if settings.num_points != np {
+            return fail(format!(
+                "clouds have {} points but point_cloud.points = {np}; record with \
+                 `poco collect --points {np}` or change the config",
+                settings.num_points
+            ));
+        }
+        if spec.point_channels == 6 && !settings.point_colors {
+            return fail("point_cloud.color = true but the clouds have no colours".into());
+        }
+    }
+    if let Some(s) = spec.tactile_image {
+        let t = &settings.tactile;
+        if t.image_width != s || t.image_height != s {
+            return fail(format!(
+                "tactile images are {}×{} but tactile.image_size = {s}; record with \
+                 `poco collect --tactile-size {s}`",
+                t.image_width, t.image_height
+            ));
+        }
+        if let Some(front) = pose
+            && config.tactile.encoder == TactileEncoderKind::DualBranch
+            && front.image_size() != s
+        {
+            return Err(EvalError::checkpoint(
+                front.dir(),
+                format!(
+                    "the pose estimator takes {0}×{0} images, the data has {s}×{s}",
+                    front.image_size()
+                ),
+            ));
+        }
+    }
+    for camera in &spec.cameras {
+        let (name, res) = match camera {
+            crate::config::Camera::Front => ("front", settings.rgb_front),
+            crate::config::Camera::Wrist => ("wrist", settings.rgb_wrist),
+        };
+        match res {
+            None => {
+                return fail(format!(
+                    "image.cameras names the {name} camera but the file has no {name} images; \
+                     record with `poco collect --camera-size {}`",
+                    spec.camera_size
+                ));
+            }
+            Some(r) if r.width != spec.camera_size || r.height != spec.camera_size => {
+                return fail(format!(
+                    "{name} images are {}×{} but image.image_size = {}",
+                    r.width, r.height, spec.camera_size
+                ));
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(())
+}
+
+/// Fits the action, state and point normalisers on the training episodes.
+fn fit_normalizer(
+    spec: &InputSpec,
+    columns: &Columns,
+    episodes: &[EpisodeInfo],
+    train: &[usize],
+) -> Result<Normalizer> {
+    let gather = |column: &[f32], per_obs: usize| -> Vec<f32> {
+        let mut out = Vec::new();
+        for &e in train {
+            let ep = &episodes[e];
+            out.extend_from_slice(&column[ep.first * per_obs..(ep.first + ep.len) * per_obs]);
+        }
+        out
+    };
+    Ok(Normalizer {
+        action: AffineNormalizer::fit("actions", &gather(&columns.actions, ACTION_DIM), ACTION_DIM)?,
+        state: AffineNormalizer::fit("robot states", &gather(&columns.state, STATE_DIM), STATE_DIM)?,
+        points: if spec.points.is_some() {
+            Some(AffineNormalizer::fit(
+                "point clouds",
+                &gather(&columns.points, spec.point_len()),
+                spec.point_channels,
+            )?)
+        } else {
+            None
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,118 @@
+use super::*;
+use crate::testing::{TempDir, sane_episode};
+use poco_data::EpisodeWriter;
+
+/// DP3-shaped config reading 8-point clouds and the state only.
+fn points_only_config(val_fraction: f64) -> PolicyConfig {
+    let mut c = PolicyConfig::from_toml_str(
+        "[point_cloud]\npoints = 8\n[tactile]\nencoder = \"none\"\n[fusion]\nkind = \"none\"\n\
+         [denoiser]\ndown_dims = [16, 32, 64]\n",
+    )
+    .unwrap();
+    c.training.val_fraction = val_fraction;
+    c
+}
+
+fn write(dir: &TempDir, lengths: &[usize]) -> std::path::PathBuf {
+    let path = dir.path().join("demo.mcap");
+    let mut writer = EpisodeWriter::create(&path).unwrap();
+    for (i, &len) in lengths.iter().enumerate() {
+        writer.write_episode(&sane_episode(i as u64, len, 8)).unwrap();
+    }
+    writer.finish().unwrap();
+    path
+}
+
+#[test]
+fn windows_repeat_the_edge_steps_hand_worked() {
+    let dir = TempDir::new("dataset-windows");
+    let path = write(&dir, &[12, 20]);
+    let ds = Dataset::load(&path, &points_only_config(0.0), None, &mut |_, _| {}).unwrap();
+    // Episode of 12: starts −1 … 12 − 16 + 7 = 3 (5 windows); of 20: −1 … 11 (13).
+    assert_eq!(ds.train_windows().len(), 18);
+    assert!(ds.val_windows().is_empty());
+    let first = ds.train_windows()[0];
+    assert_eq!(first, Window { episode: 0, start: -1 });
+    let batch = ds.batch(&[first], ds.normalizer()).unwrap();
+    assert_eq!(batch.actions.dims(), &[1, 16, ACTION_DIM]);
+    let mut actions = batch.actions.to_vec();
+    ds.normalizer().action.unnormalize_in_place(&mut actions);
+    // `sane_episode` puts the step index in action[0].
+    let steps: Vec<f32> = actions.chunks(ACTION_DIM).map(|a| a[0].round()).collect();
+    let expected: Vec<f32> = [0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 11, 11, 11]
+        .iter()
+        .map(|&s| s as f32)
+        .collect();
+    assert_eq!(steps, expected);
+    // The two observations are steps 0 and 0 (state[0] holds the step index too).
+    assert_eq!(batch.obs.steps, 2);
+    let mut state = batch.obs.state.to_vec();
+    ds.normalizer().state.unnormalize_in_place(&mut state);
+    assert_eq!(state[0].round(), 0.0);
+    assert_eq!(state[STATE_DIM].round(), 0.0);
+    // Window starting at 3 in episode 0: observations 3, 4.
+    let last = ds.train_windows()[4];
+    let batch = ds.batch(&[last], ds.normalizer()).unwrap();
+    let mut state = batch.obs.state.to_vec();
+    ds.normalizer().state.unnormalize_in_place(&mut state);
+    assert_eq!((state[0].round(), state[STATE_DIM].round()), (3.0, 4.0));
+    let points = batch.obs.points.expect("points");
+    assert_eq!(points.dims(), &[2, 8, 3]);
+}
+
+#[test]
+fn normaliser_is_fitted_on_the_training_episodes_only() {
+    let dir = TempDir::new("dataset-normaliser");
+    let path = write(&dir, &[10, 30]);
+    let ds = Dataset::load(&path, &points_only_config(0.5), None, &mut |_, _| {}).unwrap();
+    assert_eq!(ds.train_episodes().len(), 1);
+    assert_eq!(ds.val_episodes().len(), 1);
+    let train = ds.train_episodes()[0];
+    let len = ds.episodes()[train].len;
+    // action[0] runs 0 … len − 1 in every episode.
+    assert_eq!(ds.normalizer().action.min[0], 0.0);
+    assert_eq!(ds.normalizer().action.max[0], (len - 1) as f32);
+    // Normalised training actions lie in [−1, 1].
+    let batch = ds.batch(ds.train_windows(), ds.normalizer()).unwrap();
+    assert!(batch.actions.to_vec().iter().all(|v| (-1.0..=1.0).contains(v)));
+}
+
+#[test]
+fn only_the_streams_the_config_reads_are_kept() {
+    let dir = TempDir::new("dataset-memory");
+    let path = write(&dir, &[10, 10]);
+    let ds = Dataset::load(&path, &points_only_config(0.0), None, &mut |_, _| {}).unwrap();
+    assert_eq!(ds.observations(), 20);
+    // Per observation: 8 × 3 points, 10 state, 10 action values, all f32.
+    assert_eq!(ds.memory_bytes(), 20 * 4 * (24 + 10 + 10));
+}
+
+#[test]
+fn sizes_that_disagree_with_the_config_name_the_fix() {
+    let dir = TempDir::new("dataset-sizes");
+    let path = write(&dir, &[10]);
+    let mut config = points_only_config(0.0);
+    config.point_cloud.points = 16;
+    let e = Dataset::load(&path, &config, None, &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("--points 16"), "{e}");
+    assert!(e.contains("demo.mcap"), "{e}");
+}
+
+#[test]
+fn dual_branch_without_a_pose_estimator_is_refused() {
+    let dir = TempDir::new("dataset-pose");
+    let path = write(&dir, &[10]);
+    let config = PolicyConfig::default();
+    let e = Dataset::load(&path, &config, None, &mut |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("--pose"), "{e}");
+}
+
+#[test]
+fn episodes_too_short_for_any_window_are_reported() {
+    let dir = TempDir::new("dataset-short");
+    let path = write(&dir, &[5, 6]);
+    let e = Dataset::load(&path, &points_only_config(0.0), None, &mut |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no training window"), "{e}");
+}

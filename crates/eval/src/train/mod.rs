@@ -1,0 +1,419 @@
+//! `poco train`: AdamW + cosine-with-warm-up + EMA (+ optional gradient clipping) on the
+//! generator's objective, with checkpoints every N epochs and on interruption, exact resume,
+//! metrics as JSON lines, a loss-curve PNG and a JSON summary.
+//!
+//! Determinism and exact resume: the initial weights come from `config.seed`; the batches of
+//! epoch `e` are a permutation drawn from `Rng::with_stream(seed, e)`, independent of
+//! everything before it; the diffusion noise comes from one generator whose state every
+//! checkpoint stores, with the optimiser moments, the EMA shadow and the position inside the
+//! epoch. Stopping after any step and resuming gives the weights of an uninterrupted run bit for
+//! bit (at the same thread count).
+
+mod metrics;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use poco_tensor::Rng;
+use poco_tensor::optim::{AdamW, AdamWConfig, Ema, EmaConfig, LrSchedule};
+use serde::Serialize;
+
+use crate::config::{LrScheduleKind, PolicyConfig};
+use crate::dataset::Dataset;
+use crate::error::{EvalError, Result};
+use crate::policy::{
+    CheckpointParts, CheckpointState, POSE_DIR, ParameterCounts, Policy, RUN_FILE,
+    check_compatible, latest_checkpoint, load_training_state, read_run_config, save_checkpoint,
+};
+use crate::pose::PoseFrontEnd;
+use crate::progress::{Progress, ProgressMode};
+
+pub use metrics::{EpochMetrics, METRICS_FILE, PLOT_FILE, SUMMARY_FILE, read_metrics};
+
+/// Salt of the diffusion-noise generator's seed.
+const NOISE_STREAM: u64 = 0x6e6f_6973_65; // "noise"
+/// Salt of the validation noise (fixed, so validation losses of different epochs compare).
+const VALIDATION_STREAM: u64 = 0x7661_6c69_64; // "valid"
+
+/// What to train.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// The config (required for a new run; on resume, `None` takes the run's own).
+    pub config: Option<PolicyConfig>,
+    /// The demonstrations.
+    pub data: PathBuf,
+    /// The trained pose estimator (dual branch; on resume the run's copy is used).
+    pub pose: Option<PathBuf>,
+    /// The run directory.
+    pub out: PathBuf,
+    /// Continue the run in `out` from its newest checkpoint.
+    pub resume: bool,
+    /// Override of `training.epochs`.
+    pub epochs: Option<usize>,
+    /// Stop (with a checkpoint) after this many epochs of this invocation.
+    pub stop_after: Option<usize>,
+    /// Progress output.
+    pub progress: ProgressMode,
+    /// Set by a Ctrl-C handler: finish the current step, checkpoint, return.
+    pub interrupt: Option<Arc<AtomicBool>>,
+}
+
+/// How a training invocation ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrainOutcome {
+    /// Every epoch is done.
+    Finished,
+    /// `stop_after` epochs were done; `--resume` continues.
+    Stopped,
+    /// Interrupted (Ctrl-C) after a step; `--resume` continues.
+    Interrupted,
+}
+
+/// The summary written to `summary.json` and printed.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainSummary {
+    /// How it ended.
+    pub outcome: TrainOutcome,
+    /// Config name.
+    pub name: String,
+    /// Architecture fingerprint.
+    pub fingerprint: String,
+    /// Run directory.
+    pub run_dir: PathBuf,
+    /// Data file.
+    pub data_file: PathBuf,
+    /// Training / validation episodes.
+    pub episodes: [usize; 2],
+    /// Training / validation windows.
+    pub windows: [usize; 2],
+    /// Bytes the data set holds in memory.
+    pub dataset_bytes: usize,
+    /// Epochs completed / configured.
+    pub epochs: [usize; 2],
+    /// Optimiser steps taken / planned.
+    pub steps: [u64; 2],
+    /// Batch size.
+    pub batch_size: usize,
+    /// The last epoch's mean training loss.
+    pub final_train_loss: Option<f32>,
+    /// The last validation loss.
+    pub final_val_loss: Option<f32>,
+    /// The lowest validation loss seen.
+    pub best_val_loss: Option<f32>,
+    /// Training windows processed per second in this invocation.
+    pub samples_per_second: f64,
+    /// Wall time of this invocation, seconds.
+    pub wall_s: f64,
+    /// Total training wall time over all invocations, seconds.
+    pub total_train_s: f64,
+    /// Parameter counts.
+    pub parameters: ParameterCounts,
+    /// The newest checkpoint.
+    pub checkpoint: PathBuf,
+}
+
+/// Trains (or resumes) a policy. Errors come before any work where they can: config, data,
+/// pose directory, run directory.
+pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
+    let started = Instant::now();
+    let out = &options.out;
+    let mut config = resolve_config(options)?;
+    if let Some(e) = options.epochs {
+        config.training.epochs = e;
+        config.validate()?;
+    }
+    let pose_dir = if options.resume && out.join(POSE_DIR).is_dir() {
+        Some(out.join(POSE_DIR))
+    } else {
+        options.pose.clone()
+    };
+    let pose = match (&pose_dir, config.tactile.encoder) {
+        (Some(dir), crate::config::TactileEncoderKind::DualBranch) => Some(PoseFrontEnd::load(dir)?),
+        _ => None,
+    };
+    let mut progress = Progress::new(options.progress, "load data", 0);
+    let dataset = Dataset::load(&options.data, &config, pose.as_ref(), &mut |done, total| {
+        progress.set_length(total as u64);
+        progress.set(done as u64, "episodes");
+    })?;
+    progress.finish(&format!(
+        "{} episodes, {} windows, {:.1} MB",
+        dataset.episodes().len(),
+        dataset.train_windows().len(),
+        dataset.memory_bytes() as f64 / 1e6
+    ));
+    let mut policy = Policy::new(
+        config.clone(),
+        dataset.spec().clone(),
+        dataset.normalizer().clone(),
+        pose,
+    )?;
+    let t = config.training.clone();
+    let batches_per_epoch = dataset.train_windows().len().div_ceil(t.batch_size);
+    let total_steps = (batches_per_epoch * t.epochs) as u64;
+    let warmup = t.warmup_steps.min(total_steps);
+    let schedule = match t.lr_schedule {
+        LrScheduleKind::Cosine => LrSchedule::cosine_with_warmup(t.lr, warmup, total_steps)?,
+        LrScheduleKind::Constant => LrSchedule::ConstantWithWarmup { lr: t.lr, warmup },
+    };
+    let mut optimizer = AdamW::new(
+        policy.store().trainable(),
+        AdamWConfig {
+            lr: t.lr,
+            beta1: t.betas[0],
+            beta2: t.betas[1],
+            eps: t.eps,
+            weight_decay: t.weight_decay,
+        },
+    )?;
+    let mut ema = if t.ema {
+        Some(Ema::new(
+            policy.store(),
+            EmaConfig {
+                power: t.ema_power,
+                inv_gamma: t.ema_inv_gamma,
+                update_after_step: 0,
+                min_value: 0.0,
+                max_value: t.ema_max_decay,
+            },
+        )?)
+    } else {
+        None
+    };
+    let mut state = if options.resume {
+        load_training_state(out, &mut policy, ema.as_mut(), &mut optimizer)?
+    } else {
+        policy.write_run(out, &options.data)?;
+        metrics::reset(out)?;
+        CheckpointState {
+            epoch: 0,
+            batch_in_epoch: 0,
+            step: 0,
+            rng: Rng::with_stream(config.seed, NOISE_STREAM).state(),
+            elapsed_s: 0.0,
+            train_loss: None,
+            val_loss: None,
+        }
+    };
+    let mut history = if options.resume {
+        metrics::truncate(out, state.epoch)?
+    } else {
+        Vec::new()
+    };
+    let mut noise = Rng::from_state(state.rng.0, state.rng.1);
+    let mut progress = Progress::new(options.progress, "train", total_steps);
+    progress.set(state.step, "");
+    let mut samples = 0usize;
+    let loop_started = Instant::now();
+    let elapsed_before = state.elapsed_s;
+    let mut epochs_this_run = 0usize;
+    let mut outcome = TrainOutcome::Finished;
+    let interrupted = || {
+        options
+            .interrupt
+            .as_ref()
+            .is_some_and(|f| f.load(Ordering::SeqCst))
+    };
+    let save = |policy: &Policy,
+                ema: Option<&Ema>,
+                optimizer: &AdamW,
+                state: &CheckpointState|
+     -> Result<PathBuf> {
+        save_checkpoint(
+            out,
+            &CheckpointParts {
+                policy,
+                ema,
+                optimizer,
+                state,
+            },
+        )
+    };
+    'epochs: while state.epoch < t.epochs {
+        let epoch = state.epoch;
+        let order = Rng::with_stream(config.seed, epoch as u64).permutation(dataset.train_windows().len());
+        let epoch_started = Instant::now();
+        let mut loss_sum = 0.0f64;
+        let mut loss_count = 0usize;
+        for (bi, chunk) in order.chunks(t.batch_size).enumerate().skip(state.batch_in_epoch) {
+            let windows: Vec<_> = chunk.iter().map(|&i| dataset.train_windows()[i]).collect();
+            let batch = dataset.batch(&windows, policy.normalizer())?;
+            optimizer.set_lr(schedule.lr(state.step))?;
+            let loss = policy.training_loss(&batch, &mut noise)?;
+            let value = loss.item()?;
+            if !value.is_finite() {
+                return Err(EvalError::Diverged {
+                    epoch,
+                    step: state.step,
+                    loss: value,
+                });
+            }
+            let mut grads = loss.backward()?;
+            if let Some(clip) = t.grad_clip {
+                grads.clip_global_norm(clip)?;
+            }
+            optimizer.step(&grads)?;
+            if let Some(ema) = ema.as_mut() {
+                ema.step()?;
+            }
+            state.step += 1;
+            state.batch_in_epoch = bi + 1;
+            loss_sum += f64::from(value);
+            loss_count += 1;
+            samples += windows.len();
+            progress.set(
+                state.step,
+                &format!(
+                    "epoch {}/{} loss {:.4} lr {:.2e}",
+                    epoch + 1,
+                    t.epochs,
+                    loss_sum / loss_count as f64,
+                    schedule.lr(state.step.saturating_sub(1))
+                ),
+            );
+            if interrupted() {
+                state.rng = noise.state();
+                state.elapsed_s = elapsed_before + loop_started.elapsed().as_secs_f64();
+                let dir = save(&policy, ema.as_ref(), &optimizer, &state)?;
+                progress.println(&format!(
+                    "interrupted after step {}: checkpoint {} (continue with --resume)",
+                    state.step,
+                    dir.display()
+                ));
+                outcome = TrainOutcome::Interrupted;
+                break 'epochs;
+            }
+        }
+        // The epoch is complete.
+        state.epoch = epoch + 1;
+        state.batch_in_epoch = 0;
+        state.rng = noise.state();
+        if loss_count > 0 {
+            state.train_loss = Some((loss_sum / loss_count as f64) as f32);
+        }
+        let due_val = t.val_every > 0
+            && !dataset.val_windows().is_empty()
+            && (state.epoch.is_multiple_of(t.val_every) || state.epoch == t.epochs);
+        let val_loss = if due_val {
+            Some(validation_loss(&policy, &dataset, t.batch_size, config.seed)?)
+        } else {
+            None
+        };
+        if val_loss.is_some() {
+            state.val_loss = val_loss;
+        }
+        state.elapsed_s = elapsed_before + loop_started.elapsed().as_secs_f64();
+        let line = EpochMetrics {
+            epoch: state.epoch,
+            step: state.step,
+            train_loss: state.train_loss,
+            val_loss,
+            lr: schedule.lr(state.step.saturating_sub(1)),
+            epoch_s: epoch_started.elapsed().as_secs_f64(),
+            elapsed_s: state.elapsed_s,
+            samples_per_s: if epoch_started.elapsed().as_secs_f64() > 0.0 {
+                (loss_count * t.batch_size).min(dataset.train_windows().len()) as f64
+                    / epoch_started.elapsed().as_secs_f64()
+            } else {
+                0.0
+            },
+        };
+        metrics::append(out, &line)?;
+        history.push(line);
+        epochs_this_run += 1;
+        let stop = options.stop_after.is_some_and(|n| epochs_this_run >= n) && state.epoch < t.epochs;
+        if state.epoch.is_multiple_of(t.checkpoint_every) || state.epoch == t.epochs || stop {
+            save(&policy, ema.as_ref(), &optimizer, &state)?;
+            metrics::plot(out, &history, &config.name)?;
+        }
+        if stop {
+            outcome = TrainOutcome::Stopped;
+            break;
+        }
+        if interrupted() {
+            save(&policy, ema.as_ref(), &optimizer, &state)?;
+            outcome = TrainOutcome::Interrupted;
+            break;
+        }
+    }
+    progress.finish(&format!("{outcome:?} at step {}", state.step));
+    let wall_s = started.elapsed().as_secs_f64();
+    let loop_s = loop_started.elapsed().as_secs_f64();
+    let summary = TrainSummary {
+        outcome,
+        name: config.name.clone(),
+        fingerprint: config.architecture_fingerprint(),
+        run_dir: out.clone(),
+        data_file: options.data.clone(),
+        episodes: [dataset.train_episodes().len(), dataset.val_episodes().len()],
+        windows: [dataset.train_windows().len(), dataset.val_windows().len()],
+        dataset_bytes: dataset.memory_bytes(),
+        epochs: [state.epoch, t.epochs],
+        steps: [state.step, total_steps],
+        batch_size: t.batch_size,
+        final_train_loss: state.train_loss,
+        final_val_loss: state.val_loss,
+        best_val_loss: history
+            .iter()
+            .filter_map(|m| m.val_loss)
+            .fold(None, |best: Option<f32>, v| Some(best.map_or(v, |b| b.min(v)))),
+        samples_per_second: if loop_s > 0.0 { samples as f64 / loop_s } else { 0.0 },
+        wall_s,
+        total_train_s: state.elapsed_s,
+        parameters: policy.parameter_counts(),
+        checkpoint: latest_checkpoint(out)?,
+    };
+    metrics::write_summary(out, &summary)?;
+    Ok(summary)
+}
+
+/// The config of this invocation: `options.config` for a new run; for a resume the run's own,
+/// or `options.config` if it has the same architecture.
+fn resolve_config(options: &TrainOptions) -> Result<PolicyConfig> {
+    let out = &options.out;
+    if options.resume {
+        if !out.join(RUN_FILE).is_file() {
+            return Err(EvalError::checkpoint(
+                out,
+                "--resume: not a run directory (no run.json); start a run without --resume",
+            ));
+        }
+        return match &options.config {
+            Some(c) => {
+                check_compatible(out, c)?;
+                Ok(c.clone())
+            }
+            None => read_run_config(out),
+        };
+    }
+    let Some(config) = options.config.clone() else {
+        return Err(EvalError::config("", "a new run needs --config FILE"));
+    };
+    if out.join(RUN_FILE).is_file() {
+        return Err(EvalError::checkpoint(
+            out,
+            "already holds a run: pass --resume to continue it, or choose another --out",
+        ));
+    }
+    Ok(config)
+}
+
+/// The mean validation loss over every validation window, with fixed noise.
+fn validation_loss(policy: &Policy, dataset: &Dataset, batch_size: usize, seed: u64) -> Result<f32> {
+    let mut rng = Rng::with_stream(seed, VALIDATION_STREAM);
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for chunk in dataset.val_windows().chunks(batch_size) {
+        let batch = dataset.batch(chunk, policy.normalizer())?;
+        sum += f64::from(policy.validation_loss(&batch, &mut rng)?) * chunk.len() as f64;
+        n += chunk.len();
+    }
+    Ok((sum / n.max(1) as f64) as f32)
+}
+
+/// Whether a run directory exists and has a checkpoint.
+pub fn has_checkpoint(run_dir: &Path) -> bool {
+    latest_checkpoint(run_dir).is_ok()
+}

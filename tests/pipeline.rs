@@ -1,0 +1,307 @@
+//! The research loop through the `poco` binary, on a tiny budget: collect demonstrations and
+//! pose data in simulation, train the pose estimator, train a policy, stop, resume — and bad
+//! input (damaged MCAP, unknown config keys, a checkpoint from another config) giving a clear
+//! error and a non-zero exit, never a panic.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use poco_data::EpisodeWriter;
+use poco_eval::testing::{TempDir, sane_episode};
+
+fn poco() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_poco"))
+}
+
+fn run(args: &[&str]) -> Output {
+    let out = poco().args(args).output().expect("run poco");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "poco {args:?} panicked: {stderr}");
+    out
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "poco {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+/// Runs and expects failure; returns stderr.
+fn run_err(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(!out.status.success(), "poco {args:?} should have failed");
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// DP3 in miniature on 8-point clouds: trains in well under a second per epoch.
+const TINY_DP3: &str = r#"
+name = "tiny-dp3"
+[point_cloud]
+points = 8
+out_dim = 16
+widths = [8, 16]
+[tactile]
+encoder = "none"
+[fusion]
+kind = "none"
+[state]
+hidden = 16
+out_dim = 16
+[denoiser]
+down_dims = [16, 32]
+kernel_size = 3
+step_embed_dim = 16
+[generator]
+kind = "ddim"
+[generator.objective]
+prediction = "sample"
+[training]
+batch_size = 8
+epochs = 2
+warmup_steps = 3
+val_fraction = 0.3
+val_every = 1
+checkpoint_every = 1
+"#;
+
+fn write_config(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write config");
+    path
+}
+
+fn write_sane_episodes(path: &Path, count: u64, len: usize, points: usize) {
+    let mut writer = EpisodeWriter::create(path).expect("create");
+    for seed in 0..count {
+        writer.write_episode(&sane_episode(seed, len, points)).expect("write");
+    }
+    writer.finish().expect("finish");
+}
+
+fn checkpoint_files(run: &Path) -> Vec<(String, Vec<u8>)> {
+    let latest = std::fs::read_to_string(run.join("checkpoints/latest")).expect("latest");
+    let dir = run.join("checkpoints").join(latest.trim());
+    let mut out = Vec::new();
+    for name in ["weights.safetensors", "ema.safetensors", "optimizer.safetensors"] {
+        out.push((name.to_string(), std::fs::read(dir.join(name)).expect("read checkpoint")));
+    }
+    out
+}
+
+#[test]
+fn stop_and_resume_gives_the_weights_of_a_straight_run_bit_for_bit() {
+    let dir = TempDir::new("e2e-resume");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = write_config(dir.path(), "tiny.toml", TINY_DP3);
+    let straight = dir.path().join("straight");
+    let resumed = dir.path().join("resumed");
+    let common = ["train", "--config", s(&config), "--data", s(&data)];
+    run_ok(&[&common[..], &["--out", s(&straight)]].concat());
+    run_ok(&[&common[..], &["--out", s(&resumed), "--stop-after", "1"]].concat());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(resumed.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["outcome"], "stopped");
+    assert_eq!(summary["epochs"][0], 1);
+    // Resume without --config: the run's own.
+    let out = run_ok(&["train", "--data", s(&data), "--out", s(&resumed), "--resume", "--json"]);
+    let summary: serde_json::Value = serde_json::from_str(&out).expect("summary JSON");
+    assert_eq!(summary["outcome"], "finished");
+    assert_eq!(summary["epochs"][0], 2);
+    for ((name, a), (_, b)) in checkpoint_files(&straight).iter().zip(checkpoint_files(&resumed)) {
+        assert!(*a == b, "{name} differs between the straight and the resumed run");
+    }
+    // Metrics: one line per epoch, loss curve and summary written.
+    let metrics = std::fs::read_to_string(resumed.join("metrics.jsonl")).unwrap();
+    assert_eq!(metrics.lines().count(), 2, "{metrics}");
+    for line in metrics.lines() {
+        let m: serde_json::Value = serde_json::from_str(line).unwrap();
+        for key in ["epoch", "step", "train_loss", "val_loss", "lr", "elapsed_s"] {
+            assert!(m.get(key).is_some(), "metrics line lacks {key}: {line}");
+        }
+    }
+    let png = std::fs::read(resumed.join("loss.png")).unwrap();
+    assert_eq!(&png[..4], b"\x89PNG");
+}
+
+#[test]
+fn collect_train_pose_train_and_resume_in_simulation() {
+    let dir = TempDir::new("e2e-sim");
+    let demos = dir.path().join("plug.mcap");
+    let poses = dir.path().join("pose.mcap");
+    let out = run_ok(&[
+        "collect", "--task", "plug-insert", "--episodes", "2", "--out", s(&demos), "--points",
+        "32", "--tactile-size", "16", "--no-cameras", "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(report["kept"], 2, "{out}");
+    let out = run_ok(&["inspect", s(&demos), "--json"]);
+    let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(summary["episodes"].as_array().map(|e| e.len()), Some(2), "{out}");
+    run_ok(&[
+        "collect-pose", "--task", "plug-insert", "--sequences", "2", "--seconds", "4", "--out",
+        s(&poses), "--tactile-size", "16",
+    ]);
+    let tiny = r#"
+name = "tiny-pocodp3"
+[point_cloud]
+points = 32
+out_dim = 16
+widths = [8, 16]
+[tactile]
+image_size = 16
+resnet_width = 8
+feature_dim = 16
+marker_widths = [8, 16]
+pose_head_hidden = 16
+[state]
+hidden = 16
+out_dim = 16
+[denoiser]
+down_dims = [16, 32]
+kernel_size = 3
+step_embed_dim = 16
+[training]
+batch_size = 16
+epochs = 2
+warmup_steps = 2
+val_fraction = 0.0
+checkpoint_every = 1
+[pose_training]
+batch_size = 16
+epochs = 1
+val_fraction = 0.0
+"#;
+    let config = write_config(dir.path(), "tiny.toml", tiny);
+    let pose_dir = dir.path().join("pose");
+    let out = run_ok(&[
+        "train-pose", "--data", s(&poses), "--out", s(&pose_dir), "--config", s(&config), "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(report["errors"]["translation_mm_mean"].as_f64().is_some(), "{out}");
+    assert!(report["errors"]["rotation_deg_mean"].as_f64().is_some(), "{out}");
+    let run_dir = dir.path().join("run");
+    run_ok(&[
+        "train", "--config", s(&config), "--data", s(&demos), "--pose", s(&pose_dir), "--out",
+        s(&run_dir), "--stop-after", "1",
+    ]);
+    assert!(run_dir.join("pose/pose_estimator.safetensors").is_file());
+    let out = run_ok(&["train", "--data", s(&demos), "--out", s(&run_dir), "--resume", "--json"]);
+    let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(summary["outcome"], "finished");
+    for key in ["final_train_loss", "samples_per_second", "parameters", "checkpoint", "steps"] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}: {out}");
+    }
+    // The run loads for inference (EMA weights) and predicts a chunk from a recorded step.
+    let mut policy = poco_eval::Policy::load(&run_dir).expect("load the run");
+    let episode = poco_data::EpisodeReader::open(&demos)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap();
+    let history = [episode.steps[0].observation.clone()];
+    let p = policy
+        .predict(&history, None, &mut poco_tensor::Rng::new(0))
+        .expect("predict");
+    assert_eq!(p.executed.len(), 8);
+    assert!(p.executed.iter().all(|a| a.to_vector().iter().all(|v| v.is_finite())));
+}
+
+#[test]
+fn truncated_and_bit_flipped_mcap_are_clear_errors() {
+    let dir = TempDir::new("e2e-damaged");
+    let good = dir.path().join("good.mcap");
+    write_sane_episodes(&good, 3, 20, 8);
+    let bytes = std::fs::read(&good).unwrap();
+    let config = write_config(dir.path(), "tiny.toml", TINY_DP3);
+
+    let truncated = dir.path().join("truncated.mcap");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let flipped = dir.path().join("flipped.mcap");
+    let mut damaged = bytes.clone();
+    let at = damaged.len() / 3;
+    damaged[at] ^= 0x5a;
+    std::fs::write(&flipped, &damaged).unwrap();
+
+    for file in [&truncated, &flipped] {
+        let e = run_err(&["inspect", s(file)]);
+        assert!(e.contains(s(file)), "the message names the file: {e}");
+        let run_dir = dir.path().join("never");
+        let e = run_err(&[
+            "train", "--config", s(&config), "--data", s(file), "--out", s(&run_dir),
+        ]);
+        assert!(e.contains(s(file)), "the message names the file: {e}");
+        assert!(!run_dir.join("run.json").exists(), "no run started on bad data");
+    }
+    let e = run_err(&["inspect", s(&dir.path().join("missing.mcap"))]);
+    assert!(e.contains("missing.mcap"), "{e}");
+}
+
+#[test]
+fn unknown_config_key_fails_before_any_work() {
+    let dir = TempDir::new("e2e-config");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 2, 20, 8);
+    let bad = write_config(
+        dir.path(),
+        "bad.toml",
+        &TINY_DP3.replace("[training]\n", "[training]\nlearning_rate = 0.1\n"),
+    );
+    let run_dir = dir.path().join("run");
+    let e = run_err(&["train", "--config", s(&bad), "--data", s(&data), "--out", s(&run_dir)]);
+    assert!(e.contains("training.learning_rate"), "{e}");
+    assert!(e.contains("bad.toml"), "{e}");
+    assert!(!run_dir.exists(), "nothing written");
+    let nan = write_config(
+        dir.path(),
+        "nan.toml",
+        &TINY_DP3.replace("[training]\n", "[training]\nlr = nan\n"),
+    );
+    let e = run_err(&["train", "--config", s(&nan), "--data", s(&data), "--out", s(&run_dir)]);
+    assert!(e.contains("training.lr"), "{e}");
+}
+
+#[test]
+fn checkpoint_from_another_config_is_refused() {
+    let dir = TempDir::new("e2e-other-config");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 3, 20, 8);
+    let config = write_config(dir.path(), "tiny.toml", TINY_DP3);
+    let run_dir = dir.path().join("run");
+    run_ok(&["train", "--config", s(&config), "--data", s(&data), "--out", s(&run_dir), "--stop-after", "1"]);
+    let other = write_config(
+        dir.path(),
+        "other.toml",
+        &TINY_DP3.replace("down_dims = [16, 32]", "down_dims = [16, 32, 64]"),
+    );
+    let e = run_err(&[
+        "train", "--config", s(&other), "--data", s(&data), "--out", s(&run_dir), "--resume",
+    ]);
+    assert!(e.contains("another config"), "{e}");
+    assert!(e.contains("denoiser"), "names the differing section: {e}");
+    // Starting a new run over an existing one is refused too.
+    let e = run_err(&["train", "--config", s(&config), "--data", s(&data), "--out", s(&run_dir)]);
+    assert!(e.contains("--resume"), "{e}");
+    // A checkpoint whose tensors belong to another architecture is refused by name and shape.
+    let latest = std::fs::read_to_string(run_dir.join("checkpoints/latest")).unwrap();
+    let ckpt = run_dir.join("checkpoints").join(latest.trim());
+    let other_run = dir.path().join("other-run");
+    run_ok(&["train", "--config", s(&other), "--data", s(&data), "--out", s(&other_run), "--stop-after", "1"]);
+    let latest = std::fs::read_to_string(other_run.join("checkpoints/latest")).unwrap();
+    let other_ckpt = other_run.join("checkpoints").join(latest.trim());
+    std::fs::copy(other_ckpt.join("ema.safetensors"), ckpt.join("ema.safetensors")).unwrap();
+    let e = match poco_eval::Policy::load(&run_dir) {
+        Ok(_) => panic!("a foreign checkpoint loaded"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("does not fit this policy"), "{e}");
+}
