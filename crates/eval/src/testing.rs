@@ -39,13 +39,14 @@ impl Drop for TempDir {
     }
 }
 
-/// The sensor geometry of [`sane_episode`]: 8×8 tactile images, 3×4 markers on a 16×12 mm gel.
+/// The sensor geometry of [`sane_episode`]: 16×16 tactile images (the contact gate's SSIM
+/// window is 11 pixels), 3×4 markers on a 16×12 mm gel.
 pub fn sane_sensor() -> SensorSpec {
     SensorSpec {
         gel_width_mm: 16.0,
         gel_height_mm: 12.0,
-        image_width: 8,
-        image_height: 8,
+        image_width: 16,
+        image_height: 16,
         marker_rows: 3,
         marker_cols: 4,
     }
@@ -116,7 +117,7 @@ pub fn config_files(root: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// A tiny PoCoDP3 for tests on [`sane_episode`] data: 8 points, 8×8 tactile images, features
+/// A tiny PoCoDP3 for tests on [`sane_episode`] data: 8 points, 16×16 tactile images, features
 /// of 16, a two-level U-Net `[16, 32]`, batch 4; `extra` (TOML) is appended, so a later table
 /// overrides these keys' sections only where it names them.
 pub fn tiny_config(extra: &str) -> crate::PolicyConfig {
@@ -136,7 +137,7 @@ fn tiny_sections(extra: &str) -> String {
         ("[point_cloud]", "points = 8\nout_dim = 16\nwidths = [8, 16]\n"),
         (
             "[tactile]",
-            "image_size = 8\nresnet_width = 8\nfeature_dim = 16\nmarker_widths = [8, 16]\n\
+            "image_size = 16\nresnet_width = 8\nfeature_dim = 16\nmarker_widths = [8, 16]\n\
              pose_head_hidden = 16\n",
         ),
         ("[state]", "hidden = 16\nout_dim = 16\n"),

@@ -102,6 +102,15 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
         positive("tactile.feature_dim", t.feature_dim)?;
         widths("tactile.marker_widths", &t.marker_widths)?;
     }
+    if t.encoder == TactileEncoderKind::DualBranch && t.image_size < 11 {
+        return fail(
+            "tactile.image_size",
+            format!(
+                "= {}: the contact gate's SSIM needs at least 11×11 images (its Gaussian window)",
+                t.image_size
+            ),
+        );
+    }
     if t.uses_images() {
         if t.image_size < 8 {
             return fail(

@@ -72,9 +72,12 @@ fn normaliser_is_fitted_on_the_training_episodes_only() {
     // action[0] runs 0 … len − 1 in every episode.
     assert_eq!(ds.normalizer().action.min[0], 0.0);
     assert_eq!(ds.normalizer().action.max[0], (len - 1) as f32);
-    // Normalised training actions lie in [−1, 1].
+    // Normalised training actions lie in [−1, 1], up to the rounding of `scale · x + offset`
+    // in f32 (a few ulps of 1).
     let batch = ds.batch(ds.train_windows(), ds.normalizer()).unwrap();
-    assert!(batch.actions.to_vec().iter().all(|v| (-1.0..=1.0).contains(v)));
+    let worst = batch.actions.to_vec().iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    assert!(worst <= 1.0 + 4.0 * f32::EPSILON, "largest |normalised action| {worst}");
+    assert!(worst >= 1.0 - 4.0 * f32::EPSILON, "the extremes map to ±1: {worst}");
 }
 
 #[test]

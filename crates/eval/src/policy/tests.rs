@@ -138,7 +138,7 @@ fn gradients_reach_every_trainable_parameter_end_to_end() {
     let dir = TempDir::new("policy-grads");
     for extra in [
         "",
-        "[tactile]\nencoder = \"wo_pose_est\"\nimage_size = 8\nresnet_width = 8\nfeature_dim = 16\n\
+        "[tactile]\nencoder = \"wo_pose_est\"\nimage_size = 16\nresnet_width = 8\nfeature_dim = 16\n\
          marker_widths = [8, 16]\nresnet_norm = \"group_norm\"\ngroup_channels = 8\n",
         "[generator]\nkind = \"ddim\"\n",
         "[generator]\nkind = \"flow_matching\"\n",
