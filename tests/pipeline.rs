@@ -16,7 +16,10 @@ fn poco() -> Command {
 fn run(args: &[&str]) -> Output {
     let out = poco().args(args).output().expect("run poco");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked"), "poco {args:?} panicked: {stderr}");
+    assert!(
+        !stderr.contains("panicked"),
+        "poco {args:?} panicked: {stderr}"
+    );
     out
 }
 
@@ -81,7 +84,9 @@ fn write_config(dir: &Path, name: &str, text: &str) -> PathBuf {
 fn write_sane_episodes(path: &Path, count: u64, len: usize, points: usize) {
     let mut writer = EpisodeWriter::create(path).expect("create");
     for seed in 0..count {
-        writer.write_episode(&sane_episode(seed, len, points)).expect("write");
+        writer
+            .write_episode(&sane_episode(seed, len, points))
+            .expect("write");
     }
     writer.finish().expect("finish");
 }
@@ -90,8 +95,15 @@ fn checkpoint_files(run: &Path) -> Vec<(String, Vec<u8>)> {
     let latest = std::fs::read_to_string(run.join("checkpoints/latest")).expect("latest");
     let dir = run.join("checkpoints").join(latest.trim());
     let mut out = Vec::new();
-    for name in ["weights.safetensors", "ema.safetensors", "optimizer.safetensors"] {
-        out.push((name.to_string(), std::fs::read(dir.join(name)).expect("read checkpoint")));
+    for name in [
+        "weights.safetensors",
+        "ema.safetensors",
+        "optimizer.safetensors",
+    ] {
+        out.push((
+            name.to_string(),
+            std::fs::read(dir.join(name)).expect("read checkpoint"),
+        ));
     }
     out
 }
@@ -113,12 +125,26 @@ fn stop_and_resume_gives_the_weights_of_a_straight_run_bit_for_bit() {
     assert_eq!(summary["outcome"], "stopped");
     assert_eq!(summary["epochs"][0], 1);
     // Resume without --config: the run's own.
-    let out = run_ok(&["train", "--data", s(&data), "--out", s(&resumed), "--resume", "--json"]);
+    let out = run_ok(&[
+        "train",
+        "--data",
+        s(&data),
+        "--out",
+        s(&resumed),
+        "--resume",
+        "--json",
+    ]);
     let summary: serde_json::Value = serde_json::from_str(&out).expect("summary JSON");
     assert_eq!(summary["outcome"], "finished");
     assert_eq!(summary["epochs"][0], 2);
-    for ((name, a), (_, b)) in checkpoint_files(&straight).iter().zip(checkpoint_files(&resumed)) {
-        assert!(*a == b, "{name} differs between the straight and the resumed run");
+    for ((name, a), (_, b)) in checkpoint_files(&straight)
+        .iter()
+        .zip(checkpoint_files(&resumed))
+    {
+        assert!(
+            *a == b,
+            "{name} differs between the straight and the resumed run"
+        );
     }
     // Metrics: one line per epoch, loss curve and summary written.
     let metrics = std::fs::read_to_string(resumed.join("metrics.jsonl")).unwrap();
@@ -139,17 +165,41 @@ fn collect_train_pose_train_and_resume_in_simulation() {
     let demos = dir.path().join("plug.mcap");
     let poses = dir.path().join("pose.mcap");
     let out = run_ok(&[
-        "collect", "--task", "plug-insert", "--episodes", "2", "--out", s(&demos), "--points",
-        "32", "--tactile-size", "16", "--no-cameras", "--json",
+        "collect",
+        "--task",
+        "plug-insert",
+        "--episodes",
+        "2",
+        "--out",
+        s(&demos),
+        "--points",
+        "32",
+        "--tactile-size",
+        "16",
+        "--no-cameras",
+        "--json",
     ]);
     let report: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(report["kept"], 2, "{out}");
     let out = run_ok(&["inspect", s(&demos), "--json"]);
     let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert_eq!(summary["episodes"].as_array().map(|e| e.len()), Some(2), "{out}");
+    assert_eq!(
+        summary["episodes"].as_array().map(|e| e.len()),
+        Some(2),
+        "{out}"
+    );
     run_ok(&[
-        "collect-pose", "--task", "plug-insert", "--sequences", "2", "--seconds", "4", "--out",
-        s(&poses), "--tactile-size", "16",
+        "collect-pose",
+        "--task",
+        "plug-insert",
+        "--sequences",
+        "2",
+        "--seconds",
+        "4",
+        "--out",
+        s(&poses),
+        "--tactile-size",
+        "16",
     ]);
     let tiny = r#"
 name = "tiny-pocodp3"
@@ -184,21 +234,57 @@ val_fraction = 0.0
     let config = write_config(dir.path(), "tiny.toml", tiny);
     let pose_dir = dir.path().join("pose");
     let out = run_ok(&[
-        "train-pose", "--data", s(&poses), "--out", s(&pose_dir), "--config", s(&config), "--json",
+        "train-pose",
+        "--data",
+        s(&poses),
+        "--out",
+        s(&pose_dir),
+        "--config",
+        s(&config),
+        "--json",
     ]);
     let report: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert!(report["errors"]["translation_mm_mean"].as_f64().is_some(), "{out}");
-    assert!(report["errors"]["rotation_deg_mean"].as_f64().is_some(), "{out}");
+    assert!(
+        report["errors"]["translation_mm_mean"].as_f64().is_some(),
+        "{out}"
+    );
+    assert!(
+        report["errors"]["rotation_deg_mean"].as_f64().is_some(),
+        "{out}"
+    );
     let run_dir = dir.path().join("run");
     run_ok(&[
-        "train", "--config", s(&config), "--data", s(&demos), "--pose", s(&pose_dir), "--out",
-        s(&run_dir), "--stop-after", "1",
+        "train",
+        "--config",
+        s(&config),
+        "--data",
+        s(&demos),
+        "--pose",
+        s(&pose_dir),
+        "--out",
+        s(&run_dir),
+        "--stop-after",
+        "1",
     ]);
     assert!(run_dir.join("pose/pose_estimator.safetensors").is_file());
-    let out = run_ok(&["train", "--data", s(&demos), "--out", s(&run_dir), "--resume", "--json"]);
+    let out = run_ok(&[
+        "train",
+        "--data",
+        s(&demos),
+        "--out",
+        s(&run_dir),
+        "--resume",
+        "--json",
+    ]);
     let summary: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(summary["outcome"], "finished");
-    for key in ["final_train_loss", "samples_per_second", "parameters", "checkpoint", "steps"] {
+    for key in [
+        "final_train_loss",
+        "samples_per_second",
+        "parameters",
+        "checkpoint",
+        "steps",
+    ] {
         assert!(summary.get(key).is_some(), "summary lacks {key}: {out}");
     }
     // The run loads for inference (EMA weights) and predicts a chunk from a recorded step.
@@ -213,7 +299,11 @@ val_fraction = 0.0
         .predict(&history, None, &mut poco_tensor::Rng::new(0))
         .expect("predict");
     assert_eq!(p.executed.len(), 8);
-    assert!(p.executed.iter().all(|a| a.to_vector().iter().all(|v| v.is_finite())));
+    assert!(
+        p.executed
+            .iter()
+            .all(|a| a.to_vector().iter().all(|v| v.is_finite()))
+    );
 }
 
 #[test]
@@ -237,10 +327,19 @@ fn truncated_and_bit_flipped_mcap_are_clear_errors() {
         assert!(e.contains(s(file)), "the message names the file: {e}");
         let run_dir = dir.path().join("never");
         let e = run_err(&[
-            "train", "--config", s(&config), "--data", s(file), "--out", s(&run_dir),
+            "train",
+            "--config",
+            s(&config),
+            "--data",
+            s(file),
+            "--out",
+            s(&run_dir),
         ]);
         assert!(e.contains(s(file)), "the message names the file: {e}");
-        assert!(!run_dir.join("run.json").exists(), "no run started on bad data");
+        assert!(
+            !run_dir.join("run.json").exists(),
+            "no run started on bad data"
+        );
     }
     let e = run_err(&["inspect", s(&dir.path().join("missing.mcap"))]);
     assert!(e.contains("missing.mcap"), "{e}");
@@ -257,7 +356,15 @@ fn unknown_config_key_fails_before_any_work() {
         &TINY_DP3.replace("[training]\n", "[training]\nlearning_rate = 0.1\n"),
     );
     let run_dir = dir.path().join("run");
-    let e = run_err(&["train", "--config", s(&bad), "--data", s(&data), "--out", s(&run_dir)]);
+    let e = run_err(&[
+        "train",
+        "--config",
+        s(&bad),
+        "--data",
+        s(&data),
+        "--out",
+        s(&run_dir),
+    ]);
     assert!(e.contains("training.learning_rate"), "{e}");
     assert!(e.contains("bad.toml"), "{e}");
     assert!(!run_dir.exists(), "nothing written");
@@ -266,7 +373,15 @@ fn unknown_config_key_fails_before_any_work() {
         "nan.toml",
         &TINY_DP3.replace("[training]\n", "[training]\nlr = nan\n"),
     );
-    let e = run_err(&["train", "--config", s(&nan), "--data", s(&data), "--out", s(&run_dir)]);
+    let e = run_err(&[
+        "train",
+        "--config",
+        s(&nan),
+        "--data",
+        s(&data),
+        "--out",
+        s(&run_dir),
+    ]);
     assert!(e.contains("training.lr"), "{e}");
 }
 
@@ -277,28 +392,67 @@ fn checkpoint_from_another_config_is_refused() {
     write_sane_episodes(&data, 3, 20, 8);
     let config = write_config(dir.path(), "tiny.toml", TINY_DP3);
     let run_dir = dir.path().join("run");
-    run_ok(&["train", "--config", s(&config), "--data", s(&data), "--out", s(&run_dir), "--stop-after", "1"]);
+    run_ok(&[
+        "train",
+        "--config",
+        s(&config),
+        "--data",
+        s(&data),
+        "--out",
+        s(&run_dir),
+        "--stop-after",
+        "1",
+    ]);
     let other = write_config(
         dir.path(),
         "other.toml",
         &TINY_DP3.replace("down_dims = [16, 32]", "down_dims = [16, 32, 64]"),
     );
     let e = run_err(&[
-        "train", "--config", s(&other), "--data", s(&data), "--out", s(&run_dir), "--resume",
+        "train",
+        "--config",
+        s(&other),
+        "--data",
+        s(&data),
+        "--out",
+        s(&run_dir),
+        "--resume",
     ]);
     assert!(e.contains("another config"), "{e}");
     assert!(e.contains("denoiser"), "names the differing section: {e}");
     // Starting a new run over an existing one is refused too.
-    let e = run_err(&["train", "--config", s(&config), "--data", s(&data), "--out", s(&run_dir)]);
+    let e = run_err(&[
+        "train",
+        "--config",
+        s(&config),
+        "--data",
+        s(&data),
+        "--out",
+        s(&run_dir),
+    ]);
     assert!(e.contains("--resume"), "{e}");
     // A checkpoint whose tensors belong to another architecture is refused by name and shape.
     let latest = std::fs::read_to_string(run_dir.join("checkpoints/latest")).unwrap();
     let ckpt = run_dir.join("checkpoints").join(latest.trim());
     let other_run = dir.path().join("other-run");
-    run_ok(&["train", "--config", s(&other), "--data", s(&data), "--out", s(&other_run), "--stop-after", "1"]);
+    run_ok(&[
+        "train",
+        "--config",
+        s(&other),
+        "--data",
+        s(&data),
+        "--out",
+        s(&other_run),
+        "--stop-after",
+        "1",
+    ]);
     let latest = std::fs::read_to_string(other_run.join("checkpoints/latest")).unwrap();
     let other_ckpt = other_run.join("checkpoints").join(latest.trim());
-    std::fs::copy(other_ckpt.join("ema.safetensors"), ckpt.join("ema.safetensors")).unwrap();
+    std::fs::copy(
+        other_ckpt.join("ema.safetensors"),
+        ckpt.join("ema.safetensors"),
+    )
+    .unwrap();
     let e = match poco_eval::Policy::load(&run_dir) {
         Ok(_) => panic!("a foreign checkpoint loaded"),
         Err(e) => e.to_string(),

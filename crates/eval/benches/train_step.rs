@@ -46,7 +46,12 @@ fn setup(config_file: &str) -> Setup {
     let mut writer = EpisodeWriter::create(&data).expect("create");
     for seed in 0..4 {
         writer
-            .write_episode(&sane_episode_with(seed, 60, config.point_cloud.points, &sensor))
+            .write_episode(&sane_episode_with(
+                seed,
+                60,
+                config.point_cloud.points,
+                &sensor,
+            ))
             .expect("write");
     }
     writer.finish().expect("finish");
@@ -79,7 +84,10 @@ fn bench_train_step(c: &mut Criterion) {
         let s = setup(file);
         let batch_size = s.policy.config().training.batch_size;
         let windows: Vec<_> = s.dataset.train_windows()[..batch_size].to_vec();
-        let batch = s.dataset.batch(&windows, s.policy.normalizer()).expect("batch");
+        let batch = s
+            .dataset
+            .batch(&windows, s.policy.normalizer())
+            .expect("batch");
         let mut optimizer =
             AdamW::new(s.policy.store().trainable(), AdamWConfig::default()).expect("adamw");
         let mut rng = Rng::new(0);
@@ -104,7 +112,11 @@ fn bench_train_step(c: &mut Criterion) {
         // Batch assembly (gather + normalise) per step, for comparison.
         let t = Instant::now();
         for _ in 0..reps {
-            std::hint::black_box(s.dataset.batch(&windows, s.policy.normalizer()).expect("batch"));
+            std::hint::black_box(
+                s.dataset
+                    .batch(&windows, s.policy.normalizer())
+                    .expect("batch"),
+            );
         }
         println!(
             "{file}: batch assembly {:.2} ms",

@@ -64,7 +64,10 @@ fn sizes_from_configs(paths: &[PathBuf]) -> Result<SensorSizes> {
         let s = SensorSizes::for_config(&config);
         if let Some(c) = s.camera_size {
             if cameras.is_some_and(|k| k != c) {
-                bail!("{}: camera size {c} disagrees with another --config", path.display());
+                bail!(
+                    "{}: camera size {c} disagrees with another --config",
+                    path.display()
+                );
             }
             cameras = Some(c);
         }

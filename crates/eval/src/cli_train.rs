@@ -80,7 +80,8 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
         progress: ProgressMode::Auto,
         interrupt: Some(interrupt_flag()?),
     };
-    let summary = train(&options).with_context(|| format!("poco train --out {}", args.out.display()))?;
+    let summary =
+        train(&options).with_context(|| format!("poco train --out {}", args.out.display()))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

@@ -187,7 +187,10 @@ pub fn record_episode(env: &mut SimEnv, seed: u64, expert_name: &str) -> Result<
         camera_size: config.rgb_front.as_ref().map(|c| c.width),
     };
     let mut extra = BTreeMap::new();
-    extra.insert("tactile_noise_std".into(), config.tactile.noise_std.to_string());
+    extra.insert(
+        "tactile_noise_std".into(),
+        config.tactile.noise_std.to_string(),
+    );
     extra.insert("physics_hz".into(), config.physics.physics_hz.to_string());
     Ok(Episode {
         meta: EpisodeMeta {
@@ -348,8 +351,14 @@ pub fn collect_pose(options: &CollectPoseOptions, mode: ProgressMode) -> Result<
             .filter(|s| s.finger_contact[0] && s.finger_contact[1])
             .count();
         let mut extra = BTreeMap::new();
-        extra.insert("regrasp_period_s".into(), settings.regrasp_period_s.to_string());
-        extra.insert("tactile_noise_std".into(), env_config.tactile.noise_std.to_string());
+        extra.insert(
+            "regrasp_period_s".into(),
+            settings.regrasp_period_s.to_string(),
+        );
+        extra.insert(
+            "tactile_noise_std".into(),
+            env_config.tactile.noise_std.to_string(),
+        );
         writer.write_sequence(&PoseSequence {
             meta: PoseSequenceMeta {
                 task: options.task.clone(),

@@ -43,7 +43,8 @@
 //! "#)?;
 //! let spec = InputSpec::new(&config, &poco_eval::testing::sane_sensor());
 //! let identity = |d: usize| AffineNormalizer::from_limits(vec![-1.0; d], vec![1.0; d]);
-//! let normalizer = Normalizer { action: identity(10), state: identity(10), points: Some(identity(3)) };
+//! let normalizer =
+//!     Normalizer { action: identity(10), state: identity(10), points: Some(identity(3)) };
 //! let policy = Policy::new(config, spec, normalizer, None)?;
 //! assert_eq!(policy.encoder().condition_dim(), 2 * (64 + 64)); // To × [F_pc; state]
 //! # Ok::<(), poco_eval::EvalError>(())

@@ -100,7 +100,9 @@ pub fn line_chart_png(
             .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
             .map_err(|e| fail(e.to_string()))?
             .label(s.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
         chart
             .draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))
             .map_err(|e| fail(e.to_string()))?;
@@ -132,8 +134,16 @@ mod tests {
             "epoch",
             "loss",
             &[
-                Series { label: "train", points: &train, color: BLUE },
-                Series { label: "validation", points: &val, color: RED },
+                Series {
+                    label: "train",
+                    points: &train,
+                    color: BLUE,
+                },
+                Series {
+                    label: "validation",
+                    points: &val,
+                    color: RED,
+                },
             ],
         )
         .unwrap();

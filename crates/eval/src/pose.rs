@@ -10,10 +10,10 @@
 
 use std::path::{Path, PathBuf};
 
-use poco_tensor::{ParamStore, Tensor, load_tensors, save_tensors};
 use poco_tactile::{
     ContactCalibration, ContactGate, FingerGate, PoseEstimator, TactileFrame, TactileImage,
 };
+use poco_tensor::{ParamStore, Tensor, load_tensors, save_tensors};
 
 use crate::error::{EvalError, Result};
 
@@ -105,8 +105,14 @@ impl PoseFrontEnd {
             let mut contact = Vec::with_capacity(n);
             for f in first..first + n {
                 let frame = &tactile[f * 2 * per_finger..(f + 1) * 2 * per_finger];
-                let l: Vec<f32> = frame[..per_finger].iter().map(|&q| f32::from(q) / 255.0).collect();
-                let r: Vec<f32> = frame[per_finger..].iter().map(|&q| f32::from(q) / 255.0).collect();
+                let l: Vec<f32> = frame[..per_finger]
+                    .iter()
+                    .map(|&q| f32::from(q) / 255.0)
+                    .collect();
+                let r: Vec<f32> = frame[per_finger..]
+                    .iter()
+                    .map(|&q| f32::from(q) / 255.0)
+                    .collect();
                 let (cl, _) = self.gate.left.test(&image(s, &l))?;
                 let (cr, _) = self.gate.right.test(&image(s, &r))?;
                 contact.push(if cl && cr { 1.0 } else { 0.0 });
@@ -140,10 +146,7 @@ fn image(size: usize, data: &[f32]) -> TactileImage {
 /// its no-contact images (the sensor's resting image with the noise averaged out) and its
 /// threshold `min SSIM − margin` over the same images ([`FingerGate::calibrate`]).
 /// `frames` pairs each frame with its privileged per-finger contact flags.
-pub fn calibrate_gate(
-    frames: &[(&TactileFrame, [bool; 2])],
-    margin: f64,
-) -> Result<ContactGate> {
+pub fn calibrate_gate(frames: &[(&TactileFrame, [bool; 2])], margin: f64) -> Result<ContactGate> {
     let calibration = ContactCalibration { margin };
     let mut gates = Vec::with_capacity(2);
     for finger in 0..2 {
@@ -263,7 +266,10 @@ fn load_gate(path: &Path, size: usize) -> Result<ContactGate> {
         for _ in 0..3 {
             data.extend_from_slice(g);
         }
-        fingers.push(FingerGate::new(&image(size, &data), f64::from(threshold.data()[0]))?);
+        fingers.push(FingerGate::new(
+            &image(size, &data),
+            f64::from(threshold.data()[0]),
+        )?);
     }
     let right = fingers.pop();
     let left = fingers.pop();

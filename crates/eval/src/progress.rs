@@ -103,7 +103,11 @@ impl Progress {
     /// Units per second since the start.
     pub fn rate(&self) -> f64 {
         let s = self.started.elapsed().as_secs_f64();
-        if s > 0.0 { self.position as f64 / s } else { 0.0 }
+        if s > 0.0 {
+            self.position as f64 / s
+        } else {
+            0.0
+        }
     }
 
     fn print_line(&mut self, message: &str) {

@@ -16,10 +16,8 @@ impl TempDir {
     pub fn new(label: &str) -> Self {
         static COUNTER: AtomicUsize = AtomicUsize::new(0);
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let path = std::env::temp_dir().join(format!(
-            "poco-eval-{label}-{}-{n}",
-            std::process::id()
-        ));
+        let path =
+            std::env::temp_dir().join(format!("poco-eval-{label}-{}-{n}", std::process::id()));
         let _ = std::fs::remove_dir_all(&path);
         if let Err(e) = std::fs::create_dir_all(&path) {
             panic!("cannot create {}: {e}", path.display());
@@ -121,10 +119,7 @@ pub fn config_files(root: &Path) -> Vec<PathBuf> {
 /// of 16, a two-level U-Net `[16, 32]`, batch 4; `extra` (TOML) is appended, so a later table
 /// overrides these keys' sections only where it names them.
 pub fn tiny_config(extra: &str) -> crate::PolicyConfig {
-    let text = format!(
-        "name = \"tiny\"\n{extra}\n{}",
-        tiny_sections(extra)
-    );
+    let text = format!("name = \"tiny\"\n{extra}\n{}", tiny_sections(extra));
     match crate::PolicyConfig::from_toml_str(&text) {
         Ok(c) => c,
         Err(e) => panic!("tiny config: {e}\n{text}"),
@@ -134,19 +129,28 @@ pub fn tiny_config(extra: &str) -> crate::PolicyConfig {
 /// The tiny config's sections, each left out when `extra` defines it.
 fn tiny_sections(extra: &str) -> String {
     let sections = [
-        ("[point_cloud]", "points = 8\nout_dim = 16\nwidths = [8, 16]\n"),
+        (
+            "[point_cloud]",
+            "points = 8\nout_dim = 16\nwidths = [8, 16]\n",
+        ),
         (
             "[tactile]",
             "image_size = 16\nresnet_width = 8\nfeature_dim = 16\nmarker_widths = [8, 16]\n\
              pose_head_hidden = 16\n",
         ),
         ("[state]", "hidden = 16\nout_dim = 16\n"),
-        ("[denoiser]", "down_dims = [16, 32]\nkernel_size = 3\nstep_embed_dim = 16\n"),
+        (
+            "[denoiser]",
+            "down_dims = [16, 32]\nkernel_size = 3\nstep_embed_dim = 16\n",
+        ),
         (
             "[training]",
             "batch_size = 4\nepochs = 2\nwarmup_steps = 2\nval_fraction = 0.0\n",
         ),
-        ("[pose_training]", "batch_size = 8\nepochs = 2\nval_fraction = 0.0\n"),
+        (
+            "[pose_training]",
+            "batch_size = 8\nepochs = 2\nval_fraction = 0.0\n",
+        ),
     ];
     let mut out = String::new();
     for (header, body) in sections {
@@ -162,7 +166,11 @@ fn tiny_sections(extra: &str) -> String {
 /// Writes an untrained pose estimator (the architecture of `config.tactile`, weights from
 /// `seed`) and a contact gate (reference: every pixel 0.5, threshold 0.9) into `dir`, so
 /// dual-branch policies can be built in tests without training one.
-pub fn untrained_pose_dir(config: &crate::PolicyConfig, dir: &Path, seed: u64) -> crate::Result<()> {
+pub fn untrained_pose_dir(
+    config: &crate::PolicyConfig,
+    dir: &Path,
+    seed: u64,
+) -> crate::Result<()> {
     let store = poco_tensor::ParamStore::new(seed);
     let estimator = poco_tactile::PoseEstimator::new(
         &store.root().pp("pose_estimator"),

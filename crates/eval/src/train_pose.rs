@@ -118,7 +118,8 @@ fn read_sequences(path: &Path, size: usize, stride: usize) -> Result<Vec<Sequenc
             if s.in_hand_pose.iter().any(|v| !v.is_finite()) {
                 return Err(EvalError::data(path, "an in-hand pose label is not finite"));
             }
-            frame_bytes(&s.tactile, size, &mut seq.images).map_err(|e| EvalError::data(path, e.to_string()))?;
+            frame_bytes(&s.tactile, size, &mut seq.images)
+                .map_err(|e| EvalError::data(path, e.to_string()))?;
             seq.labels.push(s.in_hand_pose);
             seq.contact.push(s.finger_contact);
         }
@@ -305,7 +306,12 @@ pub fn train_pose(
             }
             progress.set(
                 trainer.steps(),
-                &format!("epoch {}/{} loss {:.4}", epoch + 1, p.epochs, sum / n as f64),
+                &format!(
+                    "epoch {}/{} loss {:.4}",
+                    epoch + 1,
+                    p.epochs,
+                    sum / n as f64
+                ),
             );
         }
         last_loss = (sum / n.max(1) as f64) as f32;

@@ -94,7 +94,10 @@ fn horizon_not_divisible_by_the_unet_levels_is_rejected() {
     // Three levels need H divisible by 4.
     let message = error_of("[horizon]\nprediction = 18\naction_steps = 8\n");
     assert!(message.contains("`horizon.prediction`"), "{message}");
-    assert!(message.contains("divisible by 2^(levels − 1) = 4"), "{message}");
+    assert!(
+        message.contains("divisible by 2^(levels − 1) = 4"),
+        "{message}"
+    );
     // Two levels need only 2.
     parse("[horizon]\nprediction = 18\n[denoiser]\ndown_dims = [64, 128]\n").unwrap();
 }
@@ -153,14 +156,20 @@ fn bad_numbers_name_the_key_and_the_range() {
         ("[training]\nval_fraction = 1.0\n", "training.val_fraction"),
         ("[training]\nbatch_size = 0\n", "training.batch_size"),
         ("[training]\ngrad_clip = 0.0\n", "training.grad_clip"),
-        ("[training]\nema_max_decay = 1.5\n", "training.ema_max_decay"),
+        (
+            "[training]\nema_max_decay = 1.5\n",
+            "training.ema_max_decay",
+        ),
         ("[sampling]\nsteps = 0\n", "sampling.steps"),
         ("[tactile]\nresnet_width = 0\n", "tactile.resnet_width"),
         (
             "[tactile]\nresnet_norm = \"group_norm\"\ngroup_channels = 5\n",
             "tactile.group_channels",
         ),
-        ("[tactile]\nattention_heads = 3\n", "tactile.attention_heads"),
+        (
+            "[tactile]\nattention_heads = 3\n",
+            "tactile.attention_heads",
+        ),
         ("task = \"nowhere\"\n", "task"),
     ] {
         let message = error_of(text);
@@ -190,7 +199,8 @@ fn unet_rules_are_checked_before_any_work() {
 
 #[test]
 fn config_round_trips_through_toml() {
-    let c = parse("[denoiser]\ndown_dims = [64, 128, 256]\n[generator]\nkind = \"ddim\"\n").unwrap();
+    let c =
+        parse("[denoiser]\ndown_dims = [64, 128, 256]\n[generator]\nkind = \"ddim\"\n").unwrap();
     let text = c.to_toml_string().unwrap();
     assert_eq!(parse(&text).unwrap(), c);
 }
@@ -223,5 +233,8 @@ fn every_file_in_configs_parses() {
         PolicyConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         found += 1;
     }
-    assert!(found >= 16, "expected the 8 configs in cpu/ and paper/, found {found}");
+    assert!(
+        found >= 16,
+        "expected the 8 configs in cpu/ and paper/, found {found}"
+    );
 }

@@ -120,9 +120,7 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
         }
         resnet("tactile", t.resnet_width, t.resnet_norm, t.group_channels)?;
         let channels = 8 * t.resnet_width;
-        let heads = t
-            .attention_heads
-            .unwrap_or((channels / 64).max(1));
+        let heads = t.attention_heads.unwrap_or((channels / 64).max(1));
         if heads == 0 || !channels.is_multiple_of(heads) {
             return fail(
                 "tactile.attention_heads",
@@ -137,7 +135,10 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
             "tactile.pose_translation_scale",
             f64::from(t.pose_translation_scale),
         )?;
-        finite_positive("tactile.pose_rotation_scale", f64::from(t.pose_rotation_scale))?;
+        finite_positive(
+            "tactile.pose_rotation_scale",
+            f64::from(t.pose_rotation_scale),
+        )?;
         if !(t.contact_margin.is_finite() && t.contact_margin >= 0.0) {
             return fail(
                 "tactile.contact_margin",
@@ -161,7 +162,12 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
                 format!("= {}: must be at least 8 pixels", im.image_size),
             );
         }
-        resnet("image", im.resnet_width, NormKind::GroupNorm, im.group_channels)?;
+        resnet(
+            "image",
+            im.resnet_width,
+            NormKind::GroupNorm,
+            im.group_channels,
+        )?;
         positive("image.keypoints", im.keypoints)?;
         positive("image.feature_dim", im.feature_dim)?;
     }
@@ -193,8 +199,7 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
 
 fn resnet(section: &str, width: usize, norm: NormKind, group_channels: usize) -> Result<()> {
     positive(&format!("{section}.resnet_width"), width)?;
-    if norm == NormKind::GroupNorm
-        && (group_channels == 0 || !width.is_multiple_of(group_channels))
+    if norm == NormKind::GroupNorm && (group_channels == 0 || !width.is_multiple_of(group_channels))
     {
         return fail(
             &format!("{section}.group_channels"),
@@ -252,7 +257,10 @@ fn fusion(c: &PolicyConfig) -> Result<()> {
         }
         FusionKind::ConcatContact => {
             if !pc {
-                return fail("fusion.kind", "needs F_pc: set point_cloud.encoder = \"dp3\"");
+                return fail(
+                    "fusion.kind",
+                    "needs F_pc: set point_cloud.encoder = \"dp3\"",
+                );
             }
             if !t.has_contact_feature() {
                 return fail(
@@ -300,7 +308,8 @@ fn denoiser(c: &PolicyConfig) -> Result<()> {
             ),
         );
     }
-    if d.networks == HeadNetworks::Two && !matches!(c.generator, GeneratorConfig::ReferenceGuided(_))
+    if d.networks == HeadNetworks::Two
+        && !matches!(c.generator, GeneratorConfig::ReferenceGuided(_))
     {
         return fail(
             "denoiser.networks",
@@ -360,7 +369,10 @@ fn training(c: &PolicyConfig) -> Result<()> {
     finite_positive("training.eps", t.eps)?;
     for (i, b) in t.betas.iter().enumerate() {
         if !(b.is_finite() && (0.0..1.0).contains(b)) {
-            return fail("training.betas", format!("β{} = {b}: must lie in [0, 1)", i + 1));
+            return fail(
+                "training.betas",
+                format!("β{} = {b}: must lie in [0, 1)", i + 1),
+            );
         }
     }
     if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
@@ -370,7 +382,10 @@ fn training(c: &PolicyConfig) -> Result<()> {
         );
     }
     if !(t.ema_power.is_finite() && t.ema_power >= 0.0) {
-        return fail("training.ema_power", format!("= {}: must be ≥ 0", t.ema_power));
+        return fail(
+            "training.ema_power",
+            format!("= {}: must be ≥ 0", t.ema_power),
+        );
     }
     finite_positive("training.ema_inv_gamma", t.ema_inv_gamma)?;
     if !(0.0..=1.0).contains(&t.ema_max_decay) {

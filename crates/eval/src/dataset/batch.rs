@@ -116,14 +116,18 @@ impl ObsBatch {
         let markers = if spec.markers {
             let half = spec.marker_len() / 2;
             let m = spec.sensor.markers();
-            let (mut left, mut right) = (Vec::with_capacity(n * half), Vec::with_capacity(n * half));
+            let (mut left, mut right) =
+                (Vec::with_capacity(n * half), Vec::with_capacity(n * half));
             for v in views {
                 check("marker inputs", v.markers.len(), 2 * half)?;
                 left.extend_from_slice(&v.markers[..half]);
                 right.extend_from_slice(&v.markers[half..]);
             }
             let dims = [n, m, poco_tactile::MARKER_CHANNELS];
-            Some((Tensor::from_vec(left, &dims)?, Tensor::from_vec(right, &dims)?))
+            Some((
+                Tensor::from_vec(left, &dims)?,
+                Tensor::from_vec(right, &dims)?,
+            ))
         } else {
             None
         };
@@ -143,14 +147,18 @@ impl ObsBatch {
         let tactile_images = match spec.tactile_image {
             Some(s) if !dual_branch => {
                 let half = 3 * s * s;
-                let (mut left, mut right) = (Vec::with_capacity(n * half), Vec::with_capacity(n * half));
+                let (mut left, mut right) =
+                    (Vec::with_capacity(n * half), Vec::with_capacity(n * half));
                 for v in views {
                     check("tactile images", v.tactile.len(), 2 * half)?;
                     left.extend(v.tactile[..half].iter().map(|&q| f32::from(q) / 255.0));
                     right.extend(v.tactile[half..].iter().map(|&q| f32::from(q) / 255.0));
                 }
                 let dims = [n, 3, s, s];
-                Some((Tensor::from_vec(left, &dims)?, Tensor::from_vec(right, &dims)?))
+                Some((
+                    Tensor::from_vec(left, &dims)?,
+                    Tensor::from_vec(right, &dims)?,
+                ))
             }
             _ => None,
         };

@@ -123,7 +123,9 @@ impl Dataset {
                 if let Some(i) = action.iter().position(|v| !v.is_finite()) {
                     return Err(EvalError::data(
                         path,
-                        format!("episode {index} step {step_index}: action value {i} is not finite"),
+                        format!(
+                            "episode {index} step {step_index}: action value {i} is not finite"
+                        ),
                     ));
                 }
                 columns.actions.extend_from_slice(&action);
@@ -152,7 +154,13 @@ impl Dataset {
         let windows_of = |list: &[usize]| -> Vec<Window> {
             list.iter()
                 .flat_map(|&e| {
-                    episode_windows(e, episodes[e].len, h.prediction, h.obs_steps - 1, h.action_steps - 1)
+                    episode_windows(
+                        e,
+                        episodes[e].len,
+                        h.prediction,
+                        h.obs_steps - 1,
+                        h.action_steps - 1,
+                    )
                 })
                 .collect()
         };
@@ -234,7 +242,11 @@ impl Dataset {
     /// Bytes held by the columns.
     pub fn memory_bytes(&self) -> usize {
         let c = &self.columns;
-        4 * (c.points.len() + c.state.len() + c.markers.len() + c.pose_input.len() + c.actions.len())
+        4 * (c.points.len()
+            + c.state.len()
+            + c.markers.len()
+            + c.pose_input.len()
+            + c.actions.len())
             + c.tactile.len()
             + c.rgb.len()
     }
@@ -270,16 +282,20 @@ impl Dataset {
         let mut views = Vec::with_capacity(b * self.obs_steps);
         let mut actions = Vec::with_capacity(b * self.horizon * ACTION_DIM);
         for w in windows {
-            let e = self.episodes.get(w.episode).ok_or_else(|| EvalError::Input {
-                what: "window",
-                message: format!("episode {} does not exist", w.episode),
-            })?;
+            let e = self
+                .episodes
+                .get(w.episode)
+                .ok_or_else(|| EvalError::Input {
+                    what: "window",
+                    message: format!("episode {} does not exist", w.episode),
+                })?;
             for k in 0..self.obs_steps {
                 views.push(self.view(e.first + w.step(k, e.len)));
             }
             for k in 0..self.horizon {
                 let i = e.first + w.step(k, e.len);
-                actions.extend_from_slice(&self.columns.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                actions
+                    .extend_from_slice(&self.columns.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
             }
         }
         normalizer.action.normalize_in_place(&mut actions);
@@ -396,8 +412,16 @@ fn fit_normalizer(
         out
     };
     Ok(Normalizer {
-        action: AffineNormalizer::fit("actions", &gather(&columns.actions, ACTION_DIM), ACTION_DIM)?,
-        state: AffineNormalizer::fit("robot states", &gather(&columns.state, STATE_DIM), STATE_DIM)?,
+        action: AffineNormalizer::fit(
+            "actions",
+            &gather(&columns.actions, ACTION_DIM),
+            ACTION_DIM,
+        )?,
+        state: AffineNormalizer::fit(
+            "robot states",
+            &gather(&columns.state, STATE_DIM),
+            STATE_DIM,
+        )?,
         points: if spec.points.is_some() {
             Some(AffineNormalizer::fit(
                 "point clouds",

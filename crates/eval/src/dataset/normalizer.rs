@@ -108,13 +108,22 @@ impl AffineNormalizer {
     pub fn to_tensors(&self, prefix: &str) -> Result<Vec<(String, Tensor)>> {
         let d = self.dim();
         Ok(vec![
-            (format!("{prefix}.scale"), Tensor::from_slice(&self.scale, &[d])?),
+            (
+                format!("{prefix}.scale"),
+                Tensor::from_slice(&self.scale, &[d])?,
+            ),
             (
                 format!("{prefix}.offset"),
                 Tensor::from_slice(&self.offset, &[d])?,
             ),
-            (format!("{prefix}.min"), Tensor::from_slice(&self.min, &[d])?),
-            (format!("{prefix}.max"), Tensor::from_slice(&self.max, &[d])?),
+            (
+                format!("{prefix}.min"),
+                Tensor::from_slice(&self.min, &[d])?,
+            ),
+            (
+                format!("{prefix}.max"),
+                Tensor::from_slice(&self.max, &[d])?,
+            ),
         ])
     }
 

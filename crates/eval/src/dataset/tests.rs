@@ -17,7 +17,9 @@ fn write(dir: &TempDir, lengths: &[usize]) -> std::path::PathBuf {
     let path = dir.path().join("demo.mcap");
     let mut writer = EpisodeWriter::create(&path).unwrap();
     for (i, &len) in lengths.iter().enumerate() {
-        writer.write_episode(&sane_episode(i as u64, len, 8)).unwrap();
+        writer
+            .write_episode(&sane_episode(i as u64, len, 8))
+            .unwrap();
     }
     writer.finish().unwrap();
     path
@@ -32,7 +34,13 @@ fn windows_repeat_the_edge_steps_hand_worked() {
     assert_eq!(ds.train_windows().len(), 18);
     assert!(ds.val_windows().is_empty());
     let first = ds.train_windows()[0];
-    assert_eq!(first, Window { episode: 0, start: -1 });
+    assert_eq!(
+        first,
+        Window {
+            episode: 0,
+            start: -1
+        }
+    );
     let batch = ds.batch(&[first], ds.normalizer()).unwrap();
     assert_eq!(batch.actions.dims(), &[1, 16, ACTION_DIM]);
     let mut actions = batch.actions.to_vec();
@@ -75,9 +83,19 @@ fn normaliser_is_fitted_on_the_training_episodes_only() {
     // Normalised training actions lie in [−1, 1], up to the rounding of `scale · x + offset`
     // in f32 (a few ulps of 1).
     let batch = ds.batch(ds.train_windows(), ds.normalizer()).unwrap();
-    let worst = batch.actions.to_vec().iter().fold(0.0f32, |m, v| m.max(v.abs()));
-    assert!(worst <= 1.0 + 4.0 * f32::EPSILON, "largest |normalised action| {worst}");
-    assert!(worst >= 1.0 - 4.0 * f32::EPSILON, "the extremes map to ±1: {worst}");
+    let worst = batch
+        .actions
+        .to_vec()
+        .iter()
+        .fold(0.0f32, |m, v| m.max(v.abs()));
+    assert!(
+        worst <= 1.0 + 4.0 * f32::EPSILON,
+        "largest |normalised action| {worst}"
+    );
+    assert!(
+        worst >= 1.0 - 4.0 * f32::EPSILON,
+        "the extremes map to ±1: {worst}"
+    );
 }
 
 #[test]
@@ -96,7 +114,9 @@ fn sizes_that_disagree_with_the_config_name_the_fix() {
     let path = write(&dir, &[10]);
     let mut config = points_only_config(0.0);
     config.point_cloud.points = 16;
-    let e = Dataset::load(&path, &config, None, &mut |_, _| {}).unwrap_err().to_string();
+    let e = Dataset::load(&path, &config, None, &mut |_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--points 16"), "{e}");
     assert!(e.contains("demo.mcap"), "{e}");
 }
@@ -106,7 +126,9 @@ fn dual_branch_without_a_pose_estimator_is_refused() {
     let dir = TempDir::new("dataset-pose");
     let path = write(&dir, &[10]);
     let config = PolicyConfig::default();
-    let e = Dataset::load(&path, &config, None, &mut |_, _| {}).unwrap_err().to_string();
+    let e = Dataset::load(&path, &config, None, &mut |_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--pose"), "{e}");
 }
 

@@ -80,14 +80,31 @@ mod tests {
         // (= L − H + pad_before + pad_after + 1 = 20 − 16 + 1 + 7 + 1).
         let w = episode_windows(3, 20, 16, 1, 7);
         assert_eq!(w.len(), 13);
-        assert_eq!(w[0], Window { episode: 3, start: -1 });
-        assert_eq!(w[12], Window { episode: 3, start: 11 });
+        assert_eq!(
+            w[0],
+            Window {
+                episode: 3,
+                start: -1
+            }
+        );
+        assert_eq!(
+            w[12],
+            Window {
+                episode: 3,
+                start: 11
+            }
+        );
         // The first window repeats step 0 once: steps 0, 0, 1, …, 14.
         let steps: Vec<usize> = (0..16).map(|k| w[0].step(k, 20)).collect();
         assert_eq!(steps, [0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14]);
         // The last window runs 11 … 19 and repeats step 19 seven times.
         let steps: Vec<usize> = (0..16).map(|k| w[12].step(k, 20)).collect();
-        assert_eq!(steps, [11, 12, 13, 14, 15, 16, 17, 18, 19, 19, 19, 19, 19, 19, 19, 19]);
+        assert_eq!(
+            steps,
+            [
+                11, 12, 13, 14, 15, 16, 17, 18, 19, 19, 19, 19, 19, 19, 19, 19
+            ]
+        );
     }
 
     #[test]

@@ -133,11 +133,17 @@ pub fn latest_checkpoint(run_dir: &Path) -> Result<PathBuf> {
     })?;
     let name = name.trim();
     if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
-        return Err(EvalError::checkpoint(&pointer, format!("damaged pointer `{name}`")));
+        return Err(EvalError::checkpoint(
+            &pointer,
+            format!("damaged pointer `{name}`"),
+        ));
     }
     let dir = run_dir.join(CHECKPOINT_DIR).join(name);
     if !dir.is_dir() {
-        return Err(EvalError::checkpoint(&dir, "the checkpoint named by `latest` is missing"));
+        return Err(EvalError::checkpoint(
+            &dir,
+            "the checkpoint named by `latest` is missing",
+        ));
     }
     Ok(dir)
 }
@@ -327,7 +333,11 @@ impl Policy {
         let file = checkpoint.join(NORMALIZER);
         let normalizer = Normalizer::from_tensors(
             &load_tensors(&file)?,
-            if info.spec.points.is_some() { info.spec.point_channels } else { 0 },
+            if info.spec.points.is_some() {
+                info.spec.point_channels
+            } else {
+                0
+            },
             &file,
         )?;
         let policy = Policy::new(config, info.spec.clone(), normalizer, pose)?;
@@ -349,7 +359,11 @@ fn copy_pose_dir(from: &Path, to: &Path) -> Result<()> {
         return Ok(());
     }
     std::fs::create_dir_all(to).map_err(io(to, "create"))?;
-    for name in [poco_tactile::WEIGHTS_FILE, poco_tactile::CONFIG_FILE, GATE_FILE] {
+    for name in [
+        poco_tactile::WEIGHTS_FILE,
+        poco_tactile::CONFIG_FILE,
+        GATE_FILE,
+    ] {
         let src = from.join(name);
         let dst = to.join(name);
         let bytes = std::fs::read(&src).map_err(io(&src, "read"))?;

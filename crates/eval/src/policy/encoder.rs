@@ -12,7 +12,9 @@
 //! `obs_encoder.fusion.*`, `obs_encoder.rgb.{front,wrist}.*`).
 
 use poco_fusion::{FeatureKind, Features, Fusion, FusionConfig as FusionBuild};
-use poco_pointcloud::{PointCloudEncoder, PointNetConfig, PointNetEncoder, PointNetVariant, StateMlp};
+use poco_pointcloud::{
+    PointCloudEncoder, PointNetConfig, PointNetEncoder, PointNetVariant, StateMlp,
+};
 use poco_tactile::{
     BackboneNorm, ContactBranch, PoseBranch, TactileImageEncoder, TactileImageEncoderConfig,
 };
@@ -29,7 +31,10 @@ use crate::error::{EvalError, Result};
 /// The tactile part, as the config picks it.
 enum TactileStack {
     /// Marker branch + pose MLP on the (precomputed) frozen estimator's `[T̂; c]`.
-    DualBranch { contact: ContactBranch, pose: PoseBranch },
+    DualBranch {
+        contact: ContactBranch,
+        pose: PoseBranch,
+    },
     /// Marker branch + a fresh image encoder in place of `F_pose`.
     WoPoseEst {
         contact: ContactBranch,
@@ -84,7 +89,10 @@ impl ImageEncoder {
     fn forward(&self, images: &Tensor, mode: Mode) -> Result<Tensor> {
         let n = images.dims()[0];
         let maps = self.backbone.features(images, mode)?;
-        let kp = self.pool.forward(&maps)?.reshape(&[n, 2 * self.keypoints])?;
+        let kp = self
+            .pool
+            .forward(&maps)?
+            .reshape(&[n, 2 * self.keypoints])?;
         Ok(self.linear.forward(&kp)?)
     }
 }
@@ -193,7 +201,11 @@ impl ObservationEncoder {
             ),
             FusionKind::ConcatContact => {
                 let parts = if t.has_pose_feature() {
-                    vec![FeatureKind::PointCloud, FeatureKind::Pose, FeatureKind::Contact]
+                    vec![
+                        FeatureKind::PointCloud,
+                        FeatureKind::Pose,
+                        FeatureKind::Contact,
+                    ]
                 } else {
                     vec![FeatureKind::PointCloud, FeatureKind::Contact]
                 };

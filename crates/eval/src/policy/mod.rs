@@ -47,7 +47,9 @@ impl UnetDenoiser {
     fn pack(&self) -> Result<Box<dyn Denoiser>> {
         Ok(match self {
             UnetDenoiser::One(u) => Box::new(u.pack()?),
-            UnetDenoiser::Two(p) => Box::new(DenoiserPair::new(p.first().pack()?, p.second().pack()?)?),
+            UnetDenoiser::Two(p) => {
+                Box::new(DenoiserPair::new(p.first().pack()?, p.second().pack()?)?)
+            }
         })
     }
 
@@ -226,10 +228,9 @@ impl Policy {
         ParameterCounts {
             encoder: self.store.num_parameters().saturating_sub(denoiser),
             denoiser,
-            frozen_pose_estimator: self
-                .pose
-                .as_ref()
-                .map_or(0, |p| p.estimator().parameters().iter().map(|q| q.numel()).sum()),
+            frozen_pose_estimator: self.pose.as_ref().map_or(0, |p| {
+                p.estimator().parameters().iter().map(|q| q.numel()).sum()
+            }),
         }
     }
 
@@ -290,12 +291,19 @@ impl Policy {
             .collect::<Result<Vec<_>>>()?;
         let pose_inputs = match (&self.pose, self.config.tactile.encoder) {
             (Some(front), TactileEncoderKind::DualBranch) => {
-                let tactile: Vec<u8> = extracted.iter().flat_map(|s| s.tactile.iter().copied()).collect();
+                let tactile: Vec<u8> = extracted
+                    .iter()
+                    .flat_map(|s| s.tactile.iter().copied())
+                    .collect();
                 front.pose_inputs(&tactile, extracted.len())?
             }
             _ => Vec::new(),
         };
-        let pose_dim = if pose_inputs.is_empty() { 0 } else { crate::pose::POSE_INPUT_DIM };
+        let pose_dim = if pose_inputs.is_empty() {
+            0
+        } else {
+            crate::pose::POSE_INPUT_DIM
+        };
         let views: Vec<StepView<'_>> = (0..to)
             .map(|k| {
                 let i = k.saturating_sub(pad);
@@ -348,7 +356,9 @@ impl Policy {
             what: "policy",
             message: "inference U-Net not prepared".into(),
         })?;
-        let sample = self.generator.sample(packed, &encoded.condition, steps, rng)?;
+        let sample = self
+            .generator
+            .sample(packed, &encoded.condition, steps, rng)?;
         let denoise_s = start.elapsed().as_secs_f64();
         let mut values = sample.to_vec();
         self.normalizer.action.unnormalize_in_place(&mut values);
@@ -371,7 +381,10 @@ impl Policy {
         Ok(Prediction {
             chunk,
             executed,
-            timing: PredictionTiming { encode_s, denoise_s },
+            timing: PredictionTiming {
+                encode_s,
+                denoise_s,
+            },
             attention,
             steps,
         })

@@ -1,6 +1,8 @@
 use super::*;
 use crate::dataset::{AffineNormalizer, Window};
-use crate::testing::{TempDir, config_files, sane_episode, sane_sensor, tiny_config, untrained_pose_dir};
+use crate::testing::{
+    TempDir, config_files, sane_episode, sane_sensor, tiny_config, untrained_pose_dir,
+};
 use poco_tensor::gradcheck::{GradCheck, check_param_gradients};
 
 fn unit_normalizer(point_channels: usize) -> Normalizer {
@@ -22,7 +24,11 @@ fn build(config: &PolicyConfig, dir: &TempDir) -> Policy {
         None
     };
     let spec = InputSpec::new(config, &sane_sensor());
-    let channels = if spec.points.is_some() { spec.point_channels } else { 0 };
+    let channels = if spec.points.is_some() {
+        spec.point_channels
+    } else {
+        0
+    };
     Policy::new(config.clone(), spec, unit_normalizer(channels), pose).unwrap()
 }
 
@@ -105,7 +111,11 @@ fn every_cpu_config_builds_a_policy_and_paper_configs_validate() {
             sensor.image_width = config.tactile.image_size;
             sensor.image_height = config.tactile.image_size;
             let spec = InputSpec::new(&config, &sensor);
-            let channels = if spec.points.is_some() { spec.point_channels } else { 0 };
+            let channels = if spec.points.is_some() {
+                spec.point_channels
+            } else {
+                0
+            };
             let policy = Policy::new(config.clone(), spec, unit_normalizer(channels), pose)
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(policy.parameter_counts().denoiser > 0, "{}", path.display());
@@ -149,11 +159,19 @@ fn gradients_reach_every_trainable_parameter_end_to_end() {
         let loss = policy.training_loss(&batch, &mut Rng::new(5)).unwrap();
         let grads = loss.backward().unwrap();
         for p in policy.store().trainable() {
-            let g = grads.get(&p).unwrap_or_else(|| panic!("{extra}: no gradient for {}", p.name()));
+            let g = grads
+                .get(&p)
+                .unwrap_or_else(|| panic!("{extra}: no gradient for {}", p.name()));
             assert!(g.all_finite(), "{}", p.name());
         }
         // The frozen pose estimator is not part of the trainable store at all.
-        assert!(policy.store().names().iter().all(|n| !n.starts_with("pose_estimator")));
+        assert!(
+            policy
+                .store()
+                .names()
+                .iter()
+                .all(|n| !n.starts_with("pose_estimator"))
+        );
     }
 }
 
@@ -165,10 +183,13 @@ fn encoder_gradients_match_finite_differences() {
     let batch = batch_of(&policy, &episode, &[0, 5]);
     // Parameters behind smooth paths to the loss: the state MLP's output bias, the pose
     // branch's output bias and the fusion's modality embeddings.
-    let params: Vec<_> = ["obs_encoder.state_mlp.2.bias", "obs_encoder.tactile.pose.pose_mlp.4.bias"]
-        .iter()
-        .map(|n| policy.store().get(n).unwrap_or_else(|| panic!("no {n}")))
-        .collect();
+    let params: Vec<_> = [
+        "obs_encoder.state_mlp.2.bias",
+        "obs_encoder.tactile.pose.pose_mlp.4.bias",
+    ]
+    .iter()
+    .map(|n| policy.store().get(n).unwrap_or_else(|| panic!("no {n}")))
+    .collect();
     check_param_gradients(
         || {
             policy
@@ -210,7 +231,10 @@ fn prediction_executes_steps_to_minus_one_onwards() {
     let dir = TempDir::new("policy-predict");
     let mut policy = build(&tiny_config(""), &dir);
     let episode = sane_episode(3, 4, 8);
-    let history: Vec<Observation> = episode.steps[..2].iter().map(|s| s.observation.clone()).collect();
+    let history: Vec<Observation> = episode.steps[..2]
+        .iter()
+        .map(|s| s.observation.clone())
+        .collect();
     let p = policy.predict(&history, None, &mut Rng::new(1)).unwrap();
     assert_eq!(p.chunk.len(), 16);
     assert_eq!(p.executed.len(), 8);
@@ -237,7 +261,11 @@ fn short_history_repeats_the_first_observation() {
     assert!(one.state.bit_eq(&two.state));
     assert!(one.points.unwrap().bit_eq(&two.points.unwrap()));
     // More than To: the last two.
-    let all: Vec<Observation> = episode.steps.iter().map(|s| s.observation.clone()).collect();
+    let all: Vec<Observation> = episode
+        .steps
+        .iter()
+        .map(|s| s.observation.clone())
+        .collect();
     let last = policy.observation_batch(&all).unwrap();
     let tail = policy.observation_batch(&all[1..]).unwrap();
     assert!(last.state.bit_eq(&tail.state));
@@ -247,22 +275,35 @@ fn short_history_repeats_the_first_observation() {
 #[test]
 fn packed_inference_unet_matches_the_trainable_one() {
     let dir = TempDir::new("policy-packed");
-    for extra in ["", "[denoiser]\ndown_dims = [16, 32]\nkernel_size = 3\nstep_embed_dim = 16\nnetworks = \"two\"\n"] {
+    for extra in [
+        "",
+        "[denoiser]\ndown_dims = [16, 32]\nkernel_size = 3\nstep_embed_dim = 16\nnetworks = \"two\"\n",
+    ] {
         let mut policy = build(&tiny_config(extra), &dir);
         let episode = sane_episode(5, 4, 8);
-        let history: Vec<Observation> =
-            episode.steps[..2].iter().map(|s| s.observation.clone()).collect();
+        let history: Vec<Observation> = episode.steps[..2]
+            .iter()
+            .map(|s| s.observation.clone())
+            .collect();
         let obs = policy.observation_batch(&history).unwrap();
-        let cond = no_grad(|| policy.encoder().encode(&obs, Mode::Eval)).unwrap().condition;
+        let cond = no_grad(|| policy.encoder().encode(&obs, Mode::Eval))
+            .unwrap()
+            .condition;
         let slow = policy
             .generator()
             .sample(policy.denoiser(), &cond, 5, &mut Rng::new(2))
             .unwrap();
         policy.prepare_inference().unwrap();
         let packed = policy.packed.as_deref().unwrap();
-        let fast = policy.generator().sample(packed, &cond, 5, &mut Rng::new(2)).unwrap();
+        let fast = policy
+            .generator()
+            .sample(packed, &cond, 5, &mut Rng::new(2))
+            .unwrap();
         let diff = slow.max_abs_diff(&fast).unwrap();
-        assert!(diff < 1e-4, "{extra}: packed and trainable U-Nets differ by {diff}");
+        assert!(
+            diff < 1e-4,
+            "{extra}: packed and trainable U-Nets differ by {diff}"
+        );
     }
 }
 
@@ -272,10 +313,16 @@ fn wrong_observation_sizes_are_errors_not_panics() {
     let mut policy = build(&tiny_config(""), &dir);
     let mut o = sane_episode(6, 1, 8).steps[0].observation.clone();
     o.point_cloud.points.pop();
-    let e = policy.predict(&[o.clone()], None, &mut Rng::new(0)).unwrap_err().to_string();
+    let e = policy
+        .predict(&[o.clone()], None, &mut Rng::new(0))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("points"), "{e}");
     let mut o = sane_episode(6, 1, 8).steps[0].observation.clone();
     o.state.ee_position[1] = f32::NAN;
-    let e = policy.predict(&[o], None, &mut Rng::new(0)).unwrap_err().to_string();
+    let e = policy
+        .predict(&[o], None, &mut Rng::new(0))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("robot state"), "{e}");
 }

@@ -47,7 +47,8 @@ pub(crate) fn reset(run_dir: &Path) -> Result<()> {
 /// Appends one line.
 pub(crate) fn append(run_dir: &Path, line: &EpochMetrics) -> Result<()> {
     let path = run_dir.join(METRICS_FILE);
-    let text = serde_json::to_string(line).map_err(|e| EvalError::checkpoint(&path, e.to_string()))?;
+    let text =
+        serde_json::to_string(line).map_err(|e| EvalError::checkpoint(&path, e.to_string()))?;
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -69,7 +70,10 @@ pub fn read_metrics(run_dir: &Path) -> Result<Vec<EpochMetrics>> {
         .enumerate()
         .map(|(i, l)| {
             serde_json::from_str(l).map_err(|e| {
-                EvalError::checkpoint(&path, format!("line {} is not a metrics record: {e}", i + 1))
+                EvalError::checkpoint(
+                    &path,
+                    format!("line {} is not a metrics record: {e}", i + 1),
+                )
             })
         })
         .collect()

@@ -131,7 +131,9 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         options.pose.clone()
     };
     let pose = match (&pose_dir, config.tactile.encoder) {
-        (Some(dir), crate::config::TactileEncoderKind::DualBranch) => Some(PoseFrontEnd::load(dir)?),
+        (Some(dir), crate::config::TactileEncoderKind::DualBranch) => {
+            Some(PoseFrontEnd::load(dir)?)
+        }
         _ => None,
     };
     let mut progress = Progress::new(options.progress, "load data", 0);
@@ -234,11 +236,16 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     };
     'epochs: while state.epoch < t.epochs {
         let epoch = state.epoch;
-        let order = Rng::with_stream(config.seed, epoch as u64).permutation(dataset.train_windows().len());
+        let order =
+            Rng::with_stream(config.seed, epoch as u64).permutation(dataset.train_windows().len());
         let epoch_started = Instant::now();
         let mut loss_sum = 0.0f64;
         let mut loss_count = 0usize;
-        for (bi, chunk) in order.chunks(t.batch_size).enumerate().skip(state.batch_in_epoch) {
+        for (bi, chunk) in order
+            .chunks(t.batch_size)
+            .enumerate()
+            .skip(state.batch_in_epoch)
+        {
             let windows: Vec<_> = chunk.iter().map(|&i| dataset.train_windows()[i]).collect();
             let batch = dataset.batch(&windows, policy.normalizer())?;
             optimizer.set_lr(schedule.lr(state.step))?;
@@ -298,7 +305,12 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
             && !dataset.val_windows().is_empty()
             && (state.epoch.is_multiple_of(t.val_every) || state.epoch == t.epochs);
         let val_loss = if due_val {
-            Some(validation_loss(&policy, &dataset, t.batch_size, config.seed)?)
+            Some(validation_loss(
+                &policy,
+                &dataset,
+                t.batch_size,
+                config.seed,
+            )?)
         } else {
             None
         };
@@ -324,7 +336,8 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         metrics::append(out, &line)?;
         history.push(line);
         epochs_this_run += 1;
-        let stop = options.stop_after.is_some_and(|n| epochs_this_run >= n) && state.epoch < t.epochs;
+        let stop =
+            options.stop_after.is_some_and(|n| epochs_this_run >= n) && state.epoch < t.epochs;
         if state.epoch.is_multiple_of(t.checkpoint_every) || state.epoch == t.epochs || stop {
             save(&policy, ema.as_ref(), &optimizer, &state)?;
             metrics::plot(out, &history, &config.name)?;
@@ -359,8 +372,14 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         best_val_loss: history
             .iter()
             .filter_map(|m| m.val_loss)
-            .fold(None, |best: Option<f32>, v| Some(best.map_or(v, |b| b.min(v)))),
-        samples_per_second: if loop_s > 0.0 { samples as f64 / loop_s } else { 0.0 },
+            .fold(None, |best: Option<f32>, v| {
+                Some(best.map_or(v, |b| b.min(v)))
+            }),
+        samples_per_second: if loop_s > 0.0 {
+            samples as f64 / loop_s
+        } else {
+            0.0
+        },
         wall_s,
         total_train_s: state.elapsed_s,
         parameters: policy.parameter_counts(),
@@ -402,7 +421,12 @@ fn resolve_config(options: &TrainOptions) -> Result<PolicyConfig> {
 }
 
 /// The mean validation loss over every validation window, with fixed noise.
-fn validation_loss(policy: &Policy, dataset: &Dataset, batch_size: usize, seed: u64) -> Result<f32> {
+fn validation_loss(
+    policy: &Policy,
+    dataset: &Dataset,
+    batch_size: usize,
+    seed: u64,
+) -> Result<f32> {
     let mut rng = Rng::with_stream(seed, VALIDATION_STREAM);
     let (mut sum, mut n) = (0.0f64, 0usize);
     for chunk in dataset.val_windows().chunks(batch_size) {
