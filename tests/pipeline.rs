@@ -459,3 +459,116 @@ fn checkpoint_from_another_config_is_refused() {
     };
     assert!(e.contains("does not fit this policy"), "{e}");
 }
+
+#[test]
+fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+
+    use poco_eval::progress::ProgressMode;
+    use poco_eval::train::{TrainOptions, TrainOutcome, train};
+
+    let dir = TempDir::new("e2e-interrupt");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let options = |out: &Path, resume: bool, interrupt: Option<Arc<AtomicBool>>| TrainOptions {
+        config: Some(config.clone()),
+        data: data.clone(),
+        pose: None,
+        out: out.to_path_buf(),
+        resume,
+        epochs: None,
+        stop_after: None,
+        progress: ProgressMode::Silent,
+        interrupt,
+    };
+    let straight = dir.path().join("straight");
+    train(&options(&straight, false, None)).unwrap();
+    // A flag already set stops after the first optimiser step, in the middle of epoch 1.
+    let resumed = dir.path().join("resumed");
+    let flag = Arc::new(AtomicBool::new(true));
+    let first = train(&options(&resumed, false, Some(flag))).unwrap();
+    assert_eq!(first.outcome, TrainOutcome::Interrupted);
+    assert_eq!(first.steps[0], 1);
+    assert_eq!(first.epochs[0], 0, "interrupted inside the first epoch");
+    let rest = train(&options(&resumed, true, None)).unwrap();
+    assert_eq!(rest.outcome, TrainOutcome::Finished);
+    for ((name, a), (_, b)) in checkpoint_files(&straight)
+        .iter()
+        .zip(checkpoint_files(&resumed))
+    {
+        assert!(
+            *a == b,
+            "{name} differs after a mid-epoch interruption and resume"
+        );
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_writes_a_checkpoint_and_exits_130() {
+    let dir = TempDir::new("e2e-sigint");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = write_config(
+        dir.path(),
+        "long.toml",
+        &TINY_DP3.replace("epochs = 2", "epochs = 100000"),
+    );
+    let run_dir = dir.path().join("run");
+    let mut child = poco()
+        .args([
+            "train",
+            "--config",
+            s(&config),
+            "--data",
+            s(&data),
+            "--out",
+            s(&run_dir),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn poco train");
+    // Wait for the first epoch's metrics line, then interrupt.
+    let metrics = run_dir.join("metrics.jsonl");
+    let started = std::time::Instant::now();
+    while std::fs::read_to_string(&metrics).map_or(true, |t| t.is_empty()) {
+        assert!(
+            started.elapsed().as_secs() < 120,
+            "training never finished an epoch"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("run kill");
+    assert!(status.success());
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        stderr.contains("--resume"),
+        "tells how to continue: {stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["outcome"], "interrupted");
+    let out = run_ok(&[
+        "train",
+        "--data",
+        s(&data),
+        "--out",
+        s(&run_dir),
+        "--resume",
+        "--stop-after",
+        "1",
+        "--json",
+    ]);
+    let resumed: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(resumed["steps"][0].as_u64() > summary["steps"][0].as_u64());
+}
