@@ -261,17 +261,20 @@ def cmd_time(args):
                 model(sample, timestep, cond)
             times = []
             repeat = args.repeat if batch == 1 else max(2, args.repeat // 8)
+            cpu_start = time.process_time()
             for _ in range(repeat):
                 start = time.perf_counter()
                 model(sample, timestep, cond)
                 times.append(time.perf_counter() - start)
+            cpu = (time.process_time() - cpu_start) / repeat
         median = statistics.median(times)
         row = dict(down_dims=dims, batch=batch, threads=args.threads, median_ms=median * 1e3,
-                   min_ms=min(times) * 1e3, samples_per_s=batch / median, repeats=repeat,
+                   min_ms=min(times) * 1e3, cpu_ms=cpu * 1e3, samples_per_s=batch / median, repeats=repeat,
                    torch=torch.__version__)
         results.append(row)
         print(f"torch {torch.__version__} threads {args.threads} down_dims {dims} batch {batch}: "
-              f"median {median * 1e3:.2f} ms, min {min(times) * 1e3:.2f} ms, {batch / median:.1f} samples/s "
+              f"median {median * 1e3:.2f} ms, min {min(times) * 1e3:.2f} ms, CPU {cpu * 1e3:.2f} ms/call, "
+              f"{batch / median:.1f} samples/s "
               f"({repeat} runs)")
     if args.json:
         with open(args.json, "w") as f:

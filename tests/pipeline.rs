@@ -517,7 +517,7 @@ fn ctrl_c_writes_a_checkpoint_and_exits_130() {
         &TINY_DP3.replace("epochs = 2", "epochs = 100000"),
     );
     let run_dir = dir.path().join("run");
-    let mut child = poco()
+    let child = poco()
         .args([
             "train",
             "--config",

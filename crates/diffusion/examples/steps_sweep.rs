@@ -7,6 +7,7 @@
 //! # options: --train-steps N (default 3000)  --samples N (default 1000)  --seed N (default 0)
 //! #          --width N (MLP hidden width, 128)  --lr-e4 N (peak lr in 1e-4, 30)
 //! #          --sigma-e3 N (mode σ in 1e-3, 50)  --threads N (1)  --only eps|ref|flow
+//! #          --ref-beta-power P (reference-guided β² ∝ (t/T)^P, 1)
 //! ```
 //!
 //! Metrics per (generator, steps), averaged over the mixture's two conditions:
@@ -86,7 +87,18 @@ fn run() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         },
         chunk,
     )?;
-    let reference = ReferenceGuided::new(ReferenceGuidedConfig::default(), chunk)?;
+    // --ref-beta-power p: β_t² ∝ (t/T)^p (default 1, linear); RDDM's alternative uses 3.
+    let beta_power = arg("--ref-beta-power", 1) as f64;
+    let reference = ReferenceGuided::new(
+        ReferenceGuidedConfig {
+            schedule: poco_diffusion::ReferenceScheduleConfig {
+                beta_squared: poco_diffusion::CoefficientShape::Increasing { power: beta_power },
+                ..Default::default()
+            },
+            ..ReferenceGuidedConfig::default()
+        },
+        chunk,
+    )?;
     let flow = FlowMatching::new(FlowMatchingConfig::default(), chunk)?;
 
     // One model per objective: DDPM and DDIM share the ε-prediction model.

@@ -100,6 +100,15 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
             summary.checkpoint.display()
         );
     }
+    if summary.outcome == TrainOutcome::Interrupted {
+        eprintln!(
+            "interrupted: checkpoint {} written; continue with `poco train --data {} --out {} \
+             --resume`",
+            summary.checkpoint.display(),
+            args.data.display(),
+            args.out.display()
+        );
+    }
     Ok(match summary.outcome {
         TrainOutcome::Interrupted => ExitCode::from(EXIT_INTERRUPTED),
         TrainOutcome::Finished | TrainOutcome::Stopped => ExitCode::SUCCESS,
@@ -119,8 +128,8 @@ pub struct TrainPoseArgs {
     /// Output directory (estimator, contact gate, metrics, report).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Policy config whose [tactile] section sets the estimator's architecture and whose
-    /// [pose_training] section the training (default: paper-sized defaults).
+    /// Policy config whose `[tactile]` section sets the estimator's architecture and whose
+    /// `[pose_training]` section the training (default: paper-sized defaults).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Override pose_training.epochs.

@@ -62,6 +62,16 @@ pub mod progress;
 pub mod testing;
 pub mod train;
 pub mod train_pose;
+// Evaluation, ablations, benchmarks and the demo (rollouts in poco-sim and their reports).
+pub mod ablate;
+pub mod bench;
+pub mod charts;
+pub mod demo;
+#[cfg(test)]
+mod eval_testing;
+pub mod evaluate;
+pub mod rollout;
+pub mod stats;
 
 pub use config::PolicyConfig;
 pub use error::{EvalError, Result};

@@ -2,8 +2,13 @@
 //!
 //! A thin dispatcher: each subcommand lives in its own `cli_*.rs` module.
 
+mod cli_ablate;
+mod cli_bench;
 mod cli_data;
+mod cli_demo;
+mod cli_eval;
 mod cli_robot;
+mod cli_sim;
 mod cli_train;
 
 use std::process::ExitCode;
@@ -32,6 +37,16 @@ enum Command {
     Train(cli_train::TrainArgs),
     /// Train the in-hand pose estimator on labelled tactile samples.
     TrainPose(cli_train::TrainPoseArgs),
+    /// Evaluate a trained policy in simulation: success rate with a 95 % interval, latency.
+    Eval(cli_eval::EvalArgs),
+    /// Train and evaluate a grid of variants × tasks × seeds (Table I); resumable.
+    Ablate(cli_ablate::AblateArgs),
+    /// Batch-1 inference latency per configuration and sampler steps (no simulator).
+    Bench(cli_bench::BenchArgs),
+    /// The whole loop in minutes on embedded defaults: collect, train, evaluate, compare.
+    Demo(cli_demo::DemoArgs),
+    /// One picture of a simulated episode: RGB views, point cloud, tactile images, state.
+    Render(cli_sim::RenderArgs),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +58,11 @@ fn main() -> ExitCode {
         Command::Inspect(args) => cli_data::run_inspect(args).map(|()| ExitCode::SUCCESS),
         Command::Train(args) => cli_train::run_train(args),
         Command::TrainPose(args) => cli_train::run_train_pose(args),
+        Command::Eval(args) => cli_eval::run(args).map(|()| ExitCode::SUCCESS),
+        Command::Ablate(args) => cli_ablate::run(args),
+        Command::Bench(args) => cli_bench::run(args).map(|()| ExitCode::SUCCESS),
+        Command::Demo(args) => cli_demo::run(args),
+        Command::Render(args) => cli_sim::run(args).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

@@ -76,11 +76,11 @@ pub fn sane_episode_with(seed: u64, len: usize, points: usize, sensor: &SensorSp
         let mut action = [0.0f32; ACTION_DIM];
         state[0] = t;
         action[0] = t;
-        for k in 1..STATE_DIM {
-            state[k] = (0.1 * t * k as f32 + phase).sin();
+        for (k, s) in state.iter_mut().enumerate().skip(1) {
+            *s = (0.1 * t * k as f32 + phase).sin();
         }
-        for k in 1..ACTION_DIM {
-            action[k] = (0.13 * t * k as f32 + phase).cos();
+        for (k, a) in action.iter_mut().enumerate().skip(1) {
+            *a = (0.13 * t * k as f32 + phase).cos();
         }
         let o = &mut step.observation;
         o.state.ee_position.copy_from_slice(&state[..3]);

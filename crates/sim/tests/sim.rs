@@ -92,17 +92,26 @@ fn wrench_success_check_rejects_near_misses() {
         0.0,
         false
     ));
-    // Hanging down from the arm: ring plane vertical, its centre 4 mm below the arm axis.
+    // Hanging down from the arm: ring plane vertical, the hole's top flat on the arm's top
+    // face, so its centre is one hole radius (6 mm) below that face, 3 mm below the arm axis.
     let hanging = hook
         * Pose::from_parts(
             Vec3::new(
                 0.0,
                 -0.033,
-                poco_sim::tasks::wrench_hang::ARM_TOP - 0.003 - 0.004,
+                poco_sim::tasks::wrench_hang::ARM_TOP - poco_sim::tasks::wrench_hang::HOLE_RADIUS,
             ),
             Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2),
         );
     assert!(WrenchHang::hung(&hook, &hanging, 0.05, 0.0, false));
+    // Released 5 mm beside the tip: the 6 mm tip cannot be inside the 12 mm hole.
+    assert!(!WrenchHang::hung(
+        &hook,
+        &flat_on_tip(0.005, 0.001),
+        0.15,
+        0.0,
+        false
+    ));
     // Released 12 mm beside the tip: the tip is not in the hole.
     assert!(!WrenchHang::hung(
         &hook,

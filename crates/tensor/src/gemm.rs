@@ -265,75 +265,219 @@ fn dots(
 }
 
 /// `out[q] = Σ_k x[k]·small[q, k]` for q < nq, dispatched to the widest vector unit.
+///
+/// Every path computes the same thing in the same order: four independent accumulators of
+/// sixteen lanes per dot product over chunks of 64 (then 16) elements, fused multiply-adds,
+/// a fixed reduction (accumulators pairwise, lanes pairwise), then the scalar tail. FMA is
+/// correctly rounded, so the AVX-512, AVX2 and scalar paths give bit-identical results.
 fn dot_rows(x: &[f32], small: &[f32], nq: usize, k: usize, out: &mut [f32]) {
+    debug_assert!(x.len() >= k && small.len() >= nq * k && out.len() >= nq);
+    if x.len() < k || small.len() < nq * k || out.len() < nq {
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            unsafe { dot_rows_avx512(x, small, nq, k, out) };
+            let mut q = 0;
+            while q < nq {
+                let rows = &small[q * k..];
+                // SAFETY: AVX-512F is available (checked above); the slices hold k values
+                // per row for min(4, nq − q) rows (checked at entry).
+                unsafe {
+                    match nq - q {
+                        1 => simd::dot_block_avx512::<1>(x, rows, k, &mut out[q..]),
+                        2 => simd::dot_block_avx512::<2>(x, rows, k, &mut out[q..]),
+                        3 => simd::dot_block_avx512::<3>(x, rows, k, &mut out[q..]),
+                        _ => simd::dot_block_avx512::<4>(x, rows, k, &mut out[q..]),
+                    }
+                }
+                q += 4;
+            }
             return;
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            unsafe { dot_rows_avx2(x, small, nq, k, out) };
+            let mut q = 0;
+            while q < nq {
+                let rows = &small[q * k..];
+                // SAFETY: AVX2 and FMA are available (checked above); bounds as above.
+                unsafe {
+                    match nq - q {
+                        1 => simd::dot_block_avx2::<1>(x, rows, k, &mut out[q..]),
+                        2 => simd::dot_block_avx2::<2>(x, rows, k, &mut out[q..]),
+                        3 => simd::dot_block_avx2::<3>(x, rows, k, &mut out[q..]),
+                        _ => simd::dot_block_avx2::<4>(x, rows, k, &mut out[q..]),
+                    }
+                }
+                q += 4;
+            }
             return;
         }
     }
-    dot_rows_generic(x, small, nq, k, out);
+    for q in 0..nq {
+        out[q] = dot_scalar(x, &small[q * k..(q + 1) * k], k);
+    }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn dot_rows_avx512(x: &[f32], small: &[f32], nq: usize, k: usize, out: &mut [f32]) {
-    dot_rows_generic(x, small, nq, k, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn dot_rows_avx2(x: &[f32], small: &[f32], nq: usize, k: usize, out: &mut [f32]) {
-    dot_rows_generic(x, small, nq, k, out)
-}
-
-/// Sixteen lanes of fused multiply-adds per row of `small`, four rows at a time (so each
-/// chunk of `x` is loaded once per four dot products), then a fixed pairwise lane reduction.
+/// Sixteen-lane reduction shared by every path: accumulators pairwise, lanes pairwise.
 #[inline(always)]
-fn dot_rows_generic(x: &[f32], small: &[f32], nq: usize, k: usize, out: &mut [f32]) {
-    const L: usize = 16;
-    let full = k / L * L;
-    let mut q = 0;
-    while q < nq {
-        let nb = (nq - q).min(4);
-        let mut acc = [[0.0f32; L]; 4];
+#[allow(clippy::needless_range_loop)] // lane indices mirror the vector code
+fn reduce_lanes(a: &[[f32; 16]; 4]) -> f32 {
+    let mut v = [0.0f32; 16];
+    for l in 0..16 {
+        v[l] = (a[0][l] + a[1][l]) + (a[2][l] + a[3][l]);
+    }
+    let mut w = 8;
+    while w > 0 {
+        for l in 0..w {
+            v[l] += v[l + w];
+        }
+        w /= 2;
+    }
+    v[0]
+}
+
+/// The scalar reference of the vector paths (same lanes, same order, `mul_add` = FMA).
+#[allow(clippy::needless_range_loop)] // lane indices mirror the vector code
+fn dot_scalar(x: &[f32], y: &[f32], k: usize) -> f32 {
+    let mut acc = [[0.0f32; 16]; 4];
+    let wide = k / 64 * 64;
+    let full = k / 16 * 16;
+    let mut c = 0;
+    while c < wide {
+        for (u, a) in acc.iter_mut().enumerate() {
+            for l in 0..16 {
+                let i = c + u * 16 + l;
+                a[l] = x[i].mul_add(y[i], a[l]);
+            }
+        }
+        c += 64;
+    }
+    while c < full {
+        for l in 0..16 {
+            acc[0][l] = x[c + l].mul_add(y[c + l], acc[0][l]);
+        }
+        c += 16;
+    }
+    let mut tail = 0.0f32;
+    for i in full..k {
+        tail = x[i].mul_add(y[i], tail);
+    }
+    reduce_lanes(&acc) + tail
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::needless_range_loop)] // lane and row indices mirror the register layout
+mod simd {
+    //! The dot-product kernels of [`super::dot_rows`] with explicit AVX-512 / AVX2 intrinsics.
+    use super::reduce_lanes;
+    use std::arch::x86_64::*;
+
+    /// R dot products of `x[..k]` with rows `rows[r·k..(r + 1)·k]`.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F; `x` must hold k values and `rows` R·k values.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn dot_block_avx512<const R: usize>(
+        x: &[f32],
+        rows: &[f32],
+        k: usize,
+        out: &mut [f32],
+    ) {
+        let xp = x.as_ptr();
+        let rp: [*const f32; R] = std::array::from_fn(|r| rows[r * k..].as_ptr());
+        let mut acc = [[_mm512_setzero_ps(); 4]; R];
+        let wide = k / 64 * 64;
+        let full = k / 16 * 16;
         let mut c = 0;
-        while c < full {
-            let xv: &[f32; L] = x[c..c + L].try_into().unwrap_or(&[0.0; L]);
-            for (r, a) in acc.iter_mut().enumerate().take(nb) {
-                let s: &[f32; L] = small[(q + r) * k + c..(q + r) * k + c + L]
-                    .try_into()
-                    .unwrap_or(&[0.0; L]);
-                for l in 0..L {
-                    a[l] = xv[l].mul_add(s[l], a[l]);
+        // SAFETY (loads): c + 64 ≤ wide ≤ k and c + 16 ≤ full ≤ k below.
+        while c < wide {
+            for u in 0..4 {
+                let xv = unsafe { _mm512_loadu_ps(xp.add(c + 16 * u)) };
+                for r in 0..R {
+                    let yv = unsafe { _mm512_loadu_ps(rp[r].add(c + 16 * u)) };
+                    acc[r][u] = _mm512_fmadd_ps(xv, yv, acc[r][u]);
                 }
             }
-            c += L;
+            c += 64;
         }
-        for (r, a) in acc.iter().enumerate().take(nb) {
-            let srow = &small[(q + r) * k..(q + r + 1) * k];
+        while c < full {
+            let xv = unsafe { _mm512_loadu_ps(xp.add(c)) };
+            for r in 0..R {
+                let yv = unsafe { _mm512_loadu_ps(rp[r].add(c)) };
+                acc[r][0] = _mm512_fmadd_ps(xv, yv, acc[r][0]);
+            }
+            c += 16;
+        }
+        for r in 0..R {
+            let mut lanes = [[0.0f32; 16]; 4];
+            for u in 0..4 {
+                unsafe { _mm512_storeu_ps(lanes[u].as_mut_ptr(), acc[r][u]) };
+            }
+            let y = &rows[r * k..(r + 1) * k];
             let mut tail = 0.0f32;
             for i in full..k {
-                tail = x[i].mul_add(srow[i], tail);
+                tail = x[i].mul_add(y[i], tail);
             }
-            let mut v = *a;
-            let mut w = L / 2;
-            while w > 0 {
-                for l in 0..w {
-                    v[l] += v[l + w];
-                }
-                w /= 2;
-            }
-            out[q + r] = v[0] + tail;
+            out[r] = reduce_lanes(&lanes) + tail;
         }
-        q += nb;
+    }
+
+    /// As [`dot_block_avx512`], each sixteen-lane accumulator held as two eight-lane halves.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA; `x` must hold k values and `rows` R·k values.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn dot_block_avx2<const R: usize>(
+        x: &[f32],
+        rows: &[f32],
+        k: usize,
+        out: &mut [f32],
+    ) {
+        let xp = x.as_ptr();
+        let rp: [*const f32; R] = std::array::from_fn(|r| rows[r * k..].as_ptr());
+        let mut acc = [[[_mm256_setzero_ps(); 2]; 4]; R];
+        let wide = k / 64 * 64;
+        let full = k / 16 * 16;
+        let mut c = 0;
+        // SAFETY (loads): c + 64 ≤ wide ≤ k and c + 16 ≤ full ≤ k below.
+        while c < wide {
+            for u in 0..4 {
+                for h in 0..2 {
+                    let o = c + 16 * u + 8 * h;
+                    let xv = unsafe { _mm256_loadu_ps(xp.add(o)) };
+                    for r in 0..R {
+                        let yv = unsafe { _mm256_loadu_ps(rp[r].add(o)) };
+                        acc[r][u][h] = _mm256_fmadd_ps(xv, yv, acc[r][u][h]);
+                    }
+                }
+            }
+            c += 64;
+        }
+        while c < full {
+            for h in 0..2 {
+                let xv = unsafe { _mm256_loadu_ps(xp.add(c + 8 * h)) };
+                for r in 0..R {
+                    let yv = unsafe { _mm256_loadu_ps(rp[r].add(c + 8 * h)) };
+                    acc[r][0][h] = _mm256_fmadd_ps(xv, yv, acc[r][0][h]);
+                }
+            }
+            c += 16;
+        }
+        for r in 0..R {
+            let mut lanes = [[0.0f32; 16]; 4];
+            for u in 0..4 {
+                unsafe {
+                    _mm256_storeu_ps(lanes[u].as_mut_ptr(), acc[r][u][0]);
+                    _mm256_storeu_ps(lanes[u].as_mut_ptr().add(8), acc[r][u][1]);
+                }
+            }
+            let y = &rows[r * k..(r + 1) * k];
+            let mut tail = 0.0f32;
+            for i in full..k {
+                tail = x[i].mul_add(y[i], tail);
+            }
+            out[r] = reduce_lanes(&lanes) + tail;
+        }
     }
 }

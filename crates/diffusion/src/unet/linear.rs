@@ -95,10 +95,75 @@ fn dots_row<const FMA: bool>(w: &[f32], x: &[f32], k: usize, out: &mut [f32]) {
     }
 }
 
+/// Two weight rows against four input rows: eight dot products from two weight streams, each
+/// accumulated exactly as [`dots4`] does (so every output is bit-identical to it). Two
+/// streams keep more loads in flight, and each input chunk is used twice.
+#[inline(always)]
+fn dots2x4<const FMA: bool>(wa: &[f32], wb: &[f32], x: [&[f32]; 4]) -> [[f32; 4]; 2] {
+    let (ca, ta) = wa.as_chunks::<LANES>();
+    let (cb, tb) = wb.as_chunks::<LANES>();
+    let (c0, t0) = x[0].as_chunks::<LANES>();
+    let (c1, t1) = x[1].as_chunks::<LANES>();
+    let (c2, t2) = x[2].as_chunks::<LANES>();
+    let (c3, t3) = x[3].as_chunks::<LANES>();
+    let mut acc = [[[0.0f32; LANES]; 4]; 2];
+    for (((((va, vb), v0), v1), v2), v3) in ca.iter().zip(cb).zip(c0).zip(c1).zip(c2).zip(c3) {
+        for l in 0..LANES {
+            acc[0][0][l] = madd::<FMA>(va[l], v0[l], acc[0][0][l]);
+            acc[0][1][l] = madd::<FMA>(va[l], v1[l], acc[0][1][l]);
+            acc[0][2][l] = madd::<FMA>(va[l], v2[l], acc[0][2][l]);
+            acc[0][3][l] = madd::<FMA>(va[l], v3[l], acc[0][3][l]);
+            acc[1][0][l] = madd::<FMA>(vb[l], v0[l], acc[1][0][l]);
+            acc[1][1][l] = madd::<FMA>(vb[l], v1[l], acc[1][1][l]);
+            acc[1][2][l] = madd::<FMA>(vb[l], v2[l], acc[1][2][l]);
+            acc[1][3][l] = madd::<FMA>(vb[l], v3[l], acc[1][3][l]);
+        }
+    }
+    let tails = [t0, t1, t2, t3];
+    let mut out = [[0.0f32; 4]; 2];
+    for (r, wt) in [ta, tb].into_iter().enumerate() {
+        for c in 0..4 {
+            let tail = wt
+                .iter()
+                .zip(tails[c])
+                .fold(0.0f32, |a, (&p, &q)| madd::<FMA>(p, q, a));
+            out[r][c] = reduce(&acc[r][c]) + tail;
+        }
+    }
+    out
+}
+
 /// The skinny kernel over a block of weight rows: `out_t[r][j] = w_r · x_j`.
 #[inline(always)]
 fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) {
-    for (w_row, out_row) in w.chunks_exact(k).zip(out_t.chunks_exact_mut(rows)) {
+    let mut w_pairs = w.chunks_exact(2 * k);
+    let mut out_pairs = out_t.chunks_exact_mut(2 * rows);
+    for (w_pair, out_pair) in (&mut w_pairs).zip(&mut out_pairs) {
+        let (wa, wb) = w_pair.split_at(k);
+        let (oa, ob) = out_pair.split_at_mut(rows);
+        let mut j = 0;
+        while j + 4 <= rows {
+            let cols = [
+                &x[j * k..(j + 1) * k],
+                &x[(j + 1) * k..(j + 2) * k],
+                &x[(j + 2) * k..(j + 3) * k],
+                &x[(j + 3) * k..(j + 4) * k],
+            ];
+            let r = dots2x4::<FMA>(wa, wb, cols);
+            oa[j..j + 4].copy_from_slice(&r[0]);
+            ob[j..j + 4].copy_from_slice(&r[1]);
+            j += 4;
+        }
+        for jj in j..rows {
+            oa[jj] = dot1::<FMA>(wa, &x[jj * k..(jj + 1) * k]);
+            ob[jj] = dot1::<FMA>(wb, &x[jj * k..(jj + 1) * k]);
+        }
+    }
+    for (w_row, out_row) in w_pairs
+        .remainder()
+        .chunks_exact(k)
+        .zip(out_pairs.into_remainder().chunks_exact_mut(rows))
+    {
         dots_row::<FMA>(w_row, x, k, out_row);
     }
 }

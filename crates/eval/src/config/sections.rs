@@ -192,6 +192,10 @@ pub struct ImageConfig {
     pub cameras: Vec<Camera>,
     /// Image height and width in pixels; the data must match (default 84).
     pub image_size: usize,
+    /// Crop size: a random `crop × crop` window of each image while training, the centred one
+    /// at inference (robomimic's `CropRandomizer`; Diffusion Policy crops 84 → 76); absent = no
+    /// crop (default).
+    pub crop: Option<usize>,
     /// Channels of the ResNet-18's first stage (default 64).
     pub resnet_width: usize,
     /// GroupNorm channels per group (default 16: robomimic's C/16 groups).
@@ -208,6 +212,7 @@ impl Default for ImageConfig {
             encoder: ImageEncoderKind::None,
             cameras: vec![Camera::Front, Camera::Wrist],
             image_size: 84,
+            crop: None,
             resnet_width: 64,
             group_channels: 16,
             keypoints: 32,

@@ -162,6 +162,17 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
                 format!("= {}: must be at least 8 pixels", im.image_size),
             );
         }
+        if let Some(crop) = im.crop
+            && !(8..=im.image_size).contains(&crop)
+        {
+            return fail(
+                "image.crop",
+                format!(
+                    "= {crop}: must lie in 8 ..= image.image_size = {}",
+                    im.image_size
+                ),
+            );
+        }
         resnet(
             "image",
             im.resnet_width,
@@ -341,15 +352,15 @@ fn generator(c: &PolicyConfig) -> Result<()> {
     if train_steps == 0 {
         return fail("generator.num_train_steps", "must be at least 1");
     }
-    if let Some(steps) = c.sampling.steps {
-        if steps == 0 || steps > train_steps {
-            let limit = if train_steps == usize::MAX {
-                "≥ 1".to_string()
-            } else {
-                format!("in 1 ..= {train_steps} (the training steps)")
-            };
-            return fail("sampling.steps", format!("= {steps}: must be {limit}"));
-        }
+    if let Some(steps) = c.sampling.steps
+        && (steps == 0 || steps > train_steps)
+    {
+        let limit = if train_steps == usize::MAX {
+            "≥ 1".to_string()
+        } else {
+            format!("in 1 ..= {train_steps} (the training steps)")
+        };
+        return fail("sampling.steps", format!("= {steps}: must be {limit}"));
     }
     // Building the generator runs the generator's own checks (schedules, grids).
     let chunk = poco_diffusion::ChunkShape::new(c.horizon.prediction, poco_data::ACTION_DIM)

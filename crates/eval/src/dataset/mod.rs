@@ -4,8 +4,10 @@
 //!
 //! Memory: every observation is kept once, and only the streams the config reads
 //! ([`InputSpec`]) — for the dual-branch encoder not even the tactile images, only the frozen
-//! estimator's `[T̂; c]` (7 numbers); windows are (episode, start) pairs. 200 episodes of 150
-//! steps at paper size (512 points, 2 × 121 markers) take about 45 MB.
+//! estimator's `[T̂; c]` (7 numbers); windows are (episode, start) pairs. At paper size an
+//! observation of PoCoDP3 takes 10.1 kB (512 × 3 points 6.1 kB, 2 × 121 markers × 4 values
+//! 3.9 kB, state, action, `[T̂; c]`), so 200 episodes of 150 steps take about 300 MB; the DP
+//! baseline's two 84×84 RGB views add 42 kB per observation (8-bit), 1.3 GB for the same set.
 
 mod batch;
 mod inputs;

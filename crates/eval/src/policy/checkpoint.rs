@@ -67,6 +67,10 @@ pub struct RunInfo {
     pub has_pose: bool,
     /// Every parameter and buffer of the policy.
     pub parameters: Vec<ParamRecord>,
+    /// The architecture sections of the config trained (so a later mismatch can name the
+    /// sections that differ even when `config.toml` itself was edited).
+    #[serde(default)]
+    pub architecture: serde_json::Value,
 }
 
 /// Where training stood when a checkpoint was written.
@@ -206,22 +210,37 @@ fn load_named(store: &ParamStore, tensors: &[(String, Tensor)], file: &Path) -> 
 }
 
 /// The config sections whose values differ (for mismatch messages).
-fn differing_sections(a: &PolicyConfig, b: &PolicyConfig) -> Vec<String> {
-    let (Ok(va), Ok(vb)) = (serde_json::to_value(a), serde_json::to_value(b)) else {
-        return Vec::new();
+/// The config sections that fix the architecture.
+const ARCHITECTURE_SECTIONS: [&str; 8] = [
+    "horizon",
+    "point_cloud",
+    "tactile",
+    "image",
+    "state",
+    "fusion",
+    "denoiser",
+    "generator",
+];
+
+/// The architecture sections of `config` as one JSON object.
+fn architecture_sections(config: &PolicyConfig) -> serde_json::Value {
+    let Ok(all) = serde_json::to_value(config) else {
+        return serde_json::Value::Null;
     };
-    let keys = [
-        "horizon",
-        "point_cloud",
-        "tactile",
-        "image",
-        "state",
-        "fusion",
-        "denoiser",
-        "generator",
-    ];
-    keys.iter()
-        .filter(|k| va.get(**k) != vb.get(**k))
+    let picked = ARCHITECTURE_SECTIONS
+        .iter()
+        .filter_map(|k| all.get(*k).map(|v| (k.to_string(), v.clone())))
+        .collect();
+    serde_json::Value::Object(picked)
+}
+
+/// The architecture sections in which `trained` (as [`architecture_sections`] recorded it)
+/// and `config` differ.
+fn differing_sections(trained: &serde_json::Value, config: &PolicyConfig) -> Vec<String> {
+    let now = architecture_sections(config);
+    ARCHITECTURE_SECTIONS
+        .iter()
+        .filter(|k| trained.get(**k) != now.get(**k))
         .map(|k| k.to_string())
         .collect()
 }
@@ -235,9 +254,11 @@ pub(crate) fn read_run_config(run_dir: &Path) -> Result<PolicyConfig> {
 pub fn check_compatible(run_dir: &Path, config: &PolicyConfig) -> Result<RunInfo> {
     let info = read_run_info(run_dir)?;
     if info.fingerprint != config.architecture_fingerprint() {
-        let differing = read_run_config(run_dir)
-            .map(|trained| differing_sections(&trained, config))
-            .unwrap_or_default();
+        let differing = if info.architecture.is_object() {
+            differing_sections(&info.architecture, config)
+        } else {
+            Vec::new()
+        };
         return Err(EvalError::checkpoint(
             run_dir,
             format!(
@@ -282,6 +303,7 @@ impl Policy {
             data_file: data_file.to_path_buf(),
             has_pose,
             parameters: parameter_records(&self.store),
+            architecture: architecture_sections(&self.config),
         };
         let json = serde_json::to_string_pretty(&info)
             .map_err(|e| EvalError::checkpoint(run_dir, e.to_string()))?;

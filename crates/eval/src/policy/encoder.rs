@@ -28,7 +28,8 @@ use crate::config::{
 use crate::dataset::ObsBatch;
 use crate::error::{EvalError, Result};
 
-/// The tactile part, as the config picks it.
+/// The tactile part, as the config picks it (one per policy, so variant sizes do not matter).
+#[allow(clippy::large_enum_variant)]
 enum TactileStack {
     /// Marker branch + pose MLP on the (precomputed) frozen estimator's `[T̂; c]`.
     DualBranch {
@@ -54,6 +55,23 @@ struct ImageEncoder {
     keypoints: usize,
 }
 
+/// Crops `[N, 3, s, s]` images to `[N, 3, c, c]` at `offsets[n]` (row, column) per image.
+fn crop_images(images: &Tensor, crop: usize, offsets: &[(usize, usize)]) -> Result<Tensor> {
+    let d = images.dims();
+    let (n, s) = (d[0], d[2]);
+    let data = images.data();
+    let mut out = Vec::with_capacity(n * 3 * crop * crop);
+    for (i, &(r0, c0)) in offsets.iter().enumerate().take(n) {
+        for ch in 0..3 {
+            let plane = &data[(i * 3 + ch) * s * s..(i * 3 + ch + 1) * s * s];
+            for r in r0..r0 + crop {
+                out.extend_from_slice(&plane[r * s + c0..r * s + c0 + crop]);
+            }
+        }
+    }
+    Ok(Tensor::from_vec(out, &[n, 3, crop, crop])?)
+}
+
 impl ImageEncoder {
     fn new(vb: &VarBuilder, config: &crate::config::ImageConfig) -> Result<Self> {
         let backbone = ResNet18::new(
@@ -67,7 +85,8 @@ impl ImageEncoder {
                 num_classes: None,
             },
         )?;
-        let (h, w) = ResNet18::feature_map_size(config.image_size, config.image_size);
+        let input = config.crop.unwrap_or(config.image_size);
+        let (h, w) = ResNet18::feature_map_size(input, input);
         let pool = SpatialSoftmax::new(
             &vb.pp("pool"),
             backbone.out_channels(),
@@ -116,6 +135,7 @@ pub struct ObservationEncoder {
     point_cloud: Option<PointNetEncoder>,
     tactile: TactileStack,
     cameras: Vec<ImageEncoder>,
+    crop: Option<usize>,
     state: StateEncoder,
     fusion: Option<Box<dyn Fusion>>,
     step_dim: usize,
@@ -228,6 +248,7 @@ impl ObservationEncoder {
             point_cloud,
             tactile,
             cameras,
+            crop: config.image.crop,
             state,
             fusion,
             step_dim: fused_dim + state_dim,
@@ -245,8 +266,24 @@ impl ObservationEncoder {
         self.obs_steps * self.step_dim
     }
 
-    /// Encodes `B · To` observation steps (`mode` drives BatchNorm in trainable ResNets).
+    /// Encodes `B · To` observation steps (`mode` drives BatchNorm in trainable ResNets;
+    /// camera images, when cropped, take the centred window).
     pub fn encode(&self, obs: &ObsBatch, mode: Mode) -> Result<EncodedObs> {
+        self.encode_with(obs, mode, None)
+    }
+
+    /// [`ObservationEncoder::encode`] for training: camera images, when cropped, take a
+    /// random window each, drawn from `rng`.
+    pub fn encode_train(&self, obs: &ObsBatch, rng: &mut poco_tensor::Rng) -> Result<EncodedObs> {
+        self.encode_with(obs, Mode::Train, Some(rng))
+    }
+
+    fn encode_with(
+        &self,
+        obs: &ObsBatch,
+        mode: Mode,
+        mut crop_rng: Option<&mut poco_tensor::Rng>,
+    ) -> Result<EncodedObs> {
         if obs.steps != self.obs_steps {
             return Err(EvalError::Input {
                 what: "observation batch",
@@ -300,12 +337,26 @@ impl ObservationEncoder {
                 if obs.cameras.len() != self.cameras.len() {
                     return Err(missing("camera images"));
                 }
-                let feats = self
-                    .cameras
-                    .iter()
-                    .zip(&obs.cameras)
-                    .map(|(enc, images)| enc.forward(images, mode))
-                    .collect::<Result<Vec<_>>>()?;
+                let mut feats = Vec::with_capacity(self.cameras.len());
+                for (enc, images) in self.cameras.iter().zip(&obs.cameras) {
+                    let input = match self.crop {
+                        None => images.clone(),
+                        Some(c) => {
+                            let n = images.dims()[0];
+                            let room = images.dims()[2].saturating_sub(c);
+                            let offsets: Vec<(usize, usize)> = match crop_rng.as_deref_mut() {
+                                Some(rng) => (0..n)
+                                    .map(|_| {
+                                        (rng.int_range(0, room + 1), rng.int_range(0, room + 1))
+                                    })
+                                    .collect(),
+                                None => vec![(room / 2, room / 2); n],
+                            };
+                            crop_images(images, c, &offsets)?
+                        }
+                    };
+                    feats.push(enc.forward(&input, mode)?);
+                }
                 let refs: Vec<&Tensor> = feats.iter().collect();
                 (Tensor::concat(&refs, 1)?, None)
             }

@@ -31,6 +31,7 @@ pub use encoder::{EncodedObs, ObservationEncoder, image_encoder_config};
 pub use history::ObservationHistory;
 
 /// The denoiser: one U-Net, or the reference-guided method's two (`A_ref^θ`, `ε_θ`).
+#[allow(clippy::large_enum_variant)] // one per policy
 enum UnetDenoiser {
     One(ConditionalUnet1D),
     Two(DenoiserPair<ConditionalUnet1D, ConditionalUnet1D>),
@@ -237,7 +238,7 @@ impl Policy {
     /// The training loss of one batch (the generator's objective on the normalised actions),
     /// with gradients reaching every trainable parameter: U-Net, fusion and encoders.
     pub fn training_loss(&self, batch: &Batch, rng: &mut Rng) -> Result<Tensor> {
-        let encoded = self.encoder.encode(&batch.obs, Mode::Train)?;
+        let encoded = self.encoder.encode_train(&batch.obs, rng)?;
         Ok(self.generator.training_loss(
             self.denoiser.as_dyn(),
             &batch.actions,

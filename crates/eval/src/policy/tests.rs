@@ -84,7 +84,6 @@ fn batch_of(policy: &Policy, episode: &poco_data::Episode, starts: &[isize]) -> 
         }),
         cameras: Vec::new(),
     };
-    let mut actions = actions;
     policy.normalizer().action.normalize_in_place(&mut actions);
     Batch {
         obs: merged,

@@ -33,9 +33,9 @@ use crate::progress::{Progress, ProgressMode};
 pub use metrics::{EpochMetrics, METRICS_FILE, PLOT_FILE, SUMMARY_FILE, read_metrics};
 
 /// Salt of the diffusion-noise generator's seed.
-const NOISE_STREAM: u64 = 0x6e6f_6973_65; // "noise"
+const NOISE_STREAM: u64 = 0x006e_6f69_7365; // "noise"
 /// Salt of the validation noise (fixed, so validation losses of different epochs compare).
-const VALIDATION_STREAM: u64 = 0x7661_6c69_64; // "valid"
+const VALIDATION_STREAM: u64 = 0x0076_616c_6964; // "valid"
 
 /// What to train.
 #[derive(Clone, Debug)]

@@ -2,7 +2,7 @@
 //! letting go before the hole is over the hook's tip drops it.
 //!
 //! Geometry (wrench frame: origin at the ring centre, bottom face, z up, handle along +x):
-//! ring of 8 boxes, hole Ø 18 mm, outer Ø 34 mm, 6 mm thick; handle 134 × 12 × 6 mm; a grip
+//! ring of 8 boxes, hole Ø 12 mm (across the flats), outer Ø 34 mm, 6 mm thick; handle 134 × 12 × 6 mm; a grip
 //! sleeve 6 mm along the handle × 18 mm across × 10 mm tall at 70 mm from the ring centre (near
 //! the centre of mass); 80 g, μ 0.8. Hook: an 80 × 80 × 6 mm plate, a 16 × 16 mm post 200 mm
 //! tall, an arm 8 mm wide × 6 mm thick running 70 mm along +y from the post top, and an upward
@@ -25,8 +25,9 @@ use crate::math::{Pose, Quat, Vec3, tcp_down, yaw};
 use crate::rng::SimRng;
 use crate::world::{BoxPart, Scene};
 
-/// Ring hole radius, metres.
-pub const HOLE_RADIUS: f32 = 0.009;
+/// Ring hole radius (apothem of the octagonal hole), metres: 3 mm of clearance around the
+/// 6 mm hook tip, as a hanging hole is sized to its hook.
+pub const HOLE_RADIUS: f32 = 0.006;
 /// Ring outer radius, metres.
 pub const RING_RADIUS: f32 = 0.017;
 /// Ring thickness, metres.

@@ -1,0 +1,123 @@
+//! U-Net forward time of the packed inference path, as wall time (median and minimum over the
+//! repeats) and as CPU time per call (all threads; robust to a busy machine descheduling the
+//! process, unlike wall time). The same configuration as `bench/torch_unet.py time`.
+//!
+//! ```sh
+//! CARGO_TARGET_DIR=/work/targets/diffusion cargo run -p poco-diffusion --release --example unet_latency -- \
+//!     --down-dims 128,256,512 --batch 1 --repeat 40 --threads 2
+//! ```
+
+use std::time::Instant;
+
+use poco_diffusion::unet::{NamedWeights, PackedUnet, UnetConfig};
+
+fn arg(name: &str, default: &str) -> String {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
+        .unwrap_or_else(|| default.to_string())
+}
+
+/// CPU seconds used by this process so far (user + system, all threads), from /proc.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or_default()
+        .split_whitespace()
+        .collect();
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+fn weights(config: &UnetConfig) -> NamedWeights {
+    let mut state = 0x2545_F491_4F6C_DD1Du64;
+    let mut map = std::collections::BTreeMap::new();
+    for spec in config.parameter_specs() {
+        let n: usize = spec.shape.iter().product();
+        let fan_in: usize = spec.shape.iter().skip(1).product::<usize>().max(1);
+        let bound = 1.0 / (fan_in as f32).sqrt();
+        let values = if spec.name.contains(".block.1.") {
+            vec![
+                if spec.name.ends_with("weight") {
+                    1.0
+                } else {
+                    0.0
+                };
+                n
+            ]
+        } else {
+            (0..n)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    ((state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * bound
+                })
+                .collect()
+        };
+        map.insert(spec.name, (spec.shape, values));
+    }
+    NamedWeights(map)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let dims: Vec<usize> = arg("--down-dims", "128,256,512")
+        .split(',')
+        .map(|d| d.parse())
+        .collect::<Result<_, _>>()?;
+    let batch: usize = arg("--batch", "1").parse()?;
+    let repeat: usize = arg("--repeat", "20").parse()?;
+    let threads: usize = arg("--threads", "2").parse()?;
+    let horizon = 16;
+    let config = UnetConfig {
+        action_dim: 10,
+        global_cond_dim: 256,
+        down_dims: dims.clone(),
+        ..UnetConfig::default()
+    };
+    let unet = PackedUnet::new(&config, &weights(&config))?;
+    let sample: Vec<f32> = (0..batch * horizon * 10)
+        .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+        .collect();
+    let times = vec![50.0f32; batch];
+    let cond: Vec<f32> = (0..batch * 256)
+        .map(|i| ((i * 13 % 29) as f32 / 14.0) - 1.0)
+        .collect();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    let (wall, cpu) = pool.install(
+        || -> Result<(Vec<f64>, f64), poco_diffusion::DiffusionError> {
+            for _ in 0..3 {
+                unet.forward(&sample, batch, horizon, &times, &cond)?;
+            }
+            let mut wall = Vec::with_capacity(repeat);
+            let cpu_start = cpu_seconds();
+            for _ in 0..repeat {
+                let start = Instant::now();
+                std::hint::black_box(unet.forward(&sample, batch, horizon, &times, &cond)?);
+                wall.push(start.elapsed().as_secs_f64());
+            }
+            Ok((wall, (cpu_seconds() - cpu_start) / repeat as f64))
+        },
+    )?;
+    let mut sorted = wall.clone();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let median = sorted[sorted.len() / 2];
+    println!(
+        "poco packed U-Net down_dims {dims:?} batch {batch} threads {threads}: median {:.2} ms, min {:.2} ms, CPU {:.2} ms/call, {:.1} samples/s ({repeat} runs)",
+        median * 1e3,
+        sorted[0] * 1e3,
+        cpu * 1e3,
+        batch as f64 / median
+    );
+    Ok(())
+}

@@ -1,0 +1,74 @@
+//! `poco eval`: closed-loop evaluation of a trained run in simulation. Thin over poco-eval's
+//! `evaluate` module.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use poco_eval::evaluate::{DEFAULT_EVAL_SEED, EvalOptions, default_workers, evaluate, markdown};
+use poco_eval::policy::WeightsChoice;
+use poco_eval::progress::ProgressMode;
+
+/// Evaluate a trained policy in simulation (receding horizon: execute Ta of H, re-plan).
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Run directory (`poco train --out DIR`); its newest checkpoint is evaluated.
+    #[arg(long, value_name = "DIR")]
+    run: PathBuf,
+    /// Episodes (environment initialisations).
+    #[arg(long, default_value_t = 50)]
+    episodes: usize,
+    /// Seed of the first episode; episode k uses seed + k. The default is held out from
+    /// training data (`poco collect` seeds start at 0).
+    #[arg(long, default_value_t = DEFAULT_EVAL_SEED)]
+    seed: u64,
+    /// Sampling steps (default: the config's; paper Fig. 7a sweeps them).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Task (default: the config's).
+    #[arg(long)]
+    task: Option<String>,
+    /// Episodes run in parallel (results are identical to one worker).
+    #[arg(long, default_value_t = default_workers())]
+    workers: usize,
+    /// Evaluate the live weights instead of the EMA.
+    #[arg(long)]
+    live_weights: bool,
+    /// Cut episodes after this many control steps (default: the task's limit).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Print the report as JSON (it is written to RUN/eval/ as JSON and Markdown either way).
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `poco eval`.
+pub fn run(args: EvalArgs) -> Result<()> {
+    let options = EvalOptions {
+        run_dir: args.run.clone(),
+        episodes: args.episodes,
+        seed: args.seed,
+        steps: args.steps,
+        task: args.task.clone(),
+        workers: args.workers,
+        weights: if args.live_weights {
+            WeightsChoice::Live
+        } else {
+            WeightsChoice::Ema
+        },
+        max_steps: args.max_steps,
+        write: true,
+        progress: ProgressMode::Auto,
+    };
+    let report =
+        evaluate(&options).with_context(|| format!("poco eval --run {}", args.run.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("{}", markdown(&report));
+        for f in &report.files {
+            println!("written: {}", f.display());
+        }
+    }
+    Ok(())
+}

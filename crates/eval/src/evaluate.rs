@@ -1,0 +1,657 @@
+//! `poco eval`: closed-loop evaluation of a trained run in poco-sim — success rate with a 95 %
+//! Wilson interval, episode lengths, and the inference latency per action chunk split into the
+//! encoders and the denoising loop (median and p95).
+//!
+//! ## Seeds
+//!
+//! Episode `k` of an evaluation starting at `--seed S` resets the simulator with seed `S + k`.
+//! Training data uses low seeds (`poco collect` starts at 0, attempt `k` uses seed `k`; pose data
+//! starts at 1 000 000), so evaluations start at [`DEFAULT_EVAL_SEED`] = 100 000: held-out
+//! initialisations for any demonstration set of fewer than 100 000 attempts. `poco demo` and
+//! `poco ablate` follow the same convention.
+//!
+//! ## Files
+//!
+//! The report goes into `RUN/eval/` as `<label>.json` and `<label>.md`, where the label names
+//! the checkpoint, the sampling steps, the first seed and the episode count
+//! (`step-0000001200_steps-5_seed-100000_n-50`), so evaluations of other checkpoints or step
+//! counts sit side by side.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::collect::env_config_for;
+use crate::error::{EvalError, Result};
+use crate::policy::{Policy, WeightsChoice, latest_checkpoint, write_atomic};
+use crate::progress::{Progress, ProgressMode};
+use crate::rollout::{Agent, EpisodeOutcome, PolicyAgent, run_rollouts};
+use crate::stats::{Interval, LatencyStats, quantile, wilson_interval};
+
+/// The first evaluation seed unless told otherwise (see the module docs).
+pub const DEFAULT_EVAL_SEED: u64 = 100_000;
+/// The folder of evaluation reports inside a run.
+pub const EVAL_DIR: &str = "eval";
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    /// The run directory (`poco train --out DIR`).
+    pub run_dir: PathBuf,
+    /// Episodes (environment initialisations).
+    pub episodes: usize,
+    /// Seed of the first episode; episode `k` uses `seed + k`.
+    pub seed: u64,
+    /// Sampling steps (default: the config's).
+    pub steps: Option<usize>,
+    /// Task (default: the config's).
+    pub task: Option<String>,
+    /// Worker threads (episodes in parallel; results are identical to one worker).
+    pub workers: usize,
+    /// EMA (default) or live weights.
+    pub weights: WeightsChoice,
+    /// Override of the task's step limit (tests, quick looks).
+    pub max_steps: Option<usize>,
+    /// Write the JSON and Markdown reports into `RUN/eval/`.
+    pub write: bool,
+    /// Progress output.
+    pub progress: ProgressMode,
+}
+
+impl EvalOptions {
+    /// `episodes` episodes of `run_dir` from [`DEFAULT_EVAL_SEED`], config defaults, two
+    /// workers, EMA weights, reports written, progress shown.
+    pub fn new(run_dir: impl Into<PathBuf>, episodes: usize) -> Self {
+        Self {
+            run_dir: run_dir.into(),
+            episodes,
+            seed: DEFAULT_EVAL_SEED,
+            steps: None,
+            task: None,
+            workers: default_workers(),
+            weights: WeightsChoice::Ema,
+            max_steps: None,
+            write: true,
+            progress: ProgressMode::Auto,
+        }
+    }
+}
+
+/// Worker threads by default: the machine's parallelism, at most 2 (the inference kernels use
+/// the rest).
+pub fn default_workers() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get().min(2))
+        .unwrap_or(1)
+}
+
+/// Episode lengths in control steps.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LengthStats {
+    /// Mean over all episodes.
+    pub mean: f64,
+    /// Median over all episodes.
+    pub median: f64,
+    /// Mean over the successful episodes (`None` without success).
+    pub mean_success: Option<f64>,
+    /// Longest episode.
+    pub max: usize,
+}
+
+impl LengthStats {
+    /// The lengths of `outcomes`; `None` when empty.
+    pub fn of(outcomes: &[EpisodeOutcome]) -> Option<Self> {
+        let all: Vec<f64> = outcomes.iter().map(|o| o.steps as f64).collect();
+        let ok: Vec<f64> = outcomes
+            .iter()
+            .filter(|o| o.success)
+            .map(|o| o.steps as f64)
+            .collect();
+        Some(Self {
+            mean: all.iter().sum::<f64>() / all.len().max(1) as f64,
+            median: quantile(&all, 0.5)?,
+            mean_success: (!ok.is_empty()).then(|| ok.iter().sum::<f64>() / ok.len() as f64),
+            max: outcomes.iter().map(|o| o.steps).max()?,
+        })
+    }
+}
+
+/// Inference latency per action chunk.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LatencyReport {
+    /// Action chunks sampled.
+    pub chunks: usize,
+    /// Observation extraction, frozen pose estimator, encoders and fusion.
+    pub encode: LatencyStats,
+    /// The sampler's denoiser calls.
+    pub denoise: LatencyStats,
+    /// Both (per chunk).
+    pub total: LatencyStats,
+}
+
+impl LatencyReport {
+    /// The latencies of every plan of `outcomes`; `None` when no plan was timed (expert).
+    pub fn of(outcomes: &[EpisodeOutcome]) -> Option<Self> {
+        let encode: Vec<f64> = outcomes
+            .iter()
+            .flat_map(|o| o.encode_s.iter().copied())
+            .collect();
+        let denoise: Vec<f64> = outcomes
+            .iter()
+            .flat_map(|o| o.denoise_s.iter().copied())
+            .collect();
+        let total: Vec<f64> = encode.iter().zip(&denoise).map(|(a, b)| a + b).collect();
+        Some(Self {
+            chunks: total.len(),
+            encode: LatencyStats::from_seconds(&encode)?,
+            denoise: LatencyStats::from_seconds(&denoise)?,
+            total: LatencyStats::from_seconds(&total)?,
+        })
+    }
+}
+
+/// One row of the per-episode table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    /// Environment seed.
+    pub seed: u64,
+    /// Success.
+    pub success: bool,
+    /// Control steps.
+    pub steps: usize,
+    /// Action chunks.
+    pub chunks: usize,
+    /// Mean `α_pose` (contact attention), if any.
+    pub mean_attention_pose: Option<f64>,
+}
+
+/// The result of `poco eval` (also written as JSON).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// poco version.
+    pub poco_version: String,
+    /// Config name.
+    pub name: String,
+    /// Run directory.
+    pub run_dir: PathBuf,
+    /// Checkpoint evaluated (directory name inside `checkpoints/`).
+    pub checkpoint: String,
+    /// Its optimiser step, when the name carries it.
+    pub checkpoint_step: Option<u64>,
+    /// `"ema"` or `"live"`.
+    pub weights: String,
+    /// Task.
+    pub task: String,
+    /// Sampling steps used.
+    pub sampling_steps: usize,
+    /// Generator kind (`reference_guided`, `ddim`, …).
+    pub generator: String,
+    /// Seeds `[first, last]`.
+    pub seeds: [u64; 2],
+    /// Episodes.
+    pub episodes: usize,
+    /// Successful episodes.
+    pub successes: usize,
+    /// `successes / episodes`.
+    pub success_rate: f64,
+    /// 95 % Wilson score interval of the success rate.
+    pub success_ci95: Interval,
+    /// Episode lengths.
+    pub episode_length: LengthStats,
+    /// Inference latency per chunk.
+    pub latency: LatencyReport,
+    /// Mean `α_pose` over every chunk of every episode (contact attention).
+    pub mean_attention_pose: Option<f64>,
+    /// Worker threads.
+    pub workers: usize,
+    /// Wall time, seconds.
+    pub wall_s: f64,
+    /// Every episode.
+    pub per_episode: Vec<EpisodeRow>,
+    /// The JSON and Markdown files written (empty when not written).
+    pub files: Vec<PathBuf>,
+}
+
+fn generator_kind(policy: &Policy) -> String {
+    serde_json::to_value(&policy.config().generator)
+        .ok()
+        .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// The optimiser step in a checkpoint directory name (`step-0000001200` → 1200).
+pub fn checkpoint_step(name: &str) -> Option<u64> {
+    name.strip_prefix("step-")?.parse().ok()
+}
+
+/// Evaluates the newest checkpoint of a run (see the module docs).
+pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
+    let started = Instant::now();
+    if options.episodes == 0 {
+        return Err(EvalError::Input {
+            what: "--episodes",
+            message: "must be at least 1".into(),
+        });
+    }
+    if options.steps == Some(0) {
+        return Err(EvalError::Input {
+            what: "--steps",
+            message: "must be at least 1".into(),
+        });
+    }
+    if options.max_steps == Some(0) {
+        return Err(EvalError::Input {
+            what: "--max-steps",
+            message: "must be at least 1".into(),
+        });
+    }
+    let run_dir = &options.run_dir;
+    let policy = Policy::load_with(run_dir, options.weights)?;
+    let checkpoint = latest_checkpoint(run_dir)?
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let config = policy.config().clone();
+    let task = options.task.clone().unwrap_or_else(|| config.task.clone());
+    let mut env_config = env_config_for(&config);
+    // The tactile resolution the run was trained on (tactile-free configs still read markers).
+    let sensor = &policy.spec().sensor;
+    env_config.tactile.image_width = sensor.image_width;
+    env_config.tactile.image_height = sensor.image_height;
+    env_config.max_steps = options.max_steps;
+    let sampling_steps = options.steps.unwrap_or_else(|| config.sampling_steps());
+    let generator = generator_kind(&policy);
+    drop(policy);
+    let seeds: Vec<u64> = (0..options.episodes as u64)
+        .map(|k| options.seed.checked_add(k))
+        .collect::<Option<_>>()
+        .ok_or_else(|| EvalError::Input {
+            what: "--seed",
+            message: "seed + episodes overflows u64".into(),
+        })?;
+    let weights = options.weights;
+    let steps = options.steps;
+    let factory = move || -> Result<Box<dyn Agent>> {
+        Ok(Box::new(PolicyAgent::new(
+            Policy::load_with(run_dir, weights)?,
+            steps,
+        )))
+    };
+    let mut progress = Progress::new(
+        options.progress,
+        &format!("eval {}", config.name),
+        options.episodes as u64,
+    );
+    let mut successes = 0usize;
+    let outcomes = run_rollouts(
+        &task,
+        &env_config,
+        &seeds,
+        options.workers,
+        &factory,
+        &mut |done, outcome| {
+            successes += usize::from(outcome.success);
+            progress.set(
+                done as u64,
+                &format!(
+                    "{successes}/{done} succeeded (seed {} {} in {} steps)",
+                    outcome.seed,
+                    if outcome.success { "ok" } else { "failed" },
+                    outcome.steps
+                ),
+            );
+        },
+    )?;
+    let report = build_report(
+        ReportContext {
+            name: config.name.clone(),
+            run_dir: run_dir.clone(),
+            checkpoint,
+            weights: options.weights,
+            task,
+            sampling_steps,
+            generator,
+            workers: options.workers,
+            wall_s: started.elapsed().as_secs_f64(),
+        },
+        &outcomes,
+    )?;
+    progress.finish(&format!(
+        "{}/{} succeeded ({:.0} %, 95 % CI {:.0}–{:.0} %)",
+        report.successes,
+        report.episodes,
+        100.0 * report.success_rate,
+        100.0 * report.success_ci95.low,
+        100.0 * report.success_ci95.high
+    ));
+    if options.write {
+        write_report(report)
+    } else {
+        Ok(report)
+    }
+}
+
+/// What a report needs besides the outcomes.
+struct ReportContext {
+    name: String,
+    run_dir: PathBuf,
+    checkpoint: String,
+    weights: WeightsChoice,
+    task: String,
+    sampling_steps: usize,
+    generator: String,
+    workers: usize,
+    wall_s: f64,
+}
+
+fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalReport> {
+    let none = |what: &str| EvalError::Input {
+        what: "evaluation",
+        message: format!("no {what} to summarise"),
+    };
+    let episodes = outcomes.len();
+    let successes = outcomes.iter().filter(|o| o.success).count();
+    let attention: Vec<f64> = outcomes
+        .iter()
+        .filter_map(|o| o.mean_attention_pose)
+        .collect();
+    let chunks: usize = outcomes.iter().map(|o| o.encode_s.len()).sum();
+    let weighted: f64 = outcomes
+        .iter()
+        .filter_map(|o| o.mean_attention_pose.map(|a| a * o.encode_s.len() as f64))
+        .sum();
+    Ok(EvalReport {
+        poco_version: env!("CARGO_PKG_VERSION").to_string(),
+        name: ctx.name,
+        run_dir: ctx.run_dir,
+        checkpoint_step: checkpoint_step(&ctx.checkpoint),
+        checkpoint: ctx.checkpoint,
+        weights: match ctx.weights {
+            WeightsChoice::Ema => "ema".into(),
+            WeightsChoice::Live => "live".into(),
+        },
+        task: ctx.task,
+        sampling_steps: ctx.sampling_steps,
+        generator: ctx.generator,
+        seeds: [
+            outcomes.first().map_or(0, |o| o.seed),
+            outcomes.last().map_or(0, |o| o.seed),
+        ],
+        episodes,
+        successes,
+        success_rate: successes as f64 / episodes.max(1) as f64,
+        success_ci95: wilson_interval(successes, episodes, 0.95).ok_or_else(|| none("episode"))?,
+        episode_length: LengthStats::of(outcomes).ok_or_else(|| none("episode"))?,
+        latency: LatencyReport::of(outcomes).ok_or_else(|| none("timed chunk"))?,
+        mean_attention_pose: (!attention.is_empty() && chunks > 0)
+            .then(|| weighted / chunks as f64),
+        workers: ctx.workers,
+        wall_s: ctx.wall_s,
+        per_episode: outcomes
+            .iter()
+            .map(|o| EpisodeRow {
+                seed: o.seed,
+                success: o.success,
+                steps: o.steps,
+                chunks: o.plans,
+                mean_attention_pose: o.mean_attention_pose,
+            })
+            .collect(),
+        files: Vec::new(),
+    })
+}
+
+/// The file label of a report (see the module docs).
+pub fn report_label(report: &EvalReport) -> String {
+    format!(
+        "{}_steps-{}_seed-{}_n-{}{}",
+        report.checkpoint,
+        report.sampling_steps,
+        report.seeds[0],
+        report.episodes,
+        if report.weights == "ema" { "" } else { "_live" }
+    )
+}
+
+/// Writes `report` as JSON and Markdown into `RUN/eval/` and returns it with `files` set.
+pub fn write_report(mut report: EvalReport) -> Result<EvalReport> {
+    let dir = report.run_dir.join(EVAL_DIR);
+    std::fs::create_dir_all(&dir).map_err(|e| EvalError::io(&dir, "create", e))?;
+    let label = report_label(&report);
+    let json_path = dir.join(format!("{label}.json"));
+    let md_path = dir.join(format!("{label}.md"));
+    report.files = vec![json_path.clone(), md_path.clone()];
+    let json = serde_json::to_string_pretty(&report)
+        .map_err(|e| EvalError::checkpoint(&json_path, e.to_string()))?;
+    write_atomic(&json_path, json.as_bytes())?;
+    write_atomic(&md_path, markdown(&report).as_bytes())?;
+    Ok(report)
+}
+
+/// Reads a report written by [`write_report`].
+pub fn read_report(path: &Path) -> Result<EvalReport> {
+    let text = std::fs::read_to_string(path).map_err(|e| EvalError::io(path, "read", e))?;
+    serde_json::from_str(&text)
+        .map_err(|e| EvalError::checkpoint(path, format!("not an evaluation report: {e}")))
+}
+
+fn ms(v: f64) -> String {
+    if v >= 100.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.1}")
+    }
+}
+
+/// The report as Markdown: a summary table, the latency split and every episode.
+pub fn markdown(r: &EvalReport) -> String {
+    let l = &r.latency;
+    let mut out = format!(
+        "# Evaluation of `{}` on `{}`\n\n\
+         Run `{}`, checkpoint `{}` ({} weights), {} sampling with {} steps; seeds {}–{}; \
+         {} worker(s), {:.1} s.\n\n\
+         | episodes | success | 95 % CI (Wilson) | mean length | mean length (successes) |\n\
+         | --- | --- | --- | --- | --- |\n\
+         | {} | {}/{} = {:.2} | [{:.2}, {:.2}] | {:.1} | {} |\n\n\
+         Inference latency per action chunk ({} chunks, batch 1):\n\n\
+         | part | median (ms) | p95 (ms) | mean (ms) |\n| --- | --- | --- | --- |\n\
+         | encoders | {} | {} | {} |\n| denoising | {} | {} | {} |\n| total | {} | {} | {} |\n",
+        r.name,
+        r.task,
+        r.run_dir.display(),
+        r.checkpoint,
+        r.weights,
+        r.generator,
+        r.sampling_steps,
+        r.seeds[0],
+        r.seeds[1],
+        r.workers,
+        r.wall_s,
+        r.episodes,
+        r.successes,
+        r.episodes,
+        r.success_rate,
+        r.success_ci95.low,
+        r.success_ci95.high,
+        r.episode_length.mean,
+        r.episode_length
+            .mean_success
+            .map_or("–".into(), |m| format!("{m:.1}")),
+        l.chunks,
+        ms(l.encode.median_ms),
+        ms(l.encode.p95_ms),
+        ms(l.encode.mean_ms),
+        ms(l.denoise.median_ms),
+        ms(l.denoise.p95_ms),
+        ms(l.denoise.mean_ms),
+        ms(l.total.median_ms),
+        ms(l.total.p95_ms),
+        ms(l.total.mean_ms),
+    );
+    if let Some(a) = r.mean_attention_pose {
+        out.push_str(&format!(
+            "\nMean contact-attention weight on the pose token α_pose: {a:.3}.\n"
+        ));
+    }
+    out.push_str("\n| seed | success | steps | chunks |\n| --- | --- | --- | --- |\n");
+    for e in &r.per_episode {
+        out.push_str(&format!(
+            "| {} | {} | {} | {} |\n",
+            e.seed,
+            if e.success { "yes" } else { "no" },
+            e.steps,
+            e.chunks
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(seed: u64, success: bool, steps: usize, timings: &[(f64, f64)]) -> EpisodeOutcome {
+        EpisodeOutcome {
+            seed,
+            success,
+            steps,
+            plans: timings.len(),
+            encode_s: timings.iter().map(|t| t.0).collect(),
+            denoise_s: timings.iter().map(|t| t.1).collect(),
+            mean_attention_pose: None,
+            wall_s: 0.0,
+        }
+    }
+
+    fn context() -> ReportContext {
+        ReportContext {
+            name: "x".into(),
+            run_dir: PathBuf::from("/tmp/run"),
+            checkpoint: "step-0000000042".into(),
+            weights: WeightsChoice::Ema,
+            task: "plug-insert".into(),
+            sampling_steps: 5,
+            generator: "reference_guided".into(),
+            workers: 1,
+            wall_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn report_counts_successes_lengths_and_splits_latency() {
+        let outcomes = [
+            outcome(10, true, 80, &[(0.010, 0.020), (0.012, 0.022)]),
+            outcome(11, false, 200, &[(0.014, 0.030)]),
+        ];
+        let r = build_report(context(), &outcomes).unwrap();
+        assert_eq!((r.episodes, r.successes), (2, 1));
+        assert_eq!(r.success_rate, 0.5);
+        assert_eq!(r.seeds, [10, 11]);
+        assert_eq!(r.checkpoint_step, Some(42));
+        let ci = wilson_interval(1, 2, 0.95).unwrap();
+        assert_eq!(r.success_ci95, ci);
+        assert_eq!(r.episode_length.mean, 140.0);
+        assert_eq!(r.episode_length.mean_success, Some(80.0));
+        assert_eq!(r.episode_length.max, 200);
+        assert_eq!(r.latency.chunks, 3);
+        assert!((r.latency.encode.median_ms - 12.0).abs() < 1e-9);
+        assert!((r.latency.denoise.median_ms - 22.0).abs() < 1e-9);
+        assert!((r.latency.total.median_ms - 34.0).abs() < 1e-9);
+        let md = markdown(&r);
+        assert!(md.contains("| 2 | 1/2 = 0.50 |"), "{md}");
+        assert_eq!(report_label(&r), "step-0000000042_steps-5_seed-10_n-2");
+    }
+
+    #[test]
+    fn report_without_timed_chunks_is_an_error() {
+        let err = build_report(context(), &[outcome(0, true, 3, &[])]).unwrap_err();
+        assert!(err.to_string().contains("timed chunk"), "{err}");
+    }
+
+    /// An untrained tiny PoCoDP3 (dual branch, contact attention, reference-guided) run.
+    fn tiny_run(dir: &Path) -> PathBuf {
+        let config = crate::eval_testing::tiny_with_touch("[sampling]\nsteps = 2\n");
+        crate::eval_testing::untrained_run(&config, dir).unwrap()
+    }
+
+    fn quick(run: &Path, workers: usize) -> EvalOptions {
+        EvalOptions {
+            seed: 500,
+            workers,
+            max_steps: Some(10),
+            write: false,
+            progress: ProgressMode::Silent,
+            ..EvalOptions::new(run, 2)
+        }
+    }
+
+    #[test]
+    fn evaluation_of_a_policy_is_identical_with_one_or_two_workers() {
+        let dir = crate::testing::TempDir::new("eval-workers");
+        let run = tiny_run(dir.path());
+        // Everything but the wall-clock measurements.
+        let strip = |r: EvalReport| {
+            (
+                r.per_episode,
+                r.successes,
+                r.episode_length,
+                r.mean_attention_pose,
+                r.latency.chunks,
+            )
+        };
+        let one = evaluate(&quick(&run, 1)).unwrap();
+        assert_eq!(one.episodes, 2);
+        assert_eq!(one.seeds, [500, 501]);
+        assert_eq!(one.sampling_steps, 2);
+        assert_eq!(one.generator, "reference_guided");
+        // 10 steps at Ta = 8 per chunk: 2 chunks per episode.
+        assert_eq!(one.latency.chunks, 4);
+        assert!(
+            one.mean_attention_pose.is_some(),
+            "contact attention is logged"
+        );
+        let two = evaluate(&quick(&run, 2)).unwrap();
+        assert_eq!(strip(one), strip(two));
+    }
+
+    #[test]
+    fn steps_override_and_report_files_are_honoured() {
+        let dir = crate::testing::TempDir::new("eval-files");
+        let run = tiny_run(dir.path());
+        let mut options = quick(&run, 1);
+        options.steps = Some(3);
+        options.episodes = 1;
+        options.write = true;
+        let report = evaluate(&options).unwrap();
+        assert_eq!(report.sampling_steps, 3);
+        assert_eq!(report.files.len(), 2);
+        let back = read_report(&report.files[0]).unwrap();
+        assert_eq!(back, report);
+        let md = std::fs::read_to_string(&report.files[1]).unwrap();
+        assert!(
+            md.contains("reference_guided sampling with 3 steps"),
+            "{md}"
+        );
+        assert!(report.files[0].ends_with("eval/step-0000000000_steps-3_seed-500_n-1.json"));
+    }
+
+    #[test]
+    fn missing_run_directory_is_a_clear_error() {
+        let dir = crate::testing::TempDir::new("eval-missing");
+        let mut options = EvalOptions::new(dir.path().join("nothing"), 1);
+        options.progress = ProgressMode::Silent;
+        let err = evaluate(&options).unwrap_err().to_string();
+        assert!(
+            err.contains("nothing") && err.contains("config.toml"),
+            "{err}"
+        );
+        options.episodes = 0;
+        assert!(
+            evaluate(&options)
+                .unwrap_err()
+                .to_string()
+                .contains("--episodes")
+        );
+    }
+}

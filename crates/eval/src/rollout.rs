@@ -1,0 +1,408 @@
+//! Closed-loop rollouts in poco-sim with a receding horizon: an [`Agent`] plans a short list of
+//! actions from the last observations, the environment executes them, the agent plans again —
+//! until the task succeeds or its step limit ends the episode.
+//!
+//! Two agents implement the trait: [`PolicyAgent`] (a trained [`Policy`]: one sampled chunk of
+//! H actions per plan, of which the Ta at indices To−1 … To+Ta−2 are executed — Diffusion
+//! Policy's receding horizon, H = 16 and Ta = 8 by default) and [`ExpertAgent`] (the scripted
+//! demonstrator, one action per plan), so the loop itself is tested without a trained network.
+//!
+//! A policy's gripper command is saturated to the actuator's range [0, 1] before it is sent;
+//! positions and rotations go to the simulator as predicted (it rate-limits the motion).
+//!
+//! [`run_rollouts`] runs a list of seeds on worker threads. Every episode owns its randomness —
+//! the environment is reset from the episode's seed and a policy's sampling noise comes from
+//! `Rng::with_stream(seed, ROLLOUT_NOISE_STREAM)` — so the results do not depend on which
+//! worker runs which episode, or in what order: they are identical to a sequential run.
+//!
+//! ```
+//! use poco_eval::rollout::{ExpertAgent, run_episode};
+//! use poco_sim::{EnvConfig, InHandKnowledge, SimEnv};
+//!
+//! let mut env = SimEnv::new("plug-insert", EnvConfig { max_steps: Some(3), ..EnvConfig::default() })?;
+//! let mut expert = ExpertAgent::new(InHandKnowledge::Measured);
+//! let outcome = run_episode(&mut env, &mut expert, 7)?;
+//! assert_eq!((outcome.seed, outcome.steps, outcome.success), (7, 3, false)); // cut at 3 steps
+//! # Ok::<(), poco_eval::EvalError>(())
+//! ```
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
+
+use poco_data::{Action, Observation};
+use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+use poco_tensor::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{EvalError, Result};
+use crate::policy::{ObservationHistory, Policy, PredictionTiming};
+
+/// Salt of a rollout's policy-noise generator: episode `seed` samples from
+/// `Rng::with_stream(seed, ROLLOUT_NOISE_STREAM)`.
+pub const ROLLOUT_NOISE_STREAM: u64 = 0x0072_6f6c_6c6f_7574; // "rollout"
+
+/// What an agent decided from one observation history.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    /// Actions to execute in order (at least one).
+    pub actions: Vec<Action>,
+    /// Time the plan took (policies; `None` for the expert).
+    pub timing: Option<PredictionTiming>,
+    /// Contact-attention weights `[α_pc, α_pose]` of the newest observation step.
+    pub attention: Option<[f32; 2]>,
+}
+
+/// Something that acts in a rollout: plans actions from the last observations.
+pub trait Agent {
+    /// Observations it reads per plan (To); the rollout keeps that many.
+    fn obs_steps(&self) -> usize;
+    /// Called after `env.reset(seed)`, before the first plan of an episode.
+    fn begin_episode(&mut self, env: &SimEnv, seed: u64) -> Result<()>;
+    /// The next actions for the observations (oldest first, at most [`Agent::obs_steps`]; fewer
+    /// at the start of an episode).
+    fn plan(&mut self, history: &[Observation]) -> Result<Plan>;
+}
+
+/// A trained policy as an agent: samples a chunk per plan and executes its Ta actions.
+pub struct PolicyAgent {
+    policy: Policy,
+    steps: Option<usize>,
+    rng: Rng,
+}
+
+impl PolicyAgent {
+    /// Wraps `policy`; `steps` overrides the config's sampling steps (paper Fig. 7a).
+    pub fn new(policy: Policy, steps: Option<usize>) -> Self {
+        Self {
+            policy,
+            steps,
+            rng: Rng::new(0),
+        }
+    }
+
+    /// The policy.
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+}
+
+impl Agent for PolicyAgent {
+    fn obs_steps(&self) -> usize {
+        self.policy.config().horizon.obs_steps
+    }
+
+    fn begin_episode(&mut self, _env: &SimEnv, seed: u64) -> Result<()> {
+        self.rng = Rng::with_stream(seed, ROLLOUT_NOISE_STREAM);
+        Ok(())
+    }
+
+    fn plan(&mut self, history: &[Observation]) -> Result<Plan> {
+        let prediction = self.policy.predict(history, self.steps, &mut self.rng)?;
+        let mut actions = prediction.executed;
+        for a in &mut actions {
+            // The gripper command saturates at its actuator range, as a real controller would;
+            // the unnormalised prediction may overshoot the demonstrations' [0, 1] slightly.
+            if a.gripper.is_finite() {
+                a.gripper = a.gripper.clamp(0.0, 1.0);
+            }
+        }
+        Ok(Plan {
+            actions,
+            timing: Some(prediction.timing),
+            attention: prediction.attention.and_then(|a| a.last().copied()),
+        })
+    }
+}
+
+/// The scripted demonstrator as an agent (privileged state; one action per plan).
+pub struct ExpertAgent {
+    knowledge: InHandKnowledge,
+    expert: Option<ScriptedExpert>,
+}
+
+impl ExpertAgent {
+    /// An expert that measures the in-hand pose (`Measured`, the demonstrator) or assumes the
+    /// nominal grasp (`Nominal`).
+    pub fn new(knowledge: InHandKnowledge) -> Self {
+        Self {
+            knowledge,
+            expert: None,
+        }
+    }
+}
+
+impl Agent for ExpertAgent {
+    fn obs_steps(&self) -> usize {
+        1
+    }
+
+    fn begin_episode(&mut self, env: &SimEnv, _seed: u64) -> Result<()> {
+        let plan = env
+            .layout()
+            .map(|l| l.plan.clone())
+            .ok_or_else(|| EvalError::Input {
+                what: "simulator",
+                message: "no task layout after reset".into(),
+            })?;
+        self.expert = Some(ScriptedExpert::new(plan, self.knowledge));
+        Ok(())
+    }
+
+    fn plan(&mut self, history: &[Observation]) -> Result<Plan> {
+        let (Some(expert), Some(obs)) = (self.expert.as_mut(), history.last()) else {
+            return Err(EvalError::Input {
+                what: "expert agent",
+                message: "plan before begin_episode or without an observation".into(),
+            });
+        };
+        Ok(Plan {
+            actions: vec![expert.act(obs)],
+            timing: None,
+            attention: None,
+        })
+    }
+}
+
+/// What happened in one episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeOutcome {
+    /// The environment seed.
+    pub seed: u64,
+    /// Whether the task's success check held when the episode ended.
+    pub success: bool,
+    /// Control steps executed.
+    pub steps: usize,
+    /// Plans made (action chunks for a policy).
+    pub plans: usize,
+    /// Per plan: seconds in the encoders (observation extraction, frozen pose estimator,
+    /// encoders and fusion).
+    pub encode_s: Vec<f64>,
+    /// Per plan: seconds in the sampler's denoiser calls.
+    pub denoise_s: Vec<f64>,
+    /// Mean contact-attention weight on the pose token (`α_pose`) over the plans, for policies
+    /// with contact attention.
+    pub mean_attention_pose: Option<f64>,
+    /// Wall time of the episode (simulation and planning), seconds.
+    pub wall_s: f64,
+}
+
+/// Runs one episode from `seed` with `agent` until success or the step limit.
+pub fn run_episode(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result<EpisodeOutcome> {
+    let started = Instant::now();
+    let first = env.reset(seed)?;
+    agent.begin_episode(env, seed)?;
+    let mut history = ObservationHistory::new(agent.obs_steps());
+    history.push(first);
+    let mut outcome = EpisodeOutcome {
+        seed,
+        success: false,
+        steps: 0,
+        plans: 0,
+        encode_s: Vec::new(),
+        denoise_s: Vec::new(),
+        mean_attention_pose: None,
+        wall_s: 0.0,
+    };
+    let (mut attention_sum, mut attention_count) = (0.0f64, 0usize);
+    'episode: loop {
+        let plan = agent.plan(history.as_slice())?;
+        outcome.plans += 1;
+        if let Some(t) = plan.timing {
+            outcome.encode_s.push(t.encode_s);
+            outcome.denoise_s.push(t.denoise_s);
+        }
+        if let Some([_, pose]) = plan.attention {
+            attention_sum += f64::from(pose);
+            attention_count += 1;
+        }
+        if plan.actions.is_empty() {
+            return Err(EvalError::Input {
+                what: "agent",
+                message: format!("planned no action (seed {seed}, step {})", outcome.steps),
+            });
+        }
+        for action in &plan.actions {
+            if let Some(i) = action.to_vector().iter().position(|v| !v.is_finite()) {
+                return Err(EvalError::Input {
+                    what: "policy action",
+                    message: format!(
+                        "value {i} is not finite (seed {seed}, step {}): the policy diverged",
+                        outcome.steps
+                    ),
+                });
+            }
+            let (observation, info) = env.step(action)?;
+            outcome.steps += 1;
+            history.push(observation);
+            if info.done {
+                outcome.success = info.success;
+                break 'episode;
+            }
+        }
+    }
+    if attention_count > 0 {
+        outcome.mean_attention_pose = Some(attention_sum / attention_count as f64);
+    }
+    outcome.wall_s = started.elapsed().as_secs_f64();
+    Ok(outcome)
+}
+
+/// Makes one agent per worker thread (each worker owns its agent and its environment).
+pub type AgentFactory<'a> = dyn Fn() -> Result<Box<dyn Agent>> + Sync + 'a;
+
+/// Runs one episode per seed of `seeds` on `task` with up to `workers` threads; returns the
+/// outcomes in the order of `seeds`. `on_done(finished, outcome)` is called on the calling
+/// thread as each episode ends (progress). The results are the same for any `workers` (see the
+/// module docs). The first error stops the other workers after their current episode.
+pub fn run_rollouts(
+    task: &str,
+    env_config: &EnvConfig,
+    seeds: &[u64],
+    workers: usize,
+    make_agent: &AgentFactory<'_>,
+    on_done: &mut dyn FnMut(usize, &EpisodeOutcome),
+) -> Result<Vec<EpisodeOutcome>> {
+    // Fail on a bad task or config before starting threads.
+    let env = SimEnv::new(task, env_config.clone())?;
+    let workers = workers.clamp(1, seeds.len().max(1));
+    if workers == 1 {
+        let mut env = env;
+        let mut agent = make_agent()?;
+        let mut out = Vec::with_capacity(seeds.len());
+        for (k, &seed) in seeds.iter().enumerate() {
+            let outcome = run_episode(&mut env, agent.as_mut(), seed)?;
+            on_done(k + 1, &outcome);
+            out.push(outcome);
+        }
+        return Ok(out);
+    }
+    drop(env);
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let first_error: Mutex<Option<(usize, EvalError)>> = Mutex::new(None);
+    let (sender, receiver) = std::sync::mpsc::channel::<(usize, EpisodeOutcome)>();
+    let mut results: Vec<Option<EpisodeOutcome>> = vec![None; seeds.len()];
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            let sender = sender.clone();
+            let (next, stop, first_error) = (&next, &stop, &first_error);
+            scope.spawn(move || {
+                let fail = |index: usize, e: EvalError| {
+                    stop.store(true, Ordering::SeqCst);
+                    if let Ok(mut slot) = first_error.lock() {
+                        // Keep the error of the earliest episode, as a sequential run would.
+                        if slot.as_ref().is_none_or(|(i, _)| index < *i) {
+                            *slot = Some((index, e));
+                        }
+                    }
+                };
+                let setup = SimEnv::new(task, env_config.clone())
+                    .map_err(EvalError::from)
+                    .and_then(|env| Ok((env, make_agent()?)));
+                let (mut env, mut agent) = match setup {
+                    Ok(pair) => pair,
+                    Err(e) => return fail(0, e),
+                };
+                while !stop.load(Ordering::SeqCst) {
+                    let index = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(&seed) = seeds.get(index) else { break };
+                    match run_episode(&mut env, agent.as_mut(), seed) {
+                        Ok(outcome) => {
+                            if sender.send((index, outcome)).is_err() {
+                                break;
+                            }
+                        }
+                        Err(e) => return fail(index, e),
+                    }
+                }
+            });
+        }
+        drop(sender);
+        let mut finished = 0usize;
+        for (index, outcome) in receiver {
+            finished += 1;
+            on_done(finished, &outcome);
+            results[index] = Some(outcome);
+        }
+    });
+    if let Some((_, e)) = first_error.into_inner().ok().flatten() {
+        return Err(e);
+    }
+    results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            r.ok_or_else(|| EvalError::Input {
+                what: "rollouts",
+                message: format!("episode {i} (seed {}) produced no result", seeds[i]),
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn short_env(max_steps: usize) -> EnvConfig {
+        EnvConfig {
+            max_steps: Some(max_steps),
+            ..EnvConfig::default()
+        }
+    }
+
+    #[test]
+    fn expert_rollout_reaches_the_step_limit_when_cut_short() {
+        let mut env = SimEnv::new("plug-insert", short_env(4)).unwrap();
+        let mut agent = ExpertAgent::new(InHandKnowledge::Measured);
+        let outcome = run_episode(&mut env, &mut agent, 3).unwrap();
+        assert_eq!(outcome.steps, 4);
+        assert_eq!(outcome.plans, 4, "the expert plans one action at a time");
+        assert!(!outcome.success);
+        assert!(outcome.encode_s.is_empty() && outcome.mean_attention_pose.is_none());
+    }
+
+    #[test]
+    fn parallel_rollouts_equal_sequential_rollouts_in_seed_order() {
+        let seeds = [11, 5, 8];
+        let config = short_env(3);
+        let factory = || -> Result<Box<dyn Agent>> {
+            Ok(Box::new(ExpertAgent::new(InHandKnowledge::Nominal)))
+        };
+        let strip = |mut v: Vec<EpisodeOutcome>| {
+            for o in &mut v {
+                o.wall_s = 0.0;
+            }
+            v
+        };
+        let mut calls = 0;
+        let one = run_rollouts("plug-insert", &config, &seeds, 1, &factory, &mut |_, _| {
+            calls += 1
+        })
+        .unwrap();
+        assert_eq!(calls, 3);
+        let two =
+            run_rollouts("plug-insert", &config, &seeds, 2, &factory, &mut |_, _| {}).unwrap();
+        let seeds_out: Vec<u64> = two.iter().map(|o| o.seed).collect();
+        assert_eq!(seeds_out, seeds);
+        assert_eq!(strip(one), strip(two));
+    }
+
+    #[test]
+    fn unknown_task_fails_before_any_rollout() {
+        let factory = || -> Result<Box<dyn Agent>> {
+            Ok(Box::new(ExpertAgent::new(InHandKnowledge::Measured)))
+        };
+        let err = run_rollouts(
+            "no-such-task",
+            &short_env(2),
+            &[0],
+            2,
+            &factory,
+            &mut |_, _| {},
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("no-such-task"), "{err}");
+    }
+}
