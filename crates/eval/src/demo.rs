@@ -59,7 +59,7 @@ impl DemoBudget {
         Self {
             demos: 40,
             pose_epochs: 10,
-            policy_epochs: 40,
+            policy_epochs: 20,
             eval_episodes: 10,
             eval_max_steps: None,
         }

@@ -66,14 +66,28 @@ pub(crate) fn sigmoid(x: f32) -> f32 {
 /// Mish (Misra 2019): x·tanh(softplus(x)).
 #[inline]
 pub(crate) fn mish(x: f32) -> f32 {
-    x * softplus(x).tanh()
+    // tanh(ln(1 + eˣ)) = n / (n + 2) with n = eˣ(eˣ + 2): one exponential instead of exp,
+    // log1p and tanh. Above 20 softplus is the identity (PyTorch's threshold) and tanh = 1
+    // in f32.
+    if x > 20.0 {
+        return x;
+    }
+    let e = x.exp();
+    let n = e * (e + 2.0);
+    x * n / (n + 2.0)
 }
 
-/// d mish / dx = tanh(sp) + x·(1 − tanh²(sp))·σ(x), with sp = softplus(x).
+/// d mish / dx = t + x·dt/dx with t = n/(n + 2), n = eˣ(eˣ + 2), dt/dx = 4eˣ(eˣ + 1)/(n + 2)²
+/// (equal to tanh(sp) + x·(1 − tanh²(sp))·σ(x), sp = softplus(x)).
 #[inline]
 pub(crate) fn mish_grad(x: f32) -> f32 {
-    let t = softplus(x).tanh();
-    t + x * (1.0 - t * t) * sigmoid(x)
+    if x > 20.0 {
+        return 1.0;
+    }
+    let e = x.exp();
+    let n = e * (e + 2.0);
+    let d = n + 2.0;
+    n / d + x * (4.0 * e * (e + 1.0)) / (d * d)
 }
 
 impl Tensor {
@@ -234,5 +248,36 @@ impl Tensor {
                 }))])
             }),
         ))
+    }
+}
+
+#[cfg(test)]
+mod mish_tests {
+    use super::{mish, mish_grad, softplus};
+
+    /// The one-exponential forms against the textbook definitions, evaluated in f64.
+    #[test]
+    fn one_exponential_mish_matches_the_definition() {
+        let mut x = -30.0f32;
+        while x <= 30.0 {
+            let xd = x as f64;
+            let sp = if xd > 20.0 { xd } else { xd.exp().ln_1p() };
+            let t = sp.tanh();
+            let sig = 1.0 / (1.0 + (-xd).exp());
+            let want = xd * t;
+            let want_grad = t + xd * (1.0 - t * t) * sig;
+            let got = mish(x) as f64;
+            let got_grad = mish_grad(x) as f64;
+            assert!(
+                (got - want).abs() <= 4e-7 * want.abs().max(1e-3),
+                "mish({x}) = {got}, want {want}"
+            );
+            assert!(
+                (got_grad - want_grad).abs() <= 1e-6 * want_grad.abs().max(1.0),
+                "mish'({x}) = {got_grad}, want {want_grad}"
+            );
+            x += 0.0137;
+        }
+        assert_eq!(softplus(25.0), 25.0);
     }
 }
