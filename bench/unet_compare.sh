@@ -2,13 +2,13 @@
 # U-Net forward time, poco's packed inference path against PyTorch eager, same configuration
 # (Da 10, condition 256, step embedding 128, kernel 5, H 16) and thread counts, one after the
 # other on the same machine. Needs a Python with torch and numpy (python3 -m venv venv &&
-# venv/bin/pip install torch numpy); set PYTHON to it (default /work/venv/bin/python).
+# venv/bin/pip install torch numpy); set PYTHON to it (default bench/.venv/bin/python).
 #
 #   bench/unet_compare.sh            # from the repository root
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PYTHON=${PYTHON:-/work/venv/bin/python}
-export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-/work/targets/diffusion}
+PYTHON=${PYTHON:-bench/.venv/bin/python}
+export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-target}
 cargo build -q -p poco-diffusion --release --example unet_latency
 POCO="$CARGO_TARGET_DIR/release/examples/unet_latency"
 for dims in 128,256,512 512,1024,2048; do

@@ -19,3 +19,72 @@ fn unknown_subcommand_is_an_error() {
     let out = poco().arg("no-such-command").output().expect("run poco");
     assert!(!out.status.success());
 }
+
+/// A scratch folder removed on drop.
+struct Scratch(std::path::PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Scratch {
+        let dir = std::env::temp_dir().join(format!("poco-cli-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn render_writes_a_png_of_the_documented_size_and_refuses_bad_input() {
+    let dir = Scratch::new("render");
+    let out = dir.0.join("frame.png");
+    let run = poco()
+        .args([
+            "render",
+            "--task",
+            "plug-insert",
+            "--seed",
+            "1",
+            "--step",
+            "3",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run poco render");
+    assert!(run.status.success(), "{run:?}");
+    let bytes = std::fs::read(&out).expect("the picture exists");
+    // PNG signature, then the IHDR chunk's width and height (big-endian).
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+    assert_eq!((width, height), (1104, 830));
+    // No temporary file is left beside it.
+    let names: Vec<_> = std::fs::read_dir(&dir.0).unwrap().collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+
+    for (args, names_what) in [
+        (vec!["--task", "no-such-task"], "no-such-task"),
+        (
+            vec!["--task", "plug-insert", "--expert", "psychic"],
+            "psychic",
+        ),
+    ] {
+        let bad = poco()
+            .arg("render")
+            .args(&args)
+            .arg("--out")
+            .arg(dir.0.join("bad.png"))
+            .output()
+            .expect("run poco render");
+        assert!(!bad.status.success());
+        let stderr = String::from_utf8_lossy(&bad.stderr);
+        assert!(stderr.contains(names_what), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!dir.0.join("bad.png").exists());
+    }
+}

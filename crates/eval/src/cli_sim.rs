@@ -238,7 +238,7 @@ fn draw(path: &Path, env: &SimEnv, obs: &Observation, text: &[String]) -> Result
     label(
         &root,
         &format!(
-            "point cloud ({} points, front view, colour = height)",
+            "point cloud ({} pts, front, colour = height)",
             obs.point_cloud.len()
         ),
         col(2),

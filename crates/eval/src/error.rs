@@ -54,14 +54,14 @@ pub enum EvalError {
         loss: f32,
     },
     /// An I/O operation failed.
-    #[error("{path}: cannot {action}: {source}", path = path.display())]
+    #[error("{path}: cannot {action}: {cause}", path = path.display())]
     Io {
         /// The file or directory.
         path: PathBuf,
         /// What was being done.
         action: &'static str,
-        /// The underlying error.
-        source: std::io::Error,
+        /// The underlying error (in the message, not chained: `{:#}` would print it twice).
+        cause: std::io::Error,
     },
     /// From poco-data (MCAP reading and writing).
     #[error(transparent)]
@@ -131,7 +131,7 @@ impl EvalError {
         EvalError::Io {
             path: path.into(),
             action,
-            source,
+            cause: source,
         }
     }
 

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Every benchmark of docs/benchmarks.md, one after the other, with the PyTorch / numpy references
+# in the same run. Needs a Python with torch and numpy for the references:
+#   python3 -m venv bench/.venv && bench/.venv/bin/pip install torch numpy
+# Run on a quiet machine from the repository root:
+#   bench/run_all.sh [OUT_DIR]        (default reports/bench-<date>)
+# Each part's raw output lands in OUT_DIR/<part>.txt; docs/benchmarks.md quotes them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-reports/bench-$(date -u +%Y%m%d-%H%M)}
+PYTHON=${PYTHON:-bench/.venv/bin/python}
+mkdir -p "$OUT"
+export CARGO_TERM_COLOR=never
+run() { local name=$1; shift; echo "== $name: $*" | tee "$OUT/$name.txt"; "$@" >>"$OUT/$name.txt" 2>&1 || echo "FAILED ($?)" >>"$OUT/$name.txt"; tail -3 "$OUT/$name.txt"; }
+cargo build --release --workspace --all-targets -q
+lscpu | grep -E "Model name|^CPU\(s\)|Flags" | sed 's/Flags:.*\(avx512f\).*/Flags: ... avx512f .../' >"$OUT/machine.txt"
+# poco-tensor against PyTorch (2 threads) and numpy/OpenBLAS GEMM.
+run tensor cargo bench -p poco-tensor --bench tensor -- --quick
+run tensor-torch "$PYTHON" bench/torch_tensor.py
+run tensor-numpy env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "$PYTHON" bench/torch_tensor.py --numpy-gemm
+# poco-diffusion U-Net against PyTorch eager.
+PYTHON=$PYTHON run unet bash bench/unet_compare.sh
+run steps-sweep cargo run --release -q -p poco-diffusion --example steps_sweep
+# Encoders.
+run pointcloud cargo bench -p poco-pointcloud -- --quick
+run tactile cargo bench -p poco-tactile -- --quick
+run fusion cargo bench -p poco-fusion -- --quick
+run encoders-torch "$PYTHON" bench/torch_encoders.py time --threads 2 --repeat 30 --warmup 3
+# Robot, simulator, data.
+run robot cargo bench -p poco-robot --bench ik -- --quick
+run sim env RAYON_NUM_THREADS=1 cargo run --release -q -p poco-sim --example step_rate
+run data cargo bench -p poco-data --bench episode_io -- --quick
+# Whole policies.
+run policy cargo run --release -q -- bench --dir configs/cpu
+echo "all parts in $OUT"
