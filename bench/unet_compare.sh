@@ -18,7 +18,7 @@ for dims in 128,256,512 512,1024,2048; do
       repeat=$([ "$batch" = 1 ] && echo 30 || echo 4)
       "$POCO" --down-dims "$dims" --batch "$batch" --threads "$threads" --repeat "$repeat"
       "$PYTHON" bench/torch_unet.py time --down-dims "$dims" --batch "$batch" --threads "$threads" \
-        --repeat "$([ "$batch" = 1 ] && echo 30 || echo 32)" | tail -1
+        --repeat "$([ "$batch" = 1 ] && echo 30 || echo 4)" | tail -1
     done
   done
 done
