@@ -397,7 +397,6 @@ fn dot_scalar(x: &[f32], y: &[f32], k: usize) -> f32 {
 #[allow(clippy::needless_range_loop)] // lane and row indices mirror the register layout
 mod simd {
     //! The dot-product kernels of [`super::dot_rows`] with explicit AVX-512 / AVX2 intrinsics.
-    use super::reduce_lanes;
     use std::arch::x86_64::*;
 
     /// R dot products of `x[..k]` with rows `rows[r·k..(r + 1)·k]`.
@@ -437,17 +436,30 @@ mod simd {
             c += 16;
         }
         for r in 0..R {
-            let mut lanes = [[0.0f32; 16]; 4];
-            for u in 0..4 {
-                unsafe { _mm512_storeu_ps(lanes[u].as_mut_ptr(), acc[r][u]) };
-            }
+            // `reduce_lanes` in registers, same additions in the same order: accumulators
+            // pairwise, then lanes l + 8, l + 4, l + 2, l + 1.
+            let v16 = _mm512_add_ps(
+                _mm512_add_ps(acc[r][0], acc[r][1]),
+                _mm512_add_ps(acc[r][2], acc[r][3]),
+            );
+            let lo = _mm512_castps512_ps256(v16);
+            let hi = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v16)));
             let y = &rows[r * k..(r + 1) * k];
             let mut tail = 0.0f32;
             for i in full..k {
                 tail = x[i].mul_add(y[i], tail);
             }
-            out[r] = reduce_lanes(&lanes) + tail;
+            out[r] = reduce8(_mm256_add_ps(lo, hi)) + tail;
         }
+    }
+
+    /// Lanes l + 4, l + 2, l + 1 of eight, pairwise (the tail of `reduce_lanes`).
+    #[target_feature(enable = "avx")]
+    fn reduce8(v8: __m256) -> f32 {
+        let v4 = _mm_add_ps(_mm256_castps256_ps128(v8), _mm256_extractf128_ps::<1>(v8));
+        let v2 = _mm_add_ps(v4, _mm_movehl_ps(v4, v4));
+        let v1 = _mm_add_ss(v2, _mm_shuffle_ps::<1>(v2, v2));
+        _mm_cvtss_f32(v1)
     }
 
     /// As [`dot_block_avx512`], each sixteen-lane accumulator held as two eight-lane halves.
@@ -492,19 +504,85 @@ mod simd {
             c += 16;
         }
         for r in 0..R {
-            let mut lanes = [[0.0f32; 16]; 4];
-            for u in 0..4 {
-                unsafe {
-                    _mm256_storeu_ps(lanes[u].as_mut_ptr(), acc[r][u][0]);
-                    _mm256_storeu_ps(lanes[u].as_mut_ptr().add(8), acc[r][u][1]);
-                }
-            }
+            // As in the AVX-512 kernel: lanes 0–7 and 8–15 are the two halves.
+            let half = |h: usize| {
+                _mm256_add_ps(
+                    _mm256_add_ps(acc[r][0][h], acc[r][1][h]),
+                    _mm256_add_ps(acc[r][2][h], acc[r][3][h]),
+                )
+            };
             let y = &rows[r * k..(r + 1) * k];
             let mut tail = 0.0f32;
             for i in full..k {
                 tail = x[i].mul_add(y[i], tail);
             }
-            out[r] = reduce_lanes(&lanes) + tail;
+            out[r] = reduce8(_mm256_add_ps(half(0), half(1))) + tail;
+        }
+    }
+}
+
+#[cfg(test)]
+mod dot_tests {
+    use super::{dot_rows, dot_scalar};
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        let mut state = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                (state as f32 / u32::MAX as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// Every vector path gives the scalar reference's bits (same lanes, same order, FMA), for
+    /// lengths around the 16- and 64-element chunk edges and 1–5 rows at a time.
+    #[test]
+    fn vector_dot_kernels_are_bit_identical_to_the_scalar_reference() {
+        for k in [1, 15, 16, 17, 63, 64, 65, 127, 200, 1000] {
+            for nq in 1..=5 {
+                let x = values(k, k as u32);
+                let small = values(nq * k, 7 + nq as u32);
+                let mut got = vec![0.0f32; nq];
+                dot_rows(&x, &small, nq, k, &mut got);
+                #[cfg(target_arch = "x86_64")]
+                let avx2 = (std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma"))
+                .then(|| {
+                    let mut out = vec![0.0f32; nq];
+                    let mut q = 0;
+                    while q < nq {
+                        let rows = &small[q * k..];
+                        // SAFETY: AVX2 and FMA detected above; rows hold min(4, nq − q)·k values.
+                        unsafe {
+                            match nq - q {
+                                1 => super::simd::dot_block_avx2::<1>(&x, rows, k, &mut out[q..]),
+                                2 => super::simd::dot_block_avx2::<2>(&x, rows, k, &mut out[q..]),
+                                3 => super::simd::dot_block_avx2::<3>(&x, rows, k, &mut out[q..]),
+                                _ => super::simd::dot_block_avx2::<4>(&x, rows, k, &mut out[q..]),
+                            }
+                        }
+                        q += 4;
+                    }
+                    out
+                });
+                for q in 0..nq {
+                    let want = dot_scalar(&x, &small[q * k..(q + 1) * k], k);
+                    assert_eq!(got[q].to_bits(), want.to_bits(), "k {k}, nq {nq}, row {q}");
+                    #[cfg(target_arch = "x86_64")]
+                    if let Some(a) = &avx2 {
+                        assert_eq!(
+                            a[q].to_bits(),
+                            want.to_bits(),
+                            "avx2: k {k}, nq {nq}, row {q}"
+                        );
+                    }
+                    let exact: f64 = (0..k).map(|i| x[i] as f64 * small[q * k + i] as f64).sum();
+                    assert!((want as f64 - exact).abs() <= 1e-5 * (k as f64).sqrt());
+                }
+            }
         }
     }
 }
