@@ -238,6 +238,33 @@ fn plane_norm(
 }
 
 /// Layer normalisation over rows of `d` contiguous elements, affine per position.
+/// Lanes of the f64 row sums below: independent accumulators that vectorise (a single running
+/// f64 sum cannot be reordered, so it ran one addition at a time).
+const LANES: usize = 8;
+
+/// `Σ f(row[j])` in f64 over [`LANES`] interleaved accumulators, folded in a fixed order.
+#[inline]
+fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let chunks = row.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += f(v);
+        }
+    }
+    for (a, &v) in acc.iter_mut().zip(rest) {
+        *a += f(v);
+    }
+    fold_lanes(&acc)
+}
+
+/// The accumulators pairwise, in a fixed order.
+#[inline]
+fn fold_lanes(acc: &[f64; LANES]) -> f64 {
+    ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
+}
+
 fn row_norm(
     x: &Tensor,
     weight: Option<&Tensor>,
@@ -252,8 +279,8 @@ fn row_norm(
     for_each_mut(&mut stats, par, |r, st| {
         let row = &xd[r * d..(r + 1) * d];
         let n = d.max(1) as f64;
-        let mean = row.iter().map(|&v| v as f64).sum::<f64>() / n;
-        let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        let mean = lane_sum(row, |v| v as f64) / n;
+        let var = lane_sum(row, |v| (v as f64 - mean).powi(2)) / n;
         *st = (mean as f32, (1.0 / (var + eps as f64).sqrt()) as f32);
     });
     let (w, b) = (weight.map(|t| t.data()), bias.map(|t| t.data()));
@@ -286,12 +313,13 @@ fn row_norm(
                 for_each_chunk(&mut gx, d, par, |r, out| {
                     let (m, rs) = stats[r];
                     let (gr, xr) = (&g[r * d..(r + 1) * d], &xd[r * d..(r + 1) * d]);
-                    let (mut s1, mut s2) = (0.0f64, 0.0f64);
+                    let (mut s1l, mut s2l) = ([0.0f64; LANES], [0.0f64; LANES]);
                     for j in 0..d {
                         let gh = gr[j] * w.map_or(1.0, |w| w[j]);
-                        s1 += gh as f64;
-                        s2 += (gh * ((xr[j] - m) * rs)) as f64;
+                        s1l[j % LANES] += gh as f64;
+                        s2l[j % LANES] += (gh * ((xr[j] - m) * rs)) as f64;
                     }
+                    let (s1, s2) = (fold_lanes(&s1l), fold_lanes(&s2l));
                     let (c1, c2) = ((s1 / d as f64) as f32, (s2 / d as f64) as f32);
                     for j in 0..d {
                         let gh = gr[j] * w.map_or(1.0, |w| w[j]);
