@@ -287,9 +287,29 @@ fn row_norm(
     let mut y = vec![0.0f32; xd.len()];
     for_each_chunk(&mut y, d, par, |r, out| {
         let (m, rs) = stats[r];
-        for (j, (o, &v)) in out.iter_mut().zip(&xd[r * d..(r + 1) * d]).enumerate() {
-            let h = (v - m) * rs;
-            *o = h * w.map_or(1.0, |w| w[j]) + b.map_or(0.0, |b| b[j]);
+        let row = &xd[r * d..(r + 1) * d];
+        // One loop per affine case, so that each is a plain vectorisable loop.
+        match (w, b) {
+            (Some(w), Some(b)) => {
+                for (((o, &v), &w), &b) in out.iter_mut().zip(row).zip(w).zip(b) {
+                    *o = (v - m) * rs * w + b;
+                }
+            }
+            (Some(w), None) => {
+                for ((o, &v), &w) in out.iter_mut().zip(row).zip(w) {
+                    *o = (v - m) * rs * w;
+                }
+            }
+            (None, Some(b)) => {
+                for ((o, &v), &b) in out.iter_mut().zip(row).zip(b) {
+                    *o = (v - m) * rs + b;
+                }
+            }
+            (None, None) => {
+                for (o, &v) in out.iter_mut().zip(row) {
+                    *o = (v - m) * rs;
+                }
+            }
         }
     });
     let mut inputs = vec![x];

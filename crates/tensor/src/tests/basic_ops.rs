@@ -171,6 +171,33 @@ fn sums_and_means_over_axes_match_hand_values() {
     assert!(x.sum(&[2], false).is_err());
 }
 
+/// argmax over a middle axis against a per-position scan: the first maximum on ties, the first
+/// NaN when there is one.
+#[test]
+fn argmax_over_any_axis_matches_a_per_position_scan() {
+    let (outer, n, inner) = (3, 7, 5);
+    let mut v: Vec<f32> = (0..outer * n * inner)
+        .map(|k| ((k * 37 % 11) as f32) - 5.0)
+        .collect();
+    v[2 * n * inner + 3 * inner + 1] = f32::NAN;
+    v[2 * n * inner + 5 * inner + 1] = f32::NAN;
+    v[inner + 4] = 100.0;
+    let x = t(&v, &[outer, n, inner]);
+    let got = x.argmax(1).unwrap();
+    for o in 0..outer {
+        for i in 0..inner {
+            let at = |j: usize| v[(o * n + j) * inner + i];
+            let want = (0..n).position(|j| at(j).is_nan()).unwrap_or_else(|| {
+                let m = (0..n).map(at).fold(f32::MIN, f32::max);
+                (0..n).position(|j| at(j) == m).unwrap()
+            });
+            assert_eq!(got[o * inner + i], want, "o {o}, i {i}");
+        }
+    }
+    assert_eq!(got[2 * inner + 1], 3, "the first NaN wins");
+    assert_eq!(got[4], 1);
+}
+
 #[test]
 fn reduction_gradients_match_finite_differences() {
     let x = randn(&[3, 4, 5], 3, 1.0);
