@@ -54,12 +54,12 @@ pub struct DemoBudget {
 }
 
 impl DemoBudget {
-    /// The default budget: about ten minutes on two cores (see docs/reproducing.md).
+    /// The default budget: 8 min 18 s measured on two cores (see docs/reproducing.md).
     pub fn full() -> Self {
         Self {
             demos: 40,
             pose_epochs: 10,
-            policy_epochs: 20,
+            policy_epochs: 16,
             eval_episodes: 10,
             eval_max_steps: None,
         }
