@@ -100,8 +100,11 @@ pub struct ObjectPose {
 pub struct Privileged {
     /// Poses of the task's objects.
     pub object_poses: Vec<ObjectPose>,
-    /// Pose of the held object relative to the gripper TCP as poco-tactile's 6-D vector
-    /// `[translation (m); quaternion log map (rad)]` (paper eq. 3), zero when nothing is held.
+    /// Pose of the held object relative to the gripper TCP, expressed relative to the task's
+    /// nominal grasp (`L = P · P_nom⁻¹` with `P = TCP⁻¹ · object`: identity for a grasp without
+    /// offset, so the rotation stays far from the log map's discontinuity at π), as
+    /// poco-tactile's 6-D vector `[translation (m); quaternion log map (rad)]` (paper eq. 3);
+    /// zero when nothing is held. See docs/tasks.md, "In-hand pose labels".
     pub in_hand_pose: [f32; 6],
     /// Whether each finger pad (left, right) touches the held object.
     pub finger_contact: [bool; 2],

@@ -159,7 +159,7 @@ fn state_text(
         let pose = pose_from_vector(&p.in_hand_pose);
         let t = pose.translation * 1e3;
         lines.push(format!(
-            "in-hand pose  {:+.1} {:+.1} {:+.1} mm, {:.1}°",
+            "in-hand pose vs nominal  {:+.1} {:+.1} {:+.1} mm, {:.1}°",
             t.x,
             t.y,
             t.z,

@@ -200,8 +200,48 @@ pub fn render_rgb(scene: &Scene, config: &CameraConfig, pose: &Pose) -> Result<R
     })
 }
 
+/// How many points of `points` lie on (within `tolerance` metres of) each of `bodies`' colliders:
+/// the census behind docs/tasks.md's points-per-object table. A point nearest to a collider of
+/// no listed body (the table, the gripper) counts for none.
+pub fn points_on_bodies(
+    scene: &Scene,
+    points: &[[f32; 3]],
+    bodies: &[rapier3d::prelude::RigidBodyHandle],
+    tolerance: f32,
+) -> Vec<usize> {
+    let qp = scene
+        .world
+        .query_pipeline_with_filter(QueryFilter::default());
+    let mut counts = vec![0usize; bodies.len()];
+    for p in points {
+        let Some((handle, _)) = qp.project_point(Vec3::from(*p), tolerance, true) else {
+            continue;
+        };
+        let parent = scene.world.colliders.get(handle).and_then(|c| c.parent());
+        if let Some(i) = bodies.iter().position(|b| Some(*b) == parent) {
+            counts[i] += 1;
+        }
+    }
+    counts
+}
+
+/// Fills `points` up to `n` by repeating its points in order (a max-pooled encoder sees the same
+/// set); an empty cloud becomes `n` points at the origin.
+pub fn pad_by_repeating(points: &mut Vec<[f32; 3]>, n: usize) {
+    let have = points.len();
+    if have == 0 {
+        points.resize(n, [0.0; 3]);
+        return;
+    }
+    for i in have..n {
+        let p = points[i % have];
+        points.push(p);
+    }
+}
+
 /// Depth render → back-projection → crop to `workspace` → farthest point sampling to `n`
-/// points ([`crate::fps`], identical to poco-pointcloud's), zero-padded when fewer remain.
+/// points ([`crate::fps`], identical to poco-pointcloud's), padded by repeating points when
+/// fewer remain ([`pad_by_repeating`]).
 pub fn point_cloud(
     scene: &Scene,
     config: &CameraConfig,
@@ -215,6 +255,6 @@ pub fn point_cloud(
     inside.validate()?;
     let indices = crate::fps::farthest_point_indices(&inside.points, n);
     let mut points: Vec<[f32; 3]> = indices.iter().map(|&i| inside.points[i]).collect();
-    points.resize(n, [0.0; 3]);
+    pad_by_repeating(&mut points, n);
     Ok(PointCloud::from_points(points))
 }

@@ -15,7 +15,7 @@ use crate::math::{
 };
 use crate::rng::SimRng;
 use crate::tactile::{TactileConfig, TactileSample, TactileSensor};
-use crate::tasks::{Layout, Task, task_by_name};
+use crate::tasks::{ExpertPlan, Layout, Task, task_by_name};
 use crate::world::{PhysicsConfig, Scene};
 use crate::{Env, StepInfo};
 
@@ -51,6 +51,9 @@ pub struct EnvConfig {
     pub rgb_wrist: Option<CameraConfig>,
     /// Override of the task's step limit.
     pub max_steps: Option<usize>,
+    /// Override of the floor of the task's point-cloud crop box (z, metres; the tasks start it
+    /// [`crate::tasks::TABLE_CLEARANCE`] above the table top; `Some(-0.005)` keeps the table).
+    pub crop_floor: Option<f32>,
 }
 
 /// Tactile image side of the default (CPU) configuration, pixels.
@@ -72,6 +75,7 @@ impl Default for EnvConfig {
             rgb_front: None,
             rgb_wrist: None,
             max_steps: None,
+            crop_floor: None,
         }
     }
 }
@@ -127,6 +131,11 @@ impl EnvConfig {
         if self.num_points == 0 || self.num_points > 100_000 {
             return Err(invalid("num_points", "must be in 1..=100000"));
         }
+        if let Some(z) = self.crop_floor
+            && !(z.is_finite() && z < 0.30)
+        {
+            return Err(invalid("crop_floor", "must be finite and below the crop box top"));
+        }
         if self.max_steps == Some(0) {
             return Err(invalid("max_steps", "must be positive"));
         }
@@ -175,7 +184,10 @@ impl SimEnv {
     pub fn new(task: &str, config: EnvConfig) -> Result<Self> {
         config.validate()?;
         let task = task_by_name(task)?;
-        let (lo, hi) = task.workspace();
+        let (mut lo, hi) = task.workspace();
+        if let Some(z) = config.crop_floor {
+            lo[2] = z;
+        }
         let workspace = Aabb::new(lo, hi)?;
         let arm_model = if config.arm.enabled {
             Some(ArmModel::new(&config.arm, &home_pose())?)
@@ -334,7 +346,7 @@ fn privileged_state(
     let in_hand_pose = if finger_contact[0] && finger_contact[1] {
         let tcp = gripper.tcp_pose(scene);
         let obj = crate::tasks::body_pose(scene, layout.target);
-        pose_to_vector(&(tcp.inverse() * obj))
+        pose_to_vector(&in_hand_label(&(tcp.inverse() * obj), &layout.plan))
     } else {
         [0.0; 6]
     };
@@ -343,6 +355,22 @@ fn privileged_state(
         in_hand_pose,
         finger_contact,
     }
+}
+
+/// The in-hand pose label of eq. 3: the in-hand pose `P = TCP⁻¹ · object` relative to the task's
+/// nominal grasp, `L = P · P_nom⁻¹` (identity for a grasp without offset).
+///
+/// `P` itself is a half-turn plus the grasp tilt (the TCP points down, object frames up), where
+/// the log map's sign flips between nearby grasps; `L` is the grasp offset's inverse expressed in
+/// the TCP frame, a rotation of at most the task's tilt range, well inside the log map's smooth
+/// range. [`in_hand_from_label`] inverts it.
+pub fn in_hand_label(in_hand: &Pose, plan: &ExpertPlan) -> Pose {
+    *in_hand * plan.nominal_in_hand.inverse()
+}
+
+/// The in-hand pose `P = L · P_nom` from its label (the inverse of [`in_hand_label`]).
+pub fn in_hand_from_label(label: &Pose, plan: &ExpertPlan) -> Pose {
+    *label * plan.nominal_in_hand
 }
 
 /// External force on the hand and what it holds: contacts of the hand's colliders with

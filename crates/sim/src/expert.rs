@@ -121,7 +121,7 @@ impl ScriptedExpert {
             InHandKnowledge::Measured => {
                 let v = obs.privileged.in_hand_pose;
                 if obs.privileged.finger_contact.iter().all(|c| *c) && v.iter().any(|x| *x != 0.0) {
-                    let p = pose_from_vector(&v);
+                    let p = crate::env::in_hand_from_label(&pose_from_vector(&v), &self.plan);
                     self.in_hand = Some(p);
                     p
                 } else {

@@ -107,14 +107,21 @@ pub trait Task: Send + Sync {
     /// Episode step limit at 10 Hz.
     fn max_steps(&self) -> usize;
     /// Workspace crop box for the point cloud, `(min, max)` in the base frame.
+    ///
+    /// The box starts [`TABLE_CLEARANCE`] above the table top, as DP3 crops its clouds: the
+    /// table plane would otherwise take most of the farthest-point-sampling budget (≈ 94 % of
+    /// 512 points at the first step of `plug-insert`), leaving one or two points on the plug.
     fn workspace(&self) -> ([f32; 3], [f32; 3]) {
-        ([0.30, -0.25, -0.005], [0.68, 0.25, 0.30])
+        ([0.30, -0.25, TABLE_CLEARANCE], [0.68, 0.25, 0.30])
     }
     /// Places fixtures and objects, draws the grasp offset; `rng` is the episode's.
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout>;
     /// Whether the episode is solved now (exact check).
     fn success(&self, layout: &Layout, scene: &Scene, gripper: &Gripper) -> bool;
 }
+
+/// Height above the table top (z = 0) where the point-cloud crop box starts, metres.
+pub const TABLE_CLEARANCE: f32 = 0.004;
 
 /// Names of the registered tasks.
 pub const TASK_NAMES: [&str; 3] = ["plug-insert", "wrench-hang", "nut-square"];

@@ -6,9 +6,13 @@
 //! 40 g, μ 0.8. Socket: 60 × 60 × 30 mm block with a 16 × 16 mm hole 22 mm deep (floor at
 //! 8 mm).
 //!
-//! Randomisation: plug at x ∈ [0.42, 0.52] m, y ∈ [−0.16, −0.06] m, yaw ±30°; socket at
-//! x ∈ [0.42, 0.52] m, y ∈ [0.06, 0.16] m, yaw ±30°; grasp offset along the handle's thin side
-//! ±3 mm, depth ±2.5 mm around 5 mm below the handle top, tilt about the closing axis ±10°.
+//! Randomisation: plug at x ∈ [0.44, 0.50] m, y ∈ [−0.14, −0.08] m, yaw ±15°; the socket fixed
+//! at (0.47, 0.11) m, yaw 0; grasp offset along the handle's thin side ±3 mm, depth ±2.5 mm
+//! around 5 mm below the handle top, tilt about the closing axis ±10°. (Until 2026-12 the plug
+//! ranged over 10 × 10 cm and ±30° and the socket likewise: a 1 mm-clearance goal that moves by
+//! centimetres must be read from the point cloud to a millimetre, more than a policy trained
+//! within an hour on two CPU cores learns; the grasp offset, which only touch reveals, is kept
+//! whole. docs/tasks.md has the measurements behind the change.)
 //!
 //! Success: the prong's bottom centre within 2 mm of the hole axis, at least 15 mm below the
 //! socket top, and the plug within 6° of vertical. Step limit 200 (20 s).
@@ -28,6 +32,15 @@ pub const SOCKET_FLOOR: f32 = 0.008;
 pub const HOLE_HALF: f32 = 0.008;
 /// Half width of the prong, metres.
 pub const PRONG_HALF: f32 = 0.007;
+
+/// Range of the plug's x position, metres.
+pub const PLUG_X: (f32, f32) = (0.44, 0.50);
+/// Range of the plug's y position, metres.
+pub const PLUG_Y: (f32, f32) = (-0.14, -0.08);
+/// Half range of the plug's yaw, degrees.
+pub const PLUG_YAW_DEG: f32 = 15.0;
+/// The socket's fixed position (x, y), metres; its yaw is 0.
+pub const SOCKET_XY: [f32; 2] = [0.47, 0.11];
 
 /// The plug-insertion task.
 pub struct PlugInsert;
@@ -101,12 +114,16 @@ impl Task for PlugInsert {
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout> {
         add_table(scene);
         let plug_pose = Pose::from_parts(
-            Vec3::new(rng.range(0.42, 0.52), rng.range(-0.16, -0.06), 0.0),
-            yaw(rng.symmetric(30f32.to_radians())),
+            Vec3::new(
+                rng.range(PLUG_X.0, PLUG_X.1),
+                rng.range(PLUG_Y.0, PLUG_Y.1),
+                0.0,
+            ),
+            yaw(rng.symmetric(PLUG_YAW_DEG.to_radians())),
         );
         let socket_pose = Pose::from_parts(
-            Vec3::new(rng.range(0.42, 0.52), rng.range(0.06, 0.16), 0.0),
-            yaw(rng.symmetric(30f32.to_radians())),
+            Vec3::new(SOCKET_XY[0], SOCKET_XY[1], 0.0),
+            yaw(0.0),
         );
         let offset = GraspOffset::sample(rng, 0.003, (-0.0025, 0.0025), 10f32.to_radians());
         let plug = scene.add_object(

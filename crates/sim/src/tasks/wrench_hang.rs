@@ -156,7 +156,7 @@ impl Task for WrenchHang {
     }
 
     fn workspace(&self) -> ([f32; 3], [f32; 3]) {
-        ([0.30, -0.25, -0.005], [0.70, 0.25, 0.32])
+        ([0.30, -0.25, super::TABLE_CLEARANCE], [0.70, 0.25, 0.32])
     }
 
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout> {
