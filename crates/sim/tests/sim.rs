@@ -154,7 +154,14 @@ fn wrench_success_check_rejects_near_misses() {
 
 #[test]
 fn point_cloud_lies_in_the_crop_box_with_np_points() {
-    let mut env = SimEnv::new("plug-insert", fast_config()).unwrap();
+    // The paper's 128 × 128 depth camera leaves more than 256 points above the table (363 on
+    // this seed; the default 64 × 64 one about 90, which the cloud then repeats).
+    let config = EnvConfig {
+        depth_camera: EnvConfig::paper().depth_camera,
+        num_points: 256,
+        ..fast_config()
+    };
+    let mut env = SimEnv::new("plug-insert", config).unwrap();
     let obs = env.reset(3).unwrap();
     let cloud = &obs.point_cloud;
     let scene = env.scene().unwrap();
@@ -166,18 +173,18 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
         .unwrap();
     let inside = poco_pointcloud::crop(&full, env.workspace()).unwrap();
     assert!(
-        inside.len() > 512,
+        inside.len() > 256,
         "only {} of {} points in the crop box",
         inside.len(),
         full.len()
     );
-    assert_eq!(cloud.len(), 512);
+    assert_eq!(cloud.len(), 256);
     // poco-sim's vectorised sampling picks exactly poco-pointcloud's points.
     let reference =
-        poco_pointcloud::farthest_point_sample(&inside, 512, poco_pointcloud::FpsStart::First)
+        poco_pointcloud::farthest_point_sample(&inside, 256, poco_pointcloud::FpsStart::First)
             .unwrap();
     assert_eq!(
-        poco_sim::fps::farthest_point_indices(&inside.points, 512),
+        poco_sim::fps::farthest_point_indices(&inside.points, 256),
         reference.indices
     );
     assert_eq!(cloud.points, reference.cloud.points);
@@ -189,6 +196,60 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
     // The plug and the socket are both in view: points above 2 cm exist on both sides.
     assert!(cloud.points.iter().any(|p| p[2] > 0.02 && p[1] < -0.03));
     assert!(cloud.points.iter().any(|p| p[2] > 0.02 && p[1] > 0.03));
+    // The table is cropped out: nothing at or below its top.
+    assert!(cloud.points.iter().all(|p| p[2] > 0.0));
+}
+
+#[test]
+fn objects_get_points_at_the_first_step() {
+    // The default (CPU) sensors, 256 points as the CPU configs read: with the table cropped,
+    // each task's grasped object and goal fixture get a share of the cloud (measured minima
+    // over seeds 0–3: plug 30 / socket 154, wrench 32 / hook 191, nut 44 / peg 154; with the
+    // table kept the plug got 2–3 and the socket 9–10).
+    let config = EnvConfig {
+        num_points: 256,
+        ..fast_config()
+    };
+    for (task, min_target, min_fixture) in [
+        ("plug-insert", 20, 100),
+        ("wrench-hang", 20, 100),
+        ("nut-square", 20, 100),
+    ] {
+        let mut env = SimEnv::new(task, config.clone()).unwrap();
+        for seed in 0..4 {
+            let obs = env.reset(seed).unwrap();
+            let layout = env.layout().unwrap();
+            let counts = poco_sim::camera::points_on_bodies(
+                env.scene().unwrap(),
+                &obs.point_cloud.points,
+                &[layout.target, layout.fixture],
+                0.002,
+            );
+            assert!(
+                counts[0] >= min_target && counts[1] >= min_fixture,
+                "{task} seed {seed}: {counts:?} points on object and fixture"
+            );
+        }
+    }
+}
+
+#[test]
+fn short_clouds_are_padded_by_repeating_points() {
+    let mut points = vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
+    poco_sim::camera::pad_by_repeating(&mut points, 5);
+    assert_eq!(
+        points,
+        vec![
+            [1.0, 2.0, 3.0],
+            [4.0, 5.0, 6.0],
+            [1.0, 2.0, 3.0],
+            [4.0, 5.0, 6.0],
+            [1.0, 2.0, 3.0]
+        ]
+    );
+    let mut empty = Vec::new();
+    poco_sim::camera::pad_by_repeating(&mut empty, 2);
+    assert_eq!(empty, vec![[0.0; 3]; 2]);
 }
 
 #[test]
