@@ -241,6 +241,14 @@ pub struct StateConfig {
     pub hidden: usize,
     /// Output size of the MLP (default 64).
     pub out_dim: usize,
+    /// Diagnostic only: append the simulator's privileged state to the robot state (the true
+    /// in-hand pose label, the pads' contact flags, and the grasped object's and the fixture's
+    /// poses: [`crate::dataset::PRIVILEGED_DIM`] values). The state-oracle config
+    /// (configs/diagnostic/state-oracle.toml) uses it to test the action side of the pipeline
+    /// without perception (default false; left out of saved configs when false, so the
+    /// fingerprints of configs without it are unchanged).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub privileged: bool,
 }
 
 impl Default for StateConfig {
@@ -249,6 +257,7 @@ impl Default for StateConfig {
             encoder: StateEncoderKind::Mlp,
             hidden: 64,
             out_dim: 64,
+            privileged: false,
         }
     }
 }

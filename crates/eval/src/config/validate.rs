@@ -186,11 +186,15 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
         positive("state.hidden", c.state.hidden)?;
         positive("state.out_dim", c.state.out_dim)?;
     }
-    if pc.encoder == PointCloudEncoderKind::None && im.encoder == ImageEncoderKind::None {
+    if pc.encoder == PointCloudEncoderKind::None
+        && im.encoder == ImageEncoderKind::None
+        && !c.state.privileged
+    {
         return fail(
             "point_cloud.encoder",
             "the policy needs a vision input: point_cloud.encoder = \"dp3\" or \
-             image.encoder = \"resnet18\"",
+             image.encoder = \"resnet18\" (only the state oracle, state.privileged = true, \
+             runs without one)",
         );
     }
     if pc.encoder == PointCloudEncoderKind::Dp3 && im.encoder == ImageEncoderKind::Resnet18 {

@@ -35,7 +35,7 @@ pub struct ObsBatch {
     pub steps: usize,
     /// Normalised points `[B·To, Np, C]`.
     pub points: Option<Tensor>,
-    /// Normalised robot state `[B·To, STATE_DIM]`.
+    /// Normalised robot state `[B·To, InputSpec::state_dim()]`.
     pub state: Tensor,
     /// Marker inputs, left and right, `[B·To, M, 4]` each.
     pub markers: Option<(Tensor, Tensor)>,
@@ -85,13 +85,14 @@ impl ObsBatch {
                 })
             }
         };
-        let mut state = Vec::with_capacity(n * poco_data::STATE_DIM);
+        let state_dim = spec.state_dim();
+        let mut state = Vec::with_capacity(n * state_dim);
         for v in views {
-            check("robot state", v.state.len(), poco_data::STATE_DIM)?;
+            check("robot state", v.state.len(), state_dim)?;
             state.extend_from_slice(v.state);
         }
         normalizer.state.normalize_in_place(&mut state);
-        let state = Tensor::from_vec(state, &[n, poco_data::STATE_DIM])?;
+        let state = Tensor::from_vec(state, &[n, state_dim])?;
 
         let points = match (spec.points, &normalizer.points) {
             (Some(np), Some(pn)) => {

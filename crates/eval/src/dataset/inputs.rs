@@ -31,6 +31,38 @@ pub struct InputSpec {
     pub camera_size: usize,
     /// The fingertip sensors' geometry (gel size normalises marker positions).
     pub sensor: SensorSpecDef,
+    /// Whether the privileged state follows the robot state (the state oracle).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub privileged: bool,
+}
+
+/// Values of the privileged state the state oracle appends to the robot state: the in-hand pose
+/// label (6), the pads' contact flags (2), and position (3) and 6-D rotation (6) of the task's
+/// first two bodies (the grasped object, then the fixture).
+pub const PRIVILEGED_DIM: usize = 6 + 2 + 2 * 9;
+
+/// The privileged state of `obs` as the state oracle reads it ([`PRIVILEGED_DIM`] values).
+pub fn privileged_vector(obs: &Observation) -> Result<Vec<f32>> {
+    let p = &obs.privileged;
+    if p.object_poses.len() < 2 {
+        return Err(EvalError::Input {
+            what: "observation",
+            message: format!(
+                "the state oracle needs the poses of the grasped object and the fixture, the                  privileged state has {} object poses",
+                p.object_poses.len()
+            ),
+        });
+    }
+    let mut v = Vec::with_capacity(PRIVILEGED_DIM);
+    v.extend_from_slice(&p.in_hand_pose);
+    v.extend(p.finger_contact.iter().map(|&c| if c { 1.0 } else { 0.0 }));
+    for pose in &p.object_poses[..2] {
+        v.extend_from_slice(&pose.position);
+        let [x, y, z, w] = pose.orientation;
+        let q = poco_sim::math::Quat::from_xyzw(x, y, z, w).normalize();
+        v.extend_from_slice(&poco_sim::math::rotation_to_6d(q));
+    }
+    Ok(v)
 }
 
 /// [`SensorSpec`] in a serialisable form (stored in run directories).
@@ -99,7 +131,14 @@ impl InputSpec {
             },
             camera_size: config.image.image_size,
             sensor: SensorSpecDef::from(sensor),
+            privileged: config.state.privileged,
         }
+    }
+
+    /// Values per observation of the state stream: the robot state, plus the privileged state
+    /// for the state oracle.
+    pub fn state_dim(&self) -> usize {
+        STATE_DIM + if self.privileged { PRIVILEGED_DIM } else { 0 }
     }
 
     /// Floats of one cloud.
@@ -132,8 +171,8 @@ impl InputSpec {
 pub struct StepInputs {
     /// Points `[Np, C]` row-major (empty without a point cloud).
     pub points: Vec<f32>,
-    /// Robot state.
-    pub state: [f32; STATE_DIM],
+    /// Robot state (then the privileged state when [`InputSpec::privileged`]).
+    pub state: Vec<f32>,
     /// Marker inputs `[2, M, 4]` (left, then right), positions normalised by the gel size.
     pub markers: Vec<f32>,
     /// Tactile images `[2, 3, h, w]` (left, then right), 8-bit.
@@ -154,9 +193,16 @@ impl StepInputs {
             what: "observation",
             message,
         };
-        let state = obs.state.to_vector();
+        let mut state = obs.state.to_vector().to_vec();
         if let Some(i) = state.iter().position(|v| !v.is_finite()) {
             return Err(bad(format!("robot state value {i} is {}", state[i])));
+        }
+        if spec.privileged {
+            let p = privileged_vector(obs)?;
+            if let Some(i) = p.iter().position(|v| !v.is_finite()) {
+                return Err(bad(format!("privileged state value {i} is {}", p[i])));
+            }
+            state.extend(p);
         }
         let mut points = Vec::new();
         if let Some(np) = spec.points {

@@ -16,14 +16,16 @@ pub mod windows;
 
 use std::path::{Path, PathBuf};
 
-use poco_data::{ACTION_DIM, EpisodeReader, STATE_DIM};
+use poco_data::{ACTION_DIM, EpisodeReader};
 
 use crate::config::{PolicyConfig, TactileEncoderKind};
 use crate::error::{EvalError, Result};
 use crate::pose::{POSE_INPUT_DIM, PoseFrontEnd};
 
 pub use batch::{Batch, ObsBatch, StepView};
-pub use inputs::{InputSpec, SensorSpecDef, StepInputs, quantize_unit};
+pub use inputs::{
+    InputSpec, PRIVILEGED_DIM, SensorSpecDef, StepInputs, privileged_vector, quantize_unit,
+};
 pub use normalizer::{AffineNormalizer, Normalizer, RANGE_EPS};
 pub use windows::{Window, episode_windows, split_episodes};
 
@@ -238,7 +240,7 @@ impl Dataset {
 
     /// Observations held.
     pub fn observations(&self) -> usize {
-        self.columns.state.len() / STATE_DIM
+        self.columns.state.len() / self.spec.state_dim()
     }
 
     /// Bytes held by the columns.
@@ -261,7 +263,7 @@ impl Dataset {
         let tactile_len = if self.pose { 0 } else { s.tactile_len() };
         StepView {
             points: row(&c.points, i, s.point_len()),
-            state: &c.state[i * STATE_DIM..(i + 1) * STATE_DIM],
+            state: row(&c.state, i, s.state_dim()),
             markers: row(&c.markers, i, s.marker_len()),
             pose_input: row(&c.pose_input, i, pose_len),
             tactile: if tactile_len == 0 {
@@ -421,8 +423,8 @@ fn fit_normalizer(
         )?,
         state: AffineNormalizer::fit(
             "robot states",
-            &gather(&columns.state, STATE_DIM),
-            STATE_DIM,
+            &gather(&columns.state, spec.state_dim()),
+            spec.state_dim(),
         )?,
         points: if spec.points.is_some() {
             Some(AffineNormalizer::fit(

@@ -177,7 +177,7 @@ impl AffineNormalizer {
 pub struct Normalizer {
     /// Actions (`ACTION_DIM` dimensions).
     pub action: AffineNormalizer,
-    /// Robot state (`STATE_DIM` dimensions).
+    /// Robot state (`InputSpec::state_dim()` dimensions).
     pub state: AffineNormalizer,
     /// Point channels (3 or 6), `None` without a point cloud.
     pub points: Option<AffineNormalizer>,
@@ -201,6 +201,17 @@ impl Normalizer {
         point_channels: usize,
         file: &std::path::Path,
     ) -> Result<Self> {
+        Self::from_tensors_with_state(tensors, point_channels, poco_data::STATE_DIM, file)
+    }
+
+    /// [`Normalizer::from_tensors`] with a state stream of `state_dim` values
+    /// ([`super::InputSpec::state_dim`]).
+    pub fn from_tensors_with_state(
+        tensors: &[(String, Tensor)],
+        point_channels: usize,
+        state_dim: usize,
+        file: &std::path::Path,
+    ) -> Result<Self> {
         Ok(Self {
             action: AffineNormalizer::from_tensors(
                 tensors,
@@ -211,7 +222,7 @@ impl Normalizer {
             state: AffineNormalizer::from_tensors(
                 tensors,
                 "normalizer.state",
-                poco_data::STATE_DIM,
+                state_dim,
                 file,
             )?,
             points: if point_channels > 0 {

@@ -353,13 +353,14 @@ impl Policy {
             None
         };
         let file = checkpoint.join(NORMALIZER);
-        let normalizer = Normalizer::from_tensors(
+        let normalizer = Normalizer::from_tensors_with_state(
             &load_tensors(&file)?,
             if info.spec.points.is_some() {
                 info.spec.point_channels
             } else {
                 0
             },
+            info.spec.state_dim(),
             &file,
         )?;
         let policy = Policy::new(config, info.spec.clone(), normalizer, pose)?;
@@ -454,7 +455,12 @@ pub(crate) fn load_training_state(
     } else {
         0
     };
-    policy.normalizer = Normalizer::from_tensors(&load_tensors(&norm_file)?, channels, &norm_file)?;
+    policy.normalizer = Normalizer::from_tensors_with_state(
+        &load_tensors(&norm_file)?,
+        channels,
+        policy.spec.state_dim(),
+        &norm_file,
+    )?;
     let opt_file = dir.join(OPTIMIZER);
     optimizer.load_state_tensors(&load_tensors(&opt_file)?)?;
     if let Some(ema) = ema {

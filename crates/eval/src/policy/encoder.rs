@@ -190,17 +190,23 @@ impl ObservationEncoder {
                 cameras.push(ImageEncoder::new(&vb.pp("rgb").pp(name), &config.image)?);
             }
         }
+        let state_in = poco_data::STATE_DIM
+            + if config.state.privileged {
+                crate::dataset::PRIVILEGED_DIM
+            } else {
+                0
+            };
         let (state, state_dim) = match config.state.encoder {
             StateEncoderKind::Mlp => (
                 StateEncoder::Mlp(StateMlp::new(
                     &vb.pp("state_mlp"),
-                    poco_data::STATE_DIM,
+                    state_in,
                     config.state.hidden,
                     config.state.out_dim,
                 )?),
                 config.state.out_dim,
             ),
-            StateEncoderKind::Identity => (StateEncoder::Identity, poco_data::STATE_DIM),
+            StateEncoderKind::Identity => (StateEncoder::Identity, state_in),
         };
         let d = t.feature_dim;
         let (fusion, fused_dim): (Option<Box<dyn Fusion>>, usize) = match config.fusion.kind {
@@ -333,6 +339,18 @@ impl ObservationEncoder {
                 (out.fused, out.attention)
             }
             (None, Some(f_pc)) => (f_pc.clone(), None),
+            (None, None) if self.cameras.is_empty() => {
+                // The state oracle: no vision at all, the (privileged) state alone.
+                let state = match &self.state {
+                    StateEncoder::Mlp(mlp) => mlp.forward(&obs.state)?,
+                    StateEncoder::Identity => obs.state.clone(),
+                };
+                let condition = state.reshape(&[obs.batch, self.obs_steps * self.step_dim])?;
+                return Ok(EncodedObs {
+                    condition,
+                    attention: None,
+                });
+            }
             (None, None) => {
                 if obs.cameras.len() != self.cameras.len() {
                     return Err(missing("camera images"));
