@@ -89,7 +89,7 @@ pub use flow_matching::{FlowMatching, FlowMatchingConfig};
 pub use generator::{ActionGenerator, GeneratorConfig};
 pub use mlp_denoiser::{MlpDenoiser, MlpDenoiserConfig};
 pub use noise_schedule::{BetaSchedule, NoiseSchedule, SQUAREDCOS_MAX_BETA};
-pub use reference_guided::{ReferenceGuided, ReferenceGuidedConfig};
+pub use reference_guided::{ReferenceGuided, ReferenceGuidedConfig, ReferenceObjective};
 pub use reference_schedule::{CoefficientShape, ReferenceSchedule, ReferenceScheduleConfig};
 pub use timesteps::{TimestepSpacing, ddim_timesteps, reference_timesteps};
 pub use trace::SamplingTrace;

@@ -33,9 +33,32 @@ use crate::reference_schedule::{ReferenceSchedule, ReferenceScheduleConfig};
 use crate::timesteps::reference_timesteps;
 use crate::trace::SamplingTrace;
 
+/// What the reference-guided denoiser predicts (RDDM's `objective`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferenceObjective {
+    /// Both heads, `[Â_ref, ε̂]` (`2·Da` outputs), trained with eq. 13 (RDDM's
+    /// `pred_res_noise`, the paper's two networks; default).
+    #[default]
+    ReferenceAndNoise,
+    /// The reference head alone (`Da` outputs), trained with `λ_ref ‖A_ref − Â_ref‖²`; the
+    /// sampler derives the noise the state implies, `ε̂ = (A_t − (ᾱ_t − 1) Â_ref) / β̄_t`
+    /// (RDDM's `pred_res`), so the heads cannot disagree and the clean step returns `−Â_ref`
+    /// exactly. The same choice DP3 makes for DDIM (sample prediction): with a few steps and a
+    /// small, briefly trained network, an imperfect `ε̂` carries `β̄_t (ε − ε̂)` into every
+    /// sampled action (docs/reproducing.md measures the difference on plug-insert).
+    Reference,
+}
+
+impl ReferenceObjective {
+    fn is_default(&self) -> bool {
+        *self == Self::ReferenceAndNoise
+    }
+}
+
 /// Configuration of the reference-guided generator. Defaults (DESIGN.md §3.6): T = 100, α
 /// decreasing and β² increasing linearly, λ_ref = λ_ε = 1, `Â_ref` clipped to [−1, 1],
-/// deterministic sampling (η = 0).
+/// deterministic sampling (η = 0), both heads predicted.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReferenceGuidedConfig {
@@ -51,6 +74,9 @@ pub struct ReferenceGuidedConfig {
     pub clip_reference: bool,
     /// η ∈ [0, 1] of the stochastic variant (default 0: deterministic).
     pub eta: f64,
+    /// Which heads the denoiser predicts (default both; left out of saved configs when so).
+    #[serde(skip_serializing_if = "ReferenceObjective::is_default")]
+    pub objective: ReferenceObjective,
 }
 
 impl Default for ReferenceGuidedConfig {
@@ -62,6 +88,7 @@ impl Default for ReferenceGuidedConfig {
             lambda_eps: 1.0,
             clip_reference: true,
             eta: 0.0,
+            objective: ReferenceObjective::ReferenceAndNoise,
         }
     }
 }
@@ -79,6 +106,14 @@ impl ReferenceGuidedConfig {
                     reason: format!("{name} = {lambda} must be a finite number ≥ 0"),
                 });
             }
+        }
+        if self.objective == ReferenceObjective::Reference && self.lambda_ref == 0.0 {
+            return Err(DiffusionError::InvalidConfig {
+                what: "ReferenceGuidedConfig",
+                reason: "objective \"reference\" trains the reference head only: lambda_ref \
+                         must be positive"
+                    .into(),
+            });
         }
         if self.lambda_ref == 0.0 && self.lambda_eps == 0.0 {
             return Err(DiffusionError::InvalidConfig {
@@ -197,6 +232,25 @@ impl ReferenceGuided {
         &self.schedule
     }
 
+    /// The noise the state `A_t` implies for a reference estimate, `ε̂ = (A_t − (ᾱ_t − 1) Â_ref)
+    /// / β̄_t` (with `Â_ref` clipped as the step clips it): the noise head of
+    /// [`ReferenceObjective::Reference`].
+    pub fn implied_noise(&self, t: usize, state: &[f32], reference_hat: &[f32]) -> Vec<f32> {
+        let (a, b) = (self.schedule.alpha_bar(t), self.schedule.beta_bar(t));
+        state
+            .iter()
+            .zip(reference_hat)
+            .map(|(&x, &r)| {
+                let r = if self.config.clip_reference {
+                    r.clamp(-1.0, 1.0)
+                } else {
+                    r
+                };
+                ((f64::from(x) - (a - 1.0) * f64::from(r)) / b) as f32
+            })
+            .collect()
+    }
+
     /// Splits a `[B, H, 2·Da]` output into the two heads `Â_ref` and `ε̂` (each `[B, H, Da]`).
     pub fn split_heads(&self, output: &[f32]) -> (Vec<f32>, Vec<f32>) {
         let da = self.chunk.action_dim;
@@ -220,7 +274,10 @@ impl ActionGenerator for ReferenceGuided {
     }
 
     fn denoiser_output_dim(&self) -> usize {
-        2 * self.chunk.action_dim
+        match self.config.objective {
+            ReferenceObjective::ReferenceAndNoise => 2 * self.chunk.action_dim,
+            ReferenceObjective::Reference => self.chunk.action_dim,
+        }
     }
 
     fn default_steps(&self) -> usize {
@@ -251,9 +308,14 @@ impl ActionGenerator for ReferenceGuided {
             let reference: Vec<f32> = clean.iter().map(|a| -a).collect();
             self.schedule
                 .add_noise(&reference, &noise, t, &mut noisy[b * n..(b + 1) * n])?;
-            for (r, e) in reference.chunks_exact(da).zip(noise.chunks_exact(da)) {
-                target.extend_from_slice(r);
-                target.extend_from_slice(e);
+            match self.config.objective {
+                ReferenceObjective::ReferenceAndNoise => {
+                    for (r, e) in reference.chunks_exact(da).zip(noise.chunks_exact(da)) {
+                        target.extend_from_slice(r);
+                        target.extend_from_slice(e);
+                    }
+                }
+                ReferenceObjective::Reference => target.extend_from_slice(&reference),
             }
             times.push(t as f32);
         }
@@ -262,6 +324,10 @@ impl ActionGenerator for ReferenceGuided {
             &times,
             condition,
         )?;
+        if self.config.objective == ReferenceObjective::Reference {
+            let weights = vec![self.config.lambda_ref / da as f32; da];
+            return weighted_channel_mse(&output, &target, &weights);
+        }
         let weights: Vec<f32> = (0..2 * da)
             .map(|j| {
                 let lambda = if j < da {
@@ -305,7 +371,13 @@ impl ActionGenerator for ReferenceGuided {
             let times = vec![t as f32; batch];
             let output =
                 denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
-            let (reference, noise_hat) = self.split_heads(&output);
+            let (reference, noise_hat) = match self.config.objective {
+                ReferenceObjective::ReferenceAndNoise => self.split_heads(&output),
+                ReferenceObjective::Reference => {
+                    let noise = self.implied_noise(t, &state, &output);
+                    (output, noise)
+                }
+            };
             let z = (self.config.eta > 0.0 && s > 0).then(|| normal_noise(rng, n));
             let step = reference_step(
                 &self.schedule,
@@ -405,6 +477,56 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn reference_objective_derives_the_noise_and_ends_on_minus_the_reference() {
+        let config = ReferenceGuidedConfig {
+            objective: ReferenceObjective::Reference,
+            ..ReferenceGuidedConfig::default()
+        };
+        let chunk = ChunkShape {
+            horizon: 2,
+            action_dim: 3,
+        };
+        let generator = ReferenceGuided::new(config, chunk).unwrap();
+        assert_eq!(generator.denoiser_output_dim(), 3);
+        let schedule = generator.schedule().clone();
+        let clean = [0.7f32, -0.2, 0.05, -0.95, 0.5, 0.0];
+        // With the true reference the implied noise is the oracle's, on every grid.
+        for steps in [100usize, 5, 2, 1] {
+            let grid = reference_timesteps(100, steps).unwrap();
+            let mut seed = 3;
+            let mut state = standard_normal(&mut seed, clean.len());
+            for pair in grid.windows(2) {
+                let (reference, noise) = oracle_heads(&schedule, pair[0], &state, &clean);
+                let implied = generator.implied_noise(pair[0], &state, &reference);
+                assert!(max_abs_diff(&implied, &noise) < 1e-5);
+                let out = reference_step(
+                    &schedule, &config, pair[0], pair[1], &state, &reference, &implied, None,
+                )
+                .unwrap();
+                // The heads cannot disagree.
+                assert!(out.disagreement.iter().all(|d| d.abs() < 1e-5));
+                state = out.next;
+            }
+            assert!(max_abs_diff(&state, &clean) < 1e-5, "{steps} steps: {state:?}");
+        }
+        // Any reference estimate: the clean step returns −clip(Â_ref) exactly (hand-worked:
+        // ε̂ = (A_t − (ᾱ_t − 1)Â_ref)/β̄_t turns A_t − ᾱ_t Â_ref − β̄_t ε̂ into −Â_ref).
+        let state = [0.3f32, -1.2, 0.8, 0.1, 0.0, -0.4];
+        let guess = [0.5f32, 0.2, -2.0, 0.0, -0.3, 0.9];
+        let implied = generator.implied_noise(20, &state, &guess);
+        let out = reference_step(&schedule, &config, 20, 0, &state, &guess, &implied, None).unwrap();
+        let expected = [-0.5f32, -0.2, 1.0, 0.0, 0.3, -0.9];
+        assert!(max_abs_diff(&out.next, &expected) < 1e-5, "{:?}", out.next);
+        // λ_ref = 0 leaves nothing to train.
+        let none = ReferenceGuidedConfig {
+            objective: ReferenceObjective::Reference,
+            lambda_ref: 0.0,
+            ..ReferenceGuidedConfig::default()
+        };
+        assert!(none.build_schedule().is_err());
     }
 
     #[test]

@@ -34,6 +34,10 @@ pub struct EvalArgs {
     /// Evaluate the live weights instead of the EMA.
     #[arg(long)]
     live_weights: bool,
+    /// Evaluate this checkpoint (`step-…` under RUN/checkpoints/; runs trained with
+    /// `training.keep_checkpoints = true` keep them all) instead of the newest.
+    #[arg(long, value_name = "NAME")]
+    checkpoint: Option<String>,
     /// Cut episodes after this many control steps (default: the task's limit).
     #[arg(long)]
     max_steps: Option<usize>,
@@ -56,6 +60,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         } else {
             WeightsChoice::Ema
         },
+        checkpoint: args.checkpoint.clone(),
         max_steps: args.max_steps,
         write: true,
         progress: ProgressMode::Auto,

@@ -492,6 +492,7 @@ pub fn demo(options: &DemoOptions) -> Result<DemoReport> {
                 task: Some(DEMO_TASK.into()),
                 workers: options.workers,
                 weights: WeightsChoice::Ema,
+                checkpoint: None,
                 max_steps: budget.eval_max_steps,
                 write: true,
                 progress: options.progress,

@@ -51,6 +51,8 @@ pub struct EvalOptions {
     pub workers: usize,
     /// EMA (default) or live weights.
     pub weights: WeightsChoice,
+    /// The checkpoint to evaluate (`step-…`; default `None`: the newest).
+    pub checkpoint: Option<String>,
     /// Override of the task's step limit (tests, quick looks).
     pub max_steps: Option<usize>,
     /// Write the JSON and Markdown reports into `RUN/eval/`.
@@ -71,6 +73,7 @@ impl EvalOptions {
             task: None,
             workers: default_workers(),
             weights: WeightsChoice::Ema,
+            checkpoint: None,
             max_steps: None,
             write: true,
             progress: ProgressMode::Auto,
@@ -247,9 +250,13 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
         });
     }
     let run_dir = &options.run_dir;
-    let policy = Policy::load_with(run_dir, options.weights)?;
-    let checkpoint = latest_checkpoint(run_dir)?
-        .file_name()
+    let chosen = options.checkpoint.clone();
+    let policy = Policy::load_checkpoint(run_dir, chosen.as_deref(), options.weights)?;
+    let checkpoint = match &chosen {
+        Some(name) => crate::policy::named_checkpoint(run_dir, name)?,
+        None => latest_checkpoint(run_dir)?,
+    }
+    .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_default();
     let config = policy.config().clone();
@@ -274,7 +281,7 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
     let steps = options.steps;
     let factory = move || -> Result<Box<dyn Agent>> {
         Ok(Box::new(PolicyAgent::new(
-            Policy::load_with(run_dir, weights)?,
+            Policy::load_checkpoint(run_dir, chosen.as_deref(), weights)?,
             steps,
         )))
     };

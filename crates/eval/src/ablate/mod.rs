@@ -408,6 +408,7 @@ impl Grid<'_> {
                     task: Some(task.to_string()),
                     workers: e.workers,
                     weights: WeightsChoice::Ema,
+                    checkpoint: None,
                     max_steps: e.max_steps,
                     write: true,
                     progress: self.options.progress,

@@ -46,6 +46,10 @@ pub struct TrainingConfig {
     pub grad_clip: Option<f32>,
     /// Write a checkpoint every this many epochs (default 50); the last epoch always writes one.
     pub checkpoint_every: usize,
+    /// Keep every checkpoint instead of only the newest (default false), so that `poco eval
+    /// --checkpoint` can compare them (best against last).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub keep_checkpoints: bool,
     /// Fraction of episodes held out for validation (default 0.02, DP's; at least one episode
     /// when > 0 and at least one stays for training).
     pub val_fraction: f64,
@@ -72,6 +76,7 @@ impl Default for TrainingConfig {
             ema_max_decay: 0.9999,
             grad_clip: None,
             checkpoint_every: 50,
+            keep_checkpoints: false,
             val_fraction: 0.02,
             val_every: 10,
             split_seed: 42,

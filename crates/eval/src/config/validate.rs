@@ -324,6 +324,21 @@ fn denoiser(c: &PolicyConfig) -> Result<()> {
         );
     }
     if d.networks == HeadNetworks::Two
+        && matches!(
+            c.generator,
+            GeneratorConfig::ReferenceGuided(poco_diffusion::ReferenceGuidedConfig {
+                objective: poco_diffusion::ReferenceObjective::Reference,
+                ..
+            })
+        )
+    {
+        return fail(
+            "denoiser.networks",
+            "\"two\" networks need both heads: generator.objective = \"reference\" predicts \
+             only Â_ref (use \"one\")",
+        );
+    }
+    if d.networks == HeadNetworks::Two
         && !matches!(c.generator, GeneratorConfig::ReferenceGuided(_))
     {
         return fail(

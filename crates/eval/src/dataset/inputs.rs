@@ -41,6 +41,20 @@ pub struct InputSpec {
 /// first two bodies (the grasped object, then the fixture).
 pub const PRIVILEGED_DIM: usize = 6 + 2 + 2 * 9;
 
+/// The smallest range the normaliser gives each privileged dimension (robot-state dimensions
+/// keep DP's limits): 1 cm for translations, 0.1 for log-map and 6-D rotation components, 1 for
+/// the contact flags ([`super::AffineNormalizer::fit_with_min_range`]).
+pub fn privileged_min_range() -> Vec<f32> {
+    let mut r = Vec::with_capacity(PRIVILEGED_DIM);
+    r.extend([0.01, 0.01, 0.01, 0.1, 0.1, 0.1]);
+    r.extend([1.0, 1.0]);
+    for _ in 0..2 {
+        r.extend([0.01, 0.01, 0.01]);
+        r.extend([0.1; 6]);
+    }
+    r
+}
+
 /// The privileged state of `obs` as the state oracle reads it ([`PRIVILEGED_DIM`] values).
 pub fn privileged_vector(obs: &Observation) -> Result<Vec<f32>> {
     let p = &obs.privileged;

@@ -421,11 +421,23 @@ fn fit_normalizer(
             &gather(&columns.actions, ACTION_DIM),
             ACTION_DIM,
         )?,
-        state: AffineNormalizer::fit(
-            "robot states",
-            &gather(&columns.state, spec.state_dim()),
-            spec.state_dim(),
-        )?,
+        state: if spec.privileged {
+            // Robot state: DP's limits (no floor); the privileged block: floored ranges.
+            let mut floor = vec![0.0; poco_data::STATE_DIM];
+            floor.extend(inputs::privileged_min_range());
+            AffineNormalizer::fit_with_min_range(
+                "robot and privileged states",
+                &gather(&columns.state, spec.state_dim()),
+                spec.state_dim(),
+                &floor,
+            )?
+        } else {
+            AffineNormalizer::fit(
+                "robot states",
+                &gather(&columns.state, spec.state_dim()),
+                spec.state_dim(),
+            )?
+        },
         points: if spec.points.is_some() {
             Some(AffineNormalizer::fit(
                 "point clouds",

@@ -56,6 +56,38 @@ impl AffineNormalizer {
         Ok(Self::from_limits(min, max))
     }
 
+    /// [`AffineNormalizer::fit`], then widens every dimension `j` whose training range is below
+    /// `min_range[j]` to that range around its midpoint, so a dimension that barely moves in the
+    /// demonstrations (an in-hand offset the fingers centre, the wobble of a resting object's
+    /// tilt) is not amplified by thousands into noise at test time.
+    pub fn fit_with_min_range(
+        what: &'static str,
+        data: &[f32],
+        dim: usize,
+        min_range: &[f32],
+    ) -> Result<Self> {
+        let fitted = Self::fit(what, data, dim)?;
+        if min_range.len() != dim {
+            return Err(EvalError::Input {
+                what,
+                message: format!("{} minimum ranges for {dim} dimensions", min_range.len()),
+            });
+        }
+        let (mut min, mut max) = (fitted.min.clone(), fitted.max.clone());
+        for j in 0..dim {
+            if max[j] - min[j] < min_range[j] {
+                let mid = 0.5 * (max[j] + min[j]);
+                min[j] = mid - 0.5 * min_range[j];
+                max[j] = mid + 0.5 * min_range[j];
+            }
+        }
+        let mut out = Self::from_limits(min, max);
+        // Report the data's own limits.
+        out.min = fitted.min;
+        out.max = fitted.max;
+        Ok(out)
+    }
+
     /// The map for given limits.
     pub fn from_limits(min: Vec<f32>, max: Vec<f32>) -> Self {
         let mut scale = Vec::with_capacity(min.len());
@@ -242,6 +274,26 @@ impl Normalizer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn narrow_dimensions_are_widened_to_their_floor_hand_worked() {
+        // Dimension 0 spans [0, 2e-4] (DP's limits would scale it by 10⁴): floored to a range of
+        // 0.01 around 1e-4, scale 2/0.01 = 200, offset −200 · 1e-4 = −0.02. Dimension 1 spans
+        // [−1, 1], above its floor: unchanged.
+        let n = AffineNormalizer::fit_with_min_range(
+            "test",
+            &[0.0, -1.0, 2e-4, 1.0],
+            2,
+            &[0.01, 0.5],
+        )
+        .unwrap();
+        assert!((n.scale[0] - 200.0).abs() < 1e-3, "{:?}", n.scale);
+        assert!((n.offset[0] + 0.02).abs() < 1e-6, "{:?}", n.offset);
+        assert_eq!((n.scale[1], n.offset[1]), (1.0, 0.0));
+        // The data's own limits are reported.
+        assert_eq!(n.max[0], 2e-4);
+        assert!(AffineNormalizer::fit_with_min_range("test", &[0.0, 1.0], 2, &[0.1]).is_err());
+    }
 
     #[test]
     fn limits_map_to_minus_one_and_one_hand_worked() {

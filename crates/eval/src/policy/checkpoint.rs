@@ -152,6 +152,32 @@ pub fn latest_checkpoint(run_dir: &Path) -> Result<PathBuf> {
     Ok(dir)
 }
 
+/// The directory of checkpoint `name` of a run, checked.
+pub fn named_checkpoint(run_dir: &Path, name: &str) -> Result<PathBuf> {
+    let root = run_dir.join(CHECKPOINT_DIR);
+    if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+        return Err(EvalError::checkpoint(&root, format!("bad checkpoint name `{name}`")));
+    }
+    let dir = root.join(name);
+    if !dir.is_dir() {
+        let mut known: Vec<String> = std::fs::read_dir(&root)
+            .map(|entries| {
+                entries
+                    .flatten()
+                    .map(|e| e.file_name().to_string_lossy().to_string())
+                    .filter(|n| n.starts_with("step-"))
+                    .collect()
+            })
+            .unwrap_or_default();
+        known.sort();
+        return Err(EvalError::checkpoint(
+            &dir,
+            format!("no such checkpoint (the run has: {})", known.join(", ")),
+        ));
+    }
+    Ok(dir)
+}
+
 fn parameter_records(store: &ParamStore) -> Vec<ParamRecord> {
     store
         .all()
@@ -319,10 +345,23 @@ impl Policy {
 
     /// Loads the run's newest checkpoint with the chosen weights.
     pub fn load_with(run_dir: impl AsRef<Path>, weights: WeightsChoice) -> Result<Policy> {
+        Self::load_checkpoint(run_dir, None, weights)
+    }
+
+    /// Loads the named checkpoint (`step-…` under `checkpoints/`; `None`: the newest) with the
+    /// chosen weights.
+    pub fn load_checkpoint(
+        run_dir: impl AsRef<Path>,
+        name: Option<&str>,
+        weights: WeightsChoice,
+    ) -> Result<Policy> {
         let run_dir = run_dir.as_ref();
         let config = read_run_config(run_dir)?;
         let info = check_compatible(run_dir, &config)?;
-        let checkpoint = latest_checkpoint(run_dir)?;
+        let checkpoint = match name {
+            Some(name) => named_checkpoint(run_dir, name)?,
+            None => latest_checkpoint(run_dir)?,
+        };
         let mut policy = Self::from_run_parts(run_dir, config, &info, &checkpoint)?;
         let ema = checkpoint.join(EMA);
         let file = match weights {
@@ -426,7 +465,10 @@ pub(crate) fn save_checkpoint(run_dir: &Path, parts: &CheckpointParts<'_>) -> Re
     }
     std::fs::rename(&tmp, &dir).map_err(io(&dir, "rename into place"))?;
     write_atomic(&root.join(LATEST_FILE), name.as_bytes())?;
-    // Older checkpoints go once the new one is in charge.
+    // Older checkpoints go once the new one is in charge (unless the config keeps them).
+    if parts.policy.config.training.keep_checkpoints {
+        return Ok(dir);
+    }
     if let Ok(entries) = std::fs::read_dir(&root) {
         for entry in entries.flatten() {
             let n = entry.file_name().to_string_lossy().to_string();

@@ -22,7 +22,7 @@ use crate::pose::PoseFrontEnd;
 
 pub use checkpoint::{
     CHECKPOINT_DIR, CONFIG_FILE, CheckpointState, LATEST_FILE, POSE_DIR, ParamRecord, RUN_FILE,
-    RunInfo, WeightsChoice, check_compatible, latest_checkpoint, read_run_info,
+    RunInfo, WeightsChoice, check_compatible, latest_checkpoint, named_checkpoint, read_run_info,
 };
 pub(crate) use checkpoint::{
     CheckpointParts, load_training_state, read_run_config, save_checkpoint, write_atomic,
