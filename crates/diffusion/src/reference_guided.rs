@@ -510,14 +510,18 @@ mod tests {
                 assert!(out.disagreement.iter().all(|d| d.abs() < 1e-5));
                 state = out.next;
             }
-            assert!(max_abs_diff(&state, &clean) < 1e-5, "{steps} steps: {state:?}");
+            assert!(
+                max_abs_diff(&state, &clean) < 1e-5,
+                "{steps} steps: {state:?}"
+            );
         }
         // Any reference estimate: the clean step returns −clip(Â_ref) exactly (hand-worked:
         // ε̂ = (A_t − (ᾱ_t − 1)Â_ref)/β̄_t turns A_t − ᾱ_t Â_ref − β̄_t ε̂ into −Â_ref).
         let state = [0.3f32, -1.2, 0.8, 0.1, 0.0, -0.4];
         let guess = [0.5f32, 0.2, -2.0, 0.0, -0.3, 0.9];
         let implied = generator.implied_noise(20, &state, &guess);
-        let out = reference_step(&schedule, &config, 20, 0, &state, &guess, &implied, None).unwrap();
+        let out =
+            reference_step(&schedule, &config, 20, 0, &state, &guess, &implied, None).unwrap();
         let expected = [-0.5f32, -0.2, 1.0, 0.0, 0.3, -0.9];
         assert!(max_abs_diff(&out.next, &expected) < 1e-5, "{:?}", out.next);
         // λ_ref = 0 leaves nothing to train.

@@ -27,16 +27,28 @@ impl Acc {
         for k in 0..3 {
             self.axis[k] += (pred[k] - label[k]).abs() * 1e3;
             // Rotation-vector components (full angle), degrees.
-            self.axis[3 + k] += 2.0 * (pred[3 + k] - label[3 + k]).abs() * 180.0 / std::f64::consts::PI;
+            self.axis[3 + k] +=
+                2.0 * (pred[3 + k] - label[3 + k]).abs() * 180.0 / std::f64::consts::PI;
         }
-        let dt = ((pred[0] - label[0]).powi(2) + (pred[1] - label[1]).powi(2) + (pred[2] - label[2]).powi(2)).sqrt();
+        let dt = ((pred[0] - label[0]).powi(2)
+            + (pred[1] - label[1]).powi(2)
+            + (pred[2] - label[2]).powi(2))
+        .sqrt();
         self.trans.push(dt * 1e3);
         let v = |a: &[f64; 6]| nalgebra::Vector3::new(a[3], a[4], a[5]);
-        self.rot.push(quat_exp(&v(pred)).angle_to(&quat_exp(&v(label))).to_degrees());
+        self.rot.push(
+            quat_exp(&v(pred))
+                .angle_to(&quat_exp(&v(label)))
+                .to_degrees(),
+        );
     }
 
     fn mean(v: &[f64]) -> f64 {
-        if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
     }
 
     fn median(v: &[f64]) -> f64 {
@@ -95,9 +107,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let episode = episode?;
         let mut bytes = Vec::new();
         for step in &episode.steps {
-            for r in [&step.observation.tactile.left, &step.observation.tactile.right] {
+            for r in [
+                &step.observation.tactile.left,
+                &step.observation.tactile.right,
+            ] {
                 if r.image.width != s || r.image.height != s {
-                    return Err(format!("tactile images are {}×{}, the estimator takes {s}×{s}", r.image.width, r.image.height).into());
+                    return Err(format!(
+                        "tactile images are {}×{}, the estimator takes {s}×{s}",
+                        r.image.width, r.image.height
+                    )
+                    .into());
                 }
                 bytes.extend(r.image.data.iter().map(|&v| quantize_unit(v)));
             }
@@ -112,16 +131,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 continue;
             }
             let pred: [f64; 6] = std::array::from_fn(|k| {
-                let unit = if k < 3 { scale.translation_per_metre } else { scale.rotation_per_radian };
+                let unit = if k < 3 {
+                    scale.translation_per_metre
+                } else {
+                    scale.rotation_per_radian
+                };
                 f64::from(row[k]) / f64::from(unit)
             });
             let label: [f64; 6] = std::array::from_fn(|k| f64::from(p.in_hand_pose[k]));
             all.push(&pred, &label);
-            if gate { gated_in.push(&pred, &label) } else { gated_out.push(&pred, &label) }
+            if gate {
+                gated_in.push(&pred, &label)
+            } else {
+                gated_out.push(&pred, &label)
+            }
         }
     }
     println!("pose estimator {} on {}", args[1], args[2]);
-    println!("| frames (both pads in contact) | n | translation mm mean / median | rotation ° mean / median | |Δt| x y z (mm) | |Δr| x y z (°) |");
+    println!(
+        "| frames (both pads in contact) | n | translation mm mean / median | rotation ° mean / median | |Δt| x y z (mm) | |Δr| x y z (°) |"
+    );
     println!("| --- | --- | --- | --- | --- | --- |");
     println!("{}", all.row("all"));
     println!("{}", gated_in.row("gate says contact"));

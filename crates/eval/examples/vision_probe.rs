@@ -4,8 +4,13 @@
 //! Its error next to the tactile estimator's (`pose_errors`) says whether the task tests touch.
 //!
 //! ```sh
-//! cargo run --release -p poco-eval --example vision_probe -- data/plug.mcap data/plug-heldout.mcap [STEPS]
+//! cargo run --release -p poco-eval --example vision_probe -- data/plug.mcap data/plug-heldout.mcap [STEPS] [--no-state]
 //! ```
+//!
+//! `--no-state` zeroes the robot state: while carrying, the expert has already turned the TCP
+//! to cancel the grasp tilt, so the recorded TCP rotation states the tilt — an answer a policy
+//! in closed loop does not get (its TCP rotation is its own choice). The cloud alone is what
+//! vision contributes.
 //!
 //! Prints the held-out errors (and those of predicting the training mean, the no-information
 //! baseline) and, on its last line, the same numbers as JSON.
@@ -72,13 +77,23 @@ struct Probe {
 }
 
 impl Probe {
-    fn forward(&self, points: &Tensor, state: &Tensor) -> Result<Tensor, Box<dyn std::error::Error>> {
-        let f = Tensor::concat(&[&self.points.encode(points)?, &self.state.forward(state)?], 1)?;
+    fn forward(
+        &self,
+        points: &Tensor,
+        state: &Tensor,
+    ) -> Result<Tensor, Box<dyn std::error::Error>> {
+        let f = Tensor::concat(
+            &[&self.points.encode(points)?, &self.state.forward(state)?],
+            1,
+        )?;
         Ok(self.out.forward(&self.hidden.forward(&f)?.relu()?)?)
     }
 }
 
-fn batch(f: &Frames, idx: &[usize]) -> Result<(Tensor, Tensor, Tensor), Box<dyn std::error::Error>> {
+fn batch(
+    f: &Frames,
+    idx: &[usize],
+) -> Result<(Tensor, Tensor, Tensor), Box<dyn std::error::Error>> {
     let (mut p, mut s, mut l) = (Vec::new(), Vec::new(), Vec::new());
     for &i in idx {
         p.extend_from_slice(&f.points[i * f.np * 3..(i + 1) * f.np * 3]);
@@ -134,9 +149,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if args.len() < 3 {
         return Err("usage: vision_probe TRAIN.mcap HELDOUT.mcap [STEPS]".into());
     }
-    let steps: usize = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(2000);
+    let no_state = args.iter().any(|a| a == "--no-state");
+    let steps: usize = args
+        .get(3)
+        .filter(|a| !a.starts_with("--"))
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(2000);
     let mut train = read(&args[1])?;
     let mut test = read(&args[2])?;
+    if no_state {
+        train.state.iter_mut().for_each(|v| *v = 0.0);
+        test.state.iter_mut().for_each(|v| *v = 0.0);
+    }
     if test.np != train.np {
         return Err("the two files' clouds differ in size".into());
     }
@@ -169,8 +194,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut order = rng.permutation(train.n);
     let mut at = 0;
     println!(
-        "vision probe: {} training frames, {} held-out frames, {} points, {steps} steps",
-        train.n, test.n, train.np
+        "vision probe: {} training frames, {} held-out frames, {} points, {steps} steps, robot state {}",
+        train.n,
+        test.n,
+        train.np,
+        if no_state { "zeroed" } else { "included" }
     );
     for step in 0..steps {
         if at + bs > order.len() {
@@ -214,8 +242,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     row("vision probe (points + state)", &axis, t, r);
     row("training mean (no information)", &paxis, pt, pr);
     println!(
-        "{{\"train_frames\":{},\"heldout_frames\":{},\"steps\":{steps},\"probe\":{{\"translation_mm\":{t:.4},\"rotation_deg\":{r:.4},\"per_axis_abs\":{axis:?}}},\"mean_predictor\":{{\"translation_mm\":{pt:.4},\"rotation_deg\":{pr:.4},\"per_axis_abs\":{paxis:?}}}}}",
-        train.n, test.n
+        "{{\"robot_state\":{},\"train_frames\":{},\"heldout_frames\":{},\"steps\":{steps},\"probe\":{{\"translation_mm\":{t:.4},\"rotation_deg\":{r:.4},\"per_axis_abs\":{axis:?}}},\"mean_predictor\":{{\"translation_mm\":{pt:.4},\"rotation_deg\":{pr:.4},\"per_axis_abs\":{paxis:?}}}}}",
+        !no_state,
+        train.n,
+        test.n
     );
     Ok(())
 }

@@ -31,6 +31,13 @@ pub struct DemoArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    /// Folder of shipped trained runs evaluated beside the demo's own (default `models`, when
+    /// it exists).
+    #[arg(long, value_name = "DIR")]
+    models: Option<PathBuf>,
+    /// Do not evaluate the shipped models.
+    #[arg(long, conflicts_with = "models")]
+    no_models: bool,
 }
 
 /// Runs `poco demo`.
@@ -57,6 +64,17 @@ pub fn run(args: DemoArgs) -> Result<ExitCode> {
     options.workers = args.workers;
     options.progress = ProgressMode::Auto;
     options.interrupt = Some(flag);
+    options.shipped = if args.no_models {
+        None
+    } else {
+        match args.models.clone() {
+            Some(dir) if !dir.is_dir() => {
+                anyhow::bail!("--models {}: not a directory", dir.display())
+            }
+            Some(dir) => Some(dir),
+            None => Some(PathBuf::from(poco_eval::demo::SHIPPED_MODELS)).filter(|d| d.is_dir()),
+        }
+    };
     let report = demo(&options).with_context(|| format!("poco demo --out {}", out.display()))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

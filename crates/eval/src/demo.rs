@@ -12,6 +12,12 @@
 //! OUT/demo.md, demo.json     the comparison
 //! ```
 //!
+//! Beside the two policies it trains, the demo evaluates the trained models shipped in the
+//! repository's `models/` (`--models DIR`; the plug-insert PoCoDP3, DP3 and PoCoDP3 w/o
+//! PoseEst trained for an hour each, docs/reproducing.md) on the same held-out seeds, so the
+//! table shows what longer training reaches next to what the demo's minutes do. Their
+//! evaluation reports go to `OUT/shipped/NAME/`, never into `models/`.
+//!
 //! Like `poco ablate`, it continues where it stopped: finished pieces are kept, an interrupted
 //! training resumes from its checkpoint. A folder made with another budget is refused.
 
@@ -90,7 +96,13 @@ pub struct DemoOptions {
     pub progress: ProgressMode,
     /// Set by a Ctrl-C handler.
     pub interrupt: Option<Arc<AtomicBool>>,
+    /// Folder of shipped trained runs to evaluate beside the demo's own (`None`: none).
+    pub shipped: Option<PathBuf>,
 }
+
+/// The shipped models' folder, relative to the working directory (the repository root when run
+/// with `cargo run`).
+pub const SHIPPED_MODELS: &str = "models";
 
 impl DemoOptions {
     /// The demo into `out` with `budget`, default workers and progress.
@@ -101,8 +113,24 @@ impl DemoOptions {
             workers: default_workers(),
             progress: ProgressMode::Auto,
             interrupt: None,
+            shipped: None,
         }
     }
+}
+
+/// The trained runs under `dir` (each a directory with a `run.json`), sorted by name.
+pub fn shipped_runs(dir: &Path) -> Vec<PathBuf> {
+    let mut runs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.join(crate::policy::RUN_FILE).is_file())
+                .collect()
+        })
+        .unwrap_or_default();
+    runs.sort();
+    runs
 }
 
 /// One policy's line of the comparison.
@@ -138,6 +166,9 @@ pub struct DemoRow {
     pub train_samples_per_s: f64,
     /// The evaluation report.
     pub report: PathBuf,
+    /// Whether the policy is a shipped model (`models/`) rather than one the demo trained.
+    #[serde(default)]
+    pub shipped: bool,
 }
 
 /// Wall time of each stage, seconds (stages skipped on a rerun count 0).
@@ -306,6 +337,7 @@ fn row(report: &EvalReport, trained: &Trained) -> DemoRow {
         final_train_loss: trained.final_train_loss,
         train_samples_per_s: trained.samples_per_second,
         report: report.files.first().cloned().unwrap_or_default(),
+        shipped: false,
     }
 }
 
@@ -333,7 +365,11 @@ pub fn markdown(r: &DemoReport) -> String {
     for row in &r.rows {
         out.push_str(&format!(
             "| {} | {} | {}/{} = {:.2} | [{:.2}, {:.2}] | {:.0} | {:.1} | {:.1} | {:.1} / {:.1} |\n",
-            row.policy,
+            if row.shipped {
+                format!("{} (shipped)", row.policy)
+            } else {
+                row.policy.clone()
+            },
             row.sampler,
             row.successes,
             row.episodes,
@@ -500,6 +536,53 @@ pub fn demo(options: &DemoOptions) -> Result<DemoReport> {
             files.push(run.clone());
             files.extend(report.files.iter().cloned());
             rows.push(row(&report, trained));
+        }
+    }
+    // 5. The shipped models, on the same seeds (their reports under OUT/shipped/).
+    if !was_interrupted && let Some(dir) = &options.shipped {
+        for model in shipped_runs(dir) {
+            if interrupted(options) {
+                was_interrupted = true;
+                break;
+            }
+            let name = model
+                .file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_default();
+            say(
+                options,
+                &format!(
+                    "evaluating the shipped model {} on {} held-out seeds from {DEFAULT_EVAL_SEED}",
+                    model.display(),
+                    budget.eval_episodes
+                ),
+            );
+            let report = evaluate(&EvalOptions {
+                run_dir: model.clone(),
+                episodes: budget.eval_episodes,
+                seed: DEFAULT_EVAL_SEED,
+                steps: None,
+                task: Some(DEMO_TASK.into()),
+                workers: options.workers,
+                weights: WeightsChoice::Ema,
+                checkpoint: None,
+                max_steps: budget.eval_max_steps,
+                write: false,
+                progress: options.progress,
+            })?;
+            let target = out.join("shipped").join(&name);
+            std::fs::create_dir_all(&target).map_err(|e| EvalError::io(&target, "create", e))?;
+            let json = target.join("eval.json");
+            write_json(&json, &report)?;
+            let trained = finished_run(&model).unwrap_or(Trained {
+                final_train_loss: None,
+                samples_per_second: 0.0,
+            });
+            let mut r = row(&report, &trained);
+            r.report = json.clone();
+            r.shipped = true;
+            files.push(json);
+            rows.push(r);
         }
     }
     times.eval_s = eval_started.elapsed().as_secs_f64();

@@ -257,8 +257,8 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
         None => latest_checkpoint(run_dir)?,
     }
     .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
+    .map(|n| n.to_string_lossy().to_string())
+    .unwrap_or_default();
     let config = policy.config().clone();
     let task = options.task.clone().unwrap_or_else(|| config.task.clone());
     let mut env_config = env_config_for(&config);

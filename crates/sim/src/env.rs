@@ -134,7 +134,10 @@ impl EnvConfig {
         if let Some(z) = self.crop_floor
             && !(z.is_finite() && z < 0.30)
         {
-            return Err(invalid("crop_floor", "must be finite and below the crop box top"));
+            return Err(invalid(
+                "crop_floor",
+                "must be finite and below the crop box top",
+            ));
         }
         if self.max_steps == Some(0) {
             return Err(invalid("max_steps", "must be positive"));

@@ -30,7 +30,10 @@ fn in_hand_at(plan: &ExpertPlan, offset: &GraspOffset) -> Pose {
 }
 
 fn max_abs_diff(a: &[f32; 6], b: &[f32; 6]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -39,7 +42,8 @@ fn labels_are_continuous_and_round_trip_over_the_whole_offset_range() {
         let plan = plan_of(task);
         let (along, (lo, hi), tilt) = offset_range(task);
         let n = 41;
-        let at = |i: usize, span: (f32, f32)| span.0 + (span.1 - span.0) * i as f32 / (n - 1) as f32;
+        let at =
+            |i: usize, span: (f32, f32)| span.0 + (span.1 - span.0) * i as f32 / (n - 1) as f32;
         let mut largest_rotation = 0.0f32;
         for ia in 0..n {
             for id in 0..n {
@@ -140,7 +144,8 @@ fn simulated_labels_match_the_drawn_offset() {
                     let label = pose_from_vector(&obs.privileged.in_hand_pose);
                     let expected = layout.offset.pose().inverse();
                     let dt = (label.translation - expected.translation).length();
-                    let dr = rotation_angle((label.rotation * expected.rotation.inverse()).normalize());
+                    let dr =
+                        rotation_angle((label.rotation * expected.rotation.inverse()).normalize());
                     assert!(
                         dt < max_dt && dr < max_dr.to_radians(),
                         "{task} seed {seed}: label {dt} m and {} deg from the offset",

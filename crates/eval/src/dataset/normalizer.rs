@@ -251,12 +251,7 @@ impl Normalizer {
                 poco_data::ACTION_DIM,
                 file,
             )?,
-            state: AffineNormalizer::from_tensors(
-                tensors,
-                "normalizer.state",
-                state_dim,
-                file,
-            )?,
+            state: AffineNormalizer::from_tensors(tensors, "normalizer.state", state_dim, file)?,
             points: if point_channels > 0 {
                 Some(AffineNormalizer::from_tensors(
                     tensors,
@@ -280,13 +275,9 @@ mod tests {
         // Dimension 0 spans [0, 2e-4] (DP's limits would scale it by 10⁴): floored to a range of
         // 0.01 around 1e-4, scale 2/0.01 = 200, offset −200 · 1e-4 = −0.02. Dimension 1 spans
         // [−1, 1], above its floor: unchanged.
-        let n = AffineNormalizer::fit_with_min_range(
-            "test",
-            &[0.0, -1.0, 2e-4, 1.0],
-            2,
-            &[0.01, 0.5],
-        )
-        .unwrap();
+        let n =
+            AffineNormalizer::fit_with_min_range("test", &[0.0, -1.0, 2e-4, 1.0], 2, &[0.01, 0.5])
+                .unwrap();
         assert!((n.scale[0] - 200.0).abs() < 1e-3, "{:?}", n.scale);
         assert!((n.offset[0] + 0.02).abs() < 1e-6, "{:?}", n.offset);
         assert_eq!((n.scale[1], n.offset[1]), (1.0, 0.0));

@@ -156,7 +156,10 @@ pub fn latest_checkpoint(run_dir: &Path) -> Result<PathBuf> {
 pub fn named_checkpoint(run_dir: &Path, name: &str) -> Result<PathBuf> {
     let root = run_dir.join(CHECKPOINT_DIR);
     if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
-        return Err(EvalError::checkpoint(&root, format!("bad checkpoint name `{name}`")));
+        return Err(EvalError::checkpoint(
+            &root,
+            format!("bad checkpoint name `{name}`"),
+        ));
     }
     let dir = root.join(name);
     if !dir.is_dir() {

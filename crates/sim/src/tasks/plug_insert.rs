@@ -121,10 +121,7 @@ impl Task for PlugInsert {
             ),
             yaw(rng.symmetric(PLUG_YAW_DEG.to_radians())),
         );
-        let socket_pose = Pose::from_parts(
-            Vec3::new(SOCKET_XY[0], SOCKET_XY[1], 0.0),
-            yaw(0.0),
-        );
+        let socket_pose = Pose::from_parts(Vec3::new(SOCKET_XY[0], SOCKET_XY[1], 0.0), yaw(0.0));
         let offset = GraspOffset::sample(rng, 0.003, (-0.0025, 0.0025), 10f32.to_radians());
         let plug = scene.add_object(
             plug_pose,
