@@ -1,6 +1,6 @@
 use super::*;
 use crate::testing::{TempDir, sane_episode};
-use poco_data::EpisodeWriter;
+use poco_data::{EpisodeWriter, STATE_DIM};
 
 /// DP3-shaped config reading 8-point clouds and the state only.
 fn points_only_config(val_fraction: f64) -> PolicyConfig {
