@@ -243,9 +243,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     row("training mean (no information)", &paxis, pt, pr);
     println!(
         "{{\"robot_state\":{},\"train_frames\":{},\"heldout_frames\":{},\"steps\":{steps},\"probe\":{{\"translation_mm\":{t:.4},\"rotation_deg\":{r:.4},\"per_axis_abs\":{axis:?}}},\"mean_predictor\":{{\"translation_mm\":{pt:.4},\"rotation_deg\":{pr:.4},\"per_axis_abs\":{paxis:?}}}}}",
-        !no_state,
-        train.n,
-        test.n
+        !no_state, train.n, test.n
     );
     Ok(())
 }
