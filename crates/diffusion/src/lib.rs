@@ -1,7 +1,7 @@
 //! # poco-diffusion
 //!
 //! Turns an observation condition into an action chunk `[H, Da]`: the denoising networks and the
-//! four interchangeable action generators of the PoCoDP3 study (DESIGN.md §3.5–3.6).
+//! four interchangeable action generators of the PoCoDP3 study (docs/methods.md §1–2).
 //!
 //! ## The two traits
 //!

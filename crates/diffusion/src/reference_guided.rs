@@ -56,7 +56,7 @@ impl ReferenceObjective {
     }
 }
 
-/// Configuration of the reference-guided generator. Defaults (DESIGN.md §3.6): T = 100, α
+/// Configuration of the reference-guided generator. Defaults (docs/methods.md §2): T = 100, α
 /// decreasing and β² increasing linearly, λ_ref = λ_ε = 1, `Â_ref` clipped to [−1, 1],
 /// deterministic sampling (η = 0), both heads predicted.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

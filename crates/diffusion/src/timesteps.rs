@@ -68,7 +68,7 @@ pub fn ddim_timesteps(
     })
 }
 
-/// The reference-guided sampler's grid (DESIGN.md §3.6): `steps + 1` points
+/// The reference-guided sampler's grid (docs/methods.md §2): `steps + 1` points
 /// `t_k = round(T − k·T/S)`, `k = 0 … S`, from T down to the clean step 0 (for 5 steps and
 /// T = 100: 100, 80, 60, 40, 20, 0). Steps are numbered `1 … T` as in the paper's eq. 10, where
 /// ᾱ_0 = β̄_0 = 0.

@@ -43,54 +43,61 @@ impl Acc {
         );
     }
 
-    fn mean(v: &[f64]) -> f64 {
-        if v.is_empty() {
-            f64::NAN
-        } else {
-            v.iter().sum::<f64>() / v.len() as f64
-        }
-    }
-
-    fn median(v: &[f64]) -> f64 {
-        if v.is_empty() {
-            return f64::NAN;
-        }
-        let mut s = v.to_vec();
-        s.sort_by(|a, b| a.total_cmp(b));
-        s[s.len() / 2]
-    }
-
-    fn json(&self) -> String {
+    /// The summary of the samples so far (means and medians are `None` without samples).
+    fn summary(&self) -> Summary {
         let n = self.n.max(1) as f64;
-        let a: Vec<String> = self.axis.iter().map(|x| format!("{:.4}", x / n)).collect();
-        format!(
-            "{{\"samples\":{},\"translation_mm_mean\":{:.4},\"translation_mm_median\":{:.4},\"rotation_deg_mean\":{:.4},\"rotation_deg_median\":{:.4},\"per_axis_abs\":[{}]}}",
-            self.n,
-            Self::mean(&self.trans),
-            Self::median(&self.trans),
-            Self::mean(&self.rot),
-            Self::median(&self.rot),
-            a.join(",")
-        )
+        Summary {
+            samples: self.n,
+            translation_mm_mean: mean(&self.trans),
+            translation_mm_median: median(&self.trans),
+            rotation_deg_mean: mean(&self.rot),
+            rotation_deg_median: median(&self.rot),
+            per_axis_abs: self.axis.map(|x| x / n),
+        }
     }
+}
 
+/// Errors over one group of frames: translation in mm, rotation in degrees; per axis the mean
+/// absolute error of `[tx, ty, tz]` (mm) and of the rotation-vector components (degrees).
+#[derive(serde::Serialize)]
+struct Summary {
+    samples: usize,
+    translation_mm_mean: Option<f64>,
+    translation_mm_median: Option<f64>,
+    rotation_deg_mean: Option<f64>,
+    rotation_deg_median: Option<f64>,
+    per_axis_abs: [f64; 6],
+}
+
+impl Summary {
     fn row(&self, name: &str) -> String {
-        let n = self.n.max(1) as f64;
+        let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.2}"));
+        let a = &self.per_axis_abs;
         format!(
-            "| {name} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} {:.2} {:.2} | {:.2} {:.2} {:.2} |",
-            self.n,
-            Self::mean(&self.trans),
-            Self::median(&self.trans),
-            Self::mean(&self.rot),
-            Self::median(&self.rot),
-            self.axis[0] / n,
-            self.axis[1] / n,
-            self.axis[2] / n,
-            self.axis[3] / n,
-            self.axis[4] / n,
-            self.axis[5] / n,
+            "| {name} | {} | {} / {} | {} / {} | {:.2} {:.2} {:.2} | {:.2} {:.2} {:.2} |",
+            self.samples,
+            f(self.translation_mm_mean),
+            f(self.translation_mm_median),
+            f(self.rotation_deg_mean),
+            f(self.rotation_deg_median),
+            a[0],
+            a[1],
+            a[2],
+            a[3],
+            a[4],
+            a[5],
         )
     }
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn median(v: &[f64]) -> Option<f64> {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    s.get(s.len() / 2).copied()
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -152,15 +159,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "| frames (both pads in contact) | n | translation mm mean / median | rotation ° mean / median | |Δt| x y z (mm) | |Δr| x y z (°) |"
     );
     println!("| --- | --- | --- | --- | --- | --- |");
+    let (all, gated_in, gated_out) = (all.summary(), gated_in.summary(), gated_out.summary());
     println!("{}", all.row("all"));
     println!("{}", gated_in.row("gate says contact"));
     println!("{}", gated_out.row("gate says no contact"));
     println!("gate on frames without contact: {false_contact} of {no_contact} say contact");
     println!(
-        "{{\"all\":{},\"gate_contact\":{},\"gate_no_contact\":{},\"no_contact_frames\":{no_contact},\"no_contact_gate_on\":{false_contact}}}",
-        all.json(),
-        gated_in.json(),
-        gated_out.json()
+        "{}",
+        serde_json::json!({
+            "all": all,
+            "gate_contact": gated_in,
+            "gate_no_contact": gated_out,
+            "no_contact_frames": no_contact,
+            "no_contact_gate_on": false_contact,
+        })
     );
     Ok(())
 }

@@ -242,8 +242,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     row("vision probe (points + state)", &axis, t, r);
     row("training mean (no information)", &paxis, pt, pr);
     println!(
-        "{{\"robot_state\":{},\"train_frames\":{},\"heldout_frames\":{},\"steps\":{steps},\"probe\":{{\"translation_mm\":{t:.4},\"rotation_deg\":{r:.4},\"per_axis_abs\":{axis:?}}},\"mean_predictor\":{{\"translation_mm\":{pt:.4},\"rotation_deg\":{pr:.4},\"per_axis_abs\":{paxis:?}}}}}",
-        !no_state, train.n, test.n
+        "{}",
+        serde_json::json!({
+            "robot_state": !no_state,
+            "train_frames": train.n,
+            "heldout_frames": test.n,
+            "steps": steps,
+            "probe": {"translation_mm": t, "rotation_deg": r, "per_axis_abs": axis},
+            "mean_predictor": {"translation_mm": pt, "rotation_deg": pr, "per_axis_abs": paxis},
+        })
     );
     Ok(())
 }

@@ -319,6 +319,24 @@ fn train_policy(
     )))
 }
 
+/// Evaluates `run` on the demo's held-out seeds (EMA weights, the budget's episodes and step
+/// limit); `write` puts the reports into the run's own `eval/`.
+fn evaluate_on_demo_seeds(options: &DemoOptions, run: &Path, write: bool) -> Result<EvalReport> {
+    evaluate(&EvalOptions {
+        run_dir: run.to_path_buf(),
+        episodes: options.budget.eval_episodes,
+        seed: DEFAULT_EVAL_SEED,
+        steps: None,
+        task: Some(DEMO_TASK.into()),
+        workers: options.workers,
+        weights: WeightsChoice::Ema,
+        checkpoint: None,
+        max_steps: options.budget.eval_max_steps,
+        write,
+        progress: options.progress,
+    })
+}
+
 fn row(report: &EvalReport, trained: &Trained) -> DemoRow {
     let l = &report.latency;
     DemoRow {
@@ -520,19 +538,7 @@ pub fn demo(options: &DemoOptions) -> Result<DemoReport> {
                     name, budget.eval_episodes
                 ),
             );
-            let report = evaluate(&EvalOptions {
-                run_dir: run.clone(),
-                episodes: budget.eval_episodes,
-                seed: DEFAULT_EVAL_SEED,
-                steps: None,
-                task: Some(DEMO_TASK.into()),
-                workers: options.workers,
-                weights: WeightsChoice::Ema,
-                checkpoint: None,
-                max_steps: budget.eval_max_steps,
-                write: true,
-                progress: options.progress,
-            })?;
+            let report = evaluate_on_demo_seeds(options, run, true)?;
             files.push(run.clone());
             files.extend(report.files.iter().cloned());
             rows.push(row(&report, trained));
@@ -557,19 +563,7 @@ pub fn demo(options: &DemoOptions) -> Result<DemoReport> {
                     budget.eval_episodes
                 ),
             );
-            let report = evaluate(&EvalOptions {
-                run_dir: model.clone(),
-                episodes: budget.eval_episodes,
-                seed: DEFAULT_EVAL_SEED,
-                steps: None,
-                task: Some(DEMO_TASK.into()),
-                workers: options.workers,
-                weights: WeightsChoice::Ema,
-                checkpoint: None,
-                max_steps: budget.eval_max_steps,
-                write: false,
-                progress: options.progress,
-            })?;
+            let report = evaluate_on_demo_seeds(options, &model, false)?;
             let target = out.join("shipped").join(&name);
             std::fs::create_dir_all(&target).map_err(|e| EvalError::io(&target, "create", e))?;
             let json = target.join("eval.json");

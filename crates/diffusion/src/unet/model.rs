@@ -109,7 +109,7 @@ impl ResidualBlock {
     }
 }
 
-/// The conditional 1-D U-Net of Diffusion Policy and DP3 (DESIGN.md §3.5), trainable through
+/// The conditional 1-D U-Net of Diffusion Policy and DP3 (docs/methods.md §1), trainable through
 /// poco-tensor, with Diffusion Policy's parameter names under the builder's prefix.
 ///
 /// Input `[B, H, Da]` (noisy actions), one diffusion time per batch entry and the observation

@@ -2,7 +2,7 @@
 //! control-rate tracker [`RateLimitedIk`].
 //!
 //! Every iteration (and every control tick) solves the damped least-squares problem of
-//! DESIGN.md §4 as a small box-constrained QP in the joint step `Δq` of the IK joints
+//! docs/methods.md §3 as a small box-constrained QP in the joint step `Δq` of the IK joints
 //! ([`Robot::ik_joints`]):
 //!
 //! ```text
