@@ -41,6 +41,10 @@ pub struct EvalArgs {
     /// Cut episodes after this many control steps (default: the task's limit).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Actions executed per sampled chunk, Ta (default: the config's `horizon.action_steps`;
+    /// 1 … H − To + 1)
+    #[arg(long)]
+    action_steps: Option<usize>,
     /// Print the report as JSON (it is written to RUN/eval/ as JSON and Markdown either way).
     #[arg(long)]
     json: bool,
@@ -62,6 +66,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         },
         checkpoint: args.checkpoint.clone(),
         max_steps: args.max_steps,
+        action_steps: args.action_steps,
         write: true,
         progress: ProgressMode::Auto,
     };

@@ -69,9 +69,11 @@ impl SensorSizes {
             ..EnvConfig::default()
         };
         config.tactile = config.tactile.with_resolution(self.tactile_size);
-        // poco-sim's default depth image suits its default 256-point-or-fewer clouds; larger
-        // clouds take the paper setup's denser depth camera so they are not padded.
-        if self.points > 256 {
+        // poco-sim's default 64 × 64 depth image leaves ≈ 90 distinct points above the table
+        // (7.6 mm per pixel on the objects): enough for the small demo clouds. Clouds of 256
+        // points or more take the paper setup's 128 × 128 camera (≈ 360 points, 3.8 mm per
+        // pixel), so they are not padded and the grasp target is read to a few millimetres.
+        if self.points >= 256 {
             config.depth_camera = EnvConfig::paper().depth_camera;
         }
         config

@@ -332,6 +332,7 @@ fn evaluate_on_demo_seeds(options: &DemoOptions, run: &Path, write: bool) -> Res
         weights: WeightsChoice::Ema,
         checkpoint: None,
         max_steps: options.budget.eval_max_steps,
+        action_steps: None,
         write,
         progress: options.progress,
     })

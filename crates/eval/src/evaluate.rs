@@ -55,6 +55,10 @@ pub struct EvalOptions {
     pub checkpoint: Option<String>,
     /// Override of the task's step limit (tests, quick looks).
     pub max_steps: Option<usize>,
+    /// Actions executed per chunk (default: the config's `horizon.action_steps`; any Ta with
+    /// `1 ≤ Ta ≤ H − To + 1` runs a trained policy, the receding horizon being an execution
+    /// choice).
+    pub action_steps: Option<usize>,
     /// Write the JSON and Markdown reports into `RUN/eval/`.
     pub write: bool,
     /// Progress output.
@@ -75,6 +79,7 @@ impl EvalOptions {
             weights: WeightsChoice::Ema,
             checkpoint: None,
             max_steps: None,
+            action_steps: None,
             write: true,
             progress: ProgressMode::Auto,
         }
@@ -188,6 +193,13 @@ pub struct EvalReport {
     pub task: String,
     /// Sampling steps used.
     pub sampling_steps: usize,
+    /// Actions executed per chunk (Ta).
+    #[serde(default)]
+    pub action_steps: usize,
+    /// Whether Ta was set for this evaluation (`--action-steps`) rather than read from the
+    /// config; such reports carry `_ta-N` in their file names.
+    #[serde(default)]
+    pub action_steps_overridden: bool,
     /// Generator kind (`reference_guided`, `ddim`, …).
     pub generator: String,
     /// Seeds `[first, last]`.
@@ -251,7 +263,10 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
     }
     let run_dir = &options.run_dir;
     let chosen = options.checkpoint.clone();
-    let policy = Policy::load_checkpoint(run_dir, chosen.as_deref(), options.weights)?;
+    let mut policy = Policy::load_checkpoint(run_dir, chosen.as_deref(), options.weights)?;
+    if let Some(ta) = options.action_steps {
+        policy.set_action_steps(ta)?;
+    }
     let checkpoint = match &chosen {
         Some(name) => crate::policy::named_checkpoint(run_dir, name)?,
         None => latest_checkpoint(run_dir)?,
@@ -279,11 +294,13 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
         })?;
     let weights = options.weights;
     let steps = options.steps;
+    let action_steps = options.action_steps;
     let factory = move || -> Result<Box<dyn Agent>> {
-        Ok(Box::new(PolicyAgent::new(
-            Policy::load_checkpoint(run_dir, chosen.as_deref(), weights)?,
-            steps,
-        )))
+        let mut policy = Policy::load_checkpoint(run_dir, chosen.as_deref(), weights)?;
+        if let Some(ta) = action_steps {
+            policy.set_action_steps(ta)?;
+        }
+        Ok(Box::new(PolicyAgent::new(policy, steps)))
     };
     let mut progress = Progress::new(
         options.progress,
@@ -318,6 +335,8 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
             weights: options.weights,
             task,
             sampling_steps,
+            action_steps: config.horizon.action_steps,
+            action_steps_overridden: options.action_steps.is_some(),
             generator,
             workers: options.workers,
             wall_s: started.elapsed().as_secs_f64(),
@@ -347,6 +366,8 @@ struct ReportContext {
     weights: WeightsChoice,
     task: String,
     sampling_steps: usize,
+    action_steps: usize,
+    action_steps_overridden: bool,
     generator: String,
     workers: usize,
     wall_s: f64,
@@ -380,6 +401,8 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
         },
         task: ctx.task,
         sampling_steps: ctx.sampling_steps,
+        action_steps: ctx.action_steps,
+        action_steps_overridden: ctx.action_steps_overridden,
         generator: ctx.generator,
         seeds: [
             outcomes.first().map_or(0, |o| o.seed),
@@ -412,9 +435,14 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
 /// The file label of a report (see the module docs).
 pub fn report_label(report: &EvalReport) -> String {
     format!(
-        "{}_steps-{}_seed-{}_n-{}{}",
+        "{}_steps-{}{}_seed-{}_n-{}{}",
         report.checkpoint,
         report.sampling_steps,
+        if report.action_steps_overridden {
+            format!("_ta-{}", report.action_steps)
+        } else {
+            String::new()
+        },
         report.seeds[0],
         report.episodes,
         if report.weights == "ema" { "" } else { "_live" }
@@ -456,8 +484,8 @@ pub fn markdown(r: &EvalReport) -> String {
     let l = &r.latency;
     let mut out = format!(
         "# Evaluation of `{}` on `{}`\n\n\
-         Run `{}`, checkpoint `{}` ({} weights), {} sampling with {} steps; seeds {}–{}; \
-         {} worker(s), {:.1} s.\n\n\
+         Run `{}`, checkpoint `{}` ({} weights), {} sampling with {} steps, {} actions \
+         executed per chunk; seeds {}–{}; {} worker(s), {:.1} s.\n\n\
          | episodes | success | 95 % CI (Wilson) | mean length | mean length (successes) |\n\
          | --- | --- | --- | --- | --- |\n\
          | {} | {}/{} = {:.2} | [{:.2}, {:.2}] | {:.1} | {} |\n\n\
@@ -471,6 +499,7 @@ pub fn markdown(r: &EvalReport) -> String {
         r.weights,
         r.generator,
         r.sampling_steps,
+        r.action_steps,
         r.seeds[0],
         r.seeds[1],
         r.workers,
@@ -539,6 +568,8 @@ mod tests {
             weights: WeightsChoice::Ema,
             task: "plug-insert".into(),
             sampling_steps: 5,
+            action_steps: 8,
+            action_steps_overridden: false,
             generator: "reference_guided".into(),
             workers: 1,
             wall_s: 1.0,
@@ -641,6 +672,34 @@ mod tests {
             "{md}"
         );
         assert!(report.files[0].ends_with("eval/step-0000000000_steps-3_seed-500_n-1.json"));
+    }
+
+    #[test]
+    fn action_steps_override_changes_the_chunks_and_the_label() {
+        let dir = crate::testing::TempDir::new("eval-ta");
+        let run = tiny_run(dir.path());
+        let mut options = quick(&run, 1);
+        options.episodes = 1;
+        // 10 steps: 2 chunks at the config's Ta = 8, 4 at Ta = 3, 1 at Ta = 15.
+        let default = evaluate(&options).unwrap();
+        assert_eq!((default.action_steps, default.latency.chunks), (8, 2));
+        assert!(!default.action_steps_overridden);
+        for (ta, chunks) in [(3, 4), (15, 1)] {
+            options.action_steps = Some(ta);
+            let r = evaluate(&options).unwrap();
+            assert_eq!((r.action_steps, r.latency.chunks), (ta, chunks));
+            assert_eq!(
+                report_label(&r),
+                format!("step-0000000000_steps-2_ta-{ta}_seed-500_n-1")
+            );
+            assert!(markdown(&r).contains(&format!("{ta} actions executed per chunk")));
+        }
+        // H = 16, To = 2: at most 15 actions per chunk, at least 1.
+        for bad in [0, 16] {
+            options.action_steps = Some(bad);
+            let err = evaluate(&options).unwrap_err().to_string();
+            assert!(err.contains("action_steps"), "{err}");
+        }
     }
 
     #[test]

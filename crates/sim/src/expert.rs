@@ -8,7 +8,14 @@
 //! privileged state, or, for [`InHandKnowledge::Nominal`], the in-hand pose a grasp without offset
 //! would give. The second variant is the baseline that shows touch matters: it must fail where
 //! the offset matters.
-
+//!
+//! The expert is a **state-feedback** controller, so that a policy can imitate it from what it
+//! observes: every command is one bounded step from the *measured* TCP pose toward the phase's
+//! goal (not from an internal integrated target), the close ends when both pads touch and the
+//! fingers have stopped (not after a fixed count of ticks), and the insertion's depth target is
+//! one step below the object's *measured* height (not a clock). With an internal trajectory
+//! clock the same observation could be followed by different actions, and a state oracle
+//! trained on such demonstrations failed most episodes at the re-plans (docs/tasks.md).
 use poco_data::{Action, Observation};
 
 use crate::Expert;
@@ -45,7 +52,7 @@ pub struct ScriptedExpert {
     ticks_in_phase: usize,
     target: Option<Pose>,
     in_hand: Option<Pose>,
-    insert_depth: f32,
+    last_opening: Option<f32>,
     /// Speed of free motions, m/s.
     pub speed: f32,
 }
@@ -60,7 +67,7 @@ impl ScriptedExpert {
             ticks_in_phase: 0,
             target: None,
             in_hand: None,
-            insert_depth: 0.0,
+            last_opening: None,
             speed: 0.15,
         }
     }
@@ -89,9 +96,10 @@ impl ScriptedExpert {
         Pose::from_parts(p.translation + Vec3::new(0.0, 0.0, h), p.rotation)
     }
 
-    /// Moves the commanded target toward `goal` by at most `speed · 0.1 s`.
+    /// One command from the measured pose `current` toward `goal`: at most `speed · 0.1 s` of
+    /// translation and 0.06 rad of rotation. `true` once the TCP is within 3 mm and 0.03 rad.
     fn approach(&mut self, current: &Pose, goal: &Pose, speed: f32) -> (Pose, bool) {
-        let from = self.target.unwrap_or(*current);
+        let from = *current;
         let d = goal.translation - from.translation;
         let step = speed * 0.1;
         let t = if d.length() > step {
@@ -108,11 +116,15 @@ impl ScriptedExpert {
         };
         let cmd = Pose::from_parts(t, r.normalize());
         self.target = Some(cmd);
-        let reached_cmd = (cmd.translation - goal.translation).length() < 1e-5
-            && rotation_angle((cmd.rotation * goal.rotation.inverse()).normalize()) < 1e-4;
         let err = (current.translation - goal.translation).length();
         let aerr = rotation_angle((current.rotation * goal.rotation.inverse()).normalize());
-        (cmd, reached_cmd && err < 0.003 && aerr < 0.03)
+        (cmd, err < 0.003 && aerr < 0.03)
+    }
+
+    /// Height of the held object above the plan's goal, from the privileged state.
+    fn object_height_above_goal(&self, obs: &Observation) -> Option<f32> {
+        let p = obs.privileged.object_poses.first()?;
+        Some(p.position[2] - self.plan.goal.translation.z)
     }
 
     fn in_hand_pose(&mut self, obs: &Observation) -> Pose {
@@ -162,7 +174,15 @@ impl Expert for ScriptedExpert {
             }
             Phase::Close => {
                 let (cmd, _) = self.approach(&current, &plan.grasp_tcp, 0.06);
-                if self.ticks_in_phase >= 8 {
+                // Closed once both pads touch and the fingers have stopped (observable: the
+                // contact and the opening's change over the last step), or after 15 ticks.
+                let opening = s.gripper_opening;
+                let still = self
+                    .last_opening
+                    .is_some_and(|o| (o - opening).abs() < 2e-4);
+                self.last_opening = Some(opening);
+                let touching = obs.privileged.finger_contact.iter().all(|c| *c);
+                if (touching && still && self.ticks_in_phase >= 3) || self.ticks_in_phase >= 15 {
                     self.next(Phase::Lift);
                 }
                 (cmd, 1.0)
@@ -180,18 +200,21 @@ impl Expert for ScriptedExpert {
                 let goal = self.tcp_for_object(obs, &pre_goal);
                 let (cmd, done) = self.approach(&current, &goal, self.speed);
                 if done || self.ticks_in_phase > 80 {
-                    self.insert_depth = plan.approach_height;
                     self.next(Phase::Insert);
                 }
                 (cmd, 1.0)
             }
             Phase::Insert => {
-                self.insert_depth =
-                    (self.insert_depth - plan.insert_speed * 0.1).max(-plan.overshoot);
-                let object_goal = Self::up(&plan.goal, self.insert_depth);
+                // One step below where the object is now, down to `overshoot` past the goal: a
+                // blocked object is pushed gently, a free one descends at the plan's speed.
+                let height = self
+                    .object_height_above_goal(obs)
+                    .unwrap_or(plan.approach_height);
+                let depth = (height - plan.insert_speed * 0.1).max(-plan.overshoot);
+                let object_goal = Self::up(&plan.goal, depth);
                 let goal = self.tcp_for_object(obs, &object_goal);
                 let (cmd, _) = self.approach(&current, &goal, 0.2);
-                let at_bottom = self.insert_depth <= -plan.overshoot + 1e-6;
+                let at_bottom = height <= plan.insert_speed * 0.1;
                 if at_bottom && self.ticks_in_phase > 5 {
                     if plan.release {
                         self.next(Phase::Release);

@@ -410,6 +410,7 @@ impl Grid<'_> {
                     weights: WeightsChoice::Ema,
                     checkpoint: None,
                     max_steps: e.max_steps,
+                    action_steps: None,
                     write: true,
                     progress: self.options.progress,
                 })?;

@@ -137,13 +137,32 @@ impl PolicyConfig {
     }
 
     /// A 64-bit FNV-1a hash of everything that fixes the network's architecture and the meaning
-    /// of its outputs (horizons, encoders, fusion, denoiser, generator) — not the training
-    /// hyper-parameters, seeds or sampling steps. A checkpoint records it; loading it into a
-    /// policy with another fingerprint is refused.
+    /// of its outputs (observation and prediction horizons, encoders, fusion, denoiser,
+    /// generator) — not the training hyper-parameters, seeds, sampling steps or the number of
+    /// actions executed per chunk (`horizon.action_steps`, an execution choice: `poco eval
+    /// --action-steps` sweeps it on a trained policy). A checkpoint records it; loading it into
+    /// a policy with another fingerprint is refused.
     pub fn architecture_fingerprint(&self) -> String {
+        self.fingerprint_of(false)
+    }
+
+    /// The fingerprint runs written before 2026-12-18 recorded: the same sections with
+    /// `horizon.action_steps` included. Loading accepts it too, so those runs stay usable.
+    pub fn legacy_architecture_fingerprint(&self) -> String {
+        self.fingerprint_of(true)
+    }
+
+    fn fingerprint_of(&self, with_action_steps: bool) -> String {
+        #[derive(Serialize)]
+        struct Horizon {
+            obs_steps: usize,
+            prediction: usize,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            action_steps: Option<usize>,
+        }
         #[derive(Serialize)]
         struct Architecture<'a> {
-            horizon: &'a HorizonConfig,
+            horizon: Horizon,
             point_cloud: &'a PointCloudConfig,
             tactile: &'a TactileConfig,
             image: &'a ImageConfig,
@@ -153,7 +172,11 @@ impl PolicyConfig {
             generator: &'a GeneratorConfig,
         }
         let text = serde_json::to_string(&Architecture {
-            horizon: &self.horizon,
+            horizon: Horizon {
+                obs_steps: self.horizon.obs_steps,
+                prediction: self.horizon.prediction,
+                action_steps: with_action_steps.then_some(self.horizon.action_steps),
+            },
             point_cloud: &self.point_cloud,
             tactile: &self.tactile,
             image: &self.image,

@@ -212,7 +212,20 @@ fn fingerprint_follows_the_architecture_not_the_training() {
     b.training.epochs = 7;
     b.seed = 99;
     b.sampling.steps = Some(2);
+    b.horizon.action_steps = 15;
     assert_eq!(a.architecture_fingerprint(), b.architecture_fingerprint());
+    let mut c = a.clone();
+    c.horizon.prediction = 32;
+    assert_ne!(a.architecture_fingerprint(), c.architecture_fingerprint());
+    // Runs written before Ta left the fingerprint recorded it with Ta; loading accepts that.
+    assert_ne!(
+        a.legacy_architecture_fingerprint(),
+        b.legacy_architecture_fingerprint()
+    );
+    assert_ne!(
+        a.legacy_architecture_fingerprint(),
+        a.architecture_fingerprint()
+    );
     b.denoiser.down_dims = vec![64, 128, 256];
     assert_ne!(a.architecture_fingerprint(), b.architecture_fingerprint());
 }

@@ -282,7 +282,9 @@ pub(crate) fn read_run_config(run_dir: &Path) -> Result<PolicyConfig> {
 /// Fails unless `config` has the architecture the run in `run_dir` was trained with.
 pub fn check_compatible(run_dir: &Path, config: &PolicyConfig) -> Result<RunInfo> {
     let info = read_run_info(run_dir)?;
-    if info.fingerprint != config.architecture_fingerprint() {
+    if info.fingerprint != config.architecture_fingerprint()
+        && info.fingerprint != config.legacy_architecture_fingerprint()
+    {
         let differing = if info.architecture.is_object() {
             differing_sections(&info.architecture, config)
         } else {

@@ -182,6 +182,17 @@ impl Policy {
         &self.config
     }
 
+    /// Executes `ta` actions of every sampled chunk from now on (Diffusion Policy's action
+    /// horizon; the network is unchanged: it still predicts `H`). Refused unless
+    /// `1 ≤ ta ≤ H − To + 1`, naming `horizon.action_steps`.
+    pub fn set_action_steps(&mut self, ta: usize) -> Result<()> {
+        let mut config = self.config.clone();
+        config.horizon.action_steps = ta;
+        config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
     /// Every trainable parameter (and buffer) of the policy, by name; the frozen pose estimator
     /// is not in it.
     pub fn store(&self) -> &ParamStore {
