@@ -31,9 +31,10 @@ use poco_diffusion::{GeneratorConfig, ReferenceGuidedConfig};
 use crate::error::{EvalError, Result};
 
 pub use sections::{
-    Camera, DenoiserConfig, FusionConfig, FusionKind, HeadNetworks, HorizonConfig, ImageConfig,
-    ImageEncoderKind, NormKind, PointCloudConfig, PointCloudEncoderKind, SamplingConfig,
-    StateConfig, StateEncoderKind, TactileConfig, TactileEncoderKind,
+    ActionConfig, ActionRepresentation, Camera, DenoiserConfig, FusionConfig, FusionKind,
+    HeadNetworks, HorizonConfig, ImageConfig, ImageEncoderKind, NormKind, PointCloudConfig,
+    PointCloudEncoderKind, SamplingConfig, StateConfig, StateEncoderKind, TactileConfig,
+    TactileEncoderKind,
 };
 pub use training::{LrScheduleKind, PoseTrainingConfig, TrainingConfig};
 
@@ -52,6 +53,9 @@ pub struct PolicyConfig {
     pub seed: u64,
     /// To, H, Ta.
     pub horizon: HorizonConfig,
+    /// How actions are expressed (absolute by default; left out of saved configs then).
+    #[serde(skip_serializing_if = "ActionConfig::is_default")]
+    pub action: ActionConfig,
     /// Point-cloud encoder.
     pub point_cloud: PointCloudConfig,
     /// Tactile encoder (and the pose estimator's architecture).
@@ -83,6 +87,7 @@ impl Default for PolicyConfig {
             task: "plug-insert".into(),
             seed: 0,
             horizon: HorizonConfig::default(),
+            action: ActionConfig::default(),
             point_cloud: PointCloudConfig::default(),
             tactile: TactileConfig::default(),
             image: ImageConfig::default(),
@@ -163,6 +168,8 @@ impl PolicyConfig {
         #[derive(Serialize)]
         struct Architecture<'a> {
             horizon: Horizon,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            action: Option<&'a ActionConfig>,
             point_cloud: &'a PointCloudConfig,
             tactile: &'a TactileConfig,
             image: &'a ImageConfig,
@@ -177,6 +184,7 @@ impl PolicyConfig {
                 prediction: self.horizon.prediction,
                 action_steps: with_action_steps.then_some(self.horizon.action_steps),
             },
+            action: (!self.action.is_default()).then_some(&self.action),
             point_cloud: &self.point_cloud,
             tactile: &self.tactile,
             image: &self.image,

@@ -5,6 +5,42 @@ use serde::{Deserialize, Serialize};
 
 use poco_diffusion::unet::FilmMode;
 
+/// How the network's actions are expressed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionRepresentation {
+    /// Absolute TCP targets in the base frame, normalised per dimension over the whole data
+    /// set (Diffusion Policy's; default).
+    #[default]
+    Absolute,
+    /// Each chunk relative to the TCP pose of the newest observation — translation `p_k − p`
+    /// in the base frame, rotation `R⁻¹ R_k` as 6-D, gripper as is — normalised per chunk
+    /// index and dimension, so the next few actions (small motions) get the normaliser's
+    /// whole range instead of a slice of the workspace (docs/configs.md, "Action
+    /// representation").
+    Relative,
+}
+
+/// The action section.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActionConfig {
+    /// `absolute` (default) or `relative`.
+    pub representation: ActionRepresentation,
+}
+
+impl ActionConfig {
+    /// Whether this is the default (absolute) section, which saved configs leave out.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Whether chunks are relative to the newest observation's TCP pose.
+    pub fn is_relative(&self) -> bool {
+        self.representation == ActionRepresentation::Relative
+    }
+}
+
 /// Observation and action horizons (DESIGN.md §3: To = 2, H = 16, Ta = 8).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -12,6 +12,7 @@
 mod batch;
 mod inputs;
 mod normalizer;
+pub mod relative;
 pub mod windows;
 
 use std::path::{Path, PathBuf};
@@ -62,6 +63,7 @@ pub struct Dataset {
     obs_steps: usize,
     horizon: usize,
     pose: bool,
+    relative: bool,
     episodes: Vec<EpisodeInfo>,
     train_episodes: Vec<usize>,
     val_episodes: Vec<usize>,
@@ -182,11 +184,12 @@ impl Dataset {
             ));
         }
         let normalizer = fit_normalizer(&spec, &columns, &episodes, &train_episodes)?;
-        Ok(Self {
+        let mut dataset = Self {
             file: path.to_path_buf(),
             obs_steps: h.obs_steps,
             horizon: h.prediction,
             pose: dual,
+            relative: config.action.is_relative(),
             spec,
             episodes,
             train_episodes,
@@ -195,7 +198,22 @@ impl Dataset {
             val_windows,
             normalizer,
             columns,
-        })
+        };
+        if dataset.relative {
+            // Relative chunks: one min–max map per (chunk index, dimension), fitted on every
+            // training window's chunk.
+            let mut chunks =
+                Vec::with_capacity(dataset.train_windows.len() * dataset.horizon * ACTION_DIM);
+            for w in &dataset.train_windows {
+                chunks.extend(dataset.chunk(w)?);
+            }
+            dataset.normalizer.action = AffineNormalizer::fit(
+                "relative action chunks",
+                &chunks,
+                dataset.horizon * ACTION_DIM,
+            )?;
+        }
+        Ok(dataset)
     }
 
     /// The data file.
@@ -296,11 +314,7 @@ impl Dataset {
             for k in 0..self.obs_steps {
                 views.push(self.view(e.first + w.step(k, e.len)));
             }
-            for k in 0..self.horizon {
-                let i = e.first + w.step(k, e.len);
-                actions
-                    .extend_from_slice(&self.columns.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
-            }
+            actions.extend(self.chunk(w)?);
         }
         normalizer.action.normalize_in_place(&mut actions);
         let obs = ObsBatch::build(&views, b, self.obs_steps, &self.spec, normalizer, self.pose)?;
@@ -308,6 +322,34 @@ impl Dataset {
             obs,
             actions: poco_tensor::Tensor::from_vec(actions, &[b, self.horizon, ACTION_DIM])?,
         })
+    }
+
+    /// The unnormalised action chunk of a window (`[H·ACTION_DIM]`): absolute, or relative to
+    /// the TCP pose of the window's newest observation (`action.representation`).
+    pub fn chunk(&self, w: &Window) -> Result<Vec<f32>> {
+        let e = self
+            .episodes
+            .get(w.episode)
+            .ok_or_else(|| EvalError::Input {
+                what: "window",
+                message: format!("episode {} does not exist", w.episode),
+            })?;
+        let mut out = Vec::with_capacity(self.horizon * ACTION_DIM);
+        for k in 0..self.horizon {
+            let i = e.first + w.step(k, e.len);
+            out.extend_from_slice(&self.columns.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+        }
+        if self.relative {
+            let i = e.first + w.step(self.obs_steps - 1, e.len);
+            let d = self.spec.state_dim();
+            relative::to_relative(&mut out, &self.columns.state[i * d..(i + 1) * d])?;
+        }
+        Ok(out)
+    }
+
+    /// Whether chunks are relative to the newest observation's TCP pose.
+    pub fn relative_actions(&self) -> bool {
+        self.relative
     }
 
     /// The raw (unnormalised) action of observation `step` of episode `episode`.

@@ -207,7 +207,7 @@ impl AffineNormalizer {
 /// r/g/b with colours — over all points, as DP3 does), fitted on the training episodes only.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Normalizer {
-    /// Actions (`ACTION_DIM` dimensions).
+    /// Actions (`ACTION_DIM` dimensions; `H · ACTION_DIM` for relative chunks).
     pub action: AffineNormalizer,
     /// Robot state (`InputSpec::state_dim()` dimensions).
     pub state: AffineNormalizer,
@@ -244,13 +244,26 @@ impl Normalizer {
         state_dim: usize,
         file: &std::path::Path,
     ) -> Result<Self> {
+        Self::from_tensors_with_dims(
+            tensors,
+            point_channels,
+            state_dim,
+            poco_data::ACTION_DIM,
+            file,
+        )
+    }
+
+    /// [`Normalizer::from_tensors_with_state`] with an action map of `action_dim` values
+    /// (`H · ACTION_DIM` for relative chunks, normalised per chunk index).
+    pub fn from_tensors_with_dims(
+        tensors: &[(String, Tensor)],
+        point_channels: usize,
+        state_dim: usize,
+        action_dim: usize,
+        file: &std::path::Path,
+    ) -> Result<Self> {
         Ok(Self {
-            action: AffineNormalizer::from_tensors(
-                tensors,
-                "normalizer.action",
-                poco_data::ACTION_DIM,
-                file,
-            )?,
+            action: AffineNormalizer::from_tensors(tensors, "normalizer.action", action_dim, file)?,
             state: AffineNormalizer::from_tensors(tensors, "normalizer.state", state_dim, file)?,
             points: if point_channels > 0 {
                 Some(AffineNormalizer::from_tensors(

@@ -141,3 +141,53 @@ fn episodes_too_short_for_any_window_are_reported() {
         .to_string();
     assert!(e.contains("no training window"), "{e}");
 }
+
+#[test]
+fn relative_chunks_are_against_the_newest_observation_and_normalised_per_index() {
+    let dir = TempDir::new("dataset-relative");
+    // `sane_episode`'s state rotation columns are parallel at step 0, which relative actions
+    // refuse (the TCP rotation must be a rotation): give every step a proper one.
+    let episode = |seed: u64, len: usize| {
+        let mut e = sane_episode(seed, len, 8);
+        for (t, step) in e.steps.iter_mut().enumerate() {
+            let q = poco_sim::math::Quat::from_rotation_z(0.1 * t as f32 + seed as f32)
+                * poco_sim::math::Quat::from_rotation_x(3.0);
+            step.observation.state.ee_rotation_6d = poco_sim::math::rotation_to_6d(q);
+        }
+        e
+    };
+    let path = dir.path().join("demo.mcap");
+    let mut writer = EpisodeWriter::create(&path).unwrap();
+    for (seed, len) in [(1, 12), (2, 20)] {
+        writer.write_episode(&episode(seed, len)).unwrap();
+    }
+    writer.finish().unwrap();
+    let absolute = points_only_config(0.0);
+    let mut config = absolute.clone();
+    config.action.representation = crate::config::ActionRepresentation::Relative;
+    let abs = Dataset::load(&path, &absolute, None, &mut |_, _| {}).unwrap();
+    let rel = Dataset::load(&path, &config, None, &mut |_, _| {}).unwrap();
+    assert!(rel.relative_actions() && !abs.relative_actions());
+    // One min–max map per chunk index and dimension.
+    assert_eq!(rel.normalizer().action.dim(), 16 * ACTION_DIM);
+    assert_eq!(abs.normalizer().action.dim(), ACTION_DIM);
+    let w = rel.train_windows()[6]; // episode 1, start 0: newest observation is step 1
+    assert_eq!((w.episode, w.start), (1, 0));
+    let mut want = abs.chunk(&w).unwrap();
+    let state = episode(2, 20).steps[1].observation.state.to_vector();
+    relative::to_relative(&mut want, &state).unwrap();
+    let got = rel.chunk(&w).unwrap();
+    assert_eq!(got, want);
+    // The batch holds the same chunk, normalised into [−1, 1] by the per-index map.
+    let batch = rel.batch(&[w], rel.normalizer()).unwrap();
+    let mut actions = batch.actions.to_vec();
+    assert!(
+        actions
+            .iter()
+            .all(|v| (-1.0 - 1e-5..=1.0 + 1e-5).contains(v))
+    );
+    rel.normalizer().action.unnormalize_in_place(&mut actions);
+    for (a, b) in actions.iter().zip(&want) {
+        assert!((a - b).abs() < 1e-5);
+    }
+}

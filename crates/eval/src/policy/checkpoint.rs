@@ -274,6 +274,15 @@ fn differing_sections(trained: &serde_json::Value, config: &PolicyConfig) -> Vec
         .collect()
 }
 
+/// Values per row of the action normaliser: one action, or a whole chunk for relative actions.
+fn action_normalizer_dim(config: &PolicyConfig) -> usize {
+    if config.action.is_relative() {
+        config.horizon.prediction * poco_data::ACTION_DIM
+    } else {
+        poco_data::ACTION_DIM
+    }
+}
+
 /// Reads a run's `config.toml`.
 pub(crate) fn read_run_config(run_dir: &Path) -> Result<PolicyConfig> {
     PolicyConfig::from_file(run_dir.join(CONFIG_FILE))
@@ -397,7 +406,7 @@ impl Policy {
             None
         };
         let file = checkpoint.join(NORMALIZER);
-        let normalizer = Normalizer::from_tensors_with_state(
+        let normalizer = Normalizer::from_tensors_with_dims(
             &load_tensors(&file)?,
             if info.spec.points.is_some() {
                 info.spec.point_channels
@@ -405,6 +414,7 @@ impl Policy {
                 0
             },
             info.spec.state_dim(),
+            action_normalizer_dim(&config),
             &file,
         )?;
         let policy = Policy::new(config, info.spec.clone(), normalizer, pose)?;
@@ -502,10 +512,11 @@ pub(crate) fn load_training_state(
     } else {
         0
     };
-    policy.normalizer = Normalizer::from_tensors_with_state(
+    policy.normalizer = Normalizer::from_tensors_with_dims(
         &load_tensors(&norm_file)?,
         channels,
         policy.spec.state_dim(),
+        action_normalizer_dim(&policy.config),
         &norm_file,
     )?;
     let opt_file = dir.join(OPTIMIZER);

@@ -122,6 +122,23 @@ impl Policy {
         pose: Option<PoseFrontEnd>,
     ) -> Result<Self> {
         config.validate()?;
+        let action_dim = if config.action.is_relative() {
+            config.horizon.prediction * ACTION_DIM
+        } else {
+            ACTION_DIM
+        };
+        if normalizer.action.dim() != action_dim {
+            return Err(EvalError::Input {
+                what: "action normaliser",
+                message: format!(
+                    "maps {} values per row; `action.representation = {:?}` with H = {} needs {}",
+                    normalizer.action.dim(),
+                    config.action.representation,
+                    config.horizon.prediction,
+                    action_dim
+                ),
+            });
+        }
         let dual = config.tactile.encoder == TactileEncoderKind::DualBranch;
         if dual && pose.is_none() {
             return Err(EvalError::config(
@@ -374,6 +391,13 @@ impl Policy {
         let denoise_s = start.elapsed().as_secs_f64();
         let mut values = sample.to_vec();
         self.normalizer.action.unnormalize_in_place(&mut values);
+        if self.config.action.is_relative() {
+            let newest = history.last().ok_or_else(|| EvalError::Input {
+                what: "observation history",
+                message: "no observation".into(),
+            })?;
+            crate::dataset::relative::to_absolute(&mut values, &newest.state.to_vector())?;
+        }
         let chunk: Vec<Action> = values
             .chunks_exact(ACTION_DIM)
             .map(|a| {

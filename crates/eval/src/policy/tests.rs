@@ -16,6 +16,15 @@ fn unit_normalizer(point_channels: usize) -> Normalizer {
 
 /// A policy for `config` on the sane sensor, with an untrained pose estimator when needed.
 fn build(config: &PolicyConfig, dir: &TempDir) -> Policy {
+    build_with(config, dir, None).unwrap()
+}
+
+/// [`build`] with the action map replaced by `action` when given.
+fn build_with(
+    config: &PolicyConfig,
+    dir: &TempDir,
+    action: Option<AffineNormalizer>,
+) -> Result<Policy> {
     let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
         let pose_dir = dir.path().join("pose");
         untrained_pose_dir(config, &pose_dir, 3).unwrap();
@@ -29,7 +38,48 @@ fn build(config: &PolicyConfig, dir: &TempDir) -> Policy {
     } else {
         0
     };
-    Policy::new(config.clone(), spec, unit_normalizer(channels), pose).unwrap()
+    let mut normalizer = unit_normalizer(channels);
+    if let Some(a) = action {
+        normalizer.action = a;
+    }
+    Policy::new(config.clone(), spec, normalizer, pose)
+}
+
+#[test]
+fn relative_policy_needs_a_chunk_normaliser_and_places_its_chunk_at_the_current_tcp() {
+    let dir = TempDir::new("policy-relative");
+    let config = tiny_config("[action]\nrepresentation = \"relative\"\n");
+    let Err(err) = build_with(&config, &dir, None) else {
+        panic!("a per-action normaliser was accepted for relative chunks");
+    };
+    let err = err.to_string();
+    assert!(
+        err.contains("action normaliser") && err.contains("160"),
+        "{err}"
+    );
+    let n = 16 * ACTION_DIM;
+    let unit = AffineNormalizer::from_limits(vec![-1.0; n], vec![1.0; n]);
+    let mut policy = build_with(&config, &dir, Some(unit)).unwrap();
+    let episode = sane_episode(3, 4, 8);
+    let history: Vec<Observation> = episode.steps[..2]
+        .iter()
+        .map(|s| s.observation.clone())
+        .collect();
+    let p = policy.predict(&history, None, &mut Rng::new(1)).unwrap();
+    // The same weights predicting absolute actions sample the same raw chunk (the unit maps
+    // are identities); the relative policy's actions are that chunk placed at the newest TCP.
+    let mut absolute = build(&tiny_config(""), &dir);
+    let raw = absolute
+        .predict(&history, None, &mut Rng::new(1))
+        .unwrap()
+        .chunk;
+    let mut want: Vec<f32> = raw.iter().flat_map(|a| a.to_vector()).collect();
+    crate::dataset::relative::to_absolute(&mut want, &history[1].state.to_vector()).unwrap();
+    let got: Vec<f32> = p.chunk.iter().flat_map(|a| a.to_vector()).collect();
+    for (g, w) in got.iter().zip(&want) {
+        assert!((g - w).abs() < 1e-5, "{g} vs {w}");
+    }
+    assert_eq!(p.executed[..], p.chunk[1..9]);
 }
 
 fn batch_of(policy: &Policy, episode: &poco_data::Episode, starts: &[isize]) -> Batch {
