@@ -46,6 +46,46 @@ fn experts_succeed_on_fixed_seeds() {
     }
 }
 
+/// The expert is a state-feedback controller: after the executed command is knocked 15 mm
+/// sideways while carrying, its next command is one bounded step from the *measured* TCP (an
+/// integrated target would still sit where the unperturbed motion left it), and it recovers.
+#[test]
+fn expert_commands_from_the_measured_pose_and_recovers_from_a_push() {
+    for task in ["plug-insert", "nut-square"] {
+        let mut env = SimEnv::new(task, fast_config()).unwrap();
+        let mut obs = env.reset(3).unwrap();
+        let plan = env.layout().unwrap().plan.clone();
+        let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+        let (mut pushes, mut checked) = (0, 0);
+        let success = loop {
+            let mut action = expert.act(&obs);
+            if pushes > 0 && checked < pushes {
+                // The command right after a push: within one carry step (0.15 m/s · 0.1 s) of
+                // where the TCP is, plus the rate limiter's slack.
+                let p = Vec3::from(obs.state.ee_position);
+                let c = Vec3::from(action.ee_position);
+                assert!(
+                    (c - p).length() <= 0.015 + 1e-3,
+                    "{task}: command {c:?} is {:.1} mm from the measured TCP {p:?}",
+                    (c - p).length() * 1e3
+                );
+                checked += 1;
+            }
+            if expert.phase_name() == "carry" && pushes < 3 {
+                action.ee_position[0] += 0.015;
+                pushes += 1;
+            }
+            let (o, info) = env.step(&action).unwrap();
+            obs = o;
+            if info.done {
+                break info.success;
+            }
+        };
+        assert_eq!((pushes, checked), (3, 3), "{task}");
+        assert!(success, "{task}: the expert did not recover from the pushes");
+    }
+}
+
 #[test]
 fn plug_success_check_rejects_near_misses() {
     let socket = Pose::from_parts(Vec3::new(0.45, 0.1, 0.0), Quat::from_rotation_z(0.3));
