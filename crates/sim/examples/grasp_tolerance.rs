@@ -22,7 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let mut obs = env.reset(seed)?;
                 let mut plan = env.layout().ok_or("no layout")?.plan.clone();
                 let shift = Pose::from_parts(dir * (d * 1e-3), Default::default());
-                plan.grasp_tcp = plan.grasp_tcp * shift;
+                plan.grasp_tcp *= shift;
                 let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
                 let mut label = None;
                 loop {
@@ -92,7 +92,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let mut action = expert.act(&obs);
                     if expert.phase_name() == "close" {
                         k += 1;
-                        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                        let sign = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
                         let w = grasp.rotation * (dir * (sign * a * 1e-3));
                         action.ee_position[0] += w.x;
                         action.ee_position[1] += w.y;
