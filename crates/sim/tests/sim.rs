@@ -82,7 +82,10 @@ fn expert_commands_from_the_measured_pose_and_recovers_from_a_push() {
             }
         };
         assert_eq!((pushes, checked), (3, 3), "{task}");
-        assert!(success, "{task}: the expert did not recover from the pushes");
+        assert!(
+            success,
+            "{task}: the expert did not recover from the pushes"
+        );
     }
 }
 
