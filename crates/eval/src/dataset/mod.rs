@@ -304,13 +304,7 @@ impl Dataset {
         let mut views = Vec::with_capacity(b * self.obs_steps);
         let mut actions = Vec::with_capacity(b * self.horizon * ACTION_DIM);
         for w in windows {
-            let e = self
-                .episodes
-                .get(w.episode)
-                .ok_or_else(|| EvalError::Input {
-                    what: "window",
-                    message: format!("episode {} does not exist", w.episode),
-                })?;
+            let e = self.episode_of(w)?;
             for k in 0..self.obs_steps {
                 views.push(self.view(e.first + w.step(k, e.len)));
             }
@@ -324,16 +318,19 @@ impl Dataset {
         })
     }
 
-    /// The unnormalised action chunk of a window (`[H·ACTION_DIM]`): absolute, or relative to
-    /// the TCP pose of the window's newest observation (`action.representation`).
-    pub fn chunk(&self, w: &Window) -> Result<Vec<f32>> {
-        let e = self
-            .episodes
+    fn episode_of(&self, w: &Window) -> Result<&EpisodeInfo> {
+        self.episodes
             .get(w.episode)
             .ok_or_else(|| EvalError::Input {
                 what: "window",
                 message: format!("episode {} does not exist", w.episode),
-            })?;
+            })
+    }
+
+    /// The unnormalised action chunk of a window (`[H·ACTION_DIM]`): absolute, or relative to
+    /// the TCP pose of the window's newest observation (`action.representation`).
+    pub fn chunk(&self, w: &Window) -> Result<Vec<f32>> {
+        let e = self.episode_of(w)?;
         let mut out = Vec::with_capacity(self.horizon * ACTION_DIM);
         for k in 0..self.horizon {
             let i = e.first + w.step(k, e.len);
