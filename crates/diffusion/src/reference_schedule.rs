@@ -68,7 +68,7 @@ impl CoefficientShape {
     }
 }
 
-/// Configuration of a [`ReferenceSchedule`]. The default is the paper's reading (DESIGN.md §3.6)
+/// Configuration of a [`ReferenceSchedule`]. The default is the paper's reading (docs/methods.md §2)
 /// and RDDM's default: α decreasing linearly, β² increasing linearly, β̄_T = 1.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

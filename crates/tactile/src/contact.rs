@@ -4,7 +4,7 @@
 //! ([`crate::Ssim`]); the finger is **in contact when the SSIM falls below** its threshold, and
 //! `c = contact_left ∧ contact_right`. The paper's text says `SSIM_b` "returns 1 if the
 //! similarity exceeds a predefined threshold", which read literally flags contact when nothing
-//! touches the gel; DESIGN.md §3.3 records why poco reads it as "differs from the reference".
+//! touches the gel; docs/methods.md §4 records why poco reads it as "differs from the reference".
 //!
 //! The paper gives no threshold. [`FingerGate::calibrate`] sets it from no-contact frames:
 //! `threshold = min SSIM over those frames − margin` ([`ContactCalibration`]), so every

@@ -1,7 +1,7 @@
 //! # poco-tactile
 //!
 //! Visuotactile fingertip observations and what PoCoDP3 makes of them (paper Sec. III-A,
-//! eqs. 1–4; DESIGN.md §3.2–3.3):
+//! eqs. 1–4; docs/methods.md §4):
 //!
 //! - the observation types ([`TactileFrame`]: per finger a [`TactileImage`] `[3, h, w]` and a
 //!   [`MarkerField`] of reference and current marker positions);

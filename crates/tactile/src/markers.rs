@@ -1,4 +1,4 @@
-//! The contact-aware branch (PoCoDP3 Sec. III-A, Fig. 2b; DESIGN.md §3.2): marker motion →
+//! The contact-aware branch (PoCoDP3 Sec. III-A, Fig. 2b; docs/methods.md §4): marker motion →
 //! `F_contact`.
 
 use poco_pointcloud::{PointCloudEncoder, PointNetConfig, PointNetEncoder};

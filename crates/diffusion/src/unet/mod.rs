@@ -1,8 +1,8 @@
-//! The conditional 1-D U-Net of Diffusion Policy and DP3 (DESIGN.md §3.5): configuration and
+//! The conditional 1-D U-Net of Diffusion Policy and DP3 (docs/methods.md §1): configuration and
 //! parameter names ([`UnetConfig`]), the trainable network ([`ConditionalUnet1D`]) and the packed
 //! inference forward pass ([`PackedUnet`]), which compute the same function.
 //!
-//! Topology (`research/dp-dp3-architecture.md` §1): a sinusoidal step embedding
+//! Topology (docs/methods.md §1): a sinusoidal step embedding
 //! d → Linear(d, 4d) → Mish → Linear(4d, d), concatenated with the observation condition and fed
 //! to every residual block; Conv1dBlock = Conv1d(k, pad k/2) → GroupNorm(8) → Mish; residual
 //! block = Conv1dBlock → FiLM → Conv1dBlock → + residual (1×1 conv when channels change); one down
