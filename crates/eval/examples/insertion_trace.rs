@@ -12,12 +12,12 @@
 //! cargo run --release -p poco-eval --example insertion_trace -- RUN_DIR|expert SEED --summary N
 //! ```
 
+use poco_data::{Action, Observation};
 use poco_eval::Result;
-use poco_eval::collect::env_config_for;
 use poco_eval::policy::Policy;
 use poco_eval::rollout::{Agent, ExpertAgent, PolicyAgent};
 use poco_sim::math::{Pose, Quat, Vec3};
-use poco_sim::{Env, EnvConfig, InHandKnowledge, SimEnv};
+use poco_sim::{Env, EnvConfig, InHandKnowledge, SimEnv, StepInfo};
 
 fn pose_of(p: &poco_data::ObjectPose) -> Pose {
     let [x, y, z, w] = p.orientation;
@@ -28,7 +28,7 @@ fn pose_of(p: &poco_data::ObjectPose) -> Pose {
 }
 
 /// Lateral distance from the fixture's axis, height above it and tilt from vertical (m, m, °).
-fn relative(obs: &poco_data::Observation) -> (f32, f32, f32) {
+fn relative(obs: &Observation) -> (f32, f32, f32) {
     let poses = &obs.privileged.object_poses;
     let (object, fixture) = (pose_of(&poses[0]), pose_of(&poses[1]));
     let rel = fixture.inverse() * object;
@@ -40,28 +40,43 @@ fn relative(obs: &poco_data::Observation) -> (f32, f32, f32) {
     )
 }
 
-fn summary(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result<()> {
+/// Runs one episode of `agent` from `seed`, calling `each(step, first action of its chunk,
+/// action, observation, info)` after every step; returns the last observation.
+fn rollout(
+    env: &mut SimEnv,
+    agent: &mut dyn Agent,
+    seed: u64,
+    mut each: impl FnMut(usize, bool, &Action, &Observation, &StepInfo),
+) -> Result<Observation> {
     let first = env.reset(seed)?;
     agent.begin_episode(env, seed)?;
     let mut history = vec![first];
-    let mut grasp: Option<[f32; 6]> = None;
-    let mut success = false;
-    'run: loop {
+    let mut step = 0;
+    loop {
         let keep = history.len().saturating_sub(agent.obs_steps());
         let plan = agent.plan(&history[keep..])?;
-        for action in &plan.actions {
+        for (k, action) in plan.actions.iter().enumerate() {
             let (obs, info) = env.step(action)?;
-            if grasp.is_none() && relative(&obs).1 > 0.02 {
-                grasp = Some(obs.privileged.in_hand_pose);
-            }
-            success |= info.success;
-            history.push(obs);
+            step += 1;
+            each(step, k == 0, action, &obs, &info);
             if info.done {
-                break 'run;
+                return Ok(obs);
             }
+            history.push(obs);
         }
     }
-    let last = history.last().map(relative).unwrap_or_default();
+}
+
+fn summary(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result<()> {
+    let mut grasp: Option<[f32; 6]> = None;
+    let mut success = false;
+    let last = rollout(env, agent, seed, |_, _, _, obs, info| {
+        if grasp.is_none() && relative(obs).1 > 0.02 {
+            grasp = Some(obs.privileged.in_hand_pose);
+        }
+        success |= info.success;
+    })?;
+    let last = relative(&last);
     let g = grasp.unwrap_or_default();
     println!(
         "{seed} | {:5.1} {:5.1} {:5.1} {:5.1} {:5.1} {:5.1} | {:6.1} {:6.1} {:5.1} | {}",
@@ -96,13 +111,9 @@ fn main() -> Result<()> {
         )
     } else {
         let policy = Policy::load(run)?;
-        let mut env_config = env_config_for(policy.config());
-        let sensor = &policy.spec().sensor;
-        env_config.tactile.image_width = sensor.image_width;
-        env_config.tactile.image_height = sensor.image_height;
         let task = policy.config().task.clone();
         (
-            SimEnv::new(&task, env_config)?,
+            SimEnv::new(&task, policy.env_config())?,
             Box::new(PolicyAgent::new(policy, None)),
         )
     };
@@ -114,59 +125,46 @@ fn main() -> Result<()> {
         }
         return Ok(());
     }
-    let first = env.reset(seed)?;
-    agent.begin_episode(&env, seed)?;
-    let mut history = vec![first];
-    let mut step = 0;
     println!(
         "step | lateral  height (mm) tilt(°) | in-hand t (mm)  r (°)        | cmd tcp (mm)          grip | cmd yaw tilt (°) | contact"
     );
-    'run: loop {
-        let keep = history.len().saturating_sub(agent.obs_steps());
-        let plan = agent.plan(&history[keep..])?;
-        for (k, action) in plan.actions.iter().enumerate() {
-            let (obs, info) = env.step(action)?;
-            step += 1;
-            let poses = &obs.privileged.object_poses;
-            if step % every == 0 || info.done {
-                let (object, fixture) = (pose_of(&poses[0]), pose_of(&poses[1]));
-                let rel = fixture.inverse() * object;
-                let up = object.rotation * Vec3::Z;
-                let tilt = up.z.clamp(-1.0, 1.0).acos().to_degrees();
-                let l = obs.privileged.in_hand_pose;
-                let a = action.ee_position;
-                let r =
-                    poco_sim::math::rotation_from_6d(&action.ee_rotation_6d).unwrap_or_default();
-                let (x, z) = (r * Vec3::X, r * Vec3::Z);
-                let cmd_yaw = x.y.atan2(x.x).to_degrees();
-                let cmd_tilt = (-z.z).clamp(-1.0, 1.0).acos().to_degrees();
-                println!(
-                    "{step:4}{} | {:6.2} {:7.2} {:6.2} | {:5.1} {:5.1} {:5.1} {:5.1} {:5.1} {:5.1} | {:6.1} {:6.1} {:6.1} {:4.2} | {:6.1} {:5.1} | {:?}{}",
-                    if k == 0 { "*" } else { " " },
-                    (rel.translation.x.powi(2) + rel.translation.y.powi(2)).sqrt() * 1e3,
-                    rel.translation.z * 1e3,
-                    tilt,
-                    l[0] * 1e3,
-                    l[1] * 1e3,
-                    l[2] * 1e3,
-                    l[3].to_degrees(),
-                    l[4].to_degrees(),
-                    l[5].to_degrees(),
-                    a[0] * 1e3,
-                    a[1] * 1e3,
-                    a[2] * 1e3,
-                    action.gripper,
-                    cmd_yaw,
-                    cmd_tilt,
-                    obs.privileged.finger_contact,
-                    if info.success { "  SUCCESS" } else { "" }
-                );
+    rollout(
+        &mut env,
+        agent.as_mut(),
+        seed,
+        |step, first, action, obs, info| {
+            if step % every != 0 && !info.done {
+                return;
             }
-            history.push(obs);
-            if info.done {
-                break 'run;
-            }
-        }
-    }
+            let (lateral, height, tilt) = relative(obs);
+            let l = obs.privileged.in_hand_pose;
+            let a = action.ee_position;
+            let r = poco_sim::math::rotation_from_6d(&action.ee_rotation_6d).unwrap_or_default();
+            let (x, z) = (r * Vec3::X, r * Vec3::Z);
+            let cmd_yaw = x.y.atan2(x.x).to_degrees();
+            let cmd_tilt = (-z.z).clamp(-1.0, 1.0).acos().to_degrees();
+            println!(
+                "{step:4}{} | {:6.2} {:7.2} {:6.2} | {:5.1} {:5.1} {:5.1} {:5.1} {:5.1} {:5.1} | {:6.1} {:6.1} {:6.1} {:4.2} | {:6.1} {:5.1} | {:?}{}",
+                if first { "*" } else { " " },
+                lateral * 1e3,
+                height * 1e3,
+                tilt,
+                l[0] * 1e3,
+                l[1] * 1e3,
+                l[2] * 1e3,
+                l[3].to_degrees(),
+                l[4].to_degrees(),
+                l[5].to_degrees(),
+                a[0] * 1e3,
+                a[1] * 1e3,
+                a[2] * 1e3,
+                action.gripper,
+                cmd_yaw,
+                cmd_tilt,
+                obs.privileged.finger_contact,
+                if info.success { "  SUCCESS" } else { "" }
+            );
+        },
+    )?;
     Ok(())
 }

@@ -7,7 +7,6 @@
 //! ```
 
 use poco_eval::Result;
-use poco_eval::collect::env_config_for;
 use poco_eval::policy::Policy;
 use poco_eval::rollout::{Agent, ExpertAgent, PolicyAgent};
 use poco_sim::{Env, InHandKnowledge, SimEnv};
@@ -46,12 +45,8 @@ fn main() -> Result<()> {
     let seed: u64 = args.get(2).map_or(0, |s| s.parse().expect("seed"));
     let steps: usize = args.get(3).map_or(120, |s| s.parse().expect("steps"));
     let policy = Policy::load(run)?;
-    let mut env_config = env_config_for(policy.config());
-    let sensor = &policy.spec().sensor;
-    env_config.tactile.image_width = sensor.image_width;
-    env_config.tactile.image_height = sensor.image_height;
     let task = policy.config().task.clone();
-    let mut env = SimEnv::new(&task, env_config)?;
+    let mut env = SimEnv::new(&task, policy.env_config())?;
     let mut expert = ExpertAgent::new(InHandKnowledge::Measured);
     let mut agent = PolicyAgent::new(policy, None);
     let e = trace(&mut env, &mut expert, seed, steps)?;

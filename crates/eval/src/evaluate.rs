@@ -22,7 +22,6 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::collect::env_config_for;
 use crate::error::{EvalError, Result};
 use crate::policy::{Policy, WeightsChoice, latest_checkpoint, write_atomic};
 use crate::progress::{Progress, ProgressMode};
@@ -276,11 +275,7 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
     .unwrap_or_default();
     let config = policy.config().clone();
     let task = options.task.clone().unwrap_or_else(|| config.task.clone());
-    let mut env_config = env_config_for(&config);
-    // The tactile resolution the run was trained on (tactile-free configs still read markers).
-    let sensor = &policy.spec().sensor;
-    env_config.tactile.image_width = sensor.image_width;
-    env_config.tactile.image_height = sensor.image_height;
+    let mut env_config = policy.env_config();
     env_config.max_steps = options.max_steps;
     let sampling_steps = options.steps.unwrap_or_else(|| config.sampling_steps());
     let generator = generator_kind(&policy);

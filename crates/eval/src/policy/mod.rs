@@ -199,6 +199,17 @@ impl Policy {
         &self.config
     }
 
+    /// The simulator settings that render this policy's inputs: the config's sensor sizes
+    /// ([`crate::collect::env_config_for`]) at the tactile resolution the run was trained on
+    /// (tactile-free configs still read markers).
+    pub fn env_config(&self) -> poco_sim::EnvConfig {
+        let mut env_config = crate::collect::env_config_for(&self.config);
+        let sensor = &self.spec.sensor;
+        env_config.tactile.image_width = sensor.image_width;
+        env_config.tactile.image_height = sensor.image_height;
+        env_config
+    }
+
     /// Executes `ta` actions of every sampled chunk from now on (Diffusion Policy's action
     /// horizon; the network is unchanged: it still predicts `H`). Refused unless
     /// `1 ≤ ta ≤ H − To + 1`, naming `horizon.action_steps`.
