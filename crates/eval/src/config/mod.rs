@@ -134,6 +134,16 @@ impl PolicyConfig {
         validate::validate(self)
     }
 
+    /// Values per row of the action normaliser: one action (`ACTION_DIM`), or a whole chunk
+    /// (`H · ACTION_DIM`) for relative actions, which are normalised per chunk index.
+    pub fn action_normalizer_dim(&self) -> usize {
+        if self.action.is_relative() {
+            self.horizon.prediction * poco_data::ACTION_DIM
+        } else {
+            poco_data::ACTION_DIM
+        }
+    }
+
     /// The sampling steps in effect: `sampling.steps` or the generator's paper default.
     pub fn sampling_steps(&self) -> usize {
         self.sampling

@@ -274,15 +274,6 @@ fn differing_sections(trained: &serde_json::Value, config: &PolicyConfig) -> Vec
         .collect()
 }
 
-/// Values per row of the action normaliser: one action, or a whole chunk for relative actions.
-fn action_normalizer_dim(config: &PolicyConfig) -> usize {
-    if config.action.is_relative() {
-        config.horizon.prediction * poco_data::ACTION_DIM
-    } else {
-        poco_data::ACTION_DIM
-    }
-}
-
 /// Reads a run's `config.toml`.
 pub(crate) fn read_run_config(run_dir: &Path) -> Result<PolicyConfig> {
     PolicyConfig::from_file(run_dir.join(CONFIG_FILE))
@@ -414,7 +405,7 @@ impl Policy {
                 0
             },
             info.spec.state_dim(),
-            action_normalizer_dim(&config),
+            config.action_normalizer_dim(),
             &file,
         )?;
         let policy = Policy::new(config, info.spec.clone(), normalizer, pose)?;
@@ -516,7 +507,7 @@ pub(crate) fn load_training_state(
         &load_tensors(&norm_file)?,
         channels,
         policy.spec.state_dim(),
-        action_normalizer_dim(&policy.config),
+        policy.config.action_normalizer_dim(),
         &norm_file,
     )?;
     let opt_file = dir.join(OPTIMIZER);

@@ -122,11 +122,7 @@ impl Policy {
         pose: Option<PoseFrontEnd>,
     ) -> Result<Self> {
         config.validate()?;
-        let action_dim = if config.action.is_relative() {
-            config.horizon.prediction * ACTION_DIM
-        } else {
-            ACTION_DIM
-        };
+        let action_dim = config.action_normalizer_dim();
         if normalizer.action.dim() != action_dim {
             return Err(EvalError::Input {
                 what: "action normaliser",
