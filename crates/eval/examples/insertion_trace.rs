@@ -11,6 +11,9 @@
 //! cargo run --release -p poco-eval --example insertion_trace -- RUN_DIR|expert [SEED] [EVERY]
 //! cargo run --release -p poco-eval --example insertion_trace -- RUN_DIR|expert SEED --summary N
 //! ```
+//!
+//! A trailing `--te M` runs the policy with temporal ensembling of weight decay `M`
+//! (`poco eval --temporal-ensemble M`).
 
 use poco_data::{Action, Observation};
 use poco_eval::Result;
@@ -95,7 +98,12 @@ fn summary(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result<()> {
 }
 
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().collect();
+    let mut args: Vec<String> = std::env::args().collect();
+    let ensemble: Option<f32> = args.iter().position(|a| a == "--te").map(|i| {
+        let m = args.get(i + 1).expect("--te M").parse().expect("M");
+        args.drain(i..i + 2);
+        m
+    });
     let run = args
         .get(1)
         .expect("usage: insertion_trace RUN_DIR|expert [SEED] [EVERY]");
@@ -114,7 +122,10 @@ fn main() -> Result<()> {
         let task = policy.config().task.clone();
         (
             SimEnv::new(&task, policy.env_config())?,
-            Box::new(PolicyAgent::new(policy, None)),
+            match ensemble {
+                Some(m) => Box::new(PolicyAgent::new(policy, None).with_temporal_ensemble(m)?),
+                None => Box::new(PolicyAgent::new(policy, None)),
+            },
         )
     };
     if args.get(3).map(String::as_str) == Some("--summary") {

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use poco_eval::PolicyConfig;
 use poco_eval::collect::{
-    CollectOptions, CollectPoseOptions, EXPERT_NAMES, SensorSizes, collect, collect_pose,
+    ActionNoiseSpec, CollectOptions, CollectPoseOptions, EXPERT_NAMES, SensorSizes, collect, collect_pose,
 };
 use poco_eval::progress::ProgressMode;
 
@@ -49,6 +49,13 @@ pub struct CollectArgs {
     /// Give up after this many attempts (default 3 × episodes).
     #[arg(long)]
     max_attempts: Option<usize>,
+    /// DART-style demonstrations: execute each command with a correlated TCP offset of this
+    /// standard deviation per axis (millimetres) and record the expert's clean command.
+    #[arg(long, value_name = "MM")]
+    action_noise_mm: Option<f32>,
+    /// Correlation time of that offset, in control steps.
+    #[arg(long, default_value_t = 5.0, requires = "action_noise_mm")]
+    noise_correlation: f32,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -130,6 +137,10 @@ pub fn run_collect(args: CollectArgs) -> Result<()> {
         sizes,
         max_attempts: args.max_attempts.unwrap_or(3 * args.episodes),
         out: args.out.clone(),
+        action_noise: args.action_noise_mm.map(|mm| ActionNoiseSpec {
+            position_std: mm / 1000.0,
+            correlation_steps: args.noise_correlation,
+        }),
     };
     let report = collect(&options, ProgressMode::Auto)
         .with_context(|| format!("poco collect --task {}", args.task))?;

@@ -45,6 +45,11 @@ pub struct EvalArgs {
     /// 1 … H − To + 1)
     #[arg(long)]
     action_steps: Option<usize>,
+    /// Temporal ensembling (ACT): sample a chunk every control step and execute the mean of every
+    /// chunk's prediction for it, weighted exp(−M·i) from the oldest (M = 0: plain mean; ACT
+    /// uses 0.01). Replaces the receding horizon's Ta.
+    #[arg(long, value_name = "M", conflicts_with = "action_steps")]
+    temporal_ensemble: Option<f32>,
     /// Print the report as JSON (it is written to RUN/eval/ as JSON and Markdown either way).
     #[arg(long)]
     json: bool,
@@ -67,6 +72,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         checkpoint: args.checkpoint.clone(),
         max_steps: args.max_steps,
         action_steps: args.action_steps,
+        temporal_ensemble: args.temporal_ensemble,
         write: true,
         progress: ProgressMode::Auto,
     };

@@ -12,7 +12,7 @@ use poco_data::{
 };
 use poco_sim::camera::CameraConfig;
 use poco_sim::pose_data::{PoseCollection, collect_pose_sequences};
-use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+use poco_sim::{ActionNoise, Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 
 use crate::config::{Camera, ImageEncoderKind, PointCloudEncoderKind, PolicyConfig};
 use crate::error::{EvalError, Result};
@@ -119,6 +119,45 @@ pub struct CollectOptions {
     pub max_attempts: usize,
     /// Output file.
     pub out: PathBuf,
+    /// DART-style perturbation of the executed commands (`None`: execute the expert's own).
+    pub action_noise: Option<ActionNoiseSpec>,
+}
+
+/// Settings of the executed-command perturbation of `poco collect --action-noise-mm`
+/// ([`ActionNoise`]: the environment executes the expert's command plus a correlated TCP offset,
+/// the file records the clean command).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ActionNoiseSpec {
+    /// Stationary standard deviation of the TCP-target offset per axis, metres.
+    pub position_std: f32,
+    /// Correlation time of the offset, control steps.
+    pub correlation_steps: f32,
+}
+
+impl ActionNoiseSpec {
+    /// Checks the settings: finite, deviation ≥ 0 and ≤ 2 cm, correlation time in [1, 1000].
+    pub fn validate(&self) -> Result<()> {
+        if !self.position_std.is_finite() || !(0.0..=0.02).contains(&self.position_std) {
+            return Err(EvalError::Input {
+                what: "--action-noise-mm",
+                message: format!(
+                    "{} mm is outside [0, 20] mm",
+                    self.position_std * 1000.0
+                ),
+            });
+        }
+        if !self.correlation_steps.is_finite() || !(1.0..=1000.0).contains(&self.correlation_steps)
+        {
+            return Err(EvalError::Input {
+                what: "--noise-correlation",
+                message: format!(
+                    "{} control steps is outside [1, 1000]",
+                    self.correlation_steps
+                ),
+            });
+        }
+        Ok(())
+    }
 }
 
 /// What `poco collect` did.
@@ -159,7 +198,16 @@ fn expert_knowledge(name: &str) -> Result<InHandKnowledge> {
 }
 
 /// Runs one expert episode from `seed` and records it.
-pub fn record_episode(env: &mut SimEnv, seed: u64, expert_name: &str) -> Result<Episode> {
+///
+/// With `noise`, the environment executes each free-motion command (reach, descend, lift,
+/// carry, retract) perturbed by an [`ActionNoise`] seeded by `seed`, and the episode records
+/// the expert's clean command (DART-style recoveries).
+pub fn record_episode(
+    env: &mut SimEnv,
+    seed: u64,
+    expert_name: &str,
+    noise: Option<&ActionNoiseSpec>,
+) -> Result<Episode> {
     let knowledge = expert_knowledge(expert_name)?;
     let mut obs = env.reset(seed)?;
     let plan = env
@@ -170,10 +218,24 @@ pub fn record_episode(env: &mut SimEnv, seed: u64, expert_name: &str) -> Result<
             message: "no task layout after reset".into(),
         })?;
     let mut expert = ScriptedExpert::new(plan, knowledge);
+    let mut perturbation =
+        noise.map(|n| ActionNoise::new(n.position_std, n.correlation_steps, seed));
     let mut steps = Vec::new();
     let success = loop {
+        // The phase that computes this command (`act` may move to the next one).
+        let free_motion = expert.in_free_motion();
         let action = expert.act(&obs);
-        let (next, info) = env.step(&action)?;
+        // Perturb free motions only (the contact phases execute the clean command; see
+        // `ActionNoise`); the process advances every step either way.
+        let executed = match perturbation.as_mut() {
+            Some(p) if free_motion => p.perturb(&action),
+            Some(p) => {
+                p.perturb(&action);
+                action
+            }
+            None => action,
+        };
+        let (next, info) = env.step(&executed)?;
         steps.push(Step {
             observation: std::mem::replace(&mut obs, next),
             action,
@@ -194,6 +256,13 @@ pub fn record_episode(env: &mut SimEnv, seed: u64, expert_name: &str) -> Result<
         config.tactile.noise_std.to_string(),
     );
     extra.insert("physics_hz".into(), config.physics.physics_hz.to_string());
+    if let Some(n) = noise {
+        extra.insert("action_noise_std_m".into(), n.position_std.to_string());
+        extra.insert(
+            "action_noise_correlation_steps".into(),
+            n.correlation_steps.to_string(),
+        );
+    }
     Ok(Episode {
         meta: EpisodeMeta {
             task: env.task().name().to_string(),
@@ -211,6 +280,9 @@ pub fn record_episode(env: &mut SimEnv, seed: u64, expert_name: &str) -> Result<
 /// Collects `options.episodes` successful demonstrations into `options.out`.
 pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectReport> {
     expert_knowledge(&options.expert)?;
+    if let Some(n) = &options.action_noise {
+        n.validate()?;
+    }
     if options.episodes == 0 {
         return Err(EvalError::Input {
             what: "--episodes",
@@ -227,7 +299,7 @@ pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectRe
     while kept < options.episodes && attempt < options.max_attempts.max(options.episodes) {
         let seed = options.seed + attempt as u64;
         attempt += 1;
-        let episode = record_episode(&mut env, seed, &options.expert)?;
+        let episode = record_episode(&mut env, seed, &options.expert, options.action_noise.as_ref())?;
         if episode.meta.success {
             writer.write_episode(&episode)?;
             kept += 1;

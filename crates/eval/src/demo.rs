@@ -333,6 +333,7 @@ fn evaluate_on_demo_seeds(options: &DemoOptions, run: &Path, write: bool) -> Res
         checkpoint: None,
         max_steps: options.budget.eval_max_steps,
         action_steps: None,
+        temporal_ensemble: None,
         write,
         progress: options.progress,
     })
@@ -470,6 +471,7 @@ pub fn demo(options: &DemoOptions) -> Result<DemoReport> {
                 sizes: SensorSizes::for_config(&pocodp3),
                 max_attempts: 3 * budget.demos,
                 out: demos.clone(),
+                action_noise: None,
             },
             options.progress,
         )?;

@@ -58,6 +58,10 @@ pub struct EvalOptions {
     /// `1 ≤ Ta ≤ H − To + 1` runs a trained policy, the receding horizon being an execution
     /// choice).
     pub action_steps: Option<usize>,
+    /// Temporal ensembling with this weight decay `m` (a chunk every step, the executed action
+    /// the weighted mean of every chunk's prediction for it; [`crate::rollout::TemporalEnsemble`]);
+    /// `None` executes Ta actions per chunk.
+    pub temporal_ensemble: Option<f32>,
     /// Write the JSON and Markdown reports into `RUN/eval/`.
     pub write: bool,
     /// Progress output.
@@ -79,6 +83,7 @@ impl EvalOptions {
             checkpoint: None,
             max_steps: None,
             action_steps: None,
+            temporal_ensemble: None,
             write: true,
             progress: ProgressMode::Auto,
         }
@@ -199,6 +204,10 @@ pub struct EvalReport {
     /// config; such reports carry `_ta-N` in their file names.
     #[serde(default)]
     pub action_steps_overridden: bool,
+    /// Temporal-ensemble weight decay `m` when the evaluation ensembled chunks
+    /// (`--temporal-ensemble`; one chunk per control step, file names carry `_te-M`).
+    #[serde(default)]
+    pub temporal_ensemble: Option<f32>,
     /// Generator kind (`reference_guided`, `ddim`, …).
     pub generator: String,
     /// Seeds `[first, last]`.
@@ -263,9 +272,19 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
     let run_dir = &options.run_dir;
     let chosen = options.checkpoint.clone();
     let mut policy = Policy::load_checkpoint(run_dir, chosen.as_deref(), options.weights)?;
-    if let Some(ta) = options.action_steps {
-        policy.set_action_steps(ta)?;
-    }
+    let execution = |policy: &mut Policy| -> Result<()> {
+        if let Some(ta) = options.action_steps {
+            // An explicit Ta means the receding horizon, whatever the config ensembles.
+            policy.set_action_steps(ta)?;
+            policy.set_temporal_ensemble(None)?;
+        }
+        if let Some(m) = options.temporal_ensemble {
+            policy.set_temporal_ensemble(Some(m))?;
+        }
+        Ok(())
+    };
+    execution(&mut policy)?;
+    let ensemble = policy.config().horizon.temporal_ensemble;
     let checkpoint = match &chosen {
         Some(name) => crate::policy::named_checkpoint(run_dir, name)?,
         None => latest_checkpoint(run_dir)?,
@@ -289,12 +308,9 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
         })?;
     let weights = options.weights;
     let steps = options.steps;
-    let action_steps = options.action_steps;
     let factory = move || -> Result<Box<dyn Agent>> {
         let mut policy = Policy::load_checkpoint(run_dir, chosen.as_deref(), weights)?;
-        if let Some(ta) = action_steps {
-            policy.set_action_steps(ta)?;
-        }
+        execution(&mut policy)?;
         Ok(Box::new(PolicyAgent::new(policy, steps)))
     };
     let mut progress = Progress::new(
@@ -332,6 +348,7 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
             sampling_steps,
             action_steps: config.horizon.action_steps,
             action_steps_overridden: options.action_steps.is_some(),
+            temporal_ensemble: ensemble,
             generator,
             workers: options.workers,
             wall_s: started.elapsed().as_secs_f64(),
@@ -363,6 +380,7 @@ struct ReportContext {
     sampling_steps: usize,
     action_steps: usize,
     action_steps_overridden: bool,
+    temporal_ensemble: Option<f32>,
     generator: String,
     workers: usize,
     wall_s: f64,
@@ -398,6 +416,7 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
         sampling_steps: ctx.sampling_steps,
         action_steps: ctx.action_steps,
         action_steps_overridden: ctx.action_steps_overridden,
+        temporal_ensemble: ctx.temporal_ensemble,
         generator: ctx.generator,
         seeds: [
             outcomes.first().map_or(0, |o| o.seed),
@@ -430,13 +449,17 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
 /// The file label of a report (see the module docs).
 pub fn report_label(report: &EvalReport) -> String {
     format!(
-        "{}_steps-{}{}_seed-{}_n-{}{}",
+        "{}_steps-{}{}{}_seed-{}_n-{}{}",
         report.checkpoint,
         report.sampling_steps,
         if report.action_steps_overridden {
             format!("_ta-{}", report.action_steps)
         } else {
             String::new()
+        },
+        match report.temporal_ensemble {
+            Some(m) => format!("_te-{m}"),
+            None => String::new(),
         },
         report.seeds[0],
         report.episodes,
@@ -479,8 +502,8 @@ pub fn markdown(r: &EvalReport) -> String {
     let l = &r.latency;
     let mut out = format!(
         "# Evaluation of `{}` on `{}`\n\n\
-         Run `{}`, checkpoint `{}` ({} weights), {} sampling with {} steps, {} actions \
-         executed per chunk; seeds {}–{}; {} worker(s), {:.1} s.\n\n\
+         Run `{}`, checkpoint `{}` ({} weights), {} sampling with {} steps, {}; seeds {}–{}; \
+         {} worker(s), {:.1} s.\n\n\
          | episodes | success | 95 % CI (Wilson) | mean length | mean length (successes) |\n\
          | --- | --- | --- | --- | --- |\n\
          | {} | {}/{} = {:.2} | [{:.2}, {:.2}] | {:.1} | {} |\n\n\
@@ -494,7 +517,12 @@ pub fn markdown(r: &EvalReport) -> String {
         r.weights,
         r.generator,
         r.sampling_steps,
-        r.action_steps,
+        match r.temporal_ensemble {
+            Some(m) => format!(
+                "a chunk every step, temporally ensembled (weight decay m = {m})"
+            ),
+            None => format!("{} actions executed per chunk", r.action_steps),
+        },
         r.seeds[0],
         r.seeds[1],
         r.workers,
@@ -565,6 +593,7 @@ mod tests {
             sampling_steps: 5,
             action_steps: 8,
             action_steps_overridden: false,
+            temporal_ensemble: None,
             generator: "reference_guided".into(),
             workers: 1,
             wall_s: 1.0,
@@ -695,6 +724,33 @@ mod tests {
             let err = evaluate(&options).unwrap_err().to_string();
             assert!(err.contains("action_steps"), "{err}");
         }
+    }
+
+    #[test]
+    fn temporal_ensemble_samples_a_chunk_every_step_and_labels_the_report() {
+        let dir = crate::testing::TempDir::new("eval-te");
+        let run = tiny_run(dir.path());
+        let mut options = quick(&run, 1);
+        options.episodes = 1;
+        options.temporal_ensemble = Some(0.01);
+        // 10 steps, one chunk each.
+        let r = evaluate(&options).unwrap();
+        assert_eq!(r.latency.chunks, 10);
+        assert_eq!(r.temporal_ensemble, Some(0.01));
+        assert_eq!(
+            report_label(&r),
+            "step-0000000000_steps-2_te-0.01_seed-500_n-1"
+        );
+        assert!(markdown(&r).contains("temporally ensembled (weight decay m = 0.01)"));
+        // An explicit Ta is the receding horizon again.
+        options.temporal_ensemble = None;
+        options.action_steps = Some(5);
+        let r = evaluate(&options).unwrap();
+        assert_eq!((r.latency.chunks, r.temporal_ensemble), (2, None));
+        options.action_steps = None;
+        options.temporal_ensemble = Some(-1.0);
+        let err = evaluate(&options).unwrap_err().to_string();
+        assert!(err.contains("temporal_ensemble"), "{err}");
     }
 
     #[test]

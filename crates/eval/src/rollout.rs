@@ -64,21 +64,111 @@ pub trait Agent {
     fn plan(&mut self, history: &[Observation]) -> Result<Plan>;
 }
 
-/// A trained policy as an agent: samples a chunk per plan and executes its Ta actions.
+/// A trained policy as an agent: samples a chunk per plan and executes its Ta actions, or,
+/// with [`PolicyAgent::with_temporal_ensemble`], samples a chunk every step and executes the
+/// weighted mean of every stored chunk's prediction for that step.
 pub struct PolicyAgent {
     policy: Policy,
     steps: Option<usize>,
     rng: Rng,
+    ensemble: Option<TemporalEnsemble>,
+}
+
+/// Temporal ensembling of overlapping action chunks (ACT, Zhao et al. 2023, Sec. III-B):
+/// a chunk is sampled at every control step; the action executed at step `t` is
+/// `Σᵢ wᵢ aᵢ(t) / Σᵢ wᵢ` over every stored chunk `i` that predicts step `t` (its future part,
+/// chunk indices `To − 1 … H − 1`), oldest first, with `wᵢ = exp(−m·i)` — `m = 0` is the plain
+/// mean, a larger `m` trusts older chunks more (ACT uses 0.01). Averaging predictions made from
+/// different observations smooths the jumps between successive chunks that a receding horizon
+/// executes one after another.
+#[derive(Clone, Debug)]
+pub struct TemporalEnsemble {
+    /// The weight decay `m` (≥ 0).
+    pub decay: f32,
+    step: usize,
+    /// `(first step it predicts, its actions)`, oldest first.
+    chunks: Vec<(usize, Vec<Action>)>,
+}
+
+impl TemporalEnsemble {
+    /// An empty ensemble with weight decay `decay`.
+    pub fn new(decay: f32) -> Result<Self> {
+        if !decay.is_finite() || decay < 0.0 {
+            return Err(EvalError::Input {
+                what: "--temporal-ensemble",
+                message: format!("the weight decay must be finite and ≥ 0, not {decay}"),
+            });
+        }
+        Ok(Self {
+            decay,
+            step: 0,
+            chunks: Vec::new(),
+        })
+    }
+
+    /// Forgets every stored chunk (a new episode).
+    pub fn reset(&mut self) {
+        self.step = 0;
+        self.chunks.clear();
+    }
+
+    /// Stores `future` (the chunk's predictions for this step and the ones after it) and
+    /// returns the action to execute now; advances to the next step.
+    pub fn push(&mut self, future: Vec<Action>) -> Result<Action> {
+        if future.is_empty() {
+            return Err(EvalError::Input {
+                what: "temporal ensemble",
+                message: "a chunk with no action for the current step".into(),
+            });
+        }
+        let t = self.step;
+        self.chunks.push((t, future));
+        self.chunks.retain(|(start, a)| start + a.len() > t);
+        let mut sum = [0.0f64; poco_data::ACTION_DIM];
+        let mut total = 0.0f64;
+        for (i, (start, actions)) in self.chunks.iter().enumerate() {
+            let w = (-f64::from(self.decay) * i as f64).exp();
+            for (s, v) in sum.iter_mut().zip(actions[t - start].to_vector()) {
+                *s += w * f64::from(v);
+            }
+            total += w;
+        }
+        let mut mean = [0.0f32; poco_data::ACTION_DIM];
+        for (m, s) in mean.iter_mut().zip(sum) {
+            *m = (s / total) as f32;
+        }
+        self.step += 1;
+        Ok(Action::from_vector(&mean))
+    }
 }
 
 impl PolicyAgent {
-    /// Wraps `policy`; `steps` overrides the config's sampling steps (paper Fig. 7a).
+    /// Wraps `policy`; `steps` overrides the config's sampling steps (paper Fig. 7a). Chunks are
+    /// executed as the config says: Ta actions each, or temporally ensembled when
+    /// `horizon.temporal_ensemble` is set.
     pub fn new(policy: Policy, steps: Option<usize>) -> Self {
+        let ensemble = policy
+            .config()
+            .horizon
+            .temporal_ensemble
+            .map(|decay| TemporalEnsemble {
+                decay: if decay.is_finite() { decay.max(0.0) } else { 0.0 },
+                step: 0,
+                chunks: Vec::new(),
+            });
         Self {
             policy,
             steps,
             rng: Rng::new(0),
+            ensemble,
         }
+    }
+
+    /// Executes one action per plan, the temporal ensemble (weight decay `decay`, see
+    /// [`TemporalEnsemble`]) of every chunk sampled so far that predicts it.
+    pub fn with_temporal_ensemble(mut self, decay: f32) -> Result<Self> {
+        self.ensemble = Some(TemporalEnsemble::new(decay)?);
+        Ok(self)
     }
 
     /// The policy.
@@ -94,12 +184,21 @@ impl Agent for PolicyAgent {
 
     fn begin_episode(&mut self, _env: &SimEnv, seed: u64) -> Result<()> {
         self.rng = Rng::with_stream(seed, ROLLOUT_NOISE_STREAM);
+        if let Some(e) = self.ensemble.as_mut() {
+            e.reset();
+        }
         Ok(())
     }
 
     fn plan(&mut self, history: &[Observation]) -> Result<Plan> {
         let prediction = self.policy.predict(history, self.steps, &mut self.rng)?;
-        let mut actions = prediction.executed;
+        let mut actions = match self.ensemble.as_mut() {
+            Some(e) => {
+                let to = self.policy.config().horizon.obs_steps;
+                vec![e.push(prediction.chunk[to - 1..].to_vec())?]
+            }
+            None => prediction.executed,
+        };
         for a in &mut actions {
             // The gripper command saturates at its actuator range, as a real controller would;
             // the unnormalised prediction may overshoot the demonstrations' [0, 1] slightly.
@@ -344,6 +443,41 @@ pub fn run_rollouts(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn at(x: f32) -> Action {
+        let mut a = Action::default();
+        a.ee_position[0] = x;
+        a.gripper = x / 10.0;
+        a
+    }
+
+    #[test]
+    fn temporal_ensemble_averages_every_chunk_that_predicts_the_step() {
+        // m = 0: the plain mean. Chunk A (from step 0) predicts steps 0, 1, 2; chunk B
+        // (from step 1) predicts 1, 2, 3; chunk C (from step 2) predicts 2, 3, 4.
+        let mut e = TemporalEnsemble::new(0.0).unwrap();
+        let a = e.push(vec![at(1.0), at(2.0), at(3.0)]).unwrap();
+        assert_eq!(a.ee_position[0], 1.0);
+        let b = e.push(vec![at(10.0), at(20.0), at(30.0)]).unwrap();
+        assert!((b.ee_position[0] - 6.0).abs() < 1e-6); // (2 + 10) / 2
+        assert!((b.gripper - 0.6).abs() < 1e-6);
+        let c = e.push(vec![at(100.0), at(200.0), at(300.0)]).unwrap();
+        assert!((c.ee_position[0] - 41.0).abs() < 1e-5); // (3 + 20 + 100) / 3
+        // Step 3: chunk A has expired; B, C and the new D: (30 + 200 + 0) / 3.
+        let d = e.push(vec![at(0.0)]).unwrap();
+        assert!((d.ee_position[0] - (30.0 + 200.0 + 0.0) / 3.0).abs() < 1e-4);
+        // m = ln 2: weights 1, 1/2 from the oldest: (2·1 + 10·0.5) / 1.5.
+        let mut e = TemporalEnsemble::new(std::f32::consts::LN_2).unwrap();
+        e.push(vec![at(1.0), at(2.0)]).unwrap();
+        let b = e.push(vec![at(10.0), at(20.0)]).unwrap();
+        assert!((b.ee_position[0] - 7.0 / 1.5).abs() < 1e-5);
+        // A reset starts a new episode.
+        e.reset();
+        assert_eq!(e.push(vec![at(5.0)]).unwrap().ee_position[0], 5.0);
+        assert!(e.push(Vec::new()).is_err());
+        assert!(TemporalEnsemble::new(-0.1).is_err());
+        assert!(TemporalEnsemble::new(f32::NAN).is_err());
+    }
 
     fn short_env(max_steps: usize) -> EnvConfig {
         EnvConfig {

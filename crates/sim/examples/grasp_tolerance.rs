@@ -1,6 +1,6 @@
 //! How precise a plug-insert policy must be, measured on the scripted expert (measured in-hand
-//! pose, seeds 0…SEEDS−1): its grasp target shifted by `d` mm along the closing axis (TCP y) or
-//! the TCP z axis (success and the mean in-hand label after the lift); its carry and insertion
+//! pose, seeds 0…SEEDS−1): its grasp target shifted by `d` mm along the pads (TCP x), the
+//! closing axis (TCP y) or the TCP z axis (success and the mean in-hand label after the lift); its carry and insertion
 //! commands shifted sideways by `d` mm (success); and its commands during the close wiggled by
 //! ±`a` mm every tick along either axis.
 //!
@@ -64,7 +64,11 @@ fn trial(
 fn main() -> Res<()> {
     let seeds: u64 = std::env::args().nth(1).map_or(Ok(20), |s| s.parse())?;
     let mut env = SimEnv::new("plug-insert", EnvConfig::default())?;
-    let axes = [("closing (TCP y)", Vec3::Y), ("height (TCP z)", Vec3::Z)];
+    let axes = [
+        ("along the pads (TCP x)", Vec3::X),
+        ("closing (TCP y)", Vec3::Y),
+        ("height (TCP z)", Vec3::Z),
+    ];
     println!("axis | shift (mm) | success | mean |label t| (mm) | mean |label r| (°)");
     for (axis, dir) in axes {
         for d in [-4.0f32, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0] {

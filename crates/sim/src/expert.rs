@@ -87,6 +87,16 @@ impl ScriptedExpert {
         }
     }
 
+    /// Whether the current phase is a free motion (reach, descend, lift, carry, retract), as
+    /// opposed to closing, inserting, releasing or holding: where [`ActionNoise`] perturbs the
+    /// executed commands while recording.
+    pub fn in_free_motion(&self) -> bool {
+        matches!(
+            self.phase,
+            Phase::Reach | Phase::Descend | Phase::Lift | Phase::Carry | Phase::Retract
+        )
+    }
+
     fn next(&mut self, phase: Phase) {
         self.phase = phase;
         self.ticks_in_phase = 0;
@@ -258,5 +268,104 @@ impl Expert for ScriptedExpert {
             ee_rotation_6d: rotation_to_6d(cmd.rotation),
             gripper: grip,
         }
+    }
+}
+
+/// Perturbations of the executed command while recording demonstrations (DART-style, Laskey
+/// et al. 2017): the environment executes the expert's command plus a temporally correlated
+/// offset of the TCP target, and the data set records the expert's *clean* command as the
+/// label. Because the expert is state-feedback (it commands from the measured pose), the
+/// recorded episodes then visit states a little off the expert's own path together with the
+/// commands that lead back — the corrections a cloned policy needs once its own errors move it
+/// off that path. Recording perturbs only the free motions
+/// ([`ScriptedExpert::in_free_motion`]): an offset of σ = 1.5 mm held through the insertion jams
+/// the plug (the hole's budget is ≈ 1 mm, docs/tasks.md), and only 26 of 600 such episodes
+/// succeeded; the insertion then starts from the perturbed approach and shows the correction.
+///
+/// The offset is an Ornstein–Uhlenbeck process per axis,
+/// `n_{t+1} = a·n_t + √(1 − a²)·σ·ξ_t` with `a = exp(−1/τ)` (τ in control steps, ξ standard
+/// normal), so its stationary standard deviation is σ and its correlation time τ steps. It is
+/// drawn from its own seeded stream: the same seed and settings give the same episode.
+#[derive(Clone, Debug)]
+pub struct ActionNoise {
+    /// Stationary standard deviation of the offset per axis, metres.
+    pub position_std: f32,
+    /// Correlation time, control steps (≥ 1).
+    pub correlation_steps: f32,
+    state: [f32; 3],
+    rng: crate::rng::SimRng,
+}
+
+impl ActionNoise {
+    /// A process with stationary deviation `position_std` (m) and correlation time
+    /// `correlation_steps`, seeded by `seed`; it starts at a draw from its stationary law.
+    pub fn new(position_std: f32, correlation_steps: f32, seed: u64) -> Self {
+        let mut rng = crate::rng::SimRng::new(seed ^ 0xDA27_0000_0000_0001);
+        let state = [
+            position_std * rng.normal(),
+            position_std * rng.normal(),
+            position_std * rng.normal(),
+        ];
+        Self {
+            position_std,
+            correlation_steps: correlation_steps.max(1.0),
+            state,
+            rng,
+        }
+    }
+
+    /// The current offset, metres.
+    pub fn offset(&self) -> [f32; 3] {
+        self.state
+    }
+
+    /// `action` with the current offset added to its TCP target; then advances the process.
+    pub fn perturb(&mut self, action: &Action) -> Action {
+        let mut out = *action;
+        for (p, n) in out.ee_position.iter_mut().zip(self.state) {
+            *p += n;
+        }
+        let a = (-1.0 / self.correlation_steps).exp();
+        let b = (1.0 - a * a).sqrt() * self.position_std;
+        for n in &mut self.state {
+            *n = a * *n + b * self.rng.normal();
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn action_noise_has_the_stated_deviation_and_correlation_and_is_seeded() {
+        let mut noise = ActionNoise::new(0.002, 5.0, 7);
+        let clean = Action::default();
+        let mut xs = Vec::new();
+        for _ in 0..40_000 {
+            let p = noise.perturb(&clean);
+            assert_eq!(p.gripper, clean.gripper);
+            assert_eq!(p.ee_rotation_6d, clean.ee_rotation_6d);
+            xs.push(f64::from(p.ee_position[0]));
+        }
+        let n = xs.len() as f64;
+        let mean = xs.iter().sum::<f64>() / n;
+        let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+        // Stationary σ = 2 mm; lag-1 autocorrelation exp(−1/5) ≈ 0.819 (hand-worked).
+        assert!((var.sqrt() - 0.002).abs() < 0.0002, "std {}", var.sqrt());
+        let lag1 = xs
+            .windows(2)
+            .map(|w| (w[0] - mean) * (w[1] - mean))
+            .sum::<f64>()
+            / (n - 1.0)
+            / var;
+        assert!((lag1 - (-0.2f64).exp()).abs() < 0.03, "lag-1 {lag1}");
+        let mut a = ActionNoise::new(0.002, 5.0, 3);
+        let mut b = ActionNoise::new(0.002, 5.0, 3);
+        let mut c = ActionNoise::new(0.002, 5.0, 4);
+        let (pa, pb, pc) = (a.perturb(&clean), b.perturb(&clean), c.perturb(&clean));
+        assert_eq!(pa, pb);
+        assert_ne!(pa, pc);
     }
 }

@@ -51,7 +51,7 @@ pub mod world;
 
 pub use env::{EnvConfig, SimEnv};
 pub use error::{Result, SimError};
-pub use expert::{InHandKnowledge, ScriptedExpert};
+pub use expert::{ActionNoise, InHandKnowledge, ScriptedExpert};
 pub use tasks::{TASK_NAMES, Task, task_by_name};
 
 use poco_data::{Action, Observation};

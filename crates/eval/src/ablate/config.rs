@@ -51,6 +51,24 @@ pub struct DataSection {
     /// Attempts at most (default 3 × episodes).
     #[serde(default)]
     pub max_attempts: Option<usize>,
+    /// DART-style demonstrations: standard deviation (mm per axis) of the correlated offset
+    /// added to each executed command; the clean command is recorded (default: none).
+    #[serde(default)]
+    pub action_noise_mm: Option<f32>,
+    /// Correlation time of that offset, control steps (default 5).
+    #[serde(default)]
+    pub noise_correlation: Option<f32>,
+}
+
+impl DataSection {
+    /// The collection's executed-command perturbation, if any.
+    pub fn action_noise(&self) -> Option<crate::collect::ActionNoiseSpec> {
+        self.action_noise_mm
+            .map(|mm| crate::collect::ActionNoiseSpec {
+                position_std: mm / 1000.0,
+                correlation_steps: self.noise_correlation.unwrap_or(5.0),
+            })
+    }
 }
 
 /// Where the pose estimator's training samples come from.
@@ -266,6 +284,15 @@ impl AblationConfig {
         }
         if self.data.max_attempts == Some(0) {
             return Err(bad("data.max_attempts", "must be at least 1"));
+        }
+        if self.data.noise_correlation.is_some() && self.data.action_noise_mm.is_none() {
+            return Err(bad(
+                "data.noise_correlation",
+                "needs data.action_noise_mm",
+            ));
+        }
+        if let Some(n) = self.data.action_noise() {
+            n.validate().map_err(|e| bad("data.action_noise_mm", e.to_string()))?;
         }
         if self.pose.source == PoseSource::Sequences && self.pose.sequences == 0 {
             return Err(bad("pose.sequences", "must be at least 1"));

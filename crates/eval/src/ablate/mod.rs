@@ -250,6 +250,7 @@ impl Grid<'_> {
                 sizes: self.sizes.clone(),
                 max_attempts: d.max_attempts.unwrap_or(3 * d.episodes),
                 out: file.clone(),
+                action_noise: d.action_noise(),
             },
             self.options.progress,
         )?;
@@ -411,6 +412,7 @@ impl Grid<'_> {
                     checkpoint: None,
                     max_steps: e.max_steps,
                     action_steps: None,
+                    temporal_ensemble: None,
                     write: true,
                     progress: self.options.progress,
                 })?;

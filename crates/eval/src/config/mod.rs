@@ -153,9 +153,9 @@ impl PolicyConfig {
 
     /// A 64-bit FNV-1a hash of everything that fixes the network's architecture and the meaning
     /// of its outputs (observation and prediction horizons, encoders, fusion, denoiser,
-    /// generator) — not the training hyper-parameters, seeds, sampling steps or the number of
-    /// actions executed per chunk (`horizon.action_steps`, an execution choice: `poco eval
-    /// --action-steps` sweeps it on a trained policy). A checkpoint records it; loading it into
+    /// generator) — not the training hyper-parameters, seeds, sampling steps or how chunks are
+    /// executed (`horizon.action_steps` and `horizon.temporal_ensemble`, execution choices:
+    /// `poco eval --action-steps` / `--temporal-ensemble` change them on a trained policy). A checkpoint records it; loading it into
     /// a policy with another fingerprint is refused.
     pub fn architecture_fingerprint(&self) -> String {
         self.fingerprint_of(false)

@@ -42,7 +42,7 @@ impl ActionConfig {
 }
 
 /// Observation and action horizons (DESIGN.md §3: To = 2, H = 16, Ta = 8).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HorizonConfig {
     /// To, observation steps the policy conditions on (default 2).
@@ -51,6 +51,13 @@ pub struct HorizonConfig {
     pub prediction: usize,
     /// Ta, actions executed per chunk (default 8): predicted indices To−1 … To+Ta−2.
     pub action_steps: usize,
+    /// Temporal ensembling (ACT) with this weight decay `m ≥ 0` instead of the receding
+    /// horizon: a chunk is sampled at every control step and the executed action is the
+    /// `exp(−m·i)`-weighted mean of every stored chunk's prediction for that step
+    /// (`poco_eval::rollout::TemporalEnsemble`; docs/configs.md). Default: none (execute Ta
+    /// actions per chunk). An execution choice like Ta: not part of the architecture.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub temporal_ensemble: Option<f32>,
 }
 
 impl Default for HorizonConfig {
@@ -59,6 +66,7 @@ impl Default for HorizonConfig {
             obs_steps: 2,
             prediction: 16,
             action_steps: 8,
+            temporal_ensemble: None,
         }
     }
 }

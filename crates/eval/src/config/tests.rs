@@ -213,6 +213,7 @@ fn fingerprint_follows_the_architecture_not_the_training() {
     b.seed = 99;
     b.sampling.steps = Some(2);
     b.horizon.action_steps = 15;
+    b.horizon.temporal_ensemble = Some(0.01);
     assert_eq!(a.architecture_fingerprint(), b.architecture_fingerprint());
     let mut c = a.clone();
     c.horizon.prediction = 32;
@@ -250,4 +251,15 @@ fn every_file_in_configs_parses() {
         found >= 16,
         "expected the 8 configs in cpu/ and paper/, found {found}"
     );
+}
+
+#[test]
+fn temporal_ensemble_parses_and_rejects_negative_or_non_finite_decays() {
+    let c = parse("[horizon]\ntemporal_ensemble = 0.01\n").unwrap();
+    assert_eq!(c.horizon.temporal_ensemble, Some(0.01));
+    assert_eq!(PolicyConfig::default().horizon.temporal_ensemble, None);
+    for bad in ["-0.5", "nan", "inf"] {
+        let message = error_of(&format!("[horizon]\ntemporal_ensemble = {bad}\n"));
+        assert!(message.contains("`horizon.temporal_ensemble`"), "{bad}: {message}");
+    }
 }

@@ -81,6 +81,14 @@ fn horizon(c: &PolicyConfig) -> Result<()> {
             ),
         );
     }
+    if let Some(m) = h.temporal_ensemble
+        && (!m.is_finite() || m < 0.0)
+    {
+        return fail(
+            "horizon.temporal_ensemble",
+            format!("= {m}: the weight decay must be finite and ≥ 0"),
+        );
+    }
     Ok(())
 }
 

@@ -217,6 +217,17 @@ impl Policy {
         Ok(())
     }
 
+    /// Sets how chunks are executed: temporally ensembled with weight decay `m`
+    /// (`horizon.temporal_ensemble`), or, with `None`, Ta actions per chunk. An execution
+    /// choice; the network is unchanged.
+    pub fn set_temporal_ensemble(&mut self, m: Option<f32>) -> Result<()> {
+        let mut config = self.config.clone();
+        config.horizon.temporal_ensemble = m;
+        config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
     /// Every trainable parameter (and buffer) of the policy, by name; the frozen pose estimator
     /// is not in it.
     pub fn store(&self) -> &ParamStore {

@@ -40,7 +40,7 @@ pub const PLUG_X: (f32, f32) = (0.455, 0.485);
 /// Range of the plug's y position, metres.
 pub const PLUG_Y: (f32, f32) = (-0.125, -0.095);
 /// Half range of the plug's yaw, degrees.
-pub const PLUG_YAW_DEG: f32 = 10.0;
+pub const PLUG_YAW_DEG: f32 = 0.0;
 /// The socket's fixed position (x, y), metres; its yaw is 0.
 pub const SOCKET_XY: [f32; 2] = [0.47, 0.05];
 
