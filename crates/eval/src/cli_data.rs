@@ -156,7 +156,23 @@ pub fn run_collect(args: CollectArgs) -> Result<()> {
             report.expert,
             report.failed,
             if report.failed > 0 {
-                format!(" (seeds {:?})", report.failed_seeds)
+                // The first few; `--json` lists them all.
+                let shown: Vec<String> = report
+                    .failed_seeds
+                    .iter()
+                    .take(12)
+                    .map(u64::to_string)
+                    .collect();
+                let more = report.failed_seeds.len().saturating_sub(shown.len());
+                format!(
+                    " (seeds {}{})",
+                    shown.join(", "),
+                    if more > 0 {
+                        format!(" and {more} more")
+                    } else {
+                        String::new()
+                    }
+                )
             } else {
                 String::new()
             },

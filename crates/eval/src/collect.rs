@@ -291,6 +291,9 @@ pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectRe
     }
     let started = std::time::Instant::now();
     let mut env = SimEnv::new(&options.task, options.sizes.env_config())?;
+    if let Some(dir) = options.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| EvalError::io(dir, "create", e))?;
+    }
     let mut writer = EpisodeWriter::create(&options.out)?;
     let mut progress = Progress::new(mode, "collect", options.episodes as u64);
     let (mut kept, mut steps) = (0usize, 0usize);
@@ -477,4 +480,77 @@ pub fn camera_names(cameras: &[Camera]) -> Vec<&'static str> {
             Camera::Wrist => "wrist",
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small_env() -> SimEnv {
+        let sizes = SensorSizes {
+            points: 64,
+            tactile_size: 32,
+            camera_size: None,
+        };
+        SimEnv::new("plug-insert", sizes.env_config()).unwrap()
+    }
+
+    #[test]
+    fn perturbed_episodes_record_the_clean_commands_of_another_trajectory() {
+        let mut env = small_env();
+        let clean = record_episode(&mut env, 3, "scripted", None).unwrap();
+        let noise = ActionNoiseSpec {
+            position_std: 0.003,
+            correlation_steps: 5.0,
+        };
+        let noisy = record_episode(&mut env, 3, "scripted", Some(&noise)).unwrap();
+        let again = record_episode(&mut env, 3, "scripted", Some(&noise)).unwrap();
+        // Same seed and settings: the same episode.
+        assert_eq!(noisy.steps.len(), again.steps.len());
+        assert_eq!(noisy.steps[20].action, again.steps[20].action);
+        // The perturbed run visits other states than the clean one…
+        let moved = clean
+            .steps
+            .iter()
+            .zip(&noisy.steps)
+            .map(|(a, b)| {
+                let (p, q) = (a.observation.state.ee_position, b.observation.state.ee_position);
+                ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+            })
+            .fold(0.0f32, f32::max);
+        assert!(moved > 1e-3, "largest TCP difference {moved} m");
+        // …and records the expert's own commands there: replaying the recorded observations
+        // through a fresh expert reproduces every recorded action exactly.
+        let plan = {
+            env.reset(3).unwrap();
+            env.layout().unwrap().plan.clone()
+        };
+        let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+        for (k, step) in noisy.steps.iter().enumerate() {
+            assert_eq!(expert.act(&step.observation), step.action, "step {k}");
+        }
+        assert_eq!(noisy.meta.extra["action_noise_std_m"], "0.003");
+        assert_eq!(noisy.meta.extra["action_noise_correlation_steps"], "5");
+        assert!(!clean.meta.extra.contains_key("action_noise_std_m"));
+    }
+
+    #[test]
+    fn bad_noise_settings_are_refused_by_name() {
+        for (std, tau, key) in [
+            (-0.001, 5.0, "--action-noise-mm"),
+            (f32::NAN, 5.0, "--action-noise-mm"),
+            (0.05, 5.0, "--action-noise-mm"),
+            (0.001, 0.5, "--noise-correlation"),
+            (0.001, f32::INFINITY, "--noise-correlation"),
+        ] {
+            let err = ActionNoiseSpec {
+                position_std: std,
+                correlation_steps: tau,
+            }
+            .validate()
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains(key), "{std} {tau}: {err}");
+        }
+    }
 }

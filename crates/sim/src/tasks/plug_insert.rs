@@ -6,7 +6,7 @@
 //! 40 g, μ 0.8. Socket: 60 × 60 × 30 mm block with a 16 × 16 mm hole 22 mm deep (floor at
 //! 8 mm).
 //!
-//! Randomisation: plug at x ∈ [0.455, 0.485] m, y ∈ [−0.125, −0.095] m, yaw ±10°; the socket
+//! Randomisation: plug at x ∈ [0.455, 0.485] m, y ∈ [−0.125, −0.095] m, yaw 0; the socket
 //! fixed at (0.47, 0.05) m, yaw 0; grasp offset along the handle's thin side ±3 mm, depth
 //! ±2.5 mm around 5 mm below the handle top, tilt about the closing axis ±10°. The grasp offset,
 //! which only touch reveals, keeps its whole range; the object placement was narrowed twice
@@ -14,7 +14,9 @@
 //! 2026-12 the plug ranged over 10 × 10 cm and ±30° and the socket likewise; then the socket was
 //! fixed at (0.47, 0.11) and the plug ranged over 6 × 6 cm and ±15°, where a state oracle still
 //! failed 41 of 50 times, on the grasp (it closed 2–5 mm beside the handle and knocked the plug
-//! over); now the plug ranges over 3 × 3 cm and ±10° and the socket sits 6 cm nearer.
+//! over); then the plug ranged over 3 × 3 cm and ±10° with the socket 6 cm nearer; now the
+//! plug's yaw is fixed too (point-cloud policies grasped up to 14° off in yaw, the fingers turned
+//! the plug a few degrees in the hand, and a turned square prong jams in the 1 mm clearance).
 //!
 //! Success: the prong's bottom centre within 2 mm of the hole axis, at least 15 mm below the
 //! socket top, and the plug within 6° of vertical. Step limit 200 (20 s).
@@ -39,7 +41,8 @@ pub const PRONG_HALF: f32 = 0.007;
 pub const PLUG_X: (f32, f32) = (0.455, 0.485);
 /// Range of the plug's y position, metres.
 pub const PLUG_Y: (f32, f32) = (-0.125, -0.095);
-/// Half range of the plug's yaw, degrees.
+/// Half range of the plug's yaw, degrees (0: fixed; still drawn, so the other draws of a seed
+/// do not move; docs/tasks.md, "The plug's yaw is fixed").
 pub const PLUG_YAW_DEG: f32 = 0.0;
 /// The socket's fixed position (x, y), metres; its yaw is 0.
 pub const SOCKET_XY: [f32; 2] = [0.47, 0.05];
