@@ -7,7 +7,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use poco_eval::PolicyConfig;
 use poco_eval::collect::{
-    ActionNoiseSpec, CollectOptions, CollectPoseOptions, EXPERT_NAMES, SensorSizes, collect, collect_pose,
+    ActionNoiseSpec, CollectOptions, CollectPoseOptions, EXPERT_NAMES, SensorSizes, collect,
+    collect_pose,
 };
 use poco_eval::progress::ProgressMode;
 

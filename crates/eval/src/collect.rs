@@ -140,10 +140,7 @@ impl ActionNoiseSpec {
         if !self.position_std.is_finite() || !(0.0..=0.02).contains(&self.position_std) {
             return Err(EvalError::Input {
                 what: "--action-noise-mm",
-                message: format!(
-                    "{} mm is outside [0, 20] mm",
-                    self.position_std * 1000.0
-                ),
+                message: format!("{} mm is outside [0, 20] mm", self.position_std * 1000.0),
             });
         }
         if !self.correlation_steps.is_finite() || !(1.0..=1000.0).contains(&self.correlation_steps)
@@ -302,7 +299,12 @@ pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectRe
     while kept < options.episodes && attempt < options.max_attempts.max(options.episodes) {
         let seed = options.seed + attempt as u64;
         attempt += 1;
-        let episode = record_episode(&mut env, seed, &options.expert, options.action_noise.as_ref())?;
+        let episode = record_episode(
+            &mut env,
+            seed,
+            &options.expert,
+            options.action_noise.as_ref(),
+        )?;
         if episode.meta.success {
             writer.write_episode(&episode)?;
             kept += 1;
@@ -514,7 +516,10 @@ mod tests {
             .iter()
             .zip(&noisy.steps)
             .map(|(a, b)| {
-                let (p, q) = (a.observation.state.ee_position, b.observation.state.ee_position);
+                let (p, q) = (
+                    a.observation.state.ee_position,
+                    b.observation.state.ee_position,
+                );
                 ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
             })
             .fold(0.0f32, f32::max);

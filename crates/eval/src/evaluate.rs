@@ -518,9 +518,7 @@ pub fn markdown(r: &EvalReport) -> String {
         r.generator,
         r.sampling_steps,
         match r.temporal_ensemble {
-            Some(m) => format!(
-                "a chunk every step, temporally ensembled (weight decay m = {m})"
-            ),
+            Some(m) => format!("a chunk every step, temporally ensembled (weight decay m = {m})"),
             None => format!("{} actions executed per chunk", r.action_steps),
         },
         r.seeds[0],

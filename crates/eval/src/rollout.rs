@@ -152,7 +152,11 @@ impl PolicyAgent {
             .horizon
             .temporal_ensemble
             .map(|decay| TemporalEnsemble {
-                decay: if decay.is_finite() { decay.max(0.0) } else { 0.0 },
+                decay: if decay.is_finite() {
+                    decay.max(0.0)
+                } else {
+                    0.0
+                },
                 step: 0,
                 chunks: Vec::new(),
             });

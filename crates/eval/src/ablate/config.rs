@@ -286,13 +286,11 @@ impl AblationConfig {
             return Err(bad("data.max_attempts", "must be at least 1"));
         }
         if self.data.noise_correlation.is_some() && self.data.action_noise_mm.is_none() {
-            return Err(bad(
-                "data.noise_correlation",
-                "needs data.action_noise_mm",
-            ));
+            return Err(bad("data.noise_correlation", "needs data.action_noise_mm"));
         }
         if let Some(n) = self.data.action_noise() {
-            n.validate().map_err(|e| bad("data.action_noise_mm", e.to_string()))?;
+            n.validate()
+                .map_err(|e| bad("data.action_noise_mm", e.to_string()))?;
         }
         if self.pose.source == PoseSource::Sequences && self.pose.sequences == 0 {
             return Err(bad("pose.sequences", "must be at least 1"));

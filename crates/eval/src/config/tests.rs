@@ -260,6 +260,9 @@ fn temporal_ensemble_parses_and_rejects_negative_or_non_finite_decays() {
     assert_eq!(PolicyConfig::default().horizon.temporal_ensemble, None);
     for bad in ["-0.5", "nan", "inf"] {
         let message = error_of(&format!("[horizon]\ntemporal_ensemble = {bad}\n"));
-        assert!(message.contains("`horizon.temporal_ensemble`"), "{bad}: {message}");
+        assert!(
+            message.contains("`horizon.temporal_ensemble`"),
+            "{bad}: {message}"
+        );
     }
 }
