@@ -1,7 +1,7 @@
 //! # poco-data
 //!
 //! The observation, action and episode records shared by the simulator and the training
-//! pipeline, and their storage in MCAP (the ROS 2 default bag format), DESIGN.md §5.
+//! pipeline, and their storage in MCAP (the ROS 2 default bag format; docs/architecture.md).
 //!
 //! - Records: [`Step`] = [`Observation`] + [`Action`]; an [`Episode`] is steps plus
 //!   [`EpisodeMeta`] (task, seed, success, control rate, expert, [`SensorSettings`]). The pose

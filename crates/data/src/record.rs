@@ -3,7 +3,7 @@
 //!
 //! Frames: positions are metres in the robot's `base_link` frame unless a field says otherwise.
 //! Rotations in states and actions use the continuous 6-D representation (the first two columns
-//! of the rotation matrix, column-major: `[r00, r10, r20, r01, r11, r21]`), see DESIGN.md §3.
+//! of the rotation matrix, column-major: `[r00, r10, r20, r01, r11, r21]`), see docs/methods.md §5.
 
 use poco_pointcloud::PointCloud;
 use poco_tactile::TactileFrame;

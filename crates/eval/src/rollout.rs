@@ -147,19 +147,12 @@ impl PolicyAgent {
     /// executed as the config says: Ta actions each, or temporally ensembled when
     /// `horizon.temporal_ensemble` is set.
     pub fn new(policy: Policy, steps: Option<usize>) -> Self {
+        // The config is validated (finite, ≥ 0), so `new` accepts its decay.
         let ensemble = policy
             .config()
             .horizon
             .temporal_ensemble
-            .map(|decay| TemporalEnsemble {
-                decay: if decay.is_finite() {
-                    decay.max(0.0)
-                } else {
-                    0.0
-                },
-                step: 0,
-                chunks: Vec::new(),
-            });
+            .and_then(|decay| TemporalEnsemble::new(decay).ok());
         Self {
             policy,
             steps,

@@ -1,4 +1,4 @@
-//! Contact-driven attention fusion (PoCoDP3 Sec. III-B, eqs. 5–8; DESIGN.md §3.4).
+//! Contact-driven attention fusion (PoCoDP3 Sec. III-B, eqs. 5–8; docs/methods.md §6).
 
 use poco_tensor::nn::{LayerNorm, Linear, Module};
 use poco_tensor::{Init, Param, Tensor, VarBuilder};

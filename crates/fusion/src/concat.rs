@@ -1,4 +1,4 @@
-//! Concatenation fusions: the "w/o Attn" ablation and its variants (DESIGN.md §3.4).
+//! Concatenation fusions: the "w/o Attn" ablation and its variants (docs/methods.md §6).
 
 use poco_tensor::Tensor;
 

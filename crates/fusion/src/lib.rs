@@ -2,7 +2,7 @@
 //!
 //! Fusion of the point-cloud feature `F_pc`, the pose-aware feature `F_pose` and the
 //! contact-aware feature `F_contact` into one condition vector per observation step, behind
-//! the [`Fusion`] trait (PoCoDP3 paper, Sec. III-B, eqs. 5–8; DESIGN.md §3.4):
+//! the [`Fusion`] trait (PoCoDP3 paper, Sec. III-B, eqs. 5–8; docs/methods.md §6):
 //!
 //! - [`ContactAttention`]: contact-driven cross-modal attention; `F_contact` is the query, the
 //!   two modality tokens are keys and values, and the weights `(α_pc, α_pose)` are returned;

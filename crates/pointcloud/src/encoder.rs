@@ -1,5 +1,5 @@
 //! The [`PointCloudEncoder`] trait and DP3's PointNet encoders (DP3 `pointnet_extractor.py`;
-//! PoCoDP3 Fig. 2a; DESIGN.md §3.1).
+//! PoCoDP3 Fig. 2a; docs/configs.md `[point_cloud]`).
 
 use poco_tensor::nn::{LayerNorm, Linear, Module};
 use poco_tensor::{Tensor, VarBuilder};

@@ -1,6 +1,6 @@
 //! # poco-pointcloud
 //!
-//! Point clouds for 3D policies (PoCoDP3 paper, Sec. III-A; DESIGN.md §3.1, §4): cropping to a
+//! Point clouds for 3D policies (PoCoDP3 paper, Sec. III-A; docs/tasks.md, "Point clouds"): cropping to a
 //! workspace box, farthest point sampling, seeded random downsampling, zero-padding that is
 //! reported, depth-image back-projection through a pinhole camera, per-axis normalisation, and
 //! the DP3 point-cloud encoder [`PointNetEncoder`] (XYZ and XYZRGB, DP3's parameter names)

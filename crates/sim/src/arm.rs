@@ -1,7 +1,7 @@
 //! The UR5 under the gripper: poco-robot's [`Robot::ur5_with_gripper`] placed in the scene as
 //! kinematic link bodies, driven toward the commanded TCP pose by [`RateLimitedIk`] once per
-//! control tick — a UR5 under servo control (DESIGN.md §4: "the arm may be position-controlled
-//! (kinematic links following IK at control rate)").
+//! control tick — a UR5 under servo control: position-controlled, kinematic links following IK at
+//! the control rate (docs/tasks.md).
 //!
 //! Each control tick takes one damped least-squares QP step from the current joint
 //! configuration `q₀` toward the tick's TCP target, bounded by the joints' position limits and

@@ -1,7 +1,7 @@
 //! # poco-sim
 //!
 //! Contact-rich manipulation tasks simulated with a rigid-body engine (rapier3d 0.36, set up as
-//! research/rapier-probe.md measured: contact recycling off, `length_unit` 0.02, stiff contacts
+//! docs/methods.md §7 measured: contact recycling off, `length_unit` 0.02, stiff contacts
 //! at 1000 Hz / ζ 10, Coulomb friction, 250 Hz physics with 4 substeps), with the gripper on a
 //! UR5 whose kinematic links follow poco-robot's rate-limited IK at the control rate ([`arm`]),
 //! seen through the sensors

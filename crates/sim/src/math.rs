@@ -1,6 +1,6 @@
 //! Rigid-body math at rapier's boundary (glam types) and the pose encodings poco's records use.
 //!
-//! - 6-D rotation (DESIGN.md §3): the first two columns of the rotation matrix, column-major
+//! - 6-D rotation (docs/methods.md §5): the first two columns of the rotation matrix, column-major
 //!   `[r00, r10, r20, r01, r11, r21]`; decoded by Gram–Schmidt.
 //! - In-hand pose vector (paper eq. 3): `[t (m); log q (rad)]` with the quaternion log map
 //!   `log q = θ/2 · v/‖v‖` of the representative with `q0 ≥ 0`, the angle taken as

@@ -1,4 +1,4 @@
-//! A FOTS-style visuotactile fingertip sensor (DESIGN.md §4; research/rddm-fots-tasks-ur5.md §B).
+//! A FOTS-style visuotactile fingertip sensor (docs/tasks.md, "Grasp and sensor model").
 //!
 //! Per finger and control step:
 //! 1. **Pad wrench** from the contact solver: normal force `F_n`, tangential force `F_t` (in the

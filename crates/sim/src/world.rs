@@ -1,6 +1,7 @@
-//! The physics scene: a rapier3d world set up as research/rapier-probe.md measured works for
+//! The physics scene: a rapier3d world set up as measured to work for
 //! millimetre-clearance insertion and friction grasps, plus the bookkeeping the sensors need
-//! (what each collider is and what colour it renders in) and contact-force read-outs.
+//! (what each collider is and what colour it renders in) and contact-force read-outs;
+//! docs/methods.md §7 has the settings and why rapier's defaults do not serve.
 
 use rapier3d::prelude::{
     CoefficientCombineRule, ColliderBuilder, ColliderHandle, FrictionModel, Group,
@@ -11,7 +12,7 @@ use rapier3d::prelude::{
 use crate::error::{Result, invalid};
 use crate::math::{Pose, Vec3};
 
-/// Physics settings. Defaults are the measured recommendation of research/rapier-probe.md.
+/// Physics settings. Defaults are the measured settings of docs/methods.md §7.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PhysicsConfig {
     /// Physics steps per second (≥ 250 required by the issue; default 250).
@@ -316,7 +317,7 @@ impl Scene {
 
     /// The contacts of one collider with every other collider: `(other, force on this collider
     /// in world frame (N), contact point (world))` per solver contact point with a positive
-    /// normal impulse. Friction is rapier's last-substep value (research/rapier-probe.md §3).
+    /// normal impulse. Friction is rapier's last-substep value (docs/methods.md §7).
     pub fn contacts_of(&self, collider: ColliderHandle) -> Vec<ContactPoint> {
         let dt = self.config.dt();
         let iters = self.config.substeps as f32;

@@ -1,4 +1,4 @@
-//! Rotation maps for poses, states and actions (PoCoDP3 eq. 3; DESIGN.md §3, §3.3).
+//! Rotation maps for poses, states and actions (PoCoDP3 eq. 3; docs/methods.md §5).
 //!
 //! - [`quat_log`] / [`quat_exp`]: the quaternion logarithm of eq. 3, the **half-angle** vector
 //!   `log q = (θ/2) · v/‖v‖` of `q = (q0, v) = (cos θ/2, sin θ/2 · axis)`. Note that nalgebra's
@@ -188,7 +188,7 @@ pub struct SwingTwist<T: RealField + Copy> {
 /// scalar part with its vector part projected onto the axis, normalised; the swing is
 /// `q · twist⁻¹`. Since `q · R(axis, φ)` only changes the twist, the swing of an object pose is
 /// unchanged by spinning the object about its axis: use it to remove an unobservable degree of
-/// freedom (DESIGN.md §3.3) instead of zeroing one component of the log vector.
+/// freedom (docs/methods.md §5) instead of zeroing one component of the log vector.
 ///
 /// When `q` is a half turn about an axis perpendicular to `axis` the twist is undefined; the
 /// identity is returned as the twist then (the swing is `q`).

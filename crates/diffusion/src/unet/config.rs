@@ -363,7 +363,7 @@ mod tests {
 
     #[test]
     fn dp3_sized_unet_has_the_analytic_255_07_million_parameters() {
-        // research/dp-dp3-architecture.md §1 (analytic) and bench/torch_unet.py count (PyTorch):
+        // docs/methods.md §1 (analytic) and bench/torch_unet.py count (PyTorch):
         // 255,074,436 at Da = 4 and 255,153,306 at Da = 26.
         assert_eq!(dp3(4).parameter_count(), 255_074_436);
         assert_eq!(dp3(26).parameter_count(), 255_153_306);

@@ -41,7 +41,7 @@ impl ActionConfig {
     }
 }
 
-/// Observation and action horizons (DESIGN.md §3: To = 2, H = 16, Ta = 8).
+/// Observation and action horizons (docs/configs.md `[horizon]`: To = 2, H = 16, Ta = 8).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HorizonConfig {
@@ -81,7 +81,7 @@ pub enum PointCloudEncoderKind {
     None,
 }
 
-/// The point-cloud encoder (DESIGN.md §3.1).
+/// The point-cloud encoder (docs/configs.md `[point_cloud]`).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PointCloudConfig {
@@ -109,7 +109,7 @@ impl Default for PointCloudConfig {
     }
 }
 
-/// Which tactile encoder to use (DESIGN.md §3.2–3.3).
+/// Which tactile encoder to use (docs/methods.md §4–5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TactileEncoderKind {
@@ -306,7 +306,7 @@ impl Default for StateConfig {
     }
 }
 
-/// How the modality features are fused (DESIGN.md §3.4).
+/// How the modality features are fused (docs/methods.md §6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FusionKind {
@@ -347,7 +347,7 @@ pub enum HeadNetworks {
     Two,
 }
 
-/// The conditional 1-D U-Net (DESIGN.md §3.5).
+/// The conditional 1-D U-Net (docs/methods.md §1).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DenoiserConfig {

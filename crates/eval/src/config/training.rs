@@ -1,6 +1,6 @@
 //! The training sections of a [`super::PolicyConfig`]: the policy's (`[training]`) and the pose
 //! estimator's (`[pose_training]`). Defaults are Diffusion Policy / DP3's recipe
-//! (research/dp-dp3-architecture.md §3) and the paper's 1000 epochs.
+//! (docs/configs.md) and the paper's 1000 epochs.
 
 use serde::{Deserialize, Serialize};
 

@@ -1,5 +1,5 @@
 //! Min–max normalisation to [−1, 1] per dimension: Diffusion Policy's `LinearNormalizer` in
-//! `limits` mode (research/dp-dp3-architecture.md §3).
+//! `limits` mode.
 //!
 //! For a dimension with training minimum `lo` and maximum `hi`:
 //! `scale = 2 / (hi − lo)`, `offset = −1 − scale · lo`, so `lo ↦ −1` and `hi ↦ 1`. A dimension

@@ -1,5 +1,5 @@
 //! The observation encoder: each observation step → one feature vector, flattened over the `To`
-//! steps into the denoiser's condition (DESIGN.md §3.4).
+//! steps into the denoiser's condition (docs/methods.md §6).
 //!
 //! Per step: point cloud → `F_pc` (DP3 PointNet); tactile → `F_pose` and/or `F_contact`;
 //! fusion → `F_fus` (plus the attention weights α for contact attention); state → 64 (DP3's MLP)
