@@ -472,36 +472,41 @@ fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
     let data = dir.path().join("demo.mcap");
     write_sane_episodes(&data, 4, 24, 8);
     let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
-    let options = |out: &Path, resume: bool, interrupt: Option<Arc<AtomicBool>>| TrainOptions {
-        config: Some(config.clone()),
-        data: data.clone(),
-        pose: None,
-        out: out.to_path_buf(),
-        resume,
-        epochs: None,
-        stop_after: None,
-        progress: ProgressMode::Silent,
-        interrupt,
-    };
-    let straight = dir.path().join("straight");
-    train(&options(&straight, false, None)).unwrap();
-    // A flag already set stops after the first optimiser step, in the middle of epoch 1.
-    let resumed = dir.path().join("resumed");
-    let flag = Arc::new(AtomicBool::new(true));
-    let first = train(&options(&resumed, false, Some(flag))).unwrap();
-    assert_eq!(first.outcome, TrainOutcome::Interrupted);
-    assert_eq!(first.steps[0], 1);
-    assert_eq!(first.epochs[0], 0, "interrupted inside the first epoch");
-    let rest = train(&options(&resumed, true, None)).unwrap();
-    assert_eq!(rest.outcome, TrainOutcome::Finished);
-    for ((name, a), (_, b)) in checkpoint_files(&straight)
-        .iter()
-        .zip(checkpoint_files(&resumed))
-    {
-        assert!(
-            *a == b,
-            "{name} differs after a mid-epoch interruption and resume"
-        );
+    // Unsharded and data-parallel (2 shards) runs both resume bit for bit.
+    for shards in [1, 2] {
+        let options = |out: &Path, resume: bool, interrupt: Option<Arc<AtomicBool>>| TrainOptions {
+            config: Some(config.clone()),
+            data: data.clone(),
+            pose: None,
+            out: out.to_path_buf(),
+            resume,
+            epochs: None,
+            stop_after: None,
+            progress: ProgressMode::Silent,
+            interrupt,
+            shards: Some(shards),
+        };
+        let straight = dir.path().join(format!("straight-{shards}"));
+        train(&options(&straight, false, None)).unwrap();
+        // A flag already set stops after the first optimiser step, in the middle of epoch 1.
+        let resumed = dir.path().join(format!("resumed-{shards}"));
+        let flag = Arc::new(AtomicBool::new(true));
+        let first = train(&options(&resumed, false, Some(flag))).unwrap();
+        assert_eq!(first.outcome, TrainOutcome::Interrupted);
+        assert_eq!(first.steps[0], 1);
+        assert_eq!(first.epochs[0], 0, "interrupted inside the first epoch");
+        let rest = train(&options(&resumed, true, None)).unwrap();
+        assert_eq!(rest.outcome, TrainOutcome::Finished);
+        for ((name, a), (_, b)) in checkpoint_files(&straight)
+            .iter()
+            .zip(checkpoint_files(&resumed))
+        {
+            assert!(
+                *a == b,
+                "{name} differs after a mid-epoch interruption and resume ({shards} shards)"
+            );
+        }
+        assert_eq!(rest.shards, shards);
     }
 }
 

@@ -18,6 +18,7 @@ use poco_eval::config::TactileEncoderKind;
 use poco_eval::dataset::Dataset;
 use poco_eval::policy::Policy;
 use poco_eval::pose::PoseFrontEnd;
+use poco_eval::train::batch_loss_and_gradients;
 use poco_eval::testing::{TempDir, sane_episode_with, untrained_pose_dir};
 use poco_tactile::SensorSpec;
 use poco_tensor::Rng;
@@ -97,7 +98,9 @@ fn bench_train_step(c: &mut Criterion) {
             optimizer.step(&grads).expect("step");
         };
         group.bench_function(format!("{file} batch {batch_size}"), |b| b.iter(&mut step));
-        // A plain-timer figure in samples/s for docs/benchmarks.md.
+        // Plain-timer figures in samples/s for docs/benchmarks.md: the step above (batch
+        // assembled once), then what `poco train` runs per step (batch assembly included), with
+        // 1 shard and with one shard per thread.
         let reps = 10;
         let t = Instant::now();
         for _ in 0..reps {
@@ -109,6 +112,31 @@ fn bench_train_step(c: &mut Criterion) {
             per_step * 1e3,
             batch_size as f64 / per_step
         );
+        let threads = rayon::current_num_threads();
+        let mut shard_counts = vec![1];
+        if threads > 1 {
+            shard_counts.push(threads);
+        }
+        for shards in shard_counts {
+            let mut sharded = || {
+                let (_, grads) =
+                    batch_loss_and_gradients(&s.policy, &s.dataset, &windows, shards, &mut rng)
+                        .expect("sharded loss");
+                optimizer.step(&grads).expect("step");
+            };
+            sharded();
+            let t = Instant::now();
+            for _ in 0..reps {
+                sharded();
+            }
+            let per_step = t.elapsed().as_secs_f64() / reps as f64;
+            println!(
+                "{file}: `poco train` step, {shards} shard(s) on {threads} thread(s): {:.1} ms = \
+                 {:.0} samples/s",
+                per_step * 1e3,
+                batch_size as f64 / per_step
+            );
+        }
         // Batch assembly (gather + normalise) per step, for comparison.
         let t = Instant::now();
         for _ in 0..reps {

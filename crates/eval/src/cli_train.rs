@@ -44,6 +44,11 @@ pub struct TrainArgs {
     /// --resume).
     #[arg(long, value_name = "N")]
     stop_after: Option<usize>,
+    /// Data-parallel shards per batch, run on rayon's threads (default: one per thread,
+    /// `RAYON_NUM_THREADS` or the machine's cores). Results are bit-reproducible for a given
+    /// shard count; 1 is the unsharded step.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
+    shards: Option<u64>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -79,6 +84,7 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
         stop_after: args.stop_after,
         progress: ProgressMode::Auto,
         interrupt: Some(interrupt_flag()?),
+        shards: args.shards.map(|n| n as usize),
     };
     let summary =
         train(&options).with_context(|| format!("poco train --out {}", args.out.display()))?;
@@ -87,7 +93,7 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
     } else {
         println!(
             "{} ({}): {:?} after {}/{} epochs, {} steps; train loss {}, validation loss {}; \
-             {:.1} samples/s; checkpoint {}",
+             {:.1} samples/s ({} shard{}); checkpoint {}",
             summary.name,
             summary.run_dir.display(),
             summary.outcome,
@@ -97,6 +103,8 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
             fmt_loss(summary.final_train_loss),
             fmt_loss(summary.final_val_loss),
             summary.samples_per_second,
+            summary.shards,
+            if summary.shards == 1 { "" } else { "s" },
             summary.checkpoint.display()
         );
     }

@@ -306,6 +306,7 @@ fn train_policy(
         stop_after: None,
         progress: options.progress,
         interrupt: options.interrupt.clone(),
+        shards: None,
     })?;
     if summary.outcome == TrainOutcome::Interrupted {
         return Ok(None);

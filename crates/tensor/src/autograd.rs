@@ -104,7 +104,7 @@ pub(crate) fn tracking(inputs: &[&Tensor]) -> bool {
 /// tensor ([`Gradients::wrt`]).
 #[derive(Clone, Default)]
 pub struct Gradients {
-    map: HashMap<u64, Tensor>,
+    pub(crate) map: HashMap<u64, Tensor>,
 }
 
 impl std::fmt::Debug for Gradients {
@@ -157,6 +157,48 @@ impl Gradients {
     /// Whether no leaf received a gradient.
     pub fn is_empty(&self) -> bool {
         self.map.is_empty()
+    }
+
+    /// Adds `weight · other` to these gradients, leaf by leaf (a leaf only in `other` is
+    /// inserted as `weight · g`). Data-parallel training combines its shards' gradients with it:
+    /// for a loss that is a mean over the batch, the full batch's gradient is
+    /// Σₛ (nₛ / n) · ∇ lossₛ over shards of nₛ samples, summed in shard order.
+    ///
+    /// Fails (changing nothing) if a leaf's gradients differ in shape, or `weight` is not finite.
+    pub fn accumulate(&mut self, other: &Gradients, weight: f32) -> Result<()> {
+        if !weight.is_finite() {
+            return crate::error::arg_err(
+                "Gradients::accumulate",
+                format!("weight must be finite, got {weight}"),
+            );
+        }
+        for (id, g) in &other.map {
+            if let Some(mine) = self.map.get(id)
+                && mine.shape() != g.shape()
+            {
+                return crate::error::arg_err(
+                    "Gradients::accumulate",
+                    format!(
+                        "leaf {id}: gradient of shape {} cannot be added to one of shape {}",
+                        g.shape(),
+                        mine.shape()
+                    ),
+                );
+            }
+        }
+        for (id, g) in other.sorted() {
+            let summed: Vec<f32> = match self.map.get(&id) {
+                Some(mine) => mine
+                    .data()
+                    .iter()
+                    .zip(g.data())
+                    .map(|(&a, &b)| b.mul_add(weight, a))
+                    .collect(),
+                None => g.data().iter().map(|&b| b * weight).collect(),
+            };
+            self.map.insert(id, Tensor::from_parts(summed, *g.shape()));
+        }
+        Ok(())
     }
 
     /// The gradients in a fixed order (by leaf id, i.e. creation order), so sums over them are

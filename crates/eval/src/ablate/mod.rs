@@ -377,6 +377,7 @@ impl Grid<'_> {
                     stop_after: Some(epoch - from),
                     progress: self.options.progress,
                     interrupt: self.options.interrupt.clone(),
+                    shards: None,
                 })?;
                 if summary.outcome == TrainOutcome::Interrupted {
                     return Ok(record);

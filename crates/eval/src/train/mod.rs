@@ -10,6 +10,7 @@
 //! bit (at the same thread count).
 
 mod metrics;
+mod shard;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -31,6 +32,7 @@ use crate::pose::PoseFrontEnd;
 use crate::progress::{Progress, ProgressMode};
 
 pub use metrics::{EpochMetrics, METRICS_FILE, PLOT_FILE, SUMMARY_FILE, read_metrics};
+pub use shard::batch_loss_and_gradients;
 
 /// Salt of the diffusion-noise generator's seed.
 const NOISE_STREAM: u64 = 0x006e_6f69_7365; // "noise"
@@ -58,6 +60,19 @@ pub struct TrainOptions {
     pub progress: ProgressMode,
     /// Set by a Ctrl-C handler: finish the current step, checkpoint, return.
     pub interrupt: Option<Arc<AtomicBool>>,
+    /// Data-parallel shards per batch, run on rayon's threads (`None`: one per thread of the
+    /// current pool, i.e. `RAYON_NUM_THREADS` or the machine's cores). Results are
+    /// bit-reproducible for a given shard count; one shard is the unsharded step.
+    pub shards: Option<usize>,
+}
+
+impl TrainOptions {
+    /// The shard count this invocation uses: `shards`, or one per rayon thread.
+    pub fn shard_count(&self) -> usize {
+        self.shards
+            .unwrap_or_else(rayon::current_num_threads)
+            .max(1)
+    }
 }
 
 /// How a training invocation ended.
@@ -97,6 +112,8 @@ pub struct TrainSummary {
     pub steps: [u64; 2],
     /// Batch size.
     pub batch_size: usize,
+    /// Data-parallel shards per batch in this invocation.
+    pub shards: usize,
     /// The last epoch's mean training loss.
     pub final_train_loss: Option<f32>,
     /// The last validation loss.
@@ -154,6 +171,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         pose,
     )?;
     let t = config.training.clone();
+    let shards = options.shard_count().min(t.batch_size);
     let batches_per_epoch = dataset.train_windows().len().div_ceil(t.batch_size);
     let total_steps = (batches_per_epoch * t.epochs) as u64;
     let warmup = t.warmup_steps.min(total_steps);
@@ -247,10 +265,9 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
             .skip(state.batch_in_epoch)
         {
             let windows: Vec<_> = chunk.iter().map(|&i| dataset.train_windows()[i]).collect();
-            let batch = dataset.batch(&windows, policy.normalizer())?;
             optimizer.set_lr(schedule.lr(state.step))?;
-            let loss = policy.training_loss(&batch, &mut noise)?;
-            let value = loss.item()?;
+            let (value, mut grads) =
+                shard::batch_loss_and_gradients(&policy, &dataset, &windows, shards, &mut noise)?;
             if !value.is_finite() {
                 return Err(EvalError::Diverged {
                     epoch,
@@ -258,7 +275,6 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
                     loss: value,
                 });
             }
-            let mut grads = loss.backward()?;
             if let Some(clip) = t.grad_clip {
                 grads.clip_global_norm(clip)?;
             }
@@ -367,6 +383,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         epochs: [state.epoch, t.epochs],
         steps: [state.step, total_steps],
         batch_size: t.batch_size,
+        shards,
         final_train_loss: state.train_loss,
         final_val_loss: state.val_loss,
         best_val_loss: history

@@ -29,7 +29,7 @@ pub use attention_pool::AttentionPool2d;
 pub use conv::{Conv1d, Conv2d, ConvConfig, ConvTranspose1d};
 pub use dropout::Dropout;
 pub use linear::Linear;
-pub use norm::{BatchNorm2d, GroupNorm, LayerNorm};
+pub use norm::{BatchNorm2d, GroupNorm, LayerNorm, running_stats_enabled, without_running_stats};
 pub use resnet::{ResNet18, ResNetConfig, ResNetNorm};
 pub use sequential::Sequential;
 pub use spatial_softmax::SpatialSoftmax;

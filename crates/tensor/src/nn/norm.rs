@@ -4,6 +4,36 @@ use crate::error::{Result, arg_err};
 use crate::nn::{Mode, Module, ModuleT};
 use crate::param::{Init, Param, ParamKind, VarBuilder};
 use crate::tensor::Tensor;
+use std::cell::Cell;
+
+thread_local! {
+    static RUNNING_STATS: Cell<bool> = const { Cell::new(true) };
+}
+
+/// Runs `f` with BatchNorm's running-statistics updates switched off on this thread: layers
+/// in [`Mode::Train`] still normalise with batch statistics (and still record gradients), but
+/// leave `running_mean`, `running_var` and `num_batches_tracked` as they are. Nests, and
+/// restores the previous setting even if `f` panics.
+///
+/// Data-parallel training runs every shard but the first under it, so the buffers are updated
+/// once per optimiser step, by one shard, in a fixed order: the result does not depend on how
+/// the threads were scheduled.
+pub fn without_running_stats<R>(f: impl FnOnce() -> R) -> R {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            RUNNING_STATS.with(|g| g.set(self.0));
+        }
+    }
+    let _restore = Restore(RUNNING_STATS.with(|g| g.replace(false)));
+    f()
+}
+
+/// Whether BatchNorm layers in [`Mode::Train`] update their running statistics on this thread
+/// (false inside [`without_running_stats`]).
+pub fn running_stats_enabled() -> bool {
+    RUNNING_STATS.with(|g| g.get())
+}
 
 /// Layer normalisation over the last dimension (PyTorch `nn.LayerNorm(d)`, eps 1e-5,
 /// elementwise affine): parameters `weight` (ones) and `bias` (zeros), both `[d]`.
@@ -214,6 +244,9 @@ impl ModuleT for BatchNorm2d {
             ),
             Mode::Train => {
                 let out = x.batch_norm_train(Some(&w), Some(&b), self.eps)?;
+                if !running_stats_enabled() {
+                    return Ok(out.output);
+                }
                 let m = self.momentum;
                 let blend = |buf: &Param, stat: &[f32]| -> Result<()> {
                     let old = buf.detached();

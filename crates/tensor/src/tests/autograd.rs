@@ -1,6 +1,6 @@
 use super::*;
 use crate::nn::{Linear, Module};
-use crate::{Init, ParamStore, no_grad};
+use crate::{Gradients, Init, ParamStore, no_grad};
 
 #[test]
 fn no_bookkeeping_without_tracked_inputs_or_under_no_grad() {
@@ -160,4 +160,62 @@ fn gradient_check_detects_a_wrong_gradient() {
         GradCheck::default(),
     );
     assert!(r.is_err());
+}
+
+#[test]
+fn accumulated_shard_gradients_equal_the_full_batch_gradient() {
+    // A mean loss over 6 samples, split 4 + 2: Σₛ (nₛ/n)·∇lossₛ is the full-batch gradient.
+    let store = ParamStore::new(3);
+    let lin = Linear::new(&store.root().pp("l"), 3, 2).unwrap();
+    let x = randn(&[6, 3], 7, 1.0);
+    let loss_of = |rows: std::ops::Range<usize>| {
+        let xs = Tensor::from_vec(
+            x.data()[rows.start * 3..rows.end * 3].to_vec(),
+            &[rows.len(), 3],
+        )
+        .unwrap();
+        let y = lin.forward(&xs).unwrap();
+        y.mul(&y).unwrap().mean_all().unwrap()
+    };
+    let full = loss_of(0..6).backward().unwrap();
+    let mut summed = Gradients::new();
+    summed
+        .accumulate(&loss_of(0..4).backward().unwrap(), 4.0 / 6.0)
+        .unwrap();
+    summed
+        .accumulate(&loss_of(4..6).backward().unwrap(), 2.0 / 6.0)
+        .unwrap();
+    assert_eq!(summed.len(), full.len());
+    for p in [lin.weight(), lin.bias().unwrap()] {
+        assert_close(
+            &summed.get(p).unwrap().to_vec(),
+            &full.get(p).unwrap().to_vec(),
+            1e-6,
+        );
+    }
+    // A weight of zero leaves the sum as it is; bad weights and shapes are refused unchanged.
+    let before = summed.get(lin.weight()).unwrap().clone();
+    summed.accumulate(&full, 0.0).unwrap();
+    assert!(summed.get(lin.weight()).unwrap().bit_eq(&before));
+    assert!(summed.accumulate(&full, f32::NAN).is_err());
+    let mut wrong = Gradients::new();
+    wrong
+        .set(lin.weight(), Tensor::zeros(&[2, 3]).unwrap())
+        .unwrap();
+    let mut mismatched = full.clone();
+    // Same leaf, different shape (the public API cannot build this; the crate can).
+    mismatched
+        .map
+        .insert(lin.weight().id(), Tensor::zeros(&[5]).unwrap());
+    let err = wrong.accumulate(&mismatched, 1.0).unwrap_err().to_string();
+    assert!(err.contains("shape"), "{err}");
+    assert!(
+        wrong
+            .get(lin.weight())
+            .unwrap()
+            .to_vec()
+            .iter()
+            .all(|&v| v == 0.0)
+    );
+    assert_eq!(wrong.len(), 1);
 }

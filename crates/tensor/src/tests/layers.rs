@@ -537,3 +537,27 @@ fn sequential_composes_mode_dependent_layers() {
         1.0
     );
 }
+
+#[test]
+fn without_running_stats_normalises_alike_but_leaves_the_buffers() {
+    let store = ParamStore::new(0);
+    let bn = BatchNorm2d::new(&store.root().pp("bn"), 2).unwrap();
+    let x = randn(&[3, 2, 2, 2], 5, 2.0).add_scalar(1.0).unwrap();
+    assert!(running_stats_enabled());
+    let frozen = without_running_stats(|| {
+        assert!(!running_stats_enabled());
+        // Nesting keeps it off and restores the outer setting.
+        without_running_stats(|| assert!(!running_stats_enabled()));
+        assert!(!running_stats_enabled());
+        no_grad(|| bn.forward_t(&x, Mode::Train)).unwrap()
+    });
+    assert!(running_stats_enabled());
+    assert_eq!(bn.running_mean().detached().to_vec(), vec![0.0, 0.0]);
+    assert_eq!(bn.running_var().detached().to_vec(), vec![1.0, 1.0]);
+    assert_eq!(bn.num_batches_tracked().detached().item().unwrap(), 0.0);
+    // The same batch statistics normalise the output either way; only the buffers differ.
+    let updated = no_grad(|| bn.forward_t(&x, Mode::Train)).unwrap();
+    assert!(frozen.bit_eq(&updated));
+    assert_eq!(bn.num_batches_tracked().detached().item().unwrap(), 1.0);
+    assert_ne!(bn.running_mean().detached().to_vec(), vec![0.0, 0.0]);
+}
