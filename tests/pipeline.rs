@@ -510,10 +510,58 @@ fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
     }
 }
 
+#[test]
+fn a_run_directory_in_use_is_refused_and_a_refused_new_run_leaves_nothing() {
+    use poco_eval::progress::ProgressMode;
+    use poco_eval::train::{RunLock, TrainOptions, train};
+
+    let dir = TempDir::new("e2e-lock");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let options = |out: &Path, config: Option<poco_eval::PolicyConfig>| TrainOptions {
+        config,
+        data: data.clone(),
+        pose: None,
+        out: out.to_path_buf(),
+        resume: false,
+        epochs: None,
+        stop_after: None,
+        progress: ProgressMode::Silent,
+        interrupt: None,
+        shards: None,
+    };
+    let run = dir.path().join("run");
+    let held = RunLock::acquire(&run).unwrap();
+    let err = train(&options(&run, Some(config.clone())))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("in use by another poco process"), "{err}");
+    assert!(!run.join("run.json").exists(), "nothing was written");
+    drop(held);
+    train(&options(&run, Some(config))).unwrap();
+    // A new run refused for its config does not leave an empty directory behind.
+    let refused = dir.path().join("refused");
+    assert!(train(&options(&refused, None)).is_err());
+    assert!(!refused.exists());
+}
+
 #[cfg(unix)]
 #[test]
 fn ctrl_c_writes_a_checkpoint_and_exits_130() {
-    let dir = TempDir::new("e2e-sigint");
+    interrupt_by_signal("INT");
+}
+
+/// SIGTERM is what `timeout`, Docker and Slurm send: it saves like Ctrl-C.
+#[cfg(unix)]
+#[test]
+fn sigterm_writes_a_checkpoint_and_exits_130() {
+    interrupt_by_signal("TERM");
+}
+
+#[cfg(unix)]
+fn interrupt_by_signal(signal: &str) {
+    let dir = TempDir::new(&format!("e2e-sig{signal}"));
     let data = dir.path().join("demo.mcap");
     write_sane_episodes(&data, 4, 24, 8);
     let config = write_config(
@@ -547,7 +595,7 @@ fn ctrl_c_writes_a_checkpoint_and_exits_130() {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     let status = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
+        .args([&format!("-{signal}"), &child.id().to_string()])
         .status()
         .expect("run kill");
     assert!(status.success());

@@ -1,8 +1,10 @@
 //! `poco train` and `poco train-pose`. Thin over poco-eval's `train` and `train_pose` modules.
 //!
-//! Ctrl-C during `poco train` finishes the current optimiser step, writes a checkpoint and
-//! exits with status 130; `--resume` continues exactly where it stopped. A second Ctrl-C exits
-//! at once (the previous checkpoint stays valid: checkpoints are written atomically).
+//! Ctrl-C (SIGINT), SIGTERM (what `timeout`, Docker and Slurm send) or SIGHUP during `poco train`
+//! finishes the current optimiser step, writes a checkpoint and exits with status 130; `--resume`
+//! continues exactly where it stopped. A second signal exits at once (the previous checkpoint
+//! stays valid: checkpoints are written atomically). One process at a time trains into a run
+//! directory (`train::RunLock`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -62,7 +64,10 @@ fn interrupt_flag() -> Result<Arc<AtomicBool>> {
             eprintln!("second interrupt: exiting without a new checkpoint");
             std::process::exit(i32::from(EXIT_INTERRUPTED));
         }
-        eprintln!("interrupt: finishing the current step and writing a checkpoint …");
+        eprintln!(
+            "interrupt (SIGINT/SIGTERM/SIGHUP): finishing the current step and writing a \
+             checkpoint …"
+        );
     })
     .context("cannot install the Ctrl-C handler")?;
     Ok(flag)

@@ -9,6 +9,7 @@
 //! epoch. Stopping after any step and resuming gives the weights of an uninterrupted run bit for
 //! bit (at the same thread count).
 
+mod lock;
 mod metrics;
 mod shard;
 
@@ -31,6 +32,7 @@ use crate::policy::{
 use crate::pose::PoseFrontEnd;
 use crate::progress::{Progress, ProgressMode};
 
+pub use lock::{LOCK_FILE, RunLock};
 pub use metrics::{EpochMetrics, METRICS_FILE, PLOT_FILE, SUMMARY_FILE, read_metrics};
 pub use shard::batch_loss_and_gradients;
 
@@ -137,7 +139,18 @@ pub struct TrainSummary {
 pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     let started = Instant::now();
     let out = &options.out;
-    let mut config = resolve_config(options)?;
+    let existed = out.exists();
+    let _lock = RunLock::acquire(out)?;
+    let mut config = match resolve_config(options) {
+        Ok(c) => c,
+        Err(e) => {
+            if !existed {
+                // Leave nothing behind for a refused new run (best effort: the error matters).
+                let _ = std::fs::remove_dir_all(out);
+            }
+            return Err(e);
+        }
+    };
     if let Some(e) = options.epochs {
         config.training.epochs = e;
         config.validate()?;

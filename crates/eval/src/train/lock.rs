@@ -1,0 +1,91 @@
+//! One process per run directory: `poco train` (and the demo's and ablations' training) holds an
+//! exclusive OS lock on `RUN/.lock` while it runs, so a second process writing into the same run
+//! is refused instead of interleaving configs, checkpoints and metrics. The lock is advisory
+//! (`flock` on Unix) and released by the OS when the holder exits, however it exits, so a lock
+//! left by a killed process never blocks anyone; the file keeps the last holder's pid for the
+//! message.
+
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::Path;
+
+use crate::error::{EvalError, Result};
+
+/// The lock file's name inside a run directory.
+pub const LOCK_FILE: &str = ".lock";
+
+/// An exclusive lock on a run directory, held until dropped.
+#[derive(Debug)]
+pub struct RunLock {
+    _file: File,
+}
+
+impl RunLock {
+    /// Locks `run_dir` (creating it), or fails naming the process that holds it.
+    pub fn acquire(run_dir: &Path) -> Result<RunLock> {
+        std::fs::create_dir_all(run_dir).map_err(|e| EvalError::io(run_dir, "create", e))?;
+        let path = run_dir.join(LOCK_FILE);
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| EvalError::io(&path, "open", e))?;
+        match file.try_lock() {
+            Ok(()) => {
+                let pid = std::process::id().to_string();
+                file.set_len(0)
+                    .and_then(|()| file.seek(SeekFrom::Start(0)))
+                    .and_then(|_| file.write_all(pid.as_bytes()))
+                    .map_err(|e| EvalError::io(&path, "write", e))?;
+                Ok(RunLock { _file: file })
+            }
+            Err(TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                // The pid is informative only; an unreadable one is left out of the message.
+                let _ = file.read_to_string(&mut holder);
+                let holder = holder.trim();
+                Err(EvalError::checkpoint(
+                    run_dir,
+                    format!(
+                        "is in use by another poco process{} (it holds {}); wait for it to finish \
+                         or choose another --out",
+                        if holder.is_empty() {
+                            String::new()
+                        } else {
+                            format!(" (pid {holder})")
+                        },
+                        path.display()
+                    ),
+                ))
+            }
+            Err(TryLockError::Error(e)) => Err(EvalError::io(&path, "lock", e)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::TempDir;
+
+    #[test]
+    fn a_second_holder_is_refused_by_pid_until_the_first_lets_go() {
+        let dir = TempDir::new("run-lock");
+        let run = dir.path().join("run");
+        let first = RunLock::acquire(&run).unwrap();
+        let err = RunLock::acquire(&run).unwrap_err().to_string();
+        assert!(err.contains("in use by another poco process"), "{err}");
+        assert!(
+            err.contains(&format!("pid {}", std::process::id())),
+            "{err}"
+        );
+        drop(first);
+        let again = RunLock::acquire(&run).unwrap();
+        drop(again);
+        // The file stays behind and does not block anyone.
+        assert!(run.join(LOCK_FILE).is_file());
+        RunLock::acquire(&run).unwrap();
+    }
+}
