@@ -7,6 +7,7 @@
 //! ```
 //!
 //! Samples per second = batch size / time per step (printed after the criterion report).
+//! `POCO_BENCH_DOWN_DIMS=64,128,256` overrides the configs' U-Net widths (`denoiser.down_dims`).
 
 use std::path::Path;
 use std::time::Instant;
@@ -33,6 +34,12 @@ struct Setup {
 fn setup(config_file: &str) -> Setup {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/cpu");
     let mut config = PolicyConfig::from_file(root.join(config_file)).expect("config");
+    if let Ok(dims) = std::env::var("POCO_BENCH_DOWN_DIMS") {
+        config.denoiser.down_dims = dims
+            .split(',')
+            .map(|d| d.trim().parse().expect("POCO_BENCH_DOWN_DIMS: comma-separated widths"))
+            .collect();
+    }
     config.training.val_fraction = 0.0;
     let dir = TempDir::new("bench-train");
     let sensor = SensorSpec {

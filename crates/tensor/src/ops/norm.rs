@@ -333,17 +333,34 @@ fn row_norm(
                 for_each_chunk(&mut gx, d, par, |r, out| {
                     let (m, rs) = stats[r];
                     let (gr, xr) = (&g[r * d..(r + 1) * d], &xd[r * d..(r + 1) * d]);
-                    let (mut s1l, mut s2l) = ([0.0f64; LANES], [0.0f64; LANES]);
-                    for j in 0..d {
-                        let gh = gr[j] * w.map_or(1.0, |w| w[j]);
-                        s1l[j % LANES] += gh as f64;
-                        s2l[j % LANES] += (gh * ((xr[j] - m) * rs)) as f64;
+                    // ĝ = g·w into `out` first (one vectorisable pass), then the two row sums
+                    // over LANES interleaved accumulators (element j into lane j mod LANES, in
+                    // order: the sums of the plain per-element loop, bit for bit).
+                    match w {
+                        Some(w) => {
+                            for ((o, &gv), &wv) in out.iter_mut().zip(gr).zip(w) {
+                                *o = gv * wv;
+                            }
+                        }
+                        None => out.copy_from_slice(gr),
                     }
+                    let (mut s1l, mut s2l) = ([0.0f64; LANES], [0.0f64; LANES]);
+                    let mut lane_pass = |gh: &[f32], xs: &[f32]| {
+                        for (i, (&gv, &xv)) in gh.iter().zip(xs).enumerate() {
+                            s1l[i] += gv as f64;
+                            s2l[i] += (gv * ((xv - m) * rs)) as f64;
+                        }
+                    };
+                    let mut gc = out.chunks_exact(LANES);
+                    let mut xc = xr.chunks_exact(LANES);
+                    for (gh, xs) in (&mut gc).zip(&mut xc) {
+                        lane_pass(gh, xs);
+                    }
+                    lane_pass(gc.remainder(), xc.remainder());
                     let (s1, s2) = (fold_lanes(&s1l), fold_lanes(&s2l));
                     let (c1, c2) = ((s1 / d as f64) as f32, (s2 / d as f64) as f32);
-                    for j in 0..d {
-                        let gh = gr[j] * w.map_or(1.0, |w| w[j]);
-                        out[j] = rs * (gh - c1 - (xr[j] - m) * rs * c2);
+                    for (o, &xv) in out.iter_mut().zip(xr) {
+                        *o = rs * (*o - c1 - (xv - m) * rs * c2);
                     }
                 });
                 gx
@@ -352,12 +369,11 @@ fn row_norm(
             let need_b = has_b && needs[if has_w { 2 } else { 1 }];
             let (mut gw, mut gb) = (vec![0.0f64; d], vec![0.0f64; d]);
             if need_w || need_b {
-                for r in 0..rows {
-                    let (m, rs) = stats[r];
-                    for j in 0..d {
-                        let gv = g[r * d + j];
-                        gw[j] += (gv * ((xd[r * d + j] - m) * rs)) as f64;
-                        gb[j] += gv as f64;
+                for (r, &(m, rs)) in stats.iter().enumerate() {
+                    let (gr, xr) = (&g[r * d..(r + 1) * d], &xd[r * d..(r + 1) * d]);
+                    for (((a, c), &gv), &xv) in gw.iter_mut().zip(gb.iter_mut()).zip(gr).zip(xr) {
+                        *a += (gv * ((xv - m) * rs)) as f64;
+                        *c += gv as f64;
                     }
                 }
             }
