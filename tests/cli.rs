@@ -88,3 +88,105 @@ fn render_writes_a_png_of_the_documented_size_and_refuses_bad_input() {
         assert!(!dir.0.join("bad.png").exists());
     }
 }
+
+/// Runs `poco ARGS`, expects a non-zero exit without a panic, and returns stderr.
+fn refused(args: &[&str]) -> String {
+    let out = poco().args(args).output().expect("run poco");
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.status.success(), "{args:?} was accepted: {stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    stderr
+}
+
+#[test]
+fn zero_counts_wrapping_seeds_and_directory_outputs_are_refused_by_name() {
+    let dir = Scratch::new("refusals");
+    let out = dir.0.join("demos.mcap");
+    let out = out.to_str().unwrap();
+    let run = dir.0.join("run");
+    let run = run.to_str().unwrap();
+    for (args, names) in [
+        (
+            vec!["eval", "--run", run, "--workers", "0"],
+            vec!["--workers", "at least 1"],
+        ),
+        (
+            vec!["train", "--data", out, "--out", run, "--stop-after", "0"],
+            vec!["--stop-after", "at least 1"],
+        ),
+        (
+            vec![
+                "collect",
+                "--task",
+                "plug-insert",
+                "--episodes",
+                "2",
+                "--out",
+                out,
+                "--max-attempts",
+                "0",
+            ],
+            vec!["--max-attempts", "at least 1"],
+        ),
+        (
+            vec![
+                "collect",
+                "--task",
+                "plug-insert",
+                "--episodes",
+                "5",
+                "--out",
+                out,
+                "--max-attempts",
+                "3",
+            ],
+            vec!["--max-attempts", "3 attempts cannot record 5 episodes"],
+        ),
+        (
+            vec![
+                "collect",
+                "--task",
+                "plug-insert",
+                "--episodes",
+                "1",
+                "--out",
+                out,
+                "--seed",
+                "18446744073709551615",
+            ],
+            vec!["--seed", "passes the largest seed"],
+        ),
+        (
+            vec![
+                "collect-pose",
+                "--task",
+                "plug-insert",
+                "--sequences",
+                "2",
+                "--out",
+                out,
+                "--seed",
+                "18446744073709551615",
+            ],
+            vec!["--seed", "passes the largest seed"],
+        ),
+        (
+            vec![
+                "collect",
+                "--task",
+                "plug-insert",
+                "--episodes",
+                "1",
+                "--out",
+                dir.0.to_str().unwrap(),
+            ],
+            vec!["--out", "is a directory"],
+        ),
+    ] {
+        let stderr = refused(&args);
+        for name in names {
+            assert!(stderr.contains(name), "{args:?}: {stderr}");
+        }
+    }
+    assert!(!std::path::Path::new(out).exists(), "nothing was recorded");
+}

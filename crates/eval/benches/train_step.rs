@@ -34,10 +34,16 @@ struct Setup {
 fn setup(config_file: &str) -> Setup {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/cpu");
     let mut config = PolicyConfig::from_file(root.join(config_file)).expect("config");
-    if let Ok(dims) = std::env::var("POCO_BENCH_DOWN_DIMS") {
+    if let Ok(dims) = std::env::var("POCO_BENCH_DOWN_DIMS")
+        && !dims.trim().is_empty()
+    {
         config.denoiser.down_dims = dims
             .split(',')
-            .map(|d| d.trim().parse().expect("POCO_BENCH_DOWN_DIMS: comma-separated widths"))
+            .map(|d| {
+                d.trim()
+                    .parse()
+                    .expect("POCO_BENCH_DOWN_DIMS: comma-separated widths")
+            })
             .collect();
     }
     config.training.val_fraction = 0.0;

@@ -48,7 +48,7 @@ pub struct CollectArgs {
     #[arg(long, conflicts_with = "camera_size")]
     no_cameras: bool,
     /// Give up after this many attempts (default 3 × episodes).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::at_least_one)]
     max_attempts: Option<usize>,
     /// DART-style demonstrations: execute each command with a correlated TCP offset of this
     /// standard deviation per axis (millimetres) and record the expert's clean command.

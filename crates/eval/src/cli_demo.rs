@@ -26,7 +26,7 @@ pub struct DemoArgs {
     #[arg(long)]
     quick: bool,
     /// Rollout worker threads.
-    #[arg(long, default_value_t = default_workers())]
+    #[arg(long, default_value_t = default_workers(), value_parser = crate::at_least_one)]
     workers: usize,
     /// Print the report as JSON.
     #[arg(long)]

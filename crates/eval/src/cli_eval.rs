@@ -29,7 +29,7 @@ pub struct EvalArgs {
     #[arg(long)]
     task: Option<String>,
     /// Episodes run in parallel (results are identical to one worker).
-    #[arg(long, default_value_t = default_workers())]
+    #[arg(long, default_value_t = default_workers(), value_parser = crate::at_least_one)]
     workers: usize,
     /// Evaluate the live weights instead of the EMA.
     #[arg(long)]

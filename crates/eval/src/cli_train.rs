@@ -44,7 +44,7 @@ pub struct TrainArgs {
     epochs: Option<usize>,
     /// Stop with a checkpoint after this many epochs of this invocation (continue with
     /// --resume).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = crate::at_least_one)]
     stop_after: Option<usize>,
     /// Data-parallel shards per batch, run on rayon's threads (default: one per thread,
     /// `RAYON_NUM_THREADS` or the machine's cores). Results are bit-reproducible for a given

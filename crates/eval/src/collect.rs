@@ -274,6 +274,35 @@ pub fn record_episode(
     })
 }
 
+/// Refuses a first seed whose `count` consecutive seeds would pass `u64::MAX` (they would wrap
+/// around to 0 and repeat the training seeds).
+fn check_seed_range(seed: u64, count: usize) -> Result<()> {
+    if seed.checked_add(count as u64).is_none() {
+        return Err(EvalError::Input {
+            what: "--seed",
+            message: format!(
+                "{seed} + {count} attempts passes the largest seed, {}",
+                u64::MAX
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Refuses an output path that is a directory before any work is done.
+fn check_out_file(out: &Path) -> Result<()> {
+    if out.is_dir() {
+        return Err(EvalError::Input {
+            what: "--out",
+            message: format!(
+                "{} is a directory; give a file path (FILE.mcap)",
+                out.display()
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Collects `options.episodes` successful demonstrations into `options.out`.
 pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectReport> {
     expert_knowledge(&options.expert)?;
@@ -286,6 +315,17 @@ pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectRe
             message: "must be at least 1".into(),
         });
     }
+    if options.max_attempts < options.episodes {
+        return Err(EvalError::Input {
+            what: "--max-attempts",
+            message: format!(
+                "{} attempts cannot record {} episodes; give at least as many attempts as episodes",
+                options.max_attempts, options.episodes
+            ),
+        });
+    }
+    check_seed_range(options.seed, options.max_attempts)?;
+    check_out_file(&options.out)?;
     let started = std::time::Instant::now();
     let mut env = SimEnv::new(&options.task, options.sizes.env_config())?;
     if let Some(dir) = options.out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -296,7 +336,7 @@ pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectRe
     let (mut kept, mut steps) = (0usize, 0usize);
     let mut failed_seeds = Vec::new();
     let mut attempt = 0usize;
-    while kept < options.episodes && attempt < options.max_attempts.max(options.episodes) {
+    while kept < options.episodes && attempt < options.max_attempts {
         let seed = options.seed + attempt as u64;
         attempt += 1;
         let episode = record_episode(
@@ -389,6 +429,8 @@ pub fn collect_pose(options: &CollectPoseOptions, mode: ProgressMode) -> Result<
             message: format!("must be > 0, got {}", options.seconds_per_grasp),
         });
     }
+    check_seed_range(options.seed, options.sequences)?;
+    check_out_file(&options.out)?;
     let started = std::time::Instant::now();
     let sizes = SensorSizes {
         points: 64,

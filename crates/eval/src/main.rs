@@ -15,6 +15,16 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+/// A count that must be at least 1 (`--workers`, `--stop-after`, `--max-attempts`): 0 is
+/// refused by name instead of being silently read as 1 or ignored.
+pub(crate) fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".to_string()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// poco — visual-tactile imitation learning (PoCoDP3, Diffusion Policy, DP3) on a CPU.
 #[derive(Parser, Debug)]
 #[command(name = "poco", version)]
