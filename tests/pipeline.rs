@@ -511,6 +511,60 @@ fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
 }
 
 #[test]
+fn an_interruption_after_an_epochs_last_batch_checkpoints_the_whole_epoch() {
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+
+    use poco_eval::progress::ProgressMode;
+    use poco_eval::train::{TrainOptions, TrainOutcome, train};
+
+    let dir = TempDir::new("e2e-interrupt-last");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    // One batch per epoch: the first step is also the epoch's last.
+    let config = poco_eval::PolicyConfig::from_toml_str(
+        &TINY_DP3.replace("batch_size = 8", "batch_size = 4096"),
+    )
+    .unwrap();
+    let options = |out: &Path, resume: bool, interrupt: Option<Arc<AtomicBool>>| TrainOptions {
+        config: Some(config.clone()),
+        data: data.clone(),
+        pose: None,
+        out: out.to_path_buf(),
+        resume,
+        epochs: None,
+        stop_after: None,
+        progress: ProgressMode::Silent,
+        interrupt,
+        shards: None,
+    };
+    let straight = dir.path().join("straight");
+    train(&options(&straight, false, None)).unwrap();
+    let resumed = dir.path().join("resumed");
+    let first = train(&options(
+        &resumed,
+        false,
+        Some(Arc::new(AtomicBool::new(true))),
+    ))
+    .unwrap();
+    assert_eq!(first.outcome, TrainOutcome::Interrupted);
+    assert_eq!(
+        (first.steps[0], first.epochs[0]),
+        (1, 1),
+        "the epoch is complete"
+    );
+    let rest = train(&options(&resumed, true, None)).unwrap();
+    assert_eq!(rest.outcome, TrainOutcome::Finished);
+    assert_eq!(rest.steps[0], 2, "the resume trained the second epoch");
+    for ((name, a), (_, b)) in checkpoint_files(&straight)
+        .iter()
+        .zip(checkpoint_files(&resumed))
+    {
+        assert!(*a == b, "{name} differs after an end-of-epoch interruption");
+    }
+}
+
+#[test]
 fn a_run_directory_in_use_is_refused_and_a_refused_new_run_leaves_nothing() {
     use poco_eval::progress::ProgressMode;
     use poco_eval::train::{RunLock, TrainOptions, train};

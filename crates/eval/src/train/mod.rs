@@ -310,7 +310,10 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
                     schedule.lr(state.step.saturating_sub(1))
                 ),
             );
-            if interrupted() {
+            // Interrupted mid-epoch: checkpoint here. After the epoch's last batch, fall through
+            // to the end-of-epoch bookkeeping (metrics, then the checkpoint below), so a resume
+            // never starts with an epoch that has no batches left.
+            if interrupted() && bi + 1 < batches_per_epoch {
                 state.rng = noise.state();
                 state.elapsed_s = elapsed_before + loop_started.elapsed().as_secs_f64();
                 let dir = save(&policy, ema.as_ref(), &optimizer, &state)?;
