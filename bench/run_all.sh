@@ -32,4 +32,11 @@ run sim env RAYON_NUM_THREADS=1 cargo run --release -q -p poco-sim --example ste
 run data cargo bench -p poco-data --bench episode_io -- --quick
 # Whole policies.
 run policy cargo run --release -q -- bench --dir configs/cpu
+# One training step at batch 64 (docs/benchmarks.md, "Training throughput"): poco with 1 and 2
+# shards, then PyTorch eager, on 1 and 2 threads.
+for t in 1 2; do
+  run "train-step-t$t" env RAYON_NUM_THREADS=$t cargo bench -p poco-eval --bench train_step -- nomatch
+  run "train-step-torch-t$t" "$PYTHON" bench/torch_train_step.py --config configs/cpu/pocodp3.toml \
+    --config configs/cpu/dp3.toml --config configs/cpu/wo-poseest.toml --threads $t
+done
 echo "all parts in $OUT"
