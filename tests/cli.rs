@@ -105,84 +105,45 @@ fn zero_counts_wrapping_seeds_and_directory_outputs_are_refused_by_name() {
     let out = out.to_str().unwrap();
     let run = dir.0.join("run");
     let run = run.to_str().unwrap();
+    let dir_out = dir.0.display();
     for (args, names) in [
         (
-            vec!["eval", "--run", run, "--workers", "0"],
+            format!("eval --run {run} --workers 0"),
             vec!["--workers", "at least 1"],
         ),
         (
-            vec!["train", "--data", out, "--out", run, "--stop-after", "0"],
+            format!("train --data {out} --out {run} --stop-after 0"),
             vec!["--stop-after", "at least 1"],
         ),
         (
-            vec![
-                "collect",
-                "--task",
-                "plug-insert",
-                "--episodes",
-                "2",
-                "--out",
-                out,
-                "--max-attempts",
-                "0",
-            ],
+            format!("collect --task plug-insert --episodes 2 --out {out} --max-attempts 0"),
             vec!["--max-attempts", "at least 1"],
         ),
         (
-            vec![
-                "collect",
-                "--task",
-                "plug-insert",
-                "--episodes",
-                "5",
-                "--out",
-                out,
-                "--max-attempts",
-                "3",
-            ],
+            format!("collect --task plug-insert --episodes 5 --out {out} --max-attempts 3"),
             vec!["--max-attempts", "3 attempts cannot record 5 episodes"],
         ),
         (
-            vec![
-                "collect",
-                "--task",
-                "plug-insert",
-                "--episodes",
-                "1",
-                "--out",
-                out,
-                "--seed",
-                "18446744073709551615",
-            ],
+            format!(
+                "collect --task plug-insert --episodes 1 --out {out} --seed {}",
+                u64::MAX
+            ),
             vec!["--seed", "passes the largest seed"],
         ),
         (
-            vec![
-                "collect-pose",
-                "--task",
-                "plug-insert",
-                "--sequences",
-                "2",
-                "--out",
-                out,
-                "--seed",
-                "18446744073709551615",
-            ],
+            format!(
+                "collect-pose --task plug-insert --sequences 2 --out {out} --seed {}",
+                u64::MAX
+            ),
             vec!["--seed", "passes the largest seed"],
         ),
         (
-            vec![
-                "collect",
-                "--task",
-                "plug-insert",
-                "--episodes",
-                "1",
-                "--out",
-                dir.0.to_str().unwrap(),
-            ],
+            format!("collect --task plug-insert --episodes 1 --out {dir_out}"),
             vec!["--out", "is a directory"],
         ),
     ] {
+        // The scratch paths hold no spaces, so splitting on whitespace gives the arguments.
+        let args: Vec<&str> = args.split_whitespace().collect();
         let stderr = refused(&args);
         for name in names {
             assert!(stderr.contains(name), "{args:?}: {stderr}");

@@ -75,6 +75,27 @@ val_every = 1
 checkpoint_every = 1
 "#;
 
+/// Options of a silent, fresh, unsharded-by-default training run of `config` on `data` into
+/// `out`; tests override what they vary with struct-update syntax.
+fn train_options(
+    config: Option<poco_eval::PolicyConfig>,
+    data: &Path,
+    out: &Path,
+) -> poco_eval::train::TrainOptions {
+    poco_eval::train::TrainOptions {
+        config,
+        data: data.to_path_buf(),
+        pose: None,
+        out: out.to_path_buf(),
+        resume: false,
+        epochs: None,
+        stop_after: None,
+        progress: poco_eval::progress::ProgressMode::Silent,
+        interrupt: None,
+        shards: None,
+    }
+}
+
 fn write_config(dir: &Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, text).expect("write config");
@@ -465,7 +486,6 @@ fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;
 
-    use poco_eval::progress::ProgressMode;
     use poco_eval::train::{TrainOptions, TrainOutcome, train};
 
     let dir = TempDir::new("e2e-interrupt");
@@ -475,16 +495,10 @@ fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
     // Unsharded and data-parallel (2 shards) runs both resume bit for bit.
     for shards in [1, 2] {
         let options = |out: &Path, resume: bool, interrupt: Option<Arc<AtomicBool>>| TrainOptions {
-            config: Some(config.clone()),
-            data: data.clone(),
-            pose: None,
-            out: out.to_path_buf(),
             resume,
-            epochs: None,
-            stop_after: None,
-            progress: ProgressMode::Silent,
             interrupt,
             shards: Some(shards),
+            ..train_options(Some(config.clone()), &data, out)
         };
         let straight = dir.path().join(format!("straight-{shards}"));
         train(&options(&straight, false, None)).unwrap();
@@ -515,7 +529,6 @@ fn an_interruption_after_an_epochs_last_batch_checkpoints_the_whole_epoch() {
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;
 
-    use poco_eval::progress::ProgressMode;
     use poco_eval::train::{TrainOptions, TrainOutcome, train};
 
     let dir = TempDir::new("e2e-interrupt-last");
@@ -527,16 +540,9 @@ fn an_interruption_after_an_epochs_last_batch_checkpoints_the_whole_epoch() {
     )
     .unwrap();
     let options = |out: &Path, resume: bool, interrupt: Option<Arc<AtomicBool>>| TrainOptions {
-        config: Some(config.clone()),
-        data: data.clone(),
-        pose: None,
-        out: out.to_path_buf(),
         resume,
-        epochs: None,
-        stop_after: None,
-        progress: ProgressMode::Silent,
         interrupt,
-        shards: None,
+        ..train_options(Some(config.clone()), &data, out)
     };
     let straight = dir.path().join("straight");
     train(&options(&straight, false, None)).unwrap();
@@ -566,25 +572,14 @@ fn an_interruption_after_an_epochs_last_batch_checkpoints_the_whole_epoch() {
 
 #[test]
 fn a_run_directory_in_use_is_refused_and_a_refused_new_run_leaves_nothing() {
-    use poco_eval::progress::ProgressMode;
-    use poco_eval::train::{RunLock, TrainOptions, train};
+    use poco_eval::train::{RunLock, train};
 
     let dir = TempDir::new("e2e-lock");
     let data = dir.path().join("demo.mcap");
     write_sane_episodes(&data, 4, 24, 8);
     let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
-    let options = |out: &Path, config: Option<poco_eval::PolicyConfig>| TrainOptions {
-        config,
-        data: data.clone(),
-        pose: None,
-        out: out.to_path_buf(),
-        resume: false,
-        epochs: None,
-        stop_after: None,
-        progress: ProgressMode::Silent,
-        interrupt: None,
-        shards: None,
-    };
+    let options =
+        |out: &Path, config: Option<poco_eval::PolicyConfig>| train_options(config, &data, out);
     let run = dir.path().join("run");
     let held = RunLock::acquire(&run).unwrap();
     let err = train(&options(&run, Some(config.clone())))

@@ -38,13 +38,25 @@ thread_local! {
 /// assert!(!y.tracks_grad());
 /// ```
 pub fn no_grad<R>(f: impl FnOnce() -> R) -> R {
-    struct Restore(bool);
+    with_thread_flag(&GRAD_ENABLED, false, f)
+}
+
+/// Runs `f` with the thread-local `flag` set to `value`, restoring its previous value afterwards,
+/// even if `f` panics (so such scopes nest). Shared by [`no_grad`] and BatchNorm's
+/// [`without_running_stats`](crate::nn::without_running_stats).
+pub(crate) fn with_thread_flag<R>(
+    flag: &'static std::thread::LocalKey<Cell<bool>>,
+    value: bool,
+    f: impl FnOnce() -> R,
+) -> R {
+    struct Restore(&'static std::thread::LocalKey<Cell<bool>>, bool);
     impl Drop for Restore {
         fn drop(&mut self) {
-            GRAD_ENABLED.with(|g| g.set(self.0));
+            let previous = self.1;
+            self.0.with(|g| g.set(previous));
         }
     }
-    let _restore = Restore(GRAD_ENABLED.with(|g| g.replace(false)));
+    let _restore = Restore(flag, flag.with(|g| g.replace(value)));
     f()
 }
 
@@ -187,16 +199,19 @@ impl Gradients {
             }
         }
         for (id, g) in other.sorted() {
-            let summed: Vec<f32> = match self.map.get(&id) {
-                Some(mine) => mine
-                    .data()
-                    .iter()
-                    .zip(g.data())
-                    .map(|(&a, &b)| b.mul_add(weight, a))
-                    .collect(),
-                None => g.data().iter().map(|&b| b * weight).collect(),
-            };
-            self.map.insert(id, Tensor::from_parts(summed, *g.shape()));
+            match self.map.get_mut(&id) {
+                // In place: no allocation per parameter and step (copied only if shared).
+                Some(mine) => {
+                    let acc = Arc::make_mut(&mut mine.data);
+                    for (a, &b) in acc.iter_mut().zip(g.data()) {
+                        *a = b.mul_add(weight, *a);
+                    }
+                }
+                None => {
+                    let scaled = g.data().iter().map(|&b| b * weight).collect();
+                    self.map.insert(id, Tensor::from_parts(scaled, *g.shape()));
+                }
+            }
         }
         Ok(())
     }

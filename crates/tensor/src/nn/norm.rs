@@ -19,14 +19,7 @@ thread_local! {
 /// once per optimiser step, by one shard, in a fixed order: the result does not depend on how
 /// the threads were scheduled.
 pub fn without_running_stats<R>(f: impl FnOnce() -> R) -> R {
-    struct Restore(bool);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            RUNNING_STATS.with(|g| g.set(self.0));
-        }
-    }
-    let _restore = Restore(RUNNING_STATS.with(|g| g.replace(false)));
-    f()
+    crate::autograd::with_thread_flag(&RUNNING_STATS, false, f)
 }
 
 /// Whether BatchNorm layers in [`Mode::Train`] update their running statistics on this thread
