@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
+use poco_diffusion::TimestepSpacing;
 use poco_eval::evaluate::{DEFAULT_EVAL_SEED, EvalOptions, default_workers, evaluate, markdown};
 use poco_eval::policy::WeightsChoice;
 use poco_eval::progress::ProgressMode;
@@ -50,9 +51,21 @@ pub struct EvalArgs {
     /// uses 0.01). Replaces the receding horizon's Ta.
     #[arg(long, value_name = "M", conflicts_with = "action_steps")]
     temporal_ensemble: Option<f32>,
+    /// DDIM / DDPM timestep grid: `leading` (diffusers 0.11's, which DP and DP3 pin) or
+    /// `trailing` (starts at the noisiest training step; default: the config's).
+    #[arg(long, value_parser = parse_spacing)]
+    spacing: Option<TimestepSpacing>,
     /// Print the report as JSON (it is written to RUN/eval/ as JSON and Markdown either way).
     #[arg(long)]
     json: bool,
+}
+
+fn parse_spacing(text: &str) -> std::result::Result<TimestepSpacing, String> {
+    match text {
+        "leading" => Ok(TimestepSpacing::Leading),
+        "trailing" => Ok(TimestepSpacing::Trailing),
+        other => Err(format!("`{other}`: expected `leading` or `trailing`")),
+    }
 }
 
 /// Runs `poco eval`.
@@ -73,6 +86,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         max_steps: args.max_steps,
         action_steps: args.action_steps,
         temporal_ensemble: args.temporal_ensemble,
+        spacing: args.spacing,
         write: true,
         progress: ProgressMode::Auto,
     };

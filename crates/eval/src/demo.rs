@@ -335,6 +335,7 @@ fn evaluate_on_demo_seeds(options: &DemoOptions, run: &Path, write: bool) -> Res
         max_steps: options.budget.eval_max_steps,
         action_steps: None,
         temporal_ensemble: None,
+        spacing: None,
         write,
         progress: options.progress,
     })

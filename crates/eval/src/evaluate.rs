@@ -20,6 +20,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use poco_diffusion::{GeneratorConfig, TimestepSpacing};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result};
@@ -62,6 +63,9 @@ pub struct EvalOptions {
     /// the weighted mean of every chunk's prediction for it; [`crate::rollout::TemporalEnsemble`]);
     /// `None` executes Ta actions per chunk.
     pub temporal_ensemble: Option<f32>,
+    /// The DDIM / DDPM timestep grid (`leading` or `trailing`; default: the config's); refused
+    /// for generators without a grid ([`Policy::set_timestep_spacing`]).
+    pub spacing: Option<TimestepSpacing>,
     /// Write the JSON and Markdown reports into `RUN/eval/`.
     pub write: bool,
     /// Progress output.
@@ -84,6 +88,7 @@ impl EvalOptions {
             max_steps: None,
             action_steps: None,
             temporal_ensemble: None,
+            spacing: None,
             write: true,
             progress: ProgressMode::Auto,
         }
@@ -208,6 +213,10 @@ pub struct EvalReport {
     /// (`--temporal-ensemble`; one chunk per control step, file names carry `_te-M`).
     #[serde(default)]
     pub temporal_ensemble: Option<f32>,
+    /// The timestep grid DDIM / DDPM sampled on (`None` for generators without one); reports
+    /// of the `trailing` grid carry `_trailing` in their file names.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timestep_spacing: Option<TimestepSpacing>,
     /// Generator kind (`reference_guided`, `ddim`, …).
     pub generator: String,
     /// Seeds `[first, last]`.
@@ -281,6 +290,9 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
         if let Some(m) = options.temporal_ensemble {
             policy.set_temporal_ensemble(Some(m))?;
         }
+        if let Some(spacing) = options.spacing {
+            policy.set_timestep_spacing(spacing)?;
+        }
         Ok(())
     };
     execution(&mut policy)?;
@@ -298,6 +310,11 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
     env_config.max_steps = options.max_steps;
     let sampling_steps = options.steps.unwrap_or_else(|| config.sampling_steps());
     let generator = generator_kind(&policy);
+    let timestep_spacing = match &config.generator {
+        GeneratorConfig::Ddim(c) => Some(c.spacing),
+        GeneratorConfig::Ddpm(c) => Some(c.spacing),
+        _ => None,
+    };
     drop(policy);
     let seeds: Vec<u64> = (0..options.episodes as u64)
         .map(|k| options.seed.checked_add(k))
@@ -349,6 +366,7 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
             action_steps: config.horizon.action_steps,
             action_steps_overridden: options.action_steps.is_some(),
             temporal_ensemble: ensemble,
+            timestep_spacing,
             generator,
             workers: options.workers,
             wall_s: started.elapsed().as_secs_f64(),
@@ -381,6 +399,7 @@ struct ReportContext {
     action_steps: usize,
     action_steps_overridden: bool,
     temporal_ensemble: Option<f32>,
+    timestep_spacing: Option<TimestepSpacing>,
     generator: String,
     workers: usize,
     wall_s: f64,
@@ -417,6 +436,7 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
         action_steps: ctx.action_steps,
         action_steps_overridden: ctx.action_steps_overridden,
         temporal_ensemble: ctx.temporal_ensemble,
+        timestep_spacing: ctx.timestep_spacing,
         generator: ctx.generator,
         seeds: [
             outcomes.first().map_or(0, |o| o.seed),
@@ -449,9 +469,14 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
 /// The file label of a report (see the module docs).
 pub fn report_label(report: &EvalReport) -> String {
     format!(
-        "{}_steps-{}{}{}_seed-{}_n-{}{}",
+        "{}_steps-{}{}{}{}_seed-{}_n-{}{}",
         report.checkpoint,
         report.sampling_steps,
+        if report.timestep_spacing == Some(TimestepSpacing::Trailing) {
+            "_trailing"
+        } else {
+            ""
+        },
         if report.action_steps_overridden {
             format!("_ta-{}", report.action_steps)
         } else {
@@ -502,7 +527,7 @@ pub fn markdown(r: &EvalReport) -> String {
     let l = &r.latency;
     let mut out = format!(
         "# Evaluation of `{}` on `{}`\n\n\
-         Run `{}`, checkpoint `{}` ({} weights), {} sampling with {} steps, {}; seeds {}–{}; \
+         Run `{}`, checkpoint `{}` ({} weights), {} sampling with {} steps{}, {}; seeds {}–{}; \
          {} worker(s), {:.1} s.\n\n\
          | episodes | success | 95 % CI (Wilson) | mean length | mean length (successes) |\n\
          | --- | --- | --- | --- | --- |\n\
@@ -517,6 +542,11 @@ pub fn markdown(r: &EvalReport) -> String {
         r.weights,
         r.generator,
         r.sampling_steps,
+        match r.timestep_spacing {
+            Some(TimestepSpacing::Leading) => " (leading grid)",
+            Some(TimestepSpacing::Trailing) => " (trailing grid)",
+            None => "",
+        },
         match r.temporal_ensemble {
             Some(m) => format!("a chunk every step, temporally ensembled (weight decay m = {m})"),
             None => format!("{} actions executed per chunk", r.action_steps),
@@ -592,6 +622,7 @@ mod tests {
             action_steps: 8,
             action_steps_overridden: false,
             temporal_ensemble: None,
+            timestep_spacing: None,
             generator: "reference_guided".into(),
             workers: 1,
             wall_s: 1.0,
@@ -749,6 +780,57 @@ mod tests {
         options.temporal_ensemble = Some(-1.0);
         let err = evaluate(&options).unwrap_err().to_string();
         assert!(err.contains("temporal_ensemble"), "{err}");
+    }
+
+    #[test]
+    fn trailing_spacing_is_applied_labelled_and_refused_without_a_grid() {
+        let dir = crate::testing::TempDir::new("eval-spacing");
+        let config = crate::eval_testing::tiny_with_touch(
+            "[generator]\nkind = \"ddim\"\n[generator.objective]\nprediction = \"epsilon\"\n\
+             [sampling]\nsteps = 3\n",
+        );
+        let run = crate::eval_testing::untrained_run(&config, dir.path()).unwrap();
+        let mut options = quick(&run, 1);
+        options.episodes = 1;
+        let leading = evaluate(&options).unwrap();
+        assert_eq!(leading.timestep_spacing, Some(TimestepSpacing::Leading));
+        assert_eq!(
+            report_label(&leading),
+            "step-0000000000_steps-3_seed-500_n-1"
+        );
+        assert!(markdown(&leading).contains("ddim sampling with 3 steps (leading grid)"));
+        options.spacing = Some(TimestepSpacing::Trailing);
+        let trailing = evaluate(&options).unwrap();
+        assert_eq!(trailing.timestep_spacing, Some(TimestepSpacing::Trailing));
+        assert_eq!(
+            report_label(&trailing),
+            "step-0000000000_steps-3_trailing_seed-500_n-1"
+        );
+        assert!(markdown(&trailing).contains("(trailing grid)"));
+        // The grids differ (T = 100, S = 3: leading 66, 33, 0; trailing 99, 66, 32), so an
+        // untrained policy's actions differ too and its rollouts take other paths.
+        let grid = |policy: &Policy| {
+            let c = match &policy.config().generator {
+                GeneratorConfig::Ddim(c) => *c,
+                other => panic!("{other:?}"),
+            };
+            poco_diffusion::ddim_timesteps(c.objective.num_train_steps, 3, c.spacing).unwrap()
+        };
+        let mut policy = Policy::load_checkpoint(&run, None, WeightsChoice::Ema).unwrap();
+        assert_eq!(grid(&policy), vec![66, 33, 0]);
+        policy
+            .set_timestep_spacing(TimestepSpacing::Trailing)
+            .unwrap();
+        assert_eq!(grid(&policy), vec![99, 66, 32]);
+        // Reference-guided sampling has no such grid.
+        let other = tiny_run(&dir.path().join("ref"));
+        let mut options = quick(&other, 1);
+        options.spacing = Some(TimestepSpacing::Trailing);
+        let err = evaluate(&options).unwrap_err().to_string();
+        assert!(
+            err.contains("generator.spacing") && err.contains("reference_guided"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -414,6 +414,7 @@ impl Grid<'_> {
                     max_steps: e.max_steps,
                     action_steps: None,
                     temporal_ensemble: None,
+                    spacing: None,
                     write: true,
                     progress: self.options.progress,
                 })?;

@@ -57,6 +57,20 @@ pub struct TrainingConfig {
     pub val_every: usize,
     /// Seed of the train/validation split (default 42, DP's).
     pub split_seed: u64,
+    /// The smallest range the normaliser gives each 6-D rotation entry of the actions and the
+    /// robot state (default 0: Diffusion Policy's plain limits). An entry that barely moves in
+    /// the demonstrations (the TCP's residual tilt wobble, ±0.002) is otherwise scaled by
+    /// ≈ 460 into [−1, 1], so the denoiser spends its loss on that wobble and the conditioning
+    /// amplifies it into an episode fingerprint; with a floor of 0.1 it is scaled by at most 20
+    /// and an entry that does move (the ±10° tilt compensation, range 0.35) keeps its limits
+    /// ([`crate::dataset::AffineNormalizer::fit_with_min_range`], docs/configs.md). A fit-time
+    /// choice stored with the checkpoint's normaliser, so not part of the fingerprint.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub rotation_min_range: f32,
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
 }
 
 impl Default for TrainingConfig {
@@ -80,6 +94,7 @@ impl Default for TrainingConfig {
             val_fraction: 0.02,
             val_every: 10,
             split_seed: 42,
+            rotation_min_range: 0.0,
         }
     }
 }

@@ -413,6 +413,12 @@ fn training(c: &PolicyConfig) -> Result<()> {
             );
         }
     }
+    if !(t.rotation_min_range.is_finite() && t.rotation_min_range >= 0.0) {
+        return fail(
+            "training.rotation_min_range",
+            format!("= {}: must be a finite number ≥ 0", t.rotation_min_range),
+        );
+    }
     if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
         return fail(
             "training.weight_decay",

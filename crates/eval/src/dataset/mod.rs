@@ -19,6 +19,11 @@ use std::path::{Path, PathBuf};
 
 use poco_data::{ACTION_DIM, EpisodeReader};
 
+const _: () = assert!(
+    poco_data::STATE_DIM == ACTION_DIM,
+    "rotation_floor indexes the robot state with the action layout"
+);
+
 use crate::config::{PolicyConfig, TactileEncoderKind};
 use crate::error::{EvalError, Result};
 use crate::pose::{POSE_INPUT_DIM, PoseFrontEnd};
@@ -183,7 +188,13 @@ impl Dataset {
                 ),
             ));
         }
-        let normalizer = fit_normalizer(&spec, &columns, &episodes, &train_episodes)?;
+        let normalizer = fit_normalizer(
+            &spec,
+            &columns,
+            &episodes,
+            &train_episodes,
+            t.rotation_min_range,
+        )?;
         let mut dataset = Self {
             file: path.to_path_buf(),
             obs_steps: h.obs_steps,
@@ -207,10 +218,12 @@ impl Dataset {
             for w in &dataset.train_windows {
                 chunks.extend(dataset.chunk(w)?);
             }
-            dataset.normalizer.action = AffineNormalizer::fit(
+            let floor = rotation_floor(t.rotation_min_range).repeat(dataset.horizon);
+            dataset.normalizer.action = AffineNormalizer::fit_with_min_range(
                 "relative action chunks",
                 &chunks,
                 dataset.horizon * ACTION_DIM,
+                &floor,
             )?;
         }
         Ok(dataset)
@@ -439,12 +452,22 @@ fn check_settings(
     Ok(())
 }
 
-/// Fits the action, state and point normalisers on the training episodes.
+/// The normaliser's range floor per action / robot-state dimension: `rotation_min_range` on
+/// the six 6-D rotation entries (indices 3–8 of both layouts), none on positions and the gripper.
+pub fn rotation_floor(rotation_min_range: f32) -> [f32; ACTION_DIM] {
+    let mut floor = [0.0; ACTION_DIM];
+    floor[3..9].fill(rotation_min_range);
+    floor
+}
+
+/// Fits the action, state and point normalisers on the training episodes; the rotation entries
+/// of actions and robot states get a range floor of `rotation_min_range` ([`rotation_floor`]).
 fn fit_normalizer(
     spec: &InputSpec,
     columns: &Columns,
     episodes: &[EpisodeInfo],
     train: &[usize],
+    rotation_min_range: f32,
 ) -> Result<Normalizer> {
     let gather = |column: &[f32], per_obs: usize| -> Vec<f32> {
         let mut out = Vec::new();
@@ -454,27 +477,30 @@ fn fit_normalizer(
         }
         out
     };
+    let floor = rotation_floor(rotation_min_range);
     Ok(Normalizer {
-        action: AffineNormalizer::fit(
+        action: AffineNormalizer::fit_with_min_range(
             "actions",
             &gather(&columns.actions, ACTION_DIM),
             ACTION_DIM,
+            &floor,
         )?,
         state: if spec.privileged {
-            // Robot state: DP's limits (no floor); the privileged block: floored ranges.
-            let mut floor = vec![0.0; poco_data::STATE_DIM];
-            floor.extend(inputs::privileged_min_range());
+            // Robot state: the rotation floor; the privileged block: its floored ranges.
+            let mut state_floor = floor.to_vec();
+            state_floor.extend(inputs::privileged_min_range());
             AffineNormalizer::fit_with_min_range(
                 "robot and privileged states",
                 &gather(&columns.state, spec.state_dim()),
                 spec.state_dim(),
-                &floor,
+                &state_floor,
             )?
         } else {
-            AffineNormalizer::fit(
+            AffineNormalizer::fit_with_min_range(
                 "robot states",
                 &gather(&columns.state, spec.state_dim()),
                 spec.state_dim(),
+                &floor,
             )?
         },
         points: if spec.points.is_some() {

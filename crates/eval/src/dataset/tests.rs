@@ -191,3 +191,100 @@ fn relative_chunks_are_against_the_newest_observation_and_normalised_per_index()
         assert!((a - b).abs() < 1e-5);
     }
 }
+
+#[test]
+fn rotation_floor_limits_the_scale_of_near_constant_rotation_entries_hand_worked() {
+    // Two rows of actions and states: position x spans [0.4, 0.6] (range 0.2), the first 6-D
+    // rotation entry wobbles over [−0.002, 0.002], the third spans [−0.17, 0.17], the rest
+    // stay put; the gripper spans [0, 1].
+    let row = |x: f32, wobble: f32, tilt: f32, g: f32| -> Vec<f32> {
+        vec![x, 0.0, 0.1, wobble, 1.0, tilt, 0.0, 1.0, 0.0, g]
+    };
+    let rows = [row(0.4, -0.002, -0.17, 0.0), row(0.6, 0.002, 0.17, 1.0)].concat();
+    let columns = Columns {
+        state: rows.clone(),
+        actions: rows,
+        ..Columns::default()
+    };
+    let episodes = [EpisodeInfo {
+        first: 0,
+        len: 2,
+        seed: 0,
+        success: true,
+    }];
+    let config = points_only_config(0.0);
+    let sensor = poco_tactile::SensorSpec {
+        gel_width_mm: 20.0,
+        gel_height_mm: 20.0,
+        image_width: 32,
+        image_height: 32,
+        marker_rows: 7,
+        marker_cols: 9,
+    };
+    let mut spec = InputSpec::new(&config, &sensor);
+    spec.points = None;
+    // Plain limits (floor 0): the wobble is scaled by 2 / 0.004 = 500.
+    let plain = fit_normalizer(&spec, &columns, &episodes, &[0], 0.0).unwrap();
+    // Floor 0.1: the wobble's range is widened to 0.1 around 0 (scale 20, offset 0); the tilt
+    // (range 0.34 > 0.1) keeps its limits (scale 2 / 0.34); position and gripper are untouched.
+    let floored = fit_normalizer(&spec, &columns, &episodes, &[0], 0.1).unwrap();
+    for (plain, floored) in [
+        (&plain.action, &floored.action),
+        (&plain.state, &floored.state),
+    ] {
+        assert!((plain.scale[3] - 500.0).abs() < 1e-2, "{:?}", plain.scale);
+        assert!(
+            (floored.scale[3] - 20.0).abs() < 1e-4,
+            "{:?}",
+            floored.scale
+        );
+        assert!(floored.offset[3].abs() < 1e-6, "{:?}", floored.offset);
+        assert!((floored.scale[5] - 2.0 / 0.34).abs() < 1e-3);
+        assert_eq!(floored.scale[5], plain.scale[5]);
+        assert!((floored.scale[0] - 10.0).abs() < 1e-4);
+        assert_eq!(
+            (floored.scale[0], floored.scale[9]),
+            (plain.scale[0], plain.scale[9])
+        );
+        // Constant entries are centred either way, at scale 1 without the floor (below
+        // RANGE_EPS) and at 20 with it.
+        assert_eq!(plain.scale[4], 1.0);
+        assert!((floored.scale[4] - 20.0).abs() < 1e-4);
+        // The data's own limits are reported.
+        assert_eq!(floored.min[3], -0.002);
+    }
+    assert_eq!(rotation_floor(0.1)[2..10].len(), 8);
+    assert_eq!(
+        rotation_floor(0.1),
+        [0.0, 0.0, 0.0, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.0]
+    );
+}
+
+#[test]
+fn rotation_floor_of_the_config_reaches_the_dataset_and_bad_values_are_refused() {
+    let dir = TempDir::new("dataset-rotation-floor");
+    let path = write(&dir, &[12, 20]);
+    let mut config = points_only_config(0.0);
+    let plain = Dataset::load(&path, &config, None, &mut |_, _| {}).unwrap();
+    // `sane_episode`'s entries are sines and cosines (range ≤ 2): a floor of 3 widens every
+    // rotation entry to scale 2 / 3 and leaves positions and the gripper alone.
+    config.training.rotation_min_range = 3.0;
+    let ds = Dataset::load(&path, &config, None, &mut |_, _| {}).unwrap();
+    for (n, p) in [
+        (&ds.normalizer().action, &plain.normalizer().action),
+        (&ds.normalizer().state, &plain.normalizer().state),
+    ] {
+        for j in 0..ACTION_DIM {
+            if (3..9).contains(&j) {
+                assert!((n.scale[j] - 2.0 / 3.0).abs() < 1e-6, "{j}: {:?}", n.scale);
+            } else {
+                assert_eq!((n.scale[j], n.offset[j]), (p.scale[j], p.offset[j]));
+            }
+        }
+    }
+    for bad in [-0.1, f32::NAN, f32::INFINITY] {
+        config.training.rotation_min_range = bad;
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("training.rotation_min_range"), "{err}");
+    }
+}

@@ -10,7 +10,9 @@ use std::time::Instant;
 
 use poco_data::{ACTION_DIM, Action, Observation};
 use poco_diffusion::unet::{ConditionalUnet1D, UnetConfig};
-use poco_diffusion::{ActionGenerator, ChunkShape, Denoiser, DenoiserPair};
+use poco_diffusion::{
+    ActionGenerator, ChunkShape, Denoiser, DenoiserPair, GeneratorConfig, TimestepSpacing,
+};
 use poco_tensor::nn::Mode;
 use poco_tensor::{ParamStore, Rng, Tensor, no_grad};
 use serde::{Deserialize, Serialize};
@@ -224,6 +226,37 @@ impl Policy {
         let mut config = self.config.clone();
         config.horizon.temporal_ensemble = m;
         config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
+    /// Samples DDIM (or sub-grid DDPM) with the `spacing` grid from now on: `leading`
+    /// (diffusers 0.11's, which DP and DP3 pin) or `trailing` (always starting at the noisiest
+    /// training step T−1). A sampling choice: both generators train on every step of `0 … T−1`,
+    /// so the network is unchanged. Refused for generators without a timestep grid
+    /// (reference-guided, flow matching), naming the generator.
+    pub fn set_timestep_spacing(&mut self, spacing: TimestepSpacing) -> Result<()> {
+        let mut config = self.config.clone();
+        match &mut config.generator {
+            GeneratorConfig::Ddim(c) => c.spacing = spacing,
+            GeneratorConfig::Ddpm(c) => c.spacing = spacing,
+            other => {
+                let kind = serde_json::to_value(&*other)
+                    .ok()
+                    .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
+                    .unwrap_or_default();
+                return Err(EvalError::config(
+                    "generator.spacing",
+                    format!(
+                        "only DDIM and DDPM sample on a timestep grid; this policy's generator \
+                         is \"{kind}\""
+                    ),
+                ));
+            }
+        }
+        config.validate()?;
+        let chunk = ChunkShape::new(config.horizon.prediction, ACTION_DIM)?;
+        self.generator = config.generator.build(chunk)?;
         self.config = config;
         Ok(())
     }
