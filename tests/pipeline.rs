@@ -674,3 +674,104 @@ fn interrupt_by_signal(signal: &str) {
     let resumed: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(resumed["steps"][0].as_u64() > summary["steps"][0].as_u64());
 }
+
+#[test]
+fn resume_refuses_another_config_or_data_and_records_an_extension() {
+    use poco_eval::train::{TrainOptions, TrainOutcome, train};
+
+    let dir = TempDir::new("e2e-resume-changes");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let run = dir.path().join("run");
+    train(&train_options(Some(config.clone()), &data, &run)).unwrap();
+    let resume = |config: Option<poco_eval::PolicyConfig>, data: &Path| TrainOptions {
+        resume: true,
+        ..train_options(config, data, &run)
+    };
+    // Another learning rate would silently change the run.
+    let mut other = config.clone();
+    other.training.lr *= 10.0;
+    let e = train(&resume(Some(other), &data)).unwrap_err().to_string();
+    assert!(e.contains("training.lr") && e.contains("--epochs"), "{e}");
+    // Other demonstrations too (a copy at another path is another file as far as the run knows).
+    let copy = dir.path().join("copy.mcap");
+    std::fs::copy(&data, &copy).unwrap();
+    let e = train(&resume(Some(config.clone()), &copy))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("copy.mcap") && e.contains("was trained on"),
+        "{e}"
+    );
+    // The same config resumes (a finished run has nothing left to do) ...
+    let same = train(&resume(Some(config.clone()), &data)).unwrap();
+    assert_eq!(same.outcome, TrainOutcome::Finished);
+    // ... and `--epochs` extends the run, recorded in its config.toml.
+    let longer = train(&TrainOptions {
+        epochs: Some(3),
+        ..resume(None, &data)
+    })
+    .unwrap();
+    assert_eq!(longer.epochs[1], 3);
+    let saved = poco_eval::PolicyConfig::from_file(run.join("config.toml")).unwrap();
+    assert_eq!(saved.training.epochs, 3);
+}
+
+#[test]
+fn a_run_without_a_checkpoint_starts_over_on_resume_and_dead_writers_temporaries_are_swept() {
+    use poco_eval::train::train;
+
+    let dir = TempDir::new("e2e-restart");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let straight = dir.path().join("straight");
+    train(&train_options(Some(config.clone()), &data, &straight)).unwrap();
+    // A run killed before its first checkpoint: config.toml and run.json, no checkpoint, and
+    // what a process killed mid-save leaves (a staged checkpoint directory, a staged file).
+    let run = dir.path().join("run");
+    train(&train_options(Some(config.clone()), &data, &run)).unwrap();
+    for entry in std::fs::read_dir(run.join("checkpoints")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            std::fs::remove_dir_all(&path).unwrap();
+        } else {
+            std::fs::remove_file(&path).unwrap();
+        }
+    }
+    let mut child = std::process::Command::new("true").spawn().unwrap();
+    let dead = child.id();
+    child.wait().unwrap();
+    let staged = run
+        .join("checkpoints")
+        .join(format!(".step-0000000004.tmp-{dead}"));
+    std::fs::create_dir_all(&staged).unwrap();
+    std::fs::write(staged.join("weights.safetensors"), b"half").unwrap();
+    let staged_file = run.join(format!("config.toml.tmp-{dead}"));
+    std::fs::write(&staged_file, b"half").unwrap();
+    // A new run into it says what to do; `--resume` starts it over.
+    let e = train(&train_options(Some(config.clone()), &data, &run))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("before its first checkpoint") && e.contains("--resume"),
+        "{e}"
+    );
+    let again = train(&poco_eval::train::TrainOptions {
+        resume: true,
+        ..train_options(None, &data, &run)
+    })
+    .unwrap();
+    assert_eq!(again.outcome, poco_eval::train::TrainOutcome::Finished);
+    assert!(!staged.exists() && !staged_file.exists());
+    for ((name, a), (_, b)) in checkpoint_files(&straight)
+        .iter()
+        .zip(checkpoint_files(&run))
+    {
+        assert!(
+            *a == b,
+            "{name}: the restarted run differs from a straight one"
+        );
+    }
+}

@@ -54,6 +54,7 @@ mod record;
 mod schemas;
 mod sink;
 mod source;
+pub mod stale;
 pub mod testing;
 pub mod topics;
 mod writer;

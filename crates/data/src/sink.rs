@@ -52,6 +52,14 @@ impl McapSink {
         file_metadata: BTreeMap<String, String>,
     ) -> Result<Self> {
         let temp_path = temp_path_for(path)?;
+        // Temporaries of writers that died before finishing (kill -9) are removed.
+        if let Some(name) = path.file_name().map(|n| n.to_string_lossy().to_string()) {
+            let dir = match path.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+                _ => PathBuf::from("."),
+            };
+            crate::stale::sweep_abandoned(&dir, |n| crate::stale::partial_writer(&name, n));
+        }
         let file = File::create(&temp_path).map_err(|source| DataError::Io {
             file: path.to_path_buf(),
             action: "create the temporary file for",

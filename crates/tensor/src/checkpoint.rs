@@ -10,7 +10,7 @@
 use crate::error::{Result, TensorError};
 use crate::param::{ParamStore, under_prefix};
 use crate::tensor::Tensor;
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, TensorView};
 use std::collections::{HashMap, HashSet};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -108,66 +108,259 @@ pub fn save_tensors(path: impl AsRef<Path>, tensors: &[(String, Tensor)]) -> Res
     write_atomic(path, &bytes)
 }
 
+/// Largest header poco reads (the safetensors format's own bound).
+const MAX_HEADER_BYTES: u64 = 100_000_000;
+
+/// A tensor as a safetensors header declares it, before any of its data is read.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeclaredTensor {
+    /// Its name.
+    pub name: String,
+    /// Its shape.
+    pub shape: Vec<usize>,
+    /// Element type as the format names it (`F32`, `I64`, …).
+    pub dtype: String,
+}
+
+/// One tensor of the header with its place in the data section.
+struct Slot {
+    name: String,
+    dtype: Dtype,
+    shape: Vec<usize>,
+    start: u64,
+    end: u64,
+}
+
 /// Reads every tensor of a safetensors file, in name order, converting `F64`/`I64`/`I32` to
 /// `f32`. Truncated or corrupt files give an error naming the file (and the tensor, where
 /// one is at fault).
+///
+/// The header is read and checked first: every declared size must agree with its shape and
+/// the data offsets must tile the rest of the file exactly, so no allocation exceeds what the
+/// file holds; the data is then streamed tensor by tensor (no copy of the whole file).
 pub fn load_tensors(path: impl AsRef<Path>) -> Result<Vec<(String, Tensor)>> {
-    let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|source| TensorError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    decode(path, &bytes)
+    load_tensors_checked(path, |_| Ok::<(), TensorError>(()))
 }
 
-fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<(String, Tensor)>> {
-    let st = SafeTensors::deserialize(bytes).map_err(|e| {
-        ck(
+/// [`load_tensors`], with `check` called on every declared tensor (name order) after the
+/// header is read and before any tensor data is: a caller that knows which names and shapes
+/// it expects refuses a file that claims others without allocating for them.
+pub fn load_tensors_checked<E: From<TensorError>>(
+    path: impl AsRef<Path>,
+    check: impl FnOnce(&[DeclaredTensor]) -> std::result::Result<(), E>,
+) -> std::result::Result<Vec<(String, Tensor)>, E> {
+    let path = path.as_ref();
+    let io = |source| TensorError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    let mut reader = std::io::BufReader::new(file);
+    let slots = read_header(path, &mut reader, len)?;
+    check(&declared(&slots))?;
+    Ok(read_data(path, &mut reader, slots)?)
+}
+
+/// The tensors a safetensors file declares (name order), from its header alone.
+pub fn declared_tensors(path: impl AsRef<Path>) -> Result<Vec<DeclaredTensor>> {
+    let path = path.as_ref();
+    let io = |source| TensorError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    let slots = read_header(path, &mut std::io::BufReader::new(file), len)?;
+    Ok(declared(&slots))
+}
+
+fn declared(slots: &[Slot]) -> Vec<DeclaredTensor> {
+    let mut out: Vec<DeclaredTensor> = slots
+        .iter()
+        .map(|s| DeclaredTensor {
+            name: s.name.clone(),
+            shape: s.shape.clone(),
+            dtype: format!("{:?}", s.dtype),
+        })
+        .collect();
+    out.sort_by(|a, b| a.name.cmp(&b.name));
+    out
+}
+
+fn corrupt(path: &Path, msg: impl std::fmt::Display) -> TensorError {
+    ck(
+        path,
+        format!("not a valid safetensors file (truncated or corrupt?): {msg}"),
+    )
+}
+
+/// Bytes per element of the element types poco reads.
+fn element_bytes(dtype: Dtype) -> usize {
+    match dtype {
+        Dtype::F64 | Dtype::I64 => 8,
+        _ => 4,
+    }
+}
+
+/// Reads and checks the header of a file of `len` bytes: slots in data order, tiling the data
+/// section exactly.
+fn read_header(path: &Path, reader: &mut impl std::io::Read, len: u64) -> Result<Vec<Slot>> {
+    let mut n_bytes = [0u8; 8];
+    if len < 8 {
+        return Err(corrupt(
             path,
-            format!("not a valid safetensors file (truncated or corrupt?): {e}"),
-        )
-    })?;
-    let mut names: Vec<String> = st.names().into_iter().map(|s| s.to_string()).collect();
-    names.sort();
-    let mut out = Vec::with_capacity(names.len());
-    for name in names {
-        let view = st
-            .tensor(&name)
-            .map_err(|e| ck(path, format!("tensor `{name}`: {e}")))?;
-        let raw = view.data();
-        let vals: Vec<f32> = match view.dtype() {
-            Dtype::F32 => raw
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect(),
-            Dtype::F64 => raw
-                .chunks_exact(8)
-                .map(|c| {
-                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
-                })
-                .collect(),
-            Dtype::I64 => raw
-                .chunks_exact(8)
-                .map(|c| {
-                    i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
-                })
-                .collect(),
-            Dtype::I32 => raw
-                .chunks_exact(4)
-                .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f32)
-                .collect(),
+            format!("{len} bytes, shorter than the 8-byte header length"),
+        ));
+    }
+    reader
+        .read_exact(&mut n_bytes)
+        .map_err(|e| corrupt(path, e))?;
+    let n = u64::from_le_bytes(n_bytes);
+    if n > MAX_HEADER_BYTES || n > len - 8 {
+        return Err(corrupt(
+            path,
+            format!("a header of {n} bytes in a file of {len} bytes"),
+        ));
+    }
+    let mut header = vec![0u8; n as usize];
+    reader
+        .read_exact(&mut header)
+        .map_err(|e| corrupt(path, e))?;
+    let text = std::str::from_utf8(&header).map_err(|e| corrupt(path, e))?;
+    let entries: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_str(text).map_err(|e| corrupt(path, e))?;
+    let mut slots = Vec::new();
+    for (name, entry) in entries {
+        if name == "__metadata__" {
+            continue;
+        }
+        let bad = |what: &str| corrupt(path, format!("tensor `{name}`: {what}"));
+        let dtype = entry
+            .get("dtype")
+            .and_then(|d| d.as_str())
+            .ok_or_else(|| bad("no dtype"))?;
+        let (dtype, size) = match dtype {
+            "F32" => (Dtype::F32, 4u64),
+            "I32" => (Dtype::I32, 4),
+            "F64" => (Dtype::F64, 8),
+            "I64" => (Dtype::I64, 8),
             other => {
                 return Err(ck(
                     path,
-                    format!("tensor `{name}` has dtype {other:?}; poco reads F32, F64, I64, I32"),
+                    format!("tensor `{name}` has dtype {other}; poco reads F32, F64, I64, I32"),
                 ));
             }
         };
-        let t = Tensor::from_vec(vals, view.shape())
-            .map_err(|e| ck(path, format!("tensor `{name}`: {e}")))?;
-        out.push((name, t));
+        let numbers = |key: &str| -> Option<Vec<u64>> {
+            entry
+                .get(key)?
+                .as_array()?
+                .iter()
+                .map(|v| v.as_u64())
+                .collect()
+        };
+        let shape = numbers("shape").ok_or_else(|| bad("no shape of non-negative integers"))?;
+        let offsets = numbers("data_offsets")
+            .filter(|o| o.len() == 2)
+            .ok_or_else(|| bad("no data_offsets [start, end]"))?;
+        let (start, end) = (offsets[0], offsets[1]);
+        let bytes = shape.iter().try_fold(size, |acc, &d| acc.checked_mul(d));
+        if end < start || bytes != Some(end - start) {
+            return Err(corrupt(
+                path,
+                format!(
+                    "tensor `{name}` of shape {shape:?} ({dtype:?}) spans bytes {start}..{end}"
+                ),
+            ));
+        }
+        let shape = shape
+            .iter()
+            .map(|&d| usize::try_from(d).map_err(|_| bad("a dimension beyond usize")))
+            .collect::<Result<Vec<usize>>>()?;
+        slots.push(Slot {
+            name,
+            dtype,
+            shape,
+            start,
+            end,
+        });
     }
+    slots.sort_by_key(|s| (s.start, s.end));
+    let data = len - 8 - n;
+    let mut at = 0u64;
+    for s in &slots {
+        if s.start != at {
+            return Err(corrupt(
+                path,
+                format!(
+                    "tensor `{}` starts at byte {} of the data, not {at}",
+                    s.name, s.start
+                ),
+            ));
+        }
+        at = s.end;
+    }
+    if at != data {
+        return Err(corrupt(
+            path,
+            format!("the header declares {at} data bytes, the file holds {data}"),
+        ));
+    }
+    Ok(slots)
+}
+
+/// Streams the tensors of `slots` (in data order) from `reader`; returns them in name order.
+fn read_data(
+    path: &Path,
+    reader: &mut impl std::io::Read,
+    slots: Vec<Slot>,
+) -> Result<Vec<(String, Tensor)>> {
+    const CHUNK: usize = 1 << 16;
+    let mut buf = vec![0u8; CHUNK];
+    let mut out = Vec::with_capacity(slots.len());
+    for slot in slots {
+        let size = element_bytes(slot.dtype);
+        let total = (slot.end - slot.start) as usize;
+        let mut vals: Vec<f32> = Vec::with_capacity(total / size);
+        let mut left = total;
+        while left > 0 {
+            let take = left.min(CHUNK - CHUNK % size);
+            reader
+                .read_exact(&mut buf[..take])
+                .map_err(|e| corrupt(path, format!("tensor `{}`: {e}", slot.name)))?;
+            let raw = &buf[..take];
+            match slot.dtype {
+                Dtype::F32 => vals.extend(
+                    raw.chunks_exact(4)
+                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
+                ),
+                Dtype::F64 => vals.extend(raw.chunks_exact(8).map(|c| {
+                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
+                })),
+                Dtype::I64 => vals.extend(raw.chunks_exact(8).map(|c| {
+                    i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
+                })),
+                _ => vals.extend(
+                    raw.chunks_exact(4)
+                        .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f32),
+                ),
+            }
+            left -= take;
+        }
+        let t = Tensor::from_vec(vals, &slot.shape)
+            .map_err(|e| ck(path, format!("tensor `{}`: {e}", slot.name)))?;
+        out.push((slot.name, t));
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(out)
+}
+
+#[cfg(test)]
+fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<(String, Tensor)>> {
+    let mut reader = std::io::Cursor::new(bytes);
+    let slots = read_header(path, &mut reader, bytes.len() as u64)?;
+    read_data(path, &mut reader, slots)
 }
 
 impl ParamStore {
@@ -209,7 +402,6 @@ impl ParamStore {
     /// (strict on that sub-tree).
     pub fn load_under(&self, path: impl AsRef<Path>, prefix: &str) -> Result<()> {
         let path = path.as_ref();
-        let tensors = load_tensors(path)?;
         let targets = self.under(prefix);
         let full = |n: &str| {
             if prefix.is_empty() {
@@ -218,36 +410,46 @@ impl ParamStore {
                 format!("{prefix}.{n}")
             }
         };
+        // Names and shapes are checked on the header, before any tensor data is read.
+        let tensors = load_tensors_checked(path, |declared| {
+            let file: HashMap<String, &DeclaredTensor> =
+                declared.iter().map(|d| (full(&d.name), d)).collect();
+            for p in &targets {
+                match file.get(p.name()) {
+                    None => return Err(ck(path, format!("tensor `{}` is missing", p.name()))),
+                    Some(d) if d.shape.as_slice() != p.shape().dims() => {
+                        return Err(ck(
+                            path,
+                            format!(
+                                "tensor `{}` has shape {:?} in the file but {} in the model",
+                                p.name(),
+                                d.shape,
+                                p.shape()
+                            ),
+                        ));
+                    }
+                    _ => {}
+                }
+            }
+            let wanted: HashSet<&str> = targets.iter().map(|p| p.name()).collect();
+            if let Some(extra) = file
+                .keys()
+                .find(|n| !wanted.contains(n.as_str()) || !under_prefix(n, prefix))
+            {
+                return Err(ck(path, format!("tensor `{extra}` is not in the model")));
+            }
+            Ok(())
+        })?;
         let file: HashMap<String, &Tensor> = tensors.iter().map(|(n, t)| (full(n), t)).collect();
         for p in &targets {
-            match file.get(p.name()) {
-                None => return Err(ck(path, format!("tensor `{}` is missing", p.name()))),
-                Some(t) if t.shape() != p.shape() => {
-                    return Err(ck(
-                        path,
-                        format!(
-                            "tensor `{}` has shape {} in the file but {} in the model",
-                            p.name(),
-                            t.shape(),
-                            p.shape()
-                        ),
-                    ));
-                }
-                Some(t) if !t.all_finite() => {
-                    return Err(ck(
-                        path,
-                        format!("tensor `{}` holds NaN or infinite values", p.name()),
-                    ));
-                }
-                _ => {}
+            if let Some(t) = file.get(p.name())
+                && !t.all_finite()
+            {
+                return Err(ck(
+                    path,
+                    format!("tensor `{}` holds NaN or infinite values", p.name()),
+                ));
             }
-        }
-        let wanted: HashSet<&str> = targets.iter().map(|p| p.name()).collect();
-        if let Some(extra) = file
-            .keys()
-            .find(|n| !wanted.contains(n.as_str()) || !under_prefix(n, prefix))
-        {
-            return Err(ck(path, format!("tensor `{extra}` is not in the model")));
         }
         for p in &targets {
             if let Some(t) = file.get(p.name()) {

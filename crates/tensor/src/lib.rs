@@ -108,7 +108,9 @@ pub mod nn;
 pub mod optim;
 
 pub use autograd::{Gradients, is_grad_enabled, no_grad};
-pub use checkpoint::{load_tensors, save_state, save_tensors};
+pub use checkpoint::{
+    DeclaredTensor, declared_tensors, load_tensors, load_tensors_checked, save_state, save_tensors,
+};
 pub use error::{Result, TensorError};
 pub use ops::norm::BatchNormOutput;
 pub use param::{Init, Param, ParamKind, ParamStore, VarBuilder};

@@ -15,7 +15,9 @@
 
 use std::path::{Path, PathBuf};
 
-use poco_tensor::{ParamStore, Tensor, load_tensors, save_state, save_tensors};
+use poco_tensor::{
+    DeclaredTensor, ParamStore, load_tensors, load_tensors_checked, save_state, save_tensors,
+};
 use serde::{Deserialize, Serialize};
 
 use super::Policy;
@@ -194,43 +196,60 @@ fn parameter_records(store: &ParamStore) -> Vec<ParamRecord> {
 
 /// Sets every parameter of `store` from `tensors` (extra names starting with `__` ignored),
 /// failing — before changing anything — on a missing, unexpected or differently shaped tensor.
-fn load_named(store: &ParamStore, tensors: &[(String, Tensor)], file: &Path) -> Result<()> {
+/// Loads `file` into `store`: every parameter present with its shape and finite, nothing else.
+/// Names and shapes are checked on the file's header, before any tensor data is read, so a file
+/// that claims other (or gigantic) tensors is refused without allocating for them.
+fn load_named(store: &ParamStore, file: &Path) -> Result<()> {
     let params = store.all();
-    let mut problems = Vec::new();
-    let mut values = Vec::with_capacity(params.len());
-    for p in &params {
-        match tensors.iter().find(|(n, _)| n == p.name()) {
-            None => problems.push(format!("`{}` missing", p.name())),
-            Some((_, t)) if t.dims() != p.shape().dims() => problems.push(format!(
-                "`{}` is {:?} in the checkpoint, {:?} in this policy",
-                p.name(),
-                t.dims(),
-                p.shape().dims()
-            )),
-            Some((_, t)) => {
-                if !t.all_finite() {
-                    problems.push(format!("`{}` holds non-finite values", p.name()));
-                }
-                values.push((p, t));
-            }
-        }
-    }
-    for (name, _) in tensors {
-        if !name.starts_with("__") && store.get(name).is_none() {
-            problems.push(format!("unexpected `{name}`"));
-        }
-    }
-    if !problems.is_empty() {
+    let refuse = |mut problems: Vec<String>| {
         let n = problems.len();
         problems.truncate(4);
-        return Err(EvalError::checkpoint(
+        EvalError::checkpoint(
             file,
             format!(
                 "does not fit this policy ({n} problems: {}{}) — is it from another config?",
                 problems.join("; "),
                 if n > 4 { "; …" } else { "" }
             ),
-        ));
+        )
+    };
+    let tensors = load_tensors_checked(file, |declared: &[DeclaredTensor]| {
+        let mut problems = Vec::new();
+        for p in &params {
+            match declared.iter().find(|d| d.name == p.name()) {
+                None => problems.push(format!("`{}` missing", p.name())),
+                Some(d) if d.shape.as_slice() != p.shape().dims() => problems.push(format!(
+                    "`{}` is {:?} in the checkpoint, {:?} in this policy",
+                    p.name(),
+                    d.shape,
+                    p.shape().dims()
+                )),
+                Some(_) => {}
+            }
+        }
+        for d in declared {
+            if !d.name.starts_with("__") && store.get(&d.name).is_none() {
+                problems.push(format!("unexpected `{}`", d.name));
+            }
+        }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(refuse(problems))
+        }
+    })?;
+    let mut values = Vec::with_capacity(params.len());
+    let mut problems = Vec::new();
+    for p in &params {
+        if let Some((_, t)) = tensors.iter().find(|(n, _)| n == p.name()) {
+            if !t.all_finite() {
+                problems.push(format!("`{}` holds non-finite values", p.name()));
+            }
+            values.push((p, t));
+        }
+    }
+    if !problems.is_empty() {
+        return Err(refuse(problems));
     }
     for (p, t) in values {
         p.set(t)?;
@@ -373,7 +392,7 @@ impl Policy {
             WeightsChoice::Ema if ema.is_file() => ema,
             _ => checkpoint.join(WEIGHTS),
         };
-        load_named(&policy.store, &load_tensors(&file)?, &file)?;
+        load_named(&policy.store, &file)?;
         policy.prepare_inference()?;
         Ok(policy)
     }
@@ -496,7 +515,7 @@ pub(crate) fn load_training_state(
 ) -> Result<CheckpointState> {
     let dir = latest_checkpoint(run_dir)?;
     let weights = dir.join(WEIGHTS);
-    load_named(&policy.store, &load_tensors(&weights)?, &weights)?;
+    load_named(&policy.store, &weights)?;
     let norm_file = dir.join(NORMALIZER);
     let channels = if policy.spec.points.is_some() {
         policy.spec.point_channels

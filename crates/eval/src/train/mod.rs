@@ -26,8 +26,9 @@ use crate::config::{LrScheduleKind, PolicyConfig};
 use crate::dataset::Dataset;
 use crate::error::{EvalError, Result};
 use crate::policy::{
-    CheckpointParts, CheckpointState, POSE_DIR, ParameterCounts, Policy, RUN_FILE,
-    check_compatible, latest_checkpoint, load_training_state, read_run_config, save_checkpoint,
+    CHECKPOINT_DIR, CONFIG_FILE, CheckpointParts, CheckpointState, POSE_DIR, ParameterCounts,
+    Policy, RUN_FILE, check_compatible, latest_checkpoint, load_training_state, read_run_config,
+    save_checkpoint,
 };
 use crate::pose::PoseFrontEnd;
 use crate::progress::{Progress, ProgressMode};
@@ -141,7 +142,22 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     let out = &options.out;
     let existed = out.exists();
     let _lock = RunLock::acquire(out)?;
-    let mut config = match resolve_config(options) {
+    // A run stopped before its first checkpoint holds nothing to continue: `--resume` starts it
+    // over (with its own config unless one is given).
+    // What writers killed mid-save left behind (`.step-N.tmp-PID` checkpoints, staged files):
+    // the lock says no live process of this run owns them.
+    for dir in [out.clone(), out.join(CHECKPOINT_DIR)] {
+        poco_data::stale::sweep_abandoned(&dir, poco_data::stale::temp_writer);
+    }
+    let restart = options.resume && out.join(RUN_FILE).is_file() && !any_checkpoint(out);
+    let resume = options.resume && !restart;
+    if restart {
+        Progress::new(options.progress, "train", 0).println(&format!(
+            "{} has no checkpoint yet: starting the run over",
+            out.display()
+        ));
+    }
+    let mut config = match resolve_config(options, restart) {
         Ok(c) => c,
         Err(e) => {
             if !existed {
@@ -152,10 +168,23 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         }
     };
     if let Some(e) = options.epochs {
+        if resume && e != config.training.epochs {
+            // Recorded, so config.toml keeps describing the run.
+            config.training.epochs = e;
+            config.validate()?;
+            crate::policy::write_atomic(
+                &out.join(CONFIG_FILE),
+                config.to_toml_string()?.as_bytes(),
+            )?;
+        }
         config.training.epochs = e;
         config.validate()?;
     }
-    let pose_dir = if options.resume && out.join(POSE_DIR).is_dir() {
+    if resume {
+        check_same_data(out, &options.data)?;
+    }
+    let pose_dir = if (resume || (restart && options.pose.is_none())) && out.join(POSE_DIR).is_dir()
+    {
         Some(out.join(POSE_DIR))
     } else {
         options.pose.clone()
@@ -216,7 +245,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     } else {
         None
     };
-    let mut state = if options.resume {
+    let mut state = if resume {
         load_training_state(out, &mut policy, ema.as_mut(), &mut optimizer)?
     } else {
         policy.write_run(out, &options.data)?;
@@ -231,7 +260,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
             val_loss: None,
         }
     };
-    let mut history = if options.resume {
+    let mut history = if resume {
         metrics::truncate(out, state.epoch)?
     } else {
         Vec::new()
@@ -422,10 +451,51 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     Ok(summary)
 }
 
-/// The config of this invocation: `options.config` for a new run; for a resume the run's own,
-/// or `options.config` if it has the same architecture.
-fn resolve_config(options: &TrainOptions) -> Result<PolicyConfig> {
+/// Whether the run has any checkpoint directory (complete or not) — a damaged `latest`
+/// pointer beside checkpoints is an error to report, not a run to start over.
+fn any_checkpoint(out: &Path) -> bool {
+    std::fs::read_dir(out.join(CHECKPOINT_DIR)).is_ok_and(|entries| {
+        entries
+            .filter_map(|e| e.ok())
+            .any(|e| e.file_name().to_string_lossy().starts_with("step-"))
+    })
+}
+
+/// Refuses to resume a run on other demonstrations than it was trained on (run.json's
+/// `data_file`): the normaliser, windows and batches would silently change.
+fn check_same_data(out: &Path, data: &Path) -> Result<()> {
+    let info = crate::policy::read_run_info(out)?;
+    let same = info.data_file == data
+        || matches!(
+            (info.data_file.canonicalize(), data.canonicalize()),
+            (Ok(a), Ok(b)) if a == b
+        );
+    if same {
+        return Ok(());
+    }
+    Err(EvalError::checkpoint(
+        out,
+        format!(
+            "--resume --data {}: the run was trained on {}; resume with that file or start a new \
+             run",
+            data.display(),
+            info.data_file.display()
+        ),
+    ))
+}
+
+/// The config of this invocation: `options.config` for a new run (or a `restart` of one that
+/// never checkpointed, which falls back to the run's own); for a resume the run's own, or
+/// `options.config` if it is the same config (only `training.epochs` may differ: `--epochs`
+/// extends a run, recorded in its config.toml).
+fn resolve_config(options: &TrainOptions, restart: bool) -> Result<PolicyConfig> {
     let out = &options.out;
+    if restart {
+        return match &options.config {
+            Some(c) => Ok(c.clone()),
+            None => read_run_config(out),
+        };
+    }
     if options.resume {
         if !out.join(RUN_FILE).is_file() {
             return Err(EvalError::checkpoint(
@@ -433,12 +503,26 @@ fn resolve_config(options: &TrainOptions) -> Result<PolicyConfig> {
                 "--resume: not a run directory (no run.json); start a run without --resume",
             ));
         }
+        let own = read_run_config(out)?;
         return match &options.config {
             Some(c) => {
                 check_compatible(out, c)?;
+                let differing = differing_config_sections(&own, c);
+                if !differing.is_empty() {
+                    return Err(EvalError::config(
+                        "--config",
+                        format!(
+                            "differs from the config {} was trained with in {} — resuming would \
+                             change the run; resume without --config (or with `--epochs N` to \
+                             extend it), or start a new run",
+                            out.display(),
+                            differing.join(", ")
+                        ),
+                    ));
+                }
                 Ok(c.clone())
             }
-            None => read_run_config(out),
+            None => Ok(own),
         };
     }
     let Some(config) = options.config.clone() else {
@@ -447,10 +531,48 @@ fn resolve_config(options: &TrainOptions) -> Result<PolicyConfig> {
     if out.join(RUN_FILE).is_file() {
         return Err(EvalError::checkpoint(
             out,
-            "already holds a run: pass --resume to continue it, or choose another --out",
+            if any_checkpoint(out) {
+                "already holds a run: pass --resume to continue it, or choose another --out"
+            } else {
+                "already holds a run that stopped before its first checkpoint: pass --resume to \
+                 start it over, or choose another --out"
+            },
         ));
     }
     Ok(config)
+}
+
+/// The keys (`name`, `training.lr`, `horizon`, …) in which `b` differs from `a`, ignoring
+/// `training.epochs`.
+fn differing_config_sections(a: &PolicyConfig, b: &PolicyConfig) -> Vec<String> {
+    let mut b = b.clone();
+    b.training.epochs = a.training.epochs;
+    let (Ok(a), Ok(b)) = (serde_json::to_value(a), serde_json::to_value(&b)) else {
+        return vec!["(unserialisable config)".into()];
+    };
+    let mut out = Vec::new();
+    if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
+        for (key, va) in a {
+            let vb = b.get(key);
+            if vb == Some(va) {
+                continue;
+            }
+            match (va.as_object(), vb.and_then(|v| v.as_object())) {
+                (Some(sa), Some(sb)) => {
+                    for (k, x) in sa {
+                        if sb.get(k) != Some(x) {
+                            out.push(format!("{key}.{k}"));
+                        }
+                    }
+                    for k in sb.keys().filter(|k| !sa.contains_key(*k)) {
+                        out.push(format!("{key}.{k}"));
+                    }
+                }
+                _ => out.push(key.clone()),
+            }
+        }
+    }
+    out
 }
 
 /// The mean validation loss over every validation window, with fixed noise.

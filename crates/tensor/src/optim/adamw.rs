@@ -245,6 +245,12 @@ impl AdamW {
                                 ),
                             });
                         }
+                        if !t.all_finite() {
+                            return Err(TensorError::Param {
+                                name: format!("{}.{what}", p.name()),
+                                msg: "the optimiser state holds NaN or infinite values".into(),
+                            });
+                        }
                     }
                     state.insert(
                         p.id(),

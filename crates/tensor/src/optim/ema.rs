@@ -210,6 +210,12 @@ impl Ema {
                     ),
                 });
             }
+            if !t.all_finite() {
+                return Err(TensorError::Param {
+                    name: p.name().to_string(),
+                    msg: "the EMA state holds NaN or infinite values".into(),
+                });
+            }
             shadow.insert(p.name().to_string(), t.to_vec());
         }
         let Some(st) = by.get("__ema_steps__") else {

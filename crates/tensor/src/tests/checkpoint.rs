@@ -195,3 +195,164 @@ fn optimiser_and_ema_state_survive_a_file_round_trip() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A safetensors file with `header` (JSON) and `data` bytes, written as is.
+fn raw_file(path: &std::path::Path, header: &str, data: &[u8]) {
+    let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(data);
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn declared_sizes_are_checked_against_the_file_before_any_data_is_read() {
+    let dir = tmp_dir("declared");
+    // A header claiming 2^30 floats (4 GiB) over 16 bytes of data: refused from the header.
+    let huge = dir.join("huge.safetensors");
+    raw_file(
+        &huge,
+        r#"{"w":{"dtype":"F32","shape":[1073741824],"data_offsets":[0,4294967296]}}"#,
+        &[0u8; 16],
+    );
+    let e = load_tensors(&huge).unwrap_err().to_string();
+    assert!(
+        e.contains("huge.safetensors") && e.contains("4294967296 data bytes, the file holds 16"),
+        "{e}"
+    );
+    // A shape whose size disagrees with its offsets, and one whose element count overflows.
+    let lying = dir.join("lying.safetensors");
+    raw_file(
+        &lying,
+        r#"{"w":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}}"#,
+        &[0u8; 8],
+    );
+    let e = load_tensors(&lying).unwrap_err().to_string();
+    assert!(e.contains("tensor `w` of shape [3]"), "{e}");
+    raw_file(
+        &lying,
+        r#"{"w":{"dtype":"F32","shape":[4294967296,4294967296,4294967296],"data_offsets":[0,8]}}"#,
+        &[0u8; 8],
+    );
+    assert!(load_tensors(&lying).is_err());
+    // A gap between tensors, and a header longer than the file.
+    let gap = dir.join("gap.safetensors");
+    raw_file(
+        &gap,
+        r#"{"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"b":{"dtype":"F32","shape":[1],"data_offsets":[8,12]}}"#,
+        &[0u8; 12],
+    );
+    let e = load_tensors(&gap).unwrap_err().to_string();
+    assert!(e.contains("tensor `b` starts at byte 8"), "{e}");
+    let mut short = (1_000_000u64).to_le_bytes().to_vec();
+    short.extend_from_slice(b"{}");
+    std::fs::write(&gap, short).unwrap();
+    let e = load_tensors(&gap).unwrap_err().to_string();
+    assert!(
+        e.contains("a header of 1000000 bytes in a file of 10 bytes"),
+        "{e}"
+    );
+    // An element type poco does not read is refused by name, before its data.
+    let half = dir.join("half.safetensors");
+    raw_file(
+        &half,
+        r#"{"h":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}}"#,
+        &[0u8; 4],
+    );
+    let e = load_tensors(&half).unwrap_err().to_string();
+    assert!(e.contains("tensor `h` has dtype F16"), "{e}");
+    // A well-formed file loads, metadata and all.
+    let ok = dir.join("ok.safetensors");
+    let mut data = 1.5f32.to_le_bytes().to_vec();
+    data.extend_from_slice(&(-7i64).to_le_bytes());
+    raw_file(
+        &ok,
+        r#"{"__metadata__":{"format":"pt"},"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"n":{"dtype":"I64","shape":[],"data_offsets":[4,12]}}  "#,
+        &data,
+    );
+    let t = load_tensors(&ok).unwrap();
+    assert_eq!(t.len(), 2);
+    assert_eq!((t[0].0.as_str(), t[0].1.to_vec()), ("a", vec![1.5]));
+    assert_eq!((t[1].0.as_str(), t[1].1.to_vec()), ("n", vec![-7.0]));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_sparse_file_claiming_gigabytes_is_refused_by_shape_without_reading_it() {
+    let dir = tmp_dir("sparse");
+    let path = dir.join("model.safetensors");
+    let (a, _, _) = model(1);
+    // `head.fc.weight` declared as [2, 300_000_000] (2.4 GB) in a sparse file of that length.
+    let header =
+        r#"{"head.fc.weight":{"dtype":"F32","shape":[2,300000000],"data_offsets":[0,2400000000]}}"#;
+    raw_file(&path, header, &[]);
+    let f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+    f.set_len(8 + header.len() as u64 + 2_400_000_000).unwrap();
+    drop(f);
+    let declared = crate::declared_tensors(&path).unwrap();
+    assert_eq!(declared[0].shape, vec![2, 300_000_000]);
+    assert_eq!(declared[0].dtype, "F32");
+    let e = a.load(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("head.fc.weight") && e.contains("[2, 300000000]") && e.contains("[2, 3]"),
+        "{e}"
+    );
+    // A caller's own check sees the declarations first and its error is returned as is.
+    let e = crate::load_tensors_checked(&path, |d| {
+        Err(crate::TensorError::InvalidArgument {
+            op: "test",
+            msg: format!("{} declared", d.len()),
+        })
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("1 declared"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn non_finite_optimiser_or_ema_state_is_refused_by_name() {
+    use crate::optim::{AdamW, AdamWConfig, Ema, EmaConfig};
+    let (store, fc, _) = model(5);
+    let mut opt = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
+    let mut ema = Ema::new(&store, EmaConfig::default()).unwrap();
+    let loss = crate::nn::Module::forward(&fc, &randn(&[4, 3], 2, 1.0))
+        .unwrap()
+        .square()
+        .unwrap()
+        .mean_all()
+        .unwrap();
+    opt.step(&loss.backward().unwrap()).unwrap();
+    ema.step().unwrap();
+    let poison = |tensors: Vec<(String, Tensor)>, victim: &str| -> Vec<(String, Tensor)> {
+        tensors
+            .into_iter()
+            .map(|(n, t)| {
+                if n == victim {
+                    let mut v = t.to_vec();
+                    v[0] = f32::NAN;
+                    (n, Tensor::from_vec(v, t.dims()).unwrap())
+                } else {
+                    (n, t)
+                }
+            })
+            .collect()
+    };
+    let mut ema2 = Ema::new(&store, EmaConfig::default()).unwrap();
+    let e = ema2
+        .load_state_tensors(&poison(ema.state_tensors(), "head.fc.weight"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("head.fc.weight") && e.contains("NaN"), "{e}");
+    let mut opt2 = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
+    let e = opt2
+        .load_state_tensors(&poison(opt.state_tensors(), "head.fc.bias.exp_avg_sq"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("head.fc.bias.exp_avg_sq") && e.contains("NaN"),
+        "{e}"
+    );
+    // The clean states still load.
+    ema2.load_state_tensors(&ema.state_tensors()).unwrap();
+    opt2.load_state_tensors(&opt.state_tensors()).unwrap();
+}
