@@ -32,38 +32,93 @@ pub struct ReachBound {
     pub radius: f64,
 }
 
+/// Chains up to this many joints get the tightest bound along the axes; deeper links extend
+/// their parent's bound ([`extend_bound`]), so loading stays linear in the number of links.
+const TIGHT_CHAIN_JOINTS: usize = 64;
+
 /// One reach bound per link (indexed by link id).
 pub(crate) fn reach_bounds(robot: &Robot) -> Vec<Option<ReachBound>> {
     let zero = vec![0.0; robot.dof()];
-    (0..robot.links.len())
-        .map(|l| {
-            let chain = robot.chain(crate::LinkId(l)).ok()?;
-            let frames = chain_joint_frames(robot, &chain, &zero);
-            let mut origins = Vec::new();
-            let mut axes = Vec::new();
-            let mut travel = 0.0;
-            for (j, frame) in chain.iter().zip(&frames.joint_frames) {
+    let mut depth = vec![0usize; robot.links.len()];
+    let mut bounds: Vec<Option<ReachBound>> = Vec::with_capacity(robot.links.len());
+    for l in 0..robot.links.len() {
+        let parent_joint = robot.links[l].parent_joint;
+        if let Some(j) = parent_joint {
+            depth[l] = depth[robot.joints[j.0].parent.0] + 1;
+        }
+        let bound = match parent_joint {
+            Some(j) if depth[l] > TIGHT_CHAIN_JOINTS => {
                 let joint = &robot.joints[j.0];
-                let Some(axis) = joint.kind.axis() else {
-                    continue;
-                };
-                if let JointKind::Prismatic { .. } = joint.kind {
-                    travel += joint.limits.lower.abs().max(joint.limits.upper.abs());
-                }
-                origins.push(frame.translation.vector);
-                axes.push(frame.rotation * axis.into_inner());
+                extend_bound(robot, bounds[joint.parent.0], joint, &zero)
             }
-            if origins.is_empty() || !travel.is_finite() {
-                return None;
-            }
-            let p = frames.end.translation.vector;
-            let (t, length) = shortest_axis_chain(&origins, &axes, &p);
+            _ => tight_bound(robot, crate::LinkId(l), &zero),
+        };
+        bounds.push(bound);
+    }
+    bounds
+}
+
+/// The bound of a link from its parent's (links are in topological order, so the parent's is
+/// known). The joint's axis passes through the child's origin `p`, which sits at the constant
+/// distance `‖origin‖` from the parent's origin (plus the travel of a prismatic joint), so
+/// `‖p − anchor‖ ≤ R_parent + ‖origin‖ + travel`. Without a parent bound (every joint above is
+/// fixed) the anchor is the joint's own, fixed origin.
+fn extend_bound(
+    robot: &Robot,
+    parent: Option<ReachBound>,
+    joint: &crate::model::Joint,
+    zero: &[f64],
+) -> Option<ReachBound> {
+    let travel = match joint.kind {
+        JointKind::Prismatic { .. } => joint.limits.lower.abs().max(joint.limits.upper.abs()),
+        _ => 0.0,
+    };
+    if !travel.is_finite() {
+        return None;
+    }
+    match parent {
+        Some(b) => Some(ReachBound {
+            anchor: b.anchor,
+            radius: b.radius + joint.origin.translation.vector.norm() + travel,
+        }),
+        None if joint.kind.is_movable() => {
+            let origin = robot.link_pose(zero, joint.child).ok()?.translation.vector;
             Some(ReachBound {
-                anchor: Point3::from(origins[0] + axes[0] * t[0]),
-                radius: length + travel,
+                anchor: Point3::from(origin),
+                radius: travel,
             })
-        })
-        .collect()
+        }
+        None => None,
+    }
+}
+
+/// The tightest bound along the axes of the link's chain (the module docs).
+fn tight_bound(robot: &Robot, link: crate::LinkId, zero: &[f64]) -> Option<ReachBound> {
+    let chain = robot.chain(link).ok()?;
+    let frames = chain_joint_frames(robot, &chain, zero);
+    let mut origins = Vec::new();
+    let mut axes = Vec::new();
+    let mut travel = 0.0;
+    for (j, frame) in chain.iter().zip(&frames.joint_frames) {
+        let joint = &robot.joints[j.0];
+        let Some(axis) = joint.kind.axis() else {
+            continue;
+        };
+        if let JointKind::Prismatic { .. } = joint.kind {
+            travel += joint.limits.lower.abs().max(joint.limits.upper.abs());
+        }
+        origins.push(frame.translation.vector);
+        axes.push(frame.rotation * axis.into_inner());
+    }
+    if origins.is_empty() || !travel.is_finite() {
+        return None;
+    }
+    let p = frames.end.translation.vector;
+    let (t, length) = shortest_axis_chain(&origins, &axes, &p);
+    Some(ReachBound {
+        anchor: Point3::from(origins[0] + axes[0] * t[0]),
+        radius: length + travel,
+    })
 }
 
 /// Residual vectors of the chain `c_1 → c_2 → … → c_n → p` with `c_k = o_k + t_k a_k`.

@@ -83,3 +83,57 @@ fn links_without_movable_joints_have_no_reach_bound() {
     );
     assert_eq!(robot.reach_bound(robot.root()).unwrap(), None);
 }
+
+/// A serial URDF of `n` links: every 7th joint prismatic (travel 0.05 m), every 5th fixed, the
+/// rest revolute about alternating axes, 0.1 m apart.
+fn long_chain_urdf(n: usize) -> String {
+    let mut s = String::from("<robot name=\"chain\">\n<link name=\"l0\"/>\n");
+    for i in 1..n {
+        s.push_str(&format!("<link name=\"l{i}\"/>\n"));
+        let kind = if i % 7 == 0 {
+            "prismatic"
+        } else if i % 5 == 0 {
+            "fixed"
+        } else {
+            "revolute"
+        };
+        let axis = ["1 0 0", "0 1 0", "0 0 1"][i % 3];
+        s.push_str(&format!(
+            "<joint name=\"j{i}\" type=\"{kind}\"><parent link=\"l{}\"/><child link=\"l{i}\"/>\
+             <origin xyz=\"0.1 0.02 0\" rpy=\"0 0.3 0\"/><axis xyz=\"{axis}\"/>\
+             <limit lower=\"-0.05\" upper=\"0.05\" effort=\"1\" velocity=\"1\"/></joint>\n",
+            i - 1
+        ));
+    }
+    s.push_str("</robot>\n");
+    s
+}
+
+#[test]
+fn deep_chains_get_a_valid_bound_from_their_parents() {
+    // 150 links: the first 64 joints get the tight bound, the rest extend their parent's.
+    let robot = Robot::from_urdf_str(&long_chain_urdf(150)).unwrap();
+    let mut rng = SplitMix64::new(7);
+    let ids: Vec<_> = [10, 64, 65, 100, 149]
+        .iter()
+        .map(|i| robot.link_id(&format!("l{i}")).unwrap())
+        .collect();
+    let bounds: Vec<_> = ids
+        .iter()
+        .map(|&l| robot.reach_bound(l).unwrap().unwrap())
+        .collect();
+    // Deeper links never get a smaller bound than their ancestors on a straight chain, and
+    // every bound shares the first movable joint's anchor.
+    for w in bounds.windows(2) {
+        assert!(w[1].radius >= w[0].radius - 1e-9, "{bounds:?}");
+        assert!((w[1].anchor - w[0].anchor).norm() < 1e-9, "{bounds:?}");
+    }
+    for _ in 0..2000 {
+        let q = random_configuration(&robot, &mut rng);
+        let poses = robot.forward_kinematics(&q).unwrap();
+        for (&l, b) in ids.iter().zip(&bounds) {
+            let d = (poses[l.0].translation.vector - b.anchor.coords).norm();
+            assert!(d <= b.radius + 1e-9, "link {l:?}: {d} > bound {}", b.radius);
+        }
+    }
+}

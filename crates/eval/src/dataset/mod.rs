@@ -139,6 +139,29 @@ impl Dataset {
                         ),
                     ));
                 }
+                let robot = step.observation.state.to_vector();
+                for (what, values) in [("action", &action), ("robot state", &robot)] {
+                    if let Some(problem) = out_of_bounds(values) {
+                        return Err(EvalError::data(
+                            path,
+                            format!("episode {index} step {step_index}: {what} {problem}"),
+                        ));
+                    }
+                }
+                if let Some(i) = inputs
+                    .points
+                    .iter()
+                    .position(|v| v.abs() > MAX_COORDINATE_M)
+                {
+                    return Err(EvalError::data(
+                        path,
+                        format!(
+                            "episode {index} step {step_index}: point value {i} is {} (beyond \
+                             ±{MAX_COORDINATE_M} m: not a workspace coordinate)",
+                            inputs.points[i]
+                        ),
+                    ));
+                }
                 columns.actions.extend_from_slice(&action);
             }
             if let Some(front) = pose.filter(|_| dual) {
@@ -450,6 +473,34 @@ fn check_settings(
         }
     }
     Ok(())
+}
+
+/// The largest coordinate (metres, any axis) a demonstration may hold: a UR5 reaches 0.85 m, so
+/// anything beyond 100 m is corrupt data, not a pose.
+pub const MAX_COORDINATE_M: f32 = 100.0;
+
+/// Why an action or robot-state vector (both `[position 3, 6-D rotation 6, gripper 1]`) is
+/// out of its physical bounds, or `None`: positions within ±[`MAX_COORDINATE_M`], rotation
+/// entries (entries of a rotation matrix) and the gripper (a command in [0, 1] or an opening in
+/// metres) within ±1 up to rounding. The bounds catch corruption (an action of 3e38 would
+/// otherwise become a normaliser scale of 1e-38), not implausible but valid demonstrations.
+pub fn out_of_bounds(v: &[f32; ACTION_DIM]) -> Option<String> {
+    let fields: [(&str, std::ops::Range<usize>, f32, f32); 3] = [
+        ("position", 0..3, -MAX_COORDINATE_M, MAX_COORDINATE_M),
+        ("6-D rotation", 3..9, -1.001, 1.001),
+        ("gripper", 9..10, -1.001, 1.001),
+    ];
+    for (name, range, lo, hi) in fields {
+        for i in range {
+            if !(lo..=hi).contains(&v[i]) {
+                return Some(format!(
+                    "value {i} ({name}) is {} — outside [{lo}, {hi}]",
+                    v[i]
+                ));
+            }
+        }
+    }
+    None
 }
 
 /// The normaliser's range floor per action / robot-state dimension: `rotation_min_range` on

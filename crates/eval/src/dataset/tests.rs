@@ -288,3 +288,42 @@ fn rotation_floor_of_the_config_reaches_the_dataset_and_bad_values_are_refused()
         assert!(err.contains("training.rotation_min_range"), "{err}");
     }
 }
+
+#[test]
+fn absurd_finite_values_are_refused_by_episode_step_and_field() {
+    let dir = TempDir::new("dataset-absurd");
+    let config = points_only_config(0.0);
+    let cases: [(&str, fn(&mut poco_data::Step)); 4] = [
+        (
+            "action value 0 (position) is 300000000000000000000000000000000000000",
+            |s| s.action.ee_position[0] = 3e38,
+        ),
+        ("robot state value 5 (6-D rotation) is 2", |s| {
+            s.observation.state.ee_rotation_6d[2] = 2.0
+        }),
+        ("action value 9 (gripper) is 7", |s| s.action.gripper = 7.0),
+        ("point value 4 is 1000", |s| {
+            s.observation.point_cloud.points[1][1] = 1000.0
+        }),
+    ];
+    for (i, (expected, corrupt)) in cases.into_iter().enumerate() {
+        let path = dir.path().join(format!("bad-{i}.mcap"));
+        let mut writer = EpisodeWriter::create(&path).unwrap();
+        writer.write_episode(&sane_episode(0, 12, 8)).unwrap();
+        let mut e = sane_episode(1, 12, 8);
+        corrupt(&mut e.steps[5]);
+        writer.write_episode(&e).unwrap();
+        writer.finish().unwrap();
+        let err = Dataset::load(&path, &config, None, &mut |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("episode 1 step 5") && err.contains(expected) && err.contains("bad-"),
+            "{err}"
+        );
+    }
+    assert_eq!(
+        out_of_bounds(&[0.5, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0]),
+        None
+    );
+}
