@@ -293,7 +293,8 @@ fn rotation_floor_of_the_config_reaches_the_dataset_and_bad_values_are_refused()
 fn absurd_finite_values_are_refused_by_episode_step_and_field() {
     let dir = TempDir::new("dataset-absurd");
     let config = points_only_config(0.0);
-    let cases: [(&str, fn(&mut poco_data::Step)); 4] = [
+    type Corruption = fn(&mut poco_data::Step);
+    let cases: [(&str, Corruption); 4] = [
         (
             "action value 0 (position) is 300000000000000000000000000000000000000",
             |s| s.action.ee_position[0] = 3e38,
