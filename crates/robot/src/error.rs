@@ -21,6 +21,15 @@ pub enum RobotError {
         /// The parser's message.
         message: String,
     },
+    /// A URDF file parsed as XML but does not describe a valid robot (the model error, with
+    /// the file it is in).
+    #[error("URDF {path}: {source}")]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with the model it describes.
+        source: Box<RobotError>,
+    },
     /// The URDF defines no links.
     #[error("the URDF defines no links")]
     NoLinks,

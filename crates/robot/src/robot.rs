@@ -43,7 +43,14 @@ impl Robot {
             path: path.to_path_buf(),
             source,
         })?;
-        crate::urdf::parse(&text, Some(path))
+        crate::urdf::parse(&text, Some(path)).map_err(|e| match e {
+            // Already names the file.
+            RobotError::Urdf { .. } | RobotError::Io { .. } => e,
+            model => RobotError::InFile {
+                path: path.to_path_buf(),
+                source: Box::new(model),
+            },
+        })
     }
 
     /// The robot's name (the URDF `<robot name=…>`).
