@@ -775,3 +775,88 @@ fn a_run_without_a_checkpoint_starts_over_on_resume_and_dead_writers_temporaries
         );
     }
 }
+
+#[test]
+fn kill_9_at_random_moments_then_resume_always_ends_with_the_straight_runs_weights() {
+    let dir = TempDir::new("e2e-kill9");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = write_config(
+        dir.path(),
+        "six.toml",
+        &TINY_DP3.replace("epochs = 2", "epochs = 6"),
+    );
+    let train_args = |out: &Path| -> Vec<String> {
+        [
+            "train",
+            "--config",
+            s(&config),
+            "--data",
+            s(&data),
+            "--out",
+            s(out),
+            "--resume",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    // The uninterrupted run, timed: kills land anywhere in 0 … 1.3× its wall time.
+    let straight = dir.path().join("straight");
+    let started = std::time::Instant::now();
+    let args = train_args(&straight);
+    run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let span_us = (started.elapsed().as_micros() as u64 * 13 / 10).max(1);
+    let mut state = 0x5eed_u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        state >> 33
+    };
+    let (mut kills, mut cycles) = (0usize, 0usize);
+    while kills < 20 {
+        let run = dir.path().join(format!("killed-{cycles}"));
+        let mut attempts = 0;
+        loop {
+            attempts += 1;
+            assert!(attempts < 200, "cycle {cycles} never finished");
+            let mut child = poco()
+                .args(train_args(&run))
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .expect("spawn poco train");
+            std::thread::sleep(std::time::Duration::from_micros(next() % span_us));
+            if child.try_wait().expect("try_wait").is_none() {
+                child.kill().expect("kill -9");
+                child.wait().expect("reap");
+                kills += 1;
+                continue;
+            }
+            let out = child.wait_with_output().expect("wait");
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                out.status.success() && !stderr.contains("panicked"),
+                "after {kills} kills, `train --resume` failed: {stderr}"
+            );
+            break;
+        }
+        for ((name, a), (_, b)) in checkpoint_files(&straight)
+            .iter()
+            .zip(checkpoint_files(&run))
+        {
+            assert!(*a == b, "{name} differs after kills in cycle {cycles}");
+        }
+        // Nothing a killed save staged is left behind.
+        let staged: Vec<_> = std::fs::read_dir(run.join("checkpoints"))
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().to_string())
+            .filter(|n| n.contains(".tmp"))
+            .collect();
+        assert!(staged.is_empty(), "{staged:?}");
+        cycles += 1;
+    }
+    println!("{kills} kills over {cycles} runs, every one resumed to the straight run's weights");
+}

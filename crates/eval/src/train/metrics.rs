@@ -65,18 +65,27 @@ pub fn read_metrics(run_dir: &Path) -> Result<Vec<EpochMetrics>> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(EvalError::io(&path, "read", e)),
     };
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .enumerate()
-        .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|e| {
-                EvalError::checkpoint(
+    // An append cut short by a kill leaves a last line without its newline: that record was
+    // never complete, so it is dropped (a resume rewrites it); any other bad line is an error.
+    let torn = !text.is_empty() && !text.ends_with('\n');
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::with_capacity(lines.len());
+    for (i, l) in lines.iter().enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str(l) {
+            Ok(m) => out.push(m),
+            Err(_) if torn && i + 1 == lines.len() => {}
+            Err(e) => {
+                return Err(EvalError::checkpoint(
                     &path,
                     format!("line {} is not a metrics record: {e}", i + 1),
-                )
-            })
-        })
-        .collect()
+                ));
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Keeps the lines of epochs up to `epochs` (a resumed run repeats what came after its

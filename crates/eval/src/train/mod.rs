@@ -149,7 +149,11 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     for dir in [out.clone(), out.join(CHECKPOINT_DIR)] {
         poco_data::stale::sweep_abandoned(&dir, poco_data::stale::temp_writer);
     }
-    let restart = options.resume && out.join(RUN_FILE).is_file() && !any_checkpoint(out);
+    // With a config given, `--resume` also starts a run whose directory a kill left before
+    // run.json was written, so "train --resume" is always the way to continue.
+    let restart = options.resume
+        && !any_checkpoint(out)
+        && (out.join(RUN_FILE).is_file() || (out.is_dir() && options.config.is_some()));
     let resume = options.resume && !restart;
     if restart {
         Progress::new(options.progress, "train", 0).println(&format!(
