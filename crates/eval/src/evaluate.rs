@@ -181,6 +181,9 @@ pub struct EpisodeRow {
     pub chunks: usize,
     /// Mean `α_pose` (contact attention), if any.
     pub mean_attention_pose: Option<f64>,
+    /// Why a fault ended the episode as a failure ([`crate::rollout::EpisodeOutcome::fault`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fault: Option<String>,
 }
 
 /// The result of `poco eval` (also written as JSON).
@@ -235,6 +238,10 @@ pub struct EvalReport {
     pub latency: LatencyReport,
     /// Mean `α_pose` over every chunk of every episode (contact attention).
     pub mean_attention_pose: Option<f64>,
+    /// Episodes a fault ended as failures (invalid policy actions, untrackable targets,
+    /// physics blow-ups; each episode's reason is in `per_episode`).
+    #[serde(default)]
+    pub faults: usize,
     /// Worker threads.
     pub workers: usize,
     /// Wall time, seconds.
@@ -450,6 +457,7 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
         latency: LatencyReport::of(outcomes).ok_or_else(|| none("timed chunk"))?,
         mean_attention_pose: (!attention.is_empty() && chunks > 0)
             .then(|| weighted / chunks as f64),
+        faults: outcomes.iter().filter(|o| o.fault.is_some()).count(),
         workers: ctx.workers,
         wall_s: ctx.wall_s,
         per_episode: outcomes
@@ -460,6 +468,7 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
                 steps: o.steps,
                 chunks: o.plans,
                 mean_attention_pose: o.mean_attention_pose,
+                fault: o.fault.clone(),
             })
             .collect(),
         files: Vec::new(),
@@ -581,12 +590,32 @@ pub fn markdown(r: &EvalReport) -> String {
             "\nMean contact-attention weight on the pose token α_pose: {a:.3}.\n"
         ));
     }
+    if r.faults > 0 {
+        out.push_str(&format!(
+            "\n{} episode(s) ended early by a fault (an action the simulator refuses, a target the \
+             arm cannot track, diverged physics), counted as failures:\n\n",
+            r.faults
+        ));
+        for e in r.per_episode.iter().filter(|e| e.fault.is_some()) {
+            out.push_str(&format!(
+                "- seed {}: {}\n",
+                e.seed,
+                e.fault.as_deref().unwrap_or_default()
+            ));
+        }
+    }
     out.push_str("\n| seed | success | steps | chunks |\n| --- | --- | --- | --- |\n");
     for e in &r.per_episode {
         out.push_str(&format!(
             "| {} | {} | {} | {} |\n",
             e.seed,
-            if e.success { "yes" } else { "no" },
+            if e.success {
+                "yes"
+            } else if e.fault.is_some() {
+                "no (fault)"
+            } else {
+                "no"
+            },
             e.steps,
             e.chunks
         ));
@@ -608,6 +637,7 @@ mod tests {
             denoise_s: timings.iter().map(|t| t.1).collect(),
             mean_attention_pose: None,
             wall_s: 0.0,
+            fault: None,
         }
     }
 
@@ -627,6 +657,28 @@ mod tests {
             workers: 1,
             wall_s: 1.0,
         }
+    }
+
+    #[test]
+    fn faults_are_counted_and_listed_with_their_reasons() {
+        let mut faulted = outcome(12, false, 3, &[(0.01, 0.02)]);
+        faulted.fault = Some("step 3: physics diverged: non-finite body state at step 3".into());
+        let outcomes = [outcome(10, true, 80, &[(0.01, 0.02)]), faulted];
+        let r = build_report(context(), &outcomes).unwrap();
+        assert_eq!((r.faults, r.successes), (1, 1));
+        assert_eq!(
+            r.per_episode[1].fault.as_deref(),
+            outcomes[1].fault.as_deref()
+        );
+        let md = markdown(&r);
+        assert!(md.contains("1 episode(s) ended early by a fault"), "{md}");
+        assert!(md.contains("- seed 12: step 3: physics diverged"), "{md}");
+        assert!(md.contains("| 12 | no (fault) | 3 | 1 |"), "{md}");
+        // Reports written before faults were recorded still read.
+        let mut v = serde_json::to_value(&r).unwrap();
+        v.as_object_mut().unwrap().remove("faults");
+        let back: EvalReport = serde_json::from_value(v).unwrap();
+        assert_eq!(back.faults, 0);
     }
 
     #[test]

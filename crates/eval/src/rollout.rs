@@ -281,9 +281,29 @@ pub struct EpisodeOutcome {
     pub mean_attention_pose: Option<f64>,
     /// Wall time of the episode (simulation and planning), seconds.
     pub wall_s: f64,
+    /// Why the episode ended early as a failure, when a fault ended it: an action the policy
+    /// planned that the simulator refuses (not finite, a 6-D rotation whose columns are
+    /// parallel, a gripper command outside [0, 1]), a target the arm cannot track, or a physics
+    /// blow-up ([`is_episode_fault`]). `None` for episodes that ran to success or the limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fault: Option<String>,
 }
 
-/// Runs one episode from `seed` with `agent` until success or the step limit.
+/// Whether `e`, raised by the simulator while stepping, is a fault of this episode — an
+/// invalid action, an arm that cannot track the target, diverged physics — which ends the
+/// episode as a failure (recorded in [`EpisodeOutcome::fault`]) without touching the other
+/// episodes; any other error (a bug, I/O) stops the evaluation.
+pub fn is_episode_fault(e: &poco_sim::SimError) -> bool {
+    matches!(
+        e,
+        poco_sim::SimError::InvalidAction(_)
+            | poco_sim::SimError::Diverged(_)
+            | poco_sim::SimError::Arm(_)
+    )
+}
+
+/// Runs one episode from `seed` with `agent` until success or the step limit. A fault
+/// ([`is_episode_fault`]) ends it as a failure with the reason in [`EpisodeOutcome::fault`].
 pub fn run_episode(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result<EpisodeOutcome> {
     let started = Instant::now();
     let first = env.reset(seed)?;
@@ -299,6 +319,7 @@ pub fn run_episode(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result
         denoise_s: Vec::new(),
         mean_attention_pose: None,
         wall_s: 0.0,
+        fault: None,
     };
     let (mut attention_sum, mut attention_count) = (0.0f64, 0usize);
     'episode: loop {
@@ -319,16 +340,14 @@ pub fn run_episode(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result
             });
         }
         for action in &plan.actions {
-            if let Some(i) = action.to_vector().iter().position(|v| !v.is_finite()) {
-                return Err(EvalError::Input {
-                    what: "policy action",
-                    message: format!(
-                        "value {i} is not finite (seed {seed}, step {}): the policy diverged",
-                        outcome.steps
-                    ),
-                });
-            }
-            let (observation, info) = env.step(action)?;
+            let (observation, info) = match env.step(action) {
+                Ok(step) => step,
+                Err(e) if is_episode_fault(&e) => {
+                    outcome.fault = Some(format!("step {}: {e}", outcome.steps));
+                    break 'episode;
+                }
+                Err(e) => return Err(e.into()),
+            };
             outcome.steps += 1;
             history.push(observation);
             if info.done {
@@ -492,6 +511,82 @@ mod tests {
         assert_eq!(outcome.plans, 4, "the expert plans one action at a time");
         assert!(!outcome.success);
         assert!(outcome.encode_s.is_empty() && outcome.mean_attention_pose.is_none());
+    }
+
+    /// The expert, except that at step 2 of seeds 5 (not finite), 8 (a 6-D rotation whose
+    /// columns are parallel) and 9 (a gripper command of 3) it plans an action the simulator
+    /// refuses.
+    struct FaultyAgent {
+        inner: ExpertAgent,
+        seed: u64,
+        step: usize,
+    }
+
+    impl Agent for FaultyAgent {
+        fn obs_steps(&self) -> usize {
+            1
+        }
+        fn begin_episode(&mut self, env: &SimEnv, seed: u64) -> Result<()> {
+            (self.seed, self.step) = (seed, 0);
+            self.inner.begin_episode(env, seed)
+        }
+        fn plan(&mut self, history: &[Observation]) -> Result<Plan> {
+            let mut plan = self.inner.plan(history)?;
+            if self.step == 2 {
+                let a = &mut plan.actions[0];
+                match self.seed {
+                    5 => a.ee_position[1] = f32::NAN,
+                    8 => a.ee_rotation_6d = [1.0, 0.0, 0.0, 2.0, 0.0, 0.0],
+                    9 => a.gripper = 3.0,
+                    _ => {}
+                }
+            }
+            self.step += 1;
+            Ok(plan)
+        }
+    }
+
+    #[test]
+    fn faulty_actions_end_their_episode_as_a_failure_and_spare_the_others() {
+        let seeds = [11, 5, 8, 9];
+        let config = short_env(4);
+        let faulty = || -> Result<Box<dyn Agent>> {
+            Ok(Box::new(FaultyAgent {
+                inner: ExpertAgent::new(InHandKnowledge::Nominal),
+                seed: 0,
+                step: 0,
+            }))
+        };
+        let expert = || -> Result<Box<dyn Agent>> {
+            Ok(Box::new(ExpertAgent::new(InHandKnowledge::Nominal)))
+        };
+        for workers in [1, 2] {
+            let out = run_rollouts(
+                "plug-insert",
+                &config,
+                &seeds,
+                workers,
+                &faulty,
+                &mut |_, _| {},
+            )
+            .unwrap();
+            let clean =
+                run_rollouts("plug-insert", &config, &[11], 1, &expert, &mut |_, _| {}).unwrap();
+            // Seed 11 is untouched: the same episode as the plain expert's.
+            assert_eq!(out[0].fault, None);
+            assert_eq!(
+                (out[0].steps, out[0].success),
+                (clean[0].steps, clean[0].success)
+            );
+            for (o, what) in out[1..].iter().zip(["not finite", "parallel", "gripper"]) {
+                let fault = o.fault.as_deref().unwrap_or_default();
+                assert!(!o.success && o.steps == 2, "{o:?}");
+                assert!(
+                    fault.starts_with("step 2: invalid action") && fault.contains(what),
+                    "{fault}"
+                );
+            }
+        }
     }
 
     #[test]
