@@ -860,3 +860,28 @@ fn kill_9_at_random_moments_then_resume_always_ends_with_the_straight_runs_weigh
     }
     println!("{kills} kills over {cycles} runs, every one resumed to the straight run's weights");
 }
+
+#[test]
+fn a_diverging_run_stops_naming_the_step_and_batch_and_writes_no_bad_checkpoint() {
+    use poco_eval::train::train;
+
+    let dir = TempDir::new("e2e-diverge");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    // A learning rate of 1e30 blows the weights up within the first epoch: training stops
+    // with the step and the offending batch's episodes, before any checkpoint of bad weights.
+    let mut wild = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    wild.training.lr = 1e30;
+    wild.training.warmup_steps = 0;
+    let run = dir.path().join("wild");
+    let e = train(&train_options(Some(wild), &data, &run))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("training diverged at epoch 0, step")
+            && e.contains("recorded with seeds")
+            && e.contains("last checkpoint is the last good state"),
+        "{e}"
+    );
+    assert!(!run.join("checkpoints/latest").exists());
+}

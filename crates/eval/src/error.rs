@@ -43,15 +43,24 @@ pub enum EvalError {
         /// What is wrong.
         message: String,
     },
-    /// Training produced a non-finite loss.
-    #[error("training diverged at epoch {epoch}, step {step}: loss is {loss}")]
+    /// Training produced a non-finite loss or gradient; nothing of that step was applied, so
+    /// the run's last checkpoint is the last good state.
+    #[error(
+        "training diverged at epoch {epoch}, step {step}: {}{}; the last checkpoint is \
+         the last good state",
+        if loss.is_finite() { format!("a gradient is not finite (loss {loss})") } else { format!("loss is {loss}") },
+        if batch.is_empty() { String::new() } else { format!(" on the batch from {batch}") }
+    )]
     Diverged {
         /// Epoch (from 0).
         epoch: usize,
         /// Global optimiser step.
         step: u64,
-        /// The loss value.
+        /// The loss value (finite when a gradient was the non-finite part).
         loss: f32,
+        /// What the offending batch held (e.g. "episodes 3, 17 (seeds 3, 17)"), empty where
+        /// not known.
+        batch: String,
     },
     /// An I/O operation failed.
     #[error("{path}: cannot {action}: {cause}", path = path.display())]

@@ -299,6 +299,7 @@ pub fn train_pose(
                         epoch,
                         step: trainer.steps(),
                         loss,
+                        batch: String::new(),
                     });
                 }
                 sum += f64::from(loss);

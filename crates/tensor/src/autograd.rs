@@ -224,6 +224,11 @@ impl Gradients {
         v
     }
 
+    /// Whether every gradient value is finite (training refuses a step otherwise).
+    pub fn all_finite(&self) -> bool {
+        self.map.values().all(|g| g.all_finite())
+    }
+
     /// The global L2 norm of all gradients together, √(Σ g²) (accumulated in f64, in a fixed
     /// order).
     pub fn global_norm(&self) -> f32 {

@@ -288,6 +288,20 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
                 optimizer: &AdamW,
                 state: &CheckpointState|
      -> Result<PathBuf> {
+        // Never checkpoint non-finite weights over the last good state.
+        if let Some(p) = policy
+            .store()
+            .all()
+            .iter()
+            .find(|p| !p.detached().all_finite())
+        {
+            return Err(EvalError::Diverged {
+                epoch: state.epoch,
+                step: state.step,
+                loss: f32::NAN,
+                batch: format!("(parameter `{}` is no longer finite)", p.name()),
+            });
+        }
         save_checkpoint(
             out,
             &CheckpointParts {
@@ -312,13 +326,27 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         {
             let windows: Vec<_> = chunk.iter().map(|&i| dataset.train_windows()[i]).collect();
             optimizer.set_lr(schedule.lr(state.step))?;
-            let (value, mut grads) =
-                shard::batch_loss_and_gradients(&policy, &dataset, &windows, shards, &mut noise)?;
-            if !value.is_finite() {
+            let (value, mut grads) = match shard::batch_loss_and_gradients(
+                &policy, &dataset, &windows, shards, &mut noise,
+            ) {
+                Ok(pair) => pair,
+                // The previous update left non-finite weights (a finite but huge step).
+                Err(EvalError::Diffusion(poco_diffusion::DiffusionError::NonFinite { .. })) => {
+                    return Err(EvalError::Diverged {
+                        epoch,
+                        step: state.step,
+                        loss: f32::NAN,
+                        batch: describe_batch(&dataset, &windows),
+                    });
+                }
+                Err(e) => return Err(e),
+            };
+            if !value.is_finite() || !grads.all_finite() {
                 return Err(EvalError::Diverged {
                     epoch,
                     step: state.step,
                     loss: value,
+                    batch: describe_batch(&dataset, &windows),
                 });
             }
             if let Some(clip) = t.grad_clip {
@@ -453,6 +481,24 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     };
     metrics::write_summary(out, &summary)?;
     Ok(summary)
+}
+
+/// The episodes (with their recording seeds) a batch of windows came from, for messages.
+fn describe_batch(dataset: &Dataset, windows: &[crate::dataset::Window]) -> String {
+    let mut episodes: Vec<usize> = windows.iter().map(|w| w.episode).collect();
+    episodes.sort_unstable();
+    episodes.dedup();
+    let list = |v: Vec<String>| v.join(", ");
+    format!(
+        "episodes {} (recorded with seeds {})",
+        list(episodes.iter().map(|e| e.to_string()).collect()),
+        list(
+            episodes
+                .iter()
+                .map(|&e| dataset.episodes()[e].seed.to_string())
+                .collect()
+        )
+    )
 }
 
 /// Whether the run has any checkpoint directory (complete or not) — a damaged `latest`
