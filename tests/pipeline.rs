@@ -885,3 +885,51 @@ fn a_diverging_run_stops_naming_the_step_and_batch_and_writes_no_bad_checkpoint(
     );
     assert!(!run.join("checkpoints/latest").exists());
 }
+
+#[test]
+fn a_tampered_state_json_is_refused_on_resume() {
+    use poco_eval::train::{TrainOptions, train};
+
+    let dir = TempDir::new("e2e-state");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let run = dir.path().join("run");
+    train(&TrainOptions {
+        stop_after: Some(1),
+        ..train_options(Some(config), &data, &run)
+    })
+    .unwrap();
+    let latest = std::fs::read_to_string(run.join("checkpoints/latest")).unwrap();
+    let state_file = run
+        .join("checkpoints")
+        .join(latest.trim())
+        .join("state.json");
+    let original = std::fs::read_to_string(&state_file).unwrap();
+    let mut state: serde_json::Value = serde_json::from_str(&original).unwrap();
+    let resume = || {
+        train(&TrainOptions {
+            resume: true,
+            ..train_options(None, &data, &run)
+        })
+    };
+    // An epoch count that the step does not match (a hand-edited 1e15).
+    state["epoch"] = serde_json::json!(1_000_000_000_000_000u64);
+    std::fs::write(&state_file, state.to_string()).unwrap();
+    let e = resume().unwrap_err().to_string();
+    assert!(
+        e.contains("state.json") && e.contains("do not fit this run"),
+        "{e}"
+    );
+    // More epochs done than planned: consistent counters, but beyond the plan.
+    let mut state: serde_json::Value = serde_json::from_str(&original).unwrap();
+    let per_epoch = state["step"].as_u64().unwrap();
+    state["epoch"] = serde_json::json!(5);
+    state["step"] = serde_json::json!(5 * per_epoch);
+    std::fs::write(&state_file, state.to_string()).unwrap();
+    let e = resume().unwrap_err().to_string();
+    assert!(e.contains("more than the 2 planned"), "{e}");
+    // The untouched state resumes.
+    std::fs::write(&state_file, &original).unwrap();
+    resume().unwrap();
+}

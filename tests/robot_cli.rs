@@ -165,6 +165,10 @@ fn fk_input_errors_exit_1_with_one_line() {
         &poco(&["robot", "fk", "--joints", "0,0,0,0,0,0", "--link", "hand"]),
         "hand",
     );
+    // A finger joint 5 m open (its limit is 0.0425 m) is no pose of this robot.
+    let out = poco(&["robot", "fk", "--joints", "0,0,0,0,0,0,5,0"]);
+    assert_fails_with(&out, "outside its limits");
+    assert_fails_with(&out, "0.0425");
 }
 
 #[test]

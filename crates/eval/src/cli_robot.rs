@@ -197,6 +197,23 @@ fn parse_list(text: &str, option: &str) -> Result<Vec<f64>> {
 /// A full configuration from either all movable joints or only the IK joints (the others, such
 /// as gripper fingers, take the zero configuration).
 fn configuration(robot: &Robot, values: &[f64], option: &str) -> Result<Vec<f64>> {
+    let q = configuration_unchecked(robot, values, option)?;
+    // Positions outside a joint's limits describe no pose the robot can take.
+    for (&v, j) in q.iter().zip(robot.movable_joints()) {
+        let joint = &robot.joints()[j.0];
+        if !joint.limits.contains(v) {
+            bail!(
+                "{option}: joint `{}` = {v} is outside its limits [{}, {}]",
+                joint.name,
+                joint.limits.lower,
+                joint.limits.upper
+            );
+        }
+    }
+    Ok(q)
+}
+
+fn configuration_unchecked(robot: &Robot, values: &[f64], option: &str) -> Result<Vec<f64>> {
     if values.len() == robot.dof() {
         return Ok(values.to_vec());
     }

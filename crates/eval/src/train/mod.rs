@@ -250,7 +250,9 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         None
     };
     let mut state = if resume {
-        load_training_state(out, &mut policy, ema.as_mut(), &mut optimizer)?
+        let state = load_training_state(out, &mut policy, ema.as_mut(), &mut optimizer)?;
+        check_resume_state(out, &state, batches_per_epoch, t.epochs)?;
+        state
     } else {
         policy.write_run(out, &options.data)?;
         metrics::reset(out)?;
@@ -481,6 +483,42 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     };
     metrics::write_summary(out, &summary)?;
     Ok(summary)
+}
+
+/// Refuses a checkpoint whose counters do not describe this run (a hand-edited or foreign
+/// state.json): the step must be the epochs and batches done at this data set's batches per
+/// epoch, and no more epochs done than planned.
+fn check_resume_state(
+    out: &Path,
+    state: &CheckpointState,
+    batches_per_epoch: usize,
+    epochs: usize,
+) -> Result<()> {
+    let file = latest_checkpoint(out)?.join("state.json");
+    let expected = (state.epoch as u64)
+        .checked_mul(batches_per_epoch as u64)
+        .and_then(|s| s.checked_add(state.batch_in_epoch as u64));
+    if state.batch_in_epoch >= batches_per_epoch.max(1) || expected != Some(state.step) {
+        return Err(EvalError::checkpoint(
+            &file,
+            format!(
+                "epoch {}, batch {} and step {} do not fit this run ({batches_per_epoch} batches \
+                 per epoch: step should be epoch × batches + batch)",
+                state.epoch, state.batch_in_epoch, state.step
+            ),
+        ));
+    }
+    if state.epoch > epochs {
+        return Err(EvalError::checkpoint(
+            &file,
+            format!(
+                "the run has trained {} epochs, more than the {epochs} planned; pass `--epochs` \
+                 of at least {} to go on",
+                state.epoch, state.epoch
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The episodes (with their recording seeds) a batch of windows came from, for messages.
