@@ -19,6 +19,10 @@ done
 for f in ema.safetensors normalizer.safetensors state.json; do
   cp "$run/checkpoints/$ckpt/$f" "$tmp/checkpoints/$ckpt/"
 done
+# Checksums (runs since 2026-12-20) cover the shipped files; the ones left out are skipped.
+if [ -f "$run/checkpoints/$ckpt/checksums.json" ]; then
+  cp "$run/checkpoints/$ckpt/checksums.json" "$tmp/checkpoints/$ckpt/"
+fi
 printf '%s' "$ckpt" > "$tmp/checkpoints/latest"
 if [ -d "$run/eval" ]; then mkdir -p "$tmp/eval"; cp "$run"/eval/"$ckpt"_* "$tmp/eval/" 2>/dev/null || true; fi
 rm -rf "$dest"; mv "$tmp" "$dest"

@@ -478,6 +478,17 @@ fn checkpoint_from_another_config_is_refused() {
         Ok(_) => panic!("a foreign checkpoint loaded"),
         Err(e) => e.to_string(),
     };
+    // The checkpoint's checksums catch the swapped file first ...
+    assert!(
+        e.contains("ema.safetensors") && e.contains("checksum"),
+        "{e}"
+    );
+    // ... and without them (checkpoints written before them) its names and shapes do.
+    std::fs::remove_file(ckpt.join("checksums.json")).unwrap();
+    let e = match poco_eval::Policy::load(&run_dir) {
+        Ok(_) => panic!("a foreign checkpoint loaded"),
+        Err(e) => e.to_string(),
+    };
     assert!(e.contains("does not fit this policy"), "{e}");
 }
 
@@ -913,9 +924,14 @@ fn a_tampered_state_json_is_refused_on_resume() {
             ..train_options(None, &data, &run)
         })
     };
-    // An epoch count that the step does not match (a hand-edited 1e15).
+    // An epoch count that the step does not match (a hand-edited 1e15): the checkpoint's
+    // checksum catches the edit ...
     state["epoch"] = serde_json::json!(1_000_000_000_000_000u64);
     std::fs::write(&state_file, state.to_string()).unwrap();
+    let e = resume().unwrap_err().to_string();
+    assert!(e.contains("state.json") && e.contains("checksum"), "{e}");
+    // ... and without checksums (checkpoints written before them) the counters do.
+    std::fs::remove_file(state_file.with_file_name("checksums.json")).unwrap();
     let e = resume().unwrap_err().to_string();
     assert!(
         e.contains("state.json") && e.contains("do not fit this run"),
@@ -932,4 +948,67 @@ fn a_tampered_state_json_is_refused_on_resume() {
     // The untouched state resumes.
     std::fs::write(&state_file, &original).unwrap();
     resume().unwrap();
+}
+
+#[test]
+fn a_damaged_newest_checkpoint_is_refused_by_eval_and_resume_falls_back_to_an_older_one() {
+    use poco_eval::train::{TrainOptions, train};
+
+    let dir = TempDir::new("e2e-damaged");
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config =
+        poco_eval::PolicyConfig::from_toml_str(&TINY_DP3.replace("epochs = 2", "epochs = 4"))
+            .unwrap();
+    let straight = dir.path().join("straight");
+    train(&train_options(Some(config.clone()), &data, &straight)).unwrap();
+    // Only the newest `keep_last` (2) and the best by validation loss are kept.
+    let kept = std::fs::read_dir(straight.join("checkpoints"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("step-")
+        })
+        .count();
+    assert!((2..=3).contains(&kept), "{kept} checkpoints kept");
+    // Three epochs, then one byte of the newest checkpoint's weights flipped.
+    let run = dir.path().join("run");
+    train(&TrainOptions {
+        stop_after: Some(3),
+        ..train_options(Some(config.clone()), &data, &run)
+    })
+    .unwrap();
+    let latest = std::fs::read_to_string(run.join("checkpoints/latest")).unwrap();
+    let weights = run
+        .join("checkpoints")
+        .join(latest.trim())
+        .join("weights.safetensors");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x40;
+    std::fs::write(&weights, &bytes).unwrap();
+    let e = poco_eval::Policy::load_with(&run, poco_eval::policy::WeightsChoice::Live)
+        .err()
+        .expect("a damaged checkpoint is refused")
+        .to_string();
+    assert!(
+        e.contains("weights.safetensors") && e.contains("checksum"),
+        "{e}"
+    );
+    // Resume continues from the kept checkpoint before it and ends where a straight run ends.
+    let rest = train(&TrainOptions {
+        resume: true,
+        ..train_options(None, &data, &run)
+    })
+    .unwrap();
+    assert_eq!(rest.outcome, poco_eval::train::TrainOutcome::Finished);
+    for ((name, a), (_, b)) in checkpoint_files(&straight)
+        .iter()
+        .zip(checkpoint_files(&run))
+    {
+        assert!(*a == b, "{name} differs after the fallback");
+    }
 }

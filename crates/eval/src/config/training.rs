@@ -50,6 +50,10 @@ pub struct TrainingConfig {
     /// --checkpoint` can compare them (best against last).
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub keep_checkpoints: bool,
+    /// Without `keep_checkpoints`: how many of the newest checkpoints to keep (default 2, so a
+    /// damaged newest one has a fallback on `--resume`); the best by validation loss is kept
+    /// too.
+    pub keep_last: usize,
     /// Fraction of episodes held out for validation (default 0.02, DP's; at least one episode
     /// when > 0 and at least one stays for training).
     pub val_fraction: f64,
@@ -91,6 +95,7 @@ impl Default for TrainingConfig {
             grad_clip: None,
             checkpoint_every: 50,
             keep_checkpoints: false,
+            keep_last: 2,
             val_fraction: 0.02,
             val_every: 10,
             split_seed: 42,

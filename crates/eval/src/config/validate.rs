@@ -403,6 +403,7 @@ fn training(c: &PolicyConfig) -> Result<()> {
     positive("training.batch_size", t.batch_size)?;
     positive("training.epochs", t.epochs)?;
     positive("training.checkpoint_every", t.checkpoint_every)?;
+    positive("training.keep_last", t.keep_last)?;
     finite_positive("training.lr", t.lr)?;
     finite_positive("training.eps", t.eps)?;
     for (i, b) in t.betas.iter().enumerate() {

@@ -42,6 +42,61 @@ const EMA: &str = "ema.safetensors";
 const OPTIMIZER: &str = "optimizer.safetensors";
 const NORMALIZER: &str = "normalizer.safetensors";
 const STATE: &str = "state.json";
+/// Per-file FNV-1a 64 checksums of a checkpoint (verified on load; older checkpoints without
+/// it load unverified).
+const CHECKSUMS: &str = "checksums.json";
+
+/// Writes `CHECKSUMS` for every file of checkpoint directory `dir`.
+fn write_checksums(dir: &Path) -> Result<()> {
+    let mut sums = std::collections::BTreeMap::new();
+    for name in [WEIGHTS, EMA, OPTIMIZER, NORMALIZER, STATE] {
+        let file = dir.join(name);
+        if file.is_file() {
+            let bytes = std::fs::read(&file).map_err(io(&file, "read"))?;
+            sums.insert(name, format!("{:016x}", crate::config::fnv1a(&bytes)));
+        }
+    }
+    let json = serde_json::to_string_pretty(&sums)
+        .map_err(|e| EvalError::checkpoint(dir, e.to_string()))?;
+    write_atomic(&dir.join(CHECKSUMS), json.as_bytes())
+}
+
+/// Verifies checkpoint directory `dir` against its `CHECKSUMS` (if it has one): every listed
+/// file that is present has its recorded checksum. A damaged file is named.
+pub(crate) fn verify_checksums(dir: &Path) -> Result<()> {
+    let list = dir.join(CHECKSUMS);
+    let text = match std::fs::read_to_string(&list) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(EvalError::io(&list, "read", e)),
+    };
+    let sums: std::collections::BTreeMap<String, String> = serde_json::from_str(&text)
+        .map_err(|e| EvalError::checkpoint(&list, format!("damaged: {e}")))?;
+    for (name, expected) in &sums {
+        if name.contains(['/', '\\']) || name.starts_with('.') {
+            return Err(EvalError::checkpoint(
+                &list,
+                format!("bad file name `{name}`"),
+            ));
+        }
+        let file = dir.join(name);
+        // A file left out on purpose (a shipped model keeps only its EMA weights) is not
+        // damage; the load that needs a missing file reports it.
+        let bytes = match std::fs::read(&file) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(EvalError::io(&file, "read", e)),
+        };
+        let actual = format!("{:016x}", crate::config::fnv1a(&bytes));
+        if &actual != expected {
+            return Err(EvalError::checkpoint(
+                &file,
+                format!("damaged: checksum {actual}, the checkpoint recorded {expected}"),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// One parameter's name and shape.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -386,6 +441,7 @@ impl Policy {
             Some(name) => named_checkpoint(run_dir, name)?,
             None => latest_checkpoint(run_dir)?,
         };
+        verify_checksums(&checkpoint)?;
         let mut policy = Self::from_run_parts(run_dir, config, &info, &checkpoint)?;
         let ema = checkpoint.join(EMA);
         let file = match weights {
@@ -484,36 +540,110 @@ pub(crate) fn save_checkpoint(run_dir: &Path, parts: &CheckpointParts<'_>) -> Re
     let json = serde_json::to_string_pretty(parts.state)
         .map_err(|e| EvalError::checkpoint(&tmp, e.to_string()))?;
     write_atomic(&tmp.join(STATE), json.as_bytes())?;
+    write_checksums(&tmp)?;
     let dir = root.join(&name);
     if dir.exists() {
         std::fs::remove_dir_all(&dir).map_err(io(&dir, "replace"))?;
     }
     std::fs::rename(&tmp, &dir).map_err(io(&dir, "rename into place"))?;
     write_atomic(&root.join(LATEST_FILE), name.as_bytes())?;
-    // Older checkpoints go once the new one is in charge (unless the config keeps them).
-    if parts.policy.config.training.keep_checkpoints {
+    // Older checkpoints go once the new one is in charge, except the newest `keep_last` and
+    // the best by validation loss (unless the config keeps them all).
+    let t = &parts.policy.config.training;
+    if t.keep_checkpoints {
         return Ok(dir);
     }
-    if let Ok(entries) = std::fs::read_dir(&root) {
-        for entry in entries.flatten() {
-            let n = entry.file_name().to_string_lossy().to_string();
-            if n.starts_with("step-") && n != name {
-                let _ = std::fs::remove_dir_all(entry.path());
-            }
+    let mut steps = checkpoint_dirs(run_dir);
+    steps.reverse(); // newest first
+    let best = steps
+        .iter()
+        .filter_map(|d| {
+            read_state(d)
+                .ok()
+                .and_then(|s| s.val_loss)
+                .map(|v| (v, d.clone()))
+        })
+        .filter(|(v, _)| v.is_finite())
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, d)| d);
+    for (i, d) in steps.iter().enumerate() {
+        if i >= t.keep_last.max(1) && Some(d) != best.as_ref() && *d != dir {
+            let _ = std::fs::remove_dir_all(d);
         }
     }
     Ok(dir)
 }
 
-/// Restores the training state of the run's newest checkpoint into `policy`, `ema` and
-/// `optimizer`; returns where training stood.
+/// The run's checkpoint directories (`step-…`), oldest first.
+pub(crate) fn checkpoint_dirs(run_dir: &Path) -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = std::fs::read_dir(run_dir.join(CHECKPOINT_DIR))
+        .map(|entries| {
+            entries
+                .flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with("step-"))
+                .filter(|e| e.path().is_dir())
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default();
+    out.sort();
+    out
+}
+
+fn read_state(dir: &Path) -> Result<CheckpointState> {
+    let state_file = dir.join(STATE);
+    let text = std::fs::read_to_string(&state_file).map_err(io(&state_file, "read"))?;
+    serde_json::from_str(&text)
+        .map_err(|e| EvalError::checkpoint(&state_file, format!("damaged: {e}")))
+}
+
+/// Restores the training state of the run's newest intact checkpoint into `policy`, `ema`
+/// and `optimizer`; returns where training stood and, when the newest was damaged (a checksum
+/// or a file that does not load) and an older kept one was used instead, why — the `latest`
+/// pointer then names the one used.
 pub(crate) fn load_training_state(
     run_dir: &Path,
+    policy: &mut Policy,
+    mut ema: Option<&mut poco_tensor::optim::Ema>,
+    optimizer: &mut poco_tensor::optim::AdamW,
+) -> Result<(CheckpointState, Option<String>)> {
+    let newest = latest_checkpoint(run_dir)?;
+    let first = match load_training_state_from(&newest, policy, ema.as_deref_mut(), optimizer) {
+        Ok(state) => return Ok((state, None)),
+        Err(e) => e,
+    };
+    for older in checkpoint_dirs(run_dir).into_iter().rev() {
+        if older == newest {
+            continue;
+        }
+        if let Ok(state) = load_training_state_from(&older, policy, ema.as_deref_mut(), optimizer) {
+            let name = older
+                .file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_default();
+            write_atomic(
+                &run_dir.join(CHECKPOINT_DIR).join(LATEST_FILE),
+                name.as_bytes(),
+            )?;
+            return Ok((
+                state,
+                Some(format!(
+                    "the newest checkpoint is damaged ({first}); resuming from {name}"
+                )),
+            ));
+        }
+    }
+    Err(first)
+}
+
+fn load_training_state_from(
+    dir: &Path,
     policy: &mut Policy,
     ema: Option<&mut poco_tensor::optim::Ema>,
     optimizer: &mut poco_tensor::optim::AdamW,
 ) -> Result<CheckpointState> {
-    let dir = latest_checkpoint(run_dir)?;
+    let dir = dir.to_path_buf();
+    verify_checksums(&dir)?;
     let weights = dir.join(WEIGHTS);
     load_named(&policy.store, &weights)?;
     let norm_file = dir.join(NORMALIZER);
@@ -535,10 +665,7 @@ pub(crate) fn load_training_state(
         let ema_file = dir.join(EMA);
         ema.load_state_tensors(&load_tensors(&ema_file)?)?;
     }
-    let state_file = dir.join(STATE);
-    let text = std::fs::read_to_string(&state_file).map_err(io(&state_file, "read"))?;
-    let state: CheckpointState = serde_json::from_str(&text)
-        .map_err(|e| EvalError::checkpoint(&state_file, format!("damaged: {e}")))?;
+    let state = read_state(&dir)?;
     policy.invalidate_inference();
     Ok(state)
 }

@@ -250,7 +250,10 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         None
     };
     let mut state = if resume {
-        let state = load_training_state(out, &mut policy, ema.as_mut(), &mut optimizer)?;
+        let (state, note) = load_training_state(out, &mut policy, ema.as_mut(), &mut optimizer)?;
+        if let Some(note) = note {
+            Progress::new(options.progress, "train", 0).println(&note);
+        }
         check_resume_state(out, &state, batches_per_epoch, t.epochs)?;
         state
     } else {
