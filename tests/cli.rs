@@ -87,6 +87,21 @@ fn render_writes_a_png_of_the_documented_size_and_refuses_bad_input() {
         assert!(!stderr.contains("panicked"), "{stderr}");
         assert!(!dir.0.join("bad.png").exists());
     }
+    // Into a directory that does not exist: one clear line, not the drawing library's dump.
+    let missing = dir.0.join("no-such-dir").join("x.png");
+    let bad = poco()
+        .args(["render", "--task", "plug-insert", "--out"])
+        .arg(&missing)
+        .output()
+        .expect("run poco render");
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("does not exist")
+            && stderr.contains("no-such-dir")
+            && !stderr.contains("Os {"),
+        "{stderr}"
+    );
 }
 
 /// Runs `poco ARGS`, expects a non-zero exit without a panic, and returns stderr.
@@ -150,4 +165,11 @@ fn zero_counts_wrapping_seeds_and_directory_outputs_are_refused_by_name() {
         }
     }
     assert!(!std::path::Path::new(out).exists(), "nothing was recorded");
+}
+
+#[test]
+fn an_os_error_is_printed_once() {
+    let stderr = refused(&["inspect", "/nonexistent-poco-file.mcap"]);
+    assert!(stderr.contains("/nonexistent-poco-file.mcap"), "{stderr}");
+    assert_eq!(stderr.matches("os error 2").count(), 1, "{stderr}");
 }

@@ -60,6 +60,16 @@ pub fn run(args: RenderArgs) -> Result<()> {
     if args.out.extension().and_then(|e| e.to_str()) != Some("png") {
         bail!("--out {} must end in .png", args.out.display());
     }
+    // Checked before any simulation (the drawing library's own message is an I/O debug dump).
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty())
+        && !dir.is_dir()
+    {
+        bail!(
+            "--out {}: the directory {} does not exist",
+            args.out.display(),
+            dir.display()
+        );
+    }
     let config = EnvConfig {
         max_steps: None,
         ..EnvConfig::paper()

@@ -19,6 +19,9 @@ use crate::tasks::{ExpertPlan, Layout, Task, task_by_name};
 use crate::world::{PhysicsConfig, Scene};
 use crate::{Env, StepInfo};
 
+/// The most points a rendered cloud may have (`EnvConfig::num_points`, `poco collect --points`).
+pub const MAX_POINTS: usize = 100_000;
+
 /// Everything that configures a [`SimEnv`].
 ///
 /// [`EnvConfig::default`] is the CPU configuration: every sensor PoCoDP3 reads is on at a size
@@ -128,8 +131,11 @@ impl EnvConfig {
         if let Some(c) = &self.rgb_wrist {
             c.validate("rgb_wrist")?;
         }
-        if self.num_points == 0 || self.num_points > 100_000 {
-            return Err(invalid("num_points", "must be in 1..=100000"));
+        if self.num_points == 0 || self.num_points > MAX_POINTS {
+            return Err(invalid(
+                "num_points",
+                format!("must be in 1..={MAX_POINTS}"),
+            ));
         }
         if let Some(z) = self.crop_floor
             && !(z.is_finite() && z < 0.30)

@@ -49,7 +49,7 @@ pub mod tactile;
 pub mod tasks;
 pub mod world;
 
-pub use env::{EnvConfig, SimEnv};
+pub use env::{EnvConfig, MAX_POINTS, SimEnv};
 pub use error::{Result, SimError};
 pub use expert::{ActionNoise, InHandKnowledge, ScriptedExpert};
 pub use tasks::{TASK_NAMES, Task, task_by_name};

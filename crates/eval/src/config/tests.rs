@@ -266,3 +266,15 @@ fn temporal_ensemble_parses_and_rejects_negative_or_non_finite_decays() {
         );
     }
 }
+
+#[test]
+fn a_point_count_the_simulator_cannot_render_is_refused_with_the_limit() {
+    let e = PolicyConfig::from_toml_str("[point_cloud]\npoints = 1000000000000\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("point_cloud.points") && e.contains("100000"),
+        "{e}"
+    );
+    assert!(PolicyConfig::from_toml_str("[point_cloud]\npoints = 100000\n").is_ok());
+}

@@ -96,6 +96,16 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
     let pc = &c.point_cloud;
     if pc.encoder == PointCloudEncoderKind::Dp3 {
         positive("point_cloud.points", pc.points)?;
+        if pc.points > poco_sim::MAX_POINTS {
+            return fail(
+                "point_cloud.points",
+                format!(
+                    "= {}: the simulator renders at most {} points per cloud",
+                    pc.points,
+                    poco_sim::MAX_POINTS
+                ),
+            );
+        }
         positive("point_cloud.out_dim", pc.out_dim)?;
         widths("point_cloud.widths", &pc.widths)?;
         if pc.color && pc.widths.as_ref().is_some_and(|w| w.len() < 2) {
