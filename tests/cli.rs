@@ -173,3 +173,18 @@ fn an_os_error_is_printed_once() {
     assert!(stderr.contains("/nonexistent-poco-file.mcap"), "{stderr}");
     assert_eq!(stderr.matches("os error 2").count(), 1, "{stderr}");
 }
+
+#[test]
+fn an_unknown_timestep_spacing_is_refused_with_the_choices() {
+    let stderr = refused(&[
+        "eval",
+        "--run",
+        "models/dp3-plug-insert",
+        "--spacing",
+        "sideways",
+    ]);
+    assert!(
+        stderr.contains("sideways") && stderr.contains("leading") && stderr.contains("trailing"),
+        "{stderr}"
+    );
+}
