@@ -112,6 +112,16 @@ fn write_sane_episodes(path: &Path, count: u64, len: usize, points: usize) {
     writer.finish().expect("finish");
 }
 
+/// A scratch directory holding four 24-step sane episodes (`demo.mcap`, 8 points) and the
+/// parsed [`TINY_DP3`] config: the set-up of most training tests here.
+fn tiny_dp3_setup(name: &str) -> (TempDir, PathBuf, poco_eval::PolicyConfig) {
+    let dir = TempDir::new(name);
+    let data = dir.path().join("demo.mcap");
+    write_sane_episodes(&data, 4, 24, 8);
+    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    (dir, data, config)
+}
+
 fn checkpoint_files(run: &Path) -> Vec<(String, Vec<u8>)> {
     let latest = std::fs::read_to_string(run.join("checkpoints/latest")).expect("latest");
     let dir = run.join("checkpoints").join(latest.trim());
@@ -499,10 +509,7 @@ fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
 
     use poco_eval::train::{TrainOptions, TrainOutcome, train};
 
-    let dir = TempDir::new("e2e-interrupt");
-    let data = dir.path().join("demo.mcap");
-    write_sane_episodes(&data, 4, 24, 8);
-    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let (dir, data, config) = tiny_dp3_setup("e2e-interrupt");
     // Unsharded and data-parallel (2 shards) runs both resume bit for bit.
     for shards in [1, 2] {
         let options = |out: &Path, resume: bool, interrupt: Option<Arc<AtomicBool>>| TrainOptions {
@@ -585,10 +592,7 @@ fn an_interruption_after_an_epochs_last_batch_checkpoints_the_whole_epoch() {
 fn a_run_directory_in_use_is_refused_and_a_refused_new_run_leaves_nothing() {
     use poco_eval::train::{RunLock, train};
 
-    let dir = TempDir::new("e2e-lock");
-    let data = dir.path().join("demo.mcap");
-    write_sane_episodes(&data, 4, 24, 8);
-    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let (dir, data, config) = tiny_dp3_setup("e2e-lock");
     let options =
         |out: &Path, config: Option<poco_eval::PolicyConfig>| train_options(config, &data, out);
     let run = dir.path().join("run");
@@ -690,10 +694,7 @@ fn interrupt_by_signal(signal: &str) {
 fn resume_refuses_another_config_or_data_and_records_an_extension() {
     use poco_eval::train::{TrainOptions, TrainOutcome, train};
 
-    let dir = TempDir::new("e2e-resume-changes");
-    let data = dir.path().join("demo.mcap");
-    write_sane_episodes(&data, 4, 24, 8);
-    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let (dir, data, config) = tiny_dp3_setup("e2e-resume-changes");
     let run = dir.path().join("run");
     train(&train_options(Some(config.clone()), &data, &run)).unwrap();
     let resume = |config: Option<poco_eval::PolicyConfig>, data: &Path| TrainOptions {
@@ -733,10 +734,7 @@ fn resume_refuses_another_config_or_data_and_records_an_extension() {
 fn a_run_without_a_checkpoint_starts_over_on_resume_and_dead_writers_temporaries_are_swept() {
     use poco_eval::train::train;
 
-    let dir = TempDir::new("e2e-restart");
-    let data = dir.path().join("demo.mcap");
-    write_sane_episodes(&data, 4, 24, 8);
-    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let (dir, data, config) = tiny_dp3_setup("e2e-restart");
     let straight = dir.path().join("straight");
     train(&train_options(Some(config.clone()), &data, &straight)).unwrap();
     // A run killed before its first checkpoint: config.toml and run.json, no checkpoint, and
@@ -901,10 +899,7 @@ fn a_diverging_run_stops_naming_the_step_and_batch_and_writes_no_bad_checkpoint(
 fn a_tampered_state_json_is_refused_on_resume() {
     use poco_eval::train::{TrainOptions, train};
 
-    let dir = TempDir::new("e2e-state");
-    let data = dir.path().join("demo.mcap");
-    write_sane_episodes(&data, 4, 24, 8);
-    let config = poco_eval::PolicyConfig::from_toml_str(TINY_DP3).unwrap();
+    let (dir, data, config) = tiny_dp3_setup("e2e-state");
     let run = dir.path().join("run");
     train(&TrainOptions {
         stop_after: Some(1),
@@ -1011,4 +1006,83 @@ fn a_damaged_newest_checkpoint_is_refused_by_eval_and_resume_falls_back_to_an_ol
     {
         assert!(*a == b, "{name} differs after the fallback");
     }
+}
+
+/// A tmpfs of `bytes` mounted at `dir` for the life of the guard (needs the right to mount:
+/// root in a container; `None` where mounting is not possible).
+struct SmallDisk(PathBuf);
+
+impl SmallDisk {
+    fn mount(dir: &Path, bytes: u64) -> Option<SmallDisk> {
+        std::fs::create_dir_all(dir).ok()?;
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
+            .arg(dir)
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| SmallDisk(dir.to_path_buf()))
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// Bytes of every file under `dir`.
+fn bytes_under(dir: &Path) -> u64 {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .map(|e| {
+                    let p = e.path();
+                    if p.is_dir() {
+                        bytes_under(&p)
+                    } else {
+                        e.metadata().map_or(0, |m| m.len())
+                    }
+                })
+                .sum()
+        })
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_full_disk_fails_the_save_clearly_and_leaves_the_previous_checkpoint_intact() {
+    use poco_eval::train::{TrainOptions, train};
+
+    let (dir, data, config) = tiny_dp3_setup("e2e-full-disk");
+    // How much one epoch's run takes, measured on the ordinary disk.
+    let probe = dir.path().join("probe");
+    let one_epoch = |out: &Path| TrainOptions {
+        stop_after: Some(1),
+        ..train_options(Some(config.clone()), &data, out)
+    };
+    train(&one_epoch(&probe)).unwrap();
+    let used = bytes_under(&probe);
+    // A disk with room for that and a third more: the next checkpoint cannot be written.
+    let mount_point = dir.path().join("small");
+    let Some(_disk) = SmallDisk::mount(&mount_point, used + used / 3) else {
+        println!("skipped: this machine does not allow mounting a tmpfs");
+        return;
+    };
+    let run = mount_point.join("run");
+    train(&one_epoch(&run)).unwrap();
+    let before = checkpoint_files(&run);
+    let e = train(&TrainOptions {
+        resume: true,
+        ..train_options(None, &data, &run)
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("No space left") && e.contains(run.to_str().unwrap()),
+        "{e}"
+    );
+    // The newest complete checkpoint is the one before, byte for byte, and still loads.
+    assert!(checkpoint_files(&run) == before);
+    poco_eval::Policy::load(&run).unwrap();
 }

@@ -150,6 +150,13 @@ pub fn load_tensors_checked<E: From<TensorError>>(
     check: impl FnOnce(&[DeclaredTensor]) -> std::result::Result<(), E>,
 ) -> std::result::Result<Vec<(String, Tensor)>, E> {
     let path = path.as_ref();
+    let (mut reader, slots) = open_header(path)?;
+    check(&declared(&slots))?;
+    Ok(read_data(path, &mut reader, slots)?)
+}
+
+/// Opens `path` and reads its header; the reader is left at the start of the data.
+fn open_header(path: &Path) -> Result<(std::io::BufReader<std::fs::File>, Vec<Slot>)> {
     let io = |source| TensorError::Io {
         path: path.to_path_buf(),
         source,
@@ -158,20 +165,12 @@ pub fn load_tensors_checked<E: From<TensorError>>(
     let len = file.metadata().map_err(io)?.len();
     let mut reader = std::io::BufReader::new(file);
     let slots = read_header(path, &mut reader, len)?;
-    check(&declared(&slots))?;
-    Ok(read_data(path, &mut reader, slots)?)
+    Ok((reader, slots))
 }
 
 /// The tensors a safetensors file declares (name order), from its header alone.
 pub fn declared_tensors(path: impl AsRef<Path>) -> Result<Vec<DeclaredTensor>> {
-    let path = path.as_ref();
-    let io = |source| TensorError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let len = file.metadata().map_err(io)?.len();
-    let slots = read_header(path, &mut std::io::BufReader::new(file), len)?;
+    let (_, slots) = open_header(path.as_ref())?;
     Ok(declared(&slots))
 }
 
