@@ -331,6 +331,8 @@ pub fn collect(options: &CollectOptions, mode: ProgressMode) -> Result<CollectRe
     if let Some(dir) = options.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| EvalError::io(dir, "create", e))?;
     }
+    // One writer per data file: a second collect into it is refused while this one runs.
+    let _lock = crate::train::RunLock::acquire_for_file(&options.out)?;
     let mut writer = EpisodeWriter::create(&options.out)?;
     let mut progress = Progress::new(mode, "collect", options.episodes as u64);
     let (mut kept, mut steps) = (0usize, 0usize);
@@ -443,6 +445,7 @@ pub fn collect_pose(options: &CollectPoseOptions, mode: ProgressMode) -> Result<
         regrasp_period_s: options.seconds_per_grasp,
         ..PoseCollection::default()
     };
+    let _lock = crate::train::RunLock::acquire_for_file(&options.out)?;
     let mut writer = PoseSequenceWriter::create(&options.out)?;
     let mut progress = Progress::new(mode, "collect-pose", options.sequences as u64);
     let (mut samples, mut in_contact) = (0usize, 0usize);

@@ -24,21 +24,40 @@ impl RunLock {
     /// Locks `run_dir` (creating it), or fails naming the process that holds it.
     pub fn acquire(run_dir: &Path) -> Result<RunLock> {
         std::fs::create_dir_all(run_dir).map_err(|e| EvalError::io(run_dir, "create", e))?;
-        let path = run_dir.join(LOCK_FILE);
+        Self::lock(
+            &run_dir.join(LOCK_FILE),
+            run_dir,
+            "is in use by another poco process",
+        )
+    }
+
+    /// Locks the data file `path` a writer is about to produce (through `.NAME.lock` beside
+    /// it), so two `poco collect` into one file are refused instead of the later rename
+    /// silently replacing the other's episodes.
+    pub fn acquire_for_file(path: &Path) -> Result<RunLock> {
+        let name = path.file_name().ok_or_else(|| EvalError::Input {
+            what: "--out",
+            message: format!("{} names no file", path.display()),
+        })?;
+        let lock = path.with_file_name(format!(".{}.lock", name.to_string_lossy()));
+        Self::lock(&lock, path, "is being written by another poco process")
+    }
+
+    fn lock(path: &Path, subject: &Path, busy: &str) -> Result<RunLock> {
         let mut file = OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
-            .open(&path)
-            .map_err(|e| EvalError::io(&path, "open", e))?;
+            .open(path)
+            .map_err(|e| EvalError::io(path, "open", e))?;
         match file.try_lock() {
             Ok(()) => {
                 let pid = std::process::id().to_string();
                 file.set_len(0)
                     .and_then(|()| file.seek(SeekFrom::Start(0)))
                     .and_then(|_| file.write_all(pid.as_bytes()))
-                    .map_err(|e| EvalError::io(&path, "write", e))?;
+                    .map_err(|e| EvalError::io(path, "write", e))?;
                 Ok(RunLock { _file: file })
             }
             Err(TryLockError::WouldBlock) => {
@@ -47,10 +66,9 @@ impl RunLock {
                 let _ = file.read_to_string(&mut holder);
                 let holder = holder.trim();
                 Err(EvalError::checkpoint(
-                    run_dir,
+                    subject,
                     format!(
-                        "is in use by another poco process{} (it holds {}); wait for it to finish \
-                         or choose another --out",
+                        "{busy}{} (it holds {}); wait for it to finish or choose another --out",
                         if holder.is_empty() {
                             String::new()
                         } else {
@@ -60,7 +78,7 @@ impl RunLock {
                     ),
                 ))
             }
-            Err(TryLockError::Error(e)) => Err(EvalError::io(&path, "lock", e)),
+            Err(TryLockError::Error(e)) => Err(EvalError::io(path, "lock", e)),
         }
     }
 }
@@ -87,5 +105,22 @@ mod tests {
         // The file stays behind and does not block anyone.
         assert!(run.join(LOCK_FILE).is_file());
         RunLock::acquire(&run).unwrap();
+    }
+
+    #[test]
+    fn a_data_file_being_written_is_refused_to_a_second_writer() {
+        let dir = TempDir::new("file-lock");
+        let out = dir.path().join("plug.mcap");
+        let first = RunLock::acquire_for_file(&out).unwrap();
+        let err = RunLock::acquire_for_file(&out).unwrap_err().to_string();
+        assert!(
+            err.contains("plug.mcap") && err.contains("being written by another poco process"),
+            "{err}"
+        );
+        // Another file in the same directory is not affected.
+        RunLock::acquire_for_file(&dir.path().join("other.mcap")).unwrap();
+        drop(first);
+        RunLock::acquire_for_file(&out).unwrap();
+        assert!(dir.path().join(".plug.mcap.lock").is_file());
     }
 }
