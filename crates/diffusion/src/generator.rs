@@ -80,6 +80,17 @@ pub enum GeneratorConfig {
 }
 
 impl GeneratorConfig {
+    /// The `kind` a config file names it by (`"ddpm"`, `"ddim"`, `"reference_guided"`,
+    /// `"flow_matching"`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            GeneratorConfig::Ddpm(_) => "ddpm",
+            GeneratorConfig::Ddim(_) => "ddim",
+            GeneratorConfig::ReferenceGuided(_) => "reference_guided",
+            GeneratorConfig::FlowMatching(_) => "flow_matching",
+        }
+    }
+
     /// Builds the generator for chunks of shape `chunk`.
     pub fn build(&self, chunk: ChunkShape) -> Result<Box<dyn ActionGenerator>> {
         Ok(match self {
@@ -206,4 +217,23 @@ pub(crate) fn weighted_channel_mse(
         .mul(&weights)?
         .sum_all()?
         .mul_scalar(1.0 / rows as f32)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{DdimConfig, DdpmConfig, FlowMatchingConfig, ReferenceGuidedConfig};
+
+    #[test]
+    fn kind_is_the_config_files_tag() {
+        for c in [
+            GeneratorConfig::Ddpm(DdpmConfig::default()),
+            GeneratorConfig::Ddim(DdimConfig::default()),
+            GeneratorConfig::ReferenceGuided(ReferenceGuidedConfig::default()),
+            GeneratorConfig::FlowMatching(FlowMatchingConfig::default()),
+        ] {
+            let v = serde_json::to_value(&c).unwrap();
+            assert_eq!(v["kind"], c.kind());
+        }
+    }
 }

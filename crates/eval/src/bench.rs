@@ -120,10 +120,7 @@ pub fn workspace_normalizer(points: bool) -> Normalizer {
 }
 
 fn generator_kind(config: &PolicyConfig) -> String {
-    serde_json::to_value(&config.generator)
-        .ok()
-        .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
-        .unwrap_or_else(|| "unknown".into())
+    config.generator.kind().to_string()
 }
 
 /// A policy of `config` with fresh weights and two observations of the simulator at its sensor

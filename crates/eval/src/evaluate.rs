@@ -253,10 +253,7 @@ pub struct EvalReport {
 }
 
 fn generator_kind(policy: &Policy) -> String {
-    serde_json::to_value(&policy.config().generator)
-        .ok()
-        .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
-        .unwrap_or_else(|| "unknown".into())
+    policy.config().generator.kind().to_string()
 }
 
 /// The optimiser step in a checkpoint directory name (`step-0000001200` → 1200).

@@ -104,10 +104,7 @@ pub struct AblationTable {
 }
 
 fn generator_kind(config: &crate::PolicyConfig) -> String {
-    serde_json::to_value(&config.generator)
-        .ok()
-        .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
-        .unwrap_or_else(|| "unknown".into())
+    config.generator.kind().to_string()
 }
 
 fn median(values: &[f64]) -> Option<f64> {

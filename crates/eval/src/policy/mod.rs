@@ -241,10 +241,7 @@ impl Policy {
             GeneratorConfig::Ddim(c) => c.spacing = spacing,
             GeneratorConfig::Ddpm(c) => c.spacing = spacing,
             other => {
-                let kind = serde_json::to_value(&*other)
-                    .ok()
-                    .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
-                    .unwrap_or_default();
+                let kind = other.kind();
                 return Err(EvalError::config(
                     "generator.spacing",
                     format!(
