@@ -92,6 +92,10 @@ fn setup(config_file: &str) -> Setup {
 }
 
 fn bench_train_step(c: &mut Criterion) {
+    // As the `poco` binary does (set POCO_BENCH_DEFAULT_MALLOC=1 to measure without it).
+    if std::env::var_os("POCO_BENCH_DEFAULT_MALLOC").is_none() {
+        poco_tensor::profile::tune_allocator_for_training();
+    }
     let mut group = c.benchmark_group("train_step");
     group.sample_size(10);
     for file in ["pocodp3.toml", "dp3.toml"] {
@@ -106,6 +110,7 @@ fn bench_train_step(c: &mut Criterion) {
             AdamW::new(s.policy.store().trainable(), AdamWConfig::default()).expect("adamw");
         let mut rng = Rng::new(0);
         let mut step = || {
+            poco_tensor::profile::mark();
             let loss = s.policy.training_loss(&batch, &mut rng).expect("loss");
             let grads = loss.backward().expect("backward");
             optimizer.step(&grads).expect("step");
@@ -115,6 +120,8 @@ fn bench_train_step(c: &mut Criterion) {
         // assembled once), then what `poco train` runs per step (batch assembly included), with
         // 1 shard and with one shard per thread.
         let reps = 10;
+        step();
+        poco_tensor::profile::reset();
         let t = Instant::now();
         for _ in 0..reps {
             step();
@@ -125,6 +132,14 @@ fn bench_train_step(c: &mut Criterion) {
             per_step * 1e3,
             batch_size as f64 / per_step
         );
+        if poco_tensor::profile::enabled() {
+            // POCO_PROFILE_OPS=1: where the time of those steps went, by op.
+            println!(
+                "{file}: op profile of {reps} steps\n{}",
+                poco_tensor::profile::report_table()
+            );
+            poco_tensor::profile::reset();
+        }
         let threads = rayon::current_num_threads();
         let mut shard_counts = vec![1];
         if threads > 1 {

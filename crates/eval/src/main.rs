@@ -61,6 +61,9 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Keep freed activation buffers for reuse instead of faulting in fresh pages every op
+    // (docs/benchmarks.md, "Training throughput").
+    poco_tensor::profile::tune_allocator_for_training();
     let result = match cli.command {
         Command::Robot(args) => cli_robot::run(args).map(|()| ExitCode::SUCCESS),
         Command::Collect(args) => cli_data::run_collect(args).map(|()| ExitCode::SUCCESS),

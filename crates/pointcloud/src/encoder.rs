@@ -173,6 +173,19 @@ impl PointNetEncoder {
         }
         let mut h = points.clone();
         for layer in &self.layers {
+            if let (Some(norm), true, Some(bias)) = (&layer.norm, layer.relu, layer.linear.bias()) {
+                // Linear → LayerNorm → ReLU as one op, tile by tile in cache: the same forward
+                // values as the three ops, and a backward pass without the intermediate arrays
+                // (docs/benchmarks.md, "Training throughput").
+                h = h.linear_layer_norm_relu(
+                    &layer.linear.weight().value(),
+                    &bias.value(),
+                    &norm.weight().value(),
+                    &norm.bias().value(),
+                    norm.eps(),
+                )?;
+                continue;
+            }
             h = layer.linear.forward(&h)?;
             if let Some(norm) = &layer.norm {
                 h = norm.forward(&h)?;

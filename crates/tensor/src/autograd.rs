@@ -329,7 +329,8 @@ impl Tensor {
                 continue;
             };
             let needs: Vec<bool> = node.inputs.iter().map(|t| t.node.is_some()).collect();
-            let grads = backward(&g, &node.inputs, &needs)?;
+            let grads =
+                crate::profile::backward_op(node.name, || backward(&g, &node.inputs, &needs))?;
             drop(g);
             for ((input, need), ig) in node.inputs.iter().zip(&needs).zip(grads) {
                 let (Some(child), Some(ig)) = (&input.node, ig) else {

@@ -88,9 +88,10 @@ pub(crate) fn par_for(m: usize, n: usize, k: usize) -> Par {
 /// `dst_stride`. The caller guarantees the logical shapes agree (checked in debug builds).
 ///
 /// faer is handed the column-major form of the problem, Cᵀ = Bᵀ·Aᵀ, whose three operands are
-/// column-major views of row-major data: measured on AVX-512, faer is about twice as fast when
-/// its right operand is column-major, which here means A untransposed. A transposed A is
-/// therefore copied into row-major order first (m·k values against m·n·k multiply-adds).
+/// views of the row-major data, transposed or not, without copies. (Until 2026-12 a transposed
+/// A was first copied into row-major order; measured with faer 0.24 on AVX-512 that copy made
+/// the weight-gradient products of per-point layers — m, n ≤ 256, k = 32 768 — 3–4× slower and
+/// square products 10–40 % slower, so it was removed.)
 pub(crate) fn gemm(
     dst: &mut [f32],
     dst_stride: usize,
@@ -163,13 +164,6 @@ pub(crate) fn gemm(
         return;
     }
     let par = par.unwrap_or_else(|| par_for(m, n, k));
-    let a_copy;
-    let a = if a.transposed && n > 1 {
-        a_copy = materialize(&a);
-        Operand::new(&a_copy, m, k)
-    } else {
-        a
-    };
     // Not `MatMut::from_row_major_slice_with_stride_mut`: in faer 0.24.4 it builds the view
     // with row stride 1 and column stride `row_stride` (a column-major layout), so products
     // written through it land in the wrong places and past the end of the slice.

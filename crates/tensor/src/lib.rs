@@ -106,6 +106,7 @@ mod tensor;
 pub mod gradcheck;
 pub mod nn;
 pub mod optim;
+pub mod profile;
 
 pub use autograd::{Gradients, is_grad_enabled, no_grad};
 pub use checkpoint::{

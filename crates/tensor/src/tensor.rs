@@ -88,6 +88,7 @@ impl Tensor {
         backward: Box<BackwardFn>,
     ) -> Tensor {
         debug_assert_eq!(data.len(), shape.numel());
+        crate::profile::forward_op(name);
         Tensor {
             data,
             shape,

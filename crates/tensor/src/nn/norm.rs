@@ -74,6 +74,11 @@ impl LayerNorm {
     pub fn bias(&self) -> &Param {
         &self.bias
     }
+
+    /// ε, added to the variance.
+    pub fn eps(&self) -> f32 {
+        self.eps
+    }
 }
 
 impl Module for LayerNorm {

@@ -149,6 +149,10 @@ impl AdamW {
     /// One update of every parameter that has a gradient in `grads`.
     pub fn step(&mut self, grads: &Gradients) -> Result<()> {
         let c = self.config;
+        // Checks and state first (in parameter order), then the element-wise updates, one
+        // parameter per task on threads: each parameter's update reads and writes only its own
+        // values, so the result does not depend on the thread count.
+        let mut work: HashMap<u64, (&Param, &Tensor)> = HashMap::new();
         for p in &self.params {
             let Some(g) = grads.get(p) else { continue };
             if g.shape() != p.shape() {
@@ -164,6 +168,15 @@ impl AdamW {
                 exp_avg_sq: vec![0.0; n],
             });
             st.step += 1;
+            work.insert(p.id(), (p, g));
+        }
+        let jobs: Vec<(&Param, &Tensor, &mut Moments)> = self
+            .state
+            .iter_mut()
+            .filter_map(|(id, st)| work.get(id).map(|&(p, g)| (p, g, st)))
+            .collect();
+        let total: usize = jobs.iter().map(|(p, _, _)| p.numel()).sum();
+        let update_one = |(p, g, st): (&Param, &Tensor, &mut Moments)| -> Result<()> {
             let t = st.step as f64;
             let decay = (1.0 - c.lr * c.weight_decay) as f32;
             let w1 = (1.0 - c.beta1) as f32;
@@ -175,21 +188,33 @@ impl AdamW {
             let bc2_sqrt = bias_correction2.sqrt() as f32;
             let eps = c.eps as f32;
             let mut theta = p.detached().to_vec();
-            let g = g.data();
-            for i in 0..n {
-                theta[i] *= decay;
-                let m = st.exp_avg[i];
+            // One pass of element-wise arithmetic (zipped slices, no bounds checks, so the
+            // compiler vectorises it; sqrt and division are correctly rounded in every lane, so
+            // the bits are those of the scalar loop).
+            for (((t, m), v), &g) in theta
+                .iter_mut()
+                .zip(st.exp_avg.iter_mut())
+                .zip(st.exp_avg_sq.iter_mut())
+                .zip(g.data())
+            {
+                *t *= decay;
                 // torch.lerp: weight < 0.5 → start + w·(end − start), else end − (end − start)(1 − w).
-                st.exp_avg[i] = if w1 < 0.5 {
-                    m + w1 * (g[i] - m)
+                *m = if w1 < 0.5 {
+                    *m + w1 * (g - *m)
                 } else {
-                    g[i] - (g[i] - m) * (1.0 - w1)
+                    g - (g - *m) * (1.0 - w1)
                 };
-                st.exp_avg_sq[i] = st.exp_avg_sq[i] * beta2 + w2 * g[i] * g[i];
-                let denom = st.exp_avg_sq[i].sqrt() / bc2_sqrt + eps;
-                theta[i] += -step_size * (st.exp_avg[i] / denom);
+                *v = *v * beta2 + w2 * g * g;
+                let denom = v.sqrt() / bc2_sqrt + eps;
+                *t += -step_size * (*m / denom);
             }
-            p.set_data(theta)?;
+            p.set_data(theta)
+        };
+        if total >= 1 << 16 && rayon::current_num_threads() > 1 {
+            use rayon::prelude::*;
+            jobs.into_par_iter().try_for_each(update_one)?;
+        } else {
+            jobs.into_iter().try_for_each(update_one)?;
         }
         self.steps += 1;
         Ok(())

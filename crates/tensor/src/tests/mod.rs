@@ -9,6 +9,7 @@ mod basic_ops;
 mod checkpoint;
 mod conv_norm;
 mod fixtures;
+mod fused;
 mod layers;
 mod optim;
 mod training;
