@@ -465,6 +465,9 @@ impl Tensor {
         let (o, k) = (weight.shape[0], weight.shape[2]);
         check_bias(op, bias, o)?;
         let lo = out_size(op, l, k, stride, padding)?;
+        if super::conv1d_cl::applies(b, lo) {
+            return Ok(self.conv1d_channels_last(weight, bias, stride, padding, lo));
+        }
         let g = Geom {
             b,
             c,
@@ -488,6 +491,90 @@ impl Tensor {
             Shape::from_known(&[b, o, lo]),
             op,
         ))
+    }
+
+    /// conv1d on the channels-last path (see `conv1d_cl`); shapes already checked.
+    pub(crate) fn conv1d_channels_last(
+        &self,
+        weight: &Tensor,
+        bias: Option<&Tensor>,
+        stride: usize,
+        padding: usize,
+        lo: usize,
+    ) -> Tensor {
+        use super::conv1d_cl::{Conv1dGeom, backward, forward};
+        let g = Conv1dGeom {
+            b: self.shape[0],
+            c: self.shape[1],
+            l: self.shape[2],
+            o: weight.shape[0],
+            k: weight.shape[2],
+            stride,
+            pad: padding,
+            lo,
+        };
+        let out_shape = Shape::from_known(&[g.b, g.o, lo]);
+        let mut inputs = vec![self, weight];
+        if let Some(b) = bias {
+            inputs.push(b);
+        }
+        let track = tracking(&inputs);
+        let (y, col) = forward(self.data(), weight.data(), bias.map(|b| b.data()), &g);
+        if !track {
+            return Tensor::from_parts(y, out_shape);
+        }
+        Tensor::from_op(
+            y,
+            out_shape,
+            "conv1d",
+            inputs.into_iter().cloned().collect(),
+            Box::new(move |gy, ins, needs| {
+                let (gx, gw) = backward(gy, ins[1].data(), &col, &g, needs[0], needs[1]);
+                let mut grads = vec![gx, gw];
+                if ins.len() > 2 {
+                    grads.push(needs[2].then(|| bias_grad(gy, g.b, g.o, g.lo)));
+                }
+                Ok(grads)
+            }),
+        )
+    }
+
+    /// conv1d forced onto the channels-first path (the one single samples take), for tests
+    /// that compare the two.
+    #[cfg(test)]
+    pub(crate) fn conv1d_channels_first(
+        &self,
+        weight: &Tensor,
+        bias: Option<&Tensor>,
+        stride: usize,
+        padding: usize,
+    ) -> Tensor {
+        let (b, c, l) = (self.shape[0], self.shape[1], self.shape[2]);
+        let (o, k) = (weight.shape[0], weight.shape[2]);
+        let lo = (l + 2 * padding - k) / stride + 1;
+        let g = Geom {
+            b,
+            c,
+            h: 1,
+            w: l,
+            kh: 1,
+            kw: k,
+            sh: 1,
+            sw: stride,
+            ph: 0,
+            pw: padding,
+            ho: 1,
+            wo: lo,
+        };
+        conv_forward(
+            self,
+            weight,
+            bias,
+            g,
+            o,
+            Shape::from_known(&[b, o, lo]),
+            "conv1d",
+        )
     }
 
     /// 2-D convolution (PyTorch `conv2d`, groups 1, dilation 1), the same stride and padding

@@ -172,23 +172,42 @@ impl Tensor {
         if n == 0 {
             return arg_err("argmax", format!("axis {axis} of {} is empty", self.shape));
         }
+        if u32::try_from(n).is_err() {
+            return arg_err(
+                "argmax",
+                format!("axis {axis} of {} is longer than 2³²", self.shape),
+            );
+        }
         let x = self.data();
         let mut idx = vec![0usize; outer * inner];
         // Walk the reduced axis outermost so that every pass reads `inner` contiguous values
-        // (the per-position scan in axis order was a strided walk: 15 % of a PointNet forward).
-        let mut best = vec![0.0f32; inner];
-        for o in 0..outer {
-            let block = &x[o * n * inner..(o + 1) * n * inner];
-            let bi = &mut idx[o * inner..(o + 1) * inner];
-            best.copy_from_slice(&block[..inner]);
+        // (the per-position scan in axis order was a strided walk: 15 % of a PointNet forward),
+        // with branch-free updates on u32 positions so the compiler vectorises them; the
+        // `outer` blocks are independent and run on threads when large.
+        let one = |(block, bi): (&[f32], &mut [usize])| {
+            let mut best = block[..inner].to_vec();
+            let mut at = vec![0u32; inner];
             for j in 1..n {
                 let row = &block[j * inner..(j + 1) * inner];
-                for ((b, i), &v) in best.iter_mut().zip(bi.iter_mut()).zip(row) {
-                    if !b.is_nan() && (v > *b || v.is_nan()) {
-                        *b = v;
-                        *i = j;
-                    }
+                let ju = j as u32;
+                for ((b, i), &v) in best.iter_mut().zip(at.iter_mut()).zip(row) {
+                    let take = !b.is_nan() & ((v > *b) | v.is_nan());
+                    *b = if take { v } else { *b };
+                    *i = if take { ju } else { *i };
                 }
+            }
+            for (d, &a) in bi.iter_mut().zip(&at) {
+                *d = a as usize;
+            }
+        };
+        if inner > 0 {
+            if x.len() >= 1 << 18 && outer > 1 && rayon::current_num_threads() > 1 {
+                use rayon::prelude::*;
+                x.par_chunks(n * inner)
+                    .zip(idx.par_chunks_mut(inner))
+                    .for_each(one);
+            } else {
+                x.chunks(n * inner).zip(idx.chunks_mut(inner)).for_each(one);
             }
         }
         Ok(idx)

@@ -325,3 +325,92 @@ fn norm_gradients_match_finite_differences() {
         &[x4.clone(), w4.clone(), b4.clone()],
     );
 }
+
+/// Σ r ⊙ conv(x, w, b) and its gradients with respect to x, w and b.
+fn conv1d_grads(
+    f: impl Fn(&Tensor, &Tensor, &Tensor) -> Tensor,
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let (x, w, b) = (x.with_grad(), w.with_grad(), b.with_grad());
+    let y = f(&x, &w, &b);
+    let r = randn(y.dims(), 77, 1.0);
+    let g = y.mul(&r).unwrap().sum_all().unwrap().backward().unwrap();
+    (
+        y.to_vec(),
+        [&x, &w, &b]
+            .iter()
+            .map(|t| g.wrt(t).unwrap().to_vec())
+            .collect(),
+    )
+}
+
+#[test]
+fn conv1d_channels_last_matches_channels_first() {
+    // The U-Net's shapes (kernel 5, padding 2; the stride-2 downsampling conv) and odd ones.
+    for (b, c, l, o, k, s, p) in [
+        (64, 10, 16, 32, 5, 1, 2),
+        (32, 24, 8, 12, 3, 2, 1),
+        (30, 5, 17, 7, 4, 3, 0),
+        (2, 3, 70, 4, 5, 1, 4),
+    ] {
+        let x = randn(&[b, c, l], 1, 1.0);
+        let w = randn(&[o, c, k], 2, 0.3);
+        let bias = randn(&[o], 3, 0.3);
+        let lo = (l + 2 * p - k) / s + 1;
+        assert!(
+            crate::ops::conv1d_cl::applies(b, lo),
+            "{b}×{lo} must take the new path"
+        );
+        let (ya, ga) = conv1d_grads(
+            |x, w, bb| x.conv1d(w, Some(bb), s, p).unwrap(),
+            &x,
+            &w,
+            &bias,
+        );
+        let (yb, gb) = conv1d_grads(
+            |x, w, bb| x.conv1d_channels_first(w, Some(bb), s, p),
+            &x,
+            &w,
+            &bias,
+        );
+        assert_close(&ya, &yb, 1e-5);
+        for (k, (u, v)) in ga.iter().zip(&gb).enumerate() {
+            assert_close(u, v, 1e-4);
+            assert!(u.iter().any(|&e| e != 0.0), "gradient {k} is all zero");
+        }
+    }
+}
+
+#[test]
+fn conv1d_channels_last_gradients_match_finite_differences() {
+    // b·lo = 2·64 = 128 output positions: the smallest batch on the channels-last path.
+    let x = randn(&[2, 3, 64], 5, 1.0);
+    let w = randn(&[4, 3, 5], 6, 0.3);
+    let bias = randn(&[4], 7, 0.3);
+    assert!(crate::ops::conv1d_cl::applies(2, 64));
+    gc(|v| v[0].conv1d(&v[1], Some(&v[2]), 1, 2), &[x, w, bias]);
+}
+
+#[test]
+fn conv1d_channels_last_is_identical_on_one_and_two_threads() {
+    let x = randn(&[64, 64, 16], 8, 1.0);
+    let w = randn(&[128, 64, 5], 9, 0.1);
+    let bias = randn(&[128], 10, 0.1);
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                conv1d_grads(
+                    |x, w, bb| x.conv1d(w, Some(bb), 1, 2).unwrap(),
+                    &x,
+                    &w,
+                    &bias,
+                )
+            })
+    };
+    assert_eq!(run(1), run(2));
+}
