@@ -7,11 +7,13 @@
 //! only the first shard updates the running statistics. Every shard draws its diffusion noise from
 //! a generator forked off the run's noise generator in shard order, and the reduction order is
 //! fixed, so a run is bit-reproducible for a given shard count whatever the thread scheduling.
+//! Each shard runs on a one-thread pool of its own (its ops do not split further), so with more
+//! than one shard the result does not depend on the machine's thread count either.
 //! One shard is exactly the unsharded step.
 
 use poco_tensor::nn::without_running_stats;
 use poco_tensor::{Gradients, Rng};
-use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
 
 use crate::dataset::{Dataset, Window};
 use crate::error::Result;
@@ -34,18 +36,36 @@ pub fn batch_loss_and_gradients(
         return shard_loss(policy, dataset, windows, noise);
     }
     let rngs: Vec<Rng> = (0..s).map(|_| noise.fork()).collect();
-    let parts: Vec<Result<(f32, Gradients)>> = rngs
-        .into_par_iter()
-        .enumerate()
-        .map(|(i, mut rng)| {
-            let part = &windows[i * n / s..(i + 1) * n / s];
-            if i == 0 {
-                shard_loss(policy, dataset, part, &mut rng)
-            } else {
-                without_running_stats(|| shard_loss(policy, dataset, part, &mut rng))
-            }
-        })
-        .collect();
+    let pools = shard_pools(s)?;
+    // Each shard on a one-thread pool of its own: the ops inside a shard then run sequentially
+    // (no nested splitting of small products over the same two cores), and every op sees one
+    // thread whatever the machine, so a step depends only on the shard count.
+    let parts: Vec<Result<(f32, Gradients)>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = rngs
+            .into_iter()
+            .enumerate()
+            .map(|(i, mut rng)| {
+                let pool = pools[i].clone();
+                scope.spawn(move || {
+                    pool.install(|| {
+                        let part = &windows[i * n / s..(i + 1) * n / s];
+                        if i == 0 {
+                            shard_loss(policy, dataset, part, &mut rng)
+                        } else {
+                            without_running_stats(|| shard_loss(policy, dataset, part, &mut rng))
+                        }
+                    })
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| match h.join() {
+                Ok(r) => r,
+                Err(p) => std::panic::resume_unwind(p),
+            })
+            .collect()
+    });
     let mut value = 0.0f64;
     let mut grads = Gradients::new();
     for (i, part) in parts.into_iter().enumerate() {
@@ -58,6 +78,25 @@ pub fn batch_loss_and_gradients(
         grads.accumulate(&g, weight)?;
     }
     Ok((value as f32, grads))
+}
+
+/// `count` one-thread rayon pools, built once per process and reused by every step.
+fn shard_pools(count: usize) -> Result<Vec<Arc<rayon::ThreadPool>>> {
+    static POOLS: Mutex<Vec<Arc<rayon::ThreadPool>>> = Mutex::new(Vec::new());
+    let mut pools = POOLS.lock().unwrap_or_else(|e| e.into_inner());
+    while pools.len() < count {
+        let i = pools.len();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .thread_name(move |_| format!("poco-shard-{i}"))
+            .build()
+            .map_err(|e| crate::error::EvalError::Input {
+                what: "training shards",
+                message: format!("cannot start shard thread {i}: {e}"),
+            })?;
+        pools.push(Arc::new(pool));
+    }
+    Ok(pools[..count].to_vec())
 }
 
 /// One shard's loss and gradients (none if the loss is not finite).
