@@ -46,9 +46,9 @@ pub struct TrainArgs {
     /// --resume).
     #[arg(long, value_name = "N", value_parser = crate::at_least_one)]
     stop_after: Option<usize>,
-    /// Data-parallel shards per batch, run on rayon's threads (default: one per thread,
+    /// Data-parallel shards per batch, each on a thread of its own (default: one per thread,
     /// `RAYON_NUM_THREADS` or the machine's cores). Results are bit-reproducible for a given
-    /// shard count; 1 is the unsharded step.
+    /// shard count; 1 is the unsharded step (its ops use all threads).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1024))]
     shards: Option<u64>,
     /// Print the summary as JSON.

@@ -63,7 +63,7 @@ pub struct TrainOptions {
     pub progress: ProgressMode,
     /// Set by a Ctrl-C handler: finish the current step, checkpoint, return.
     pub interrupt: Option<Arc<AtomicBool>>,
-    /// Data-parallel shards per batch, run on rayon's threads (`None`: one per thread of the
+    /// Data-parallel shards per batch, each on a thread of its own (`None`: one per thread of the
     /// current pool, i.e. `RAYON_NUM_THREADS` or the machine's cores). Results are
     /// bit-reproducible for a given shard count; one shard is the unsharded step.
     pub shards: Option<usize>,
