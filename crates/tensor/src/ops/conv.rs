@@ -34,6 +34,32 @@ pub(crate) struct Geom {
 }
 
 impl Geom {
+    /// A conv1d over `[b, c, l]` as a 2-D convolution of height 1.
+    fn conv1d(
+        b: usize,
+        c: usize,
+        l: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        lo: usize,
+    ) -> Geom {
+        Geom {
+            b,
+            c,
+            h: 1,
+            w: l,
+            kh: 1,
+            kw: k,
+            sh: 1,
+            sw: stride,
+            ph: 0,
+            pw: pad,
+            ho: 1,
+            wo: lo,
+        }
+    }
+
     /// Rows of the column matrix: c·kh·kw.
     fn k(&self) -> usize {
         self.c * self.kh * self.kw
@@ -468,20 +494,7 @@ impl Tensor {
         if super::conv1d_cl::applies(b, lo) {
             return Ok(self.conv1d_channels_last(weight, bias, stride, padding, lo));
         }
-        let g = Geom {
-            b,
-            c,
-            h: 1,
-            w: l,
-            kh: 1,
-            kw: k,
-            sh: 1,
-            sw: stride,
-            ph: 0,
-            pw: padding,
-            ho: 1,
-            wo: lo,
-        };
+        let g = Geom::conv1d(b, c, l, k, stride, padding, lo);
         Ok(conv_forward(
             self,
             weight,
@@ -552,20 +565,7 @@ impl Tensor {
         let (b, c, l) = (self.shape[0], self.shape[1], self.shape[2]);
         let (o, k) = (weight.shape[0], weight.shape[2]);
         let lo = (l + 2 * padding - k) / stride + 1;
-        let g = Geom {
-            b,
-            c,
-            h: 1,
-            w: l,
-            kh: 1,
-            kw: k,
-            sh: 1,
-            sw: stride,
-            ph: 0,
-            pw: padding,
-            ho: 1,
-            wo: lo,
-        };
+        let g = Geom::conv1d(b, c, l, k, stride, padding, lo);
         conv_forward(
             self,
             weight,

@@ -9,12 +9,13 @@
 //! LayerNorm adjoint and both products of the Linear layer. What is kept for the backward pass
 //! is the output and the normalised pre-activation `x̂ = (z − μ)/σ` (with σ⁻¹ per row).
 //!
-//! The forward arithmetic per element is that of [`Tensor::linear`], [`Tensor::layer_norm`] and
+//! The row statistics use the LayerNorm op's f64 lane sums. The forward arithmetic per element is that of [`Tensor::linear`], [`Tensor::layer_norm`] and
 //! [`Tensor::relu`] in sequence (the same row statistics in f64, the same `(z − μ)·σ⁻¹·γ + β`).
 //! The parameter gradients are summed over fixed blocks of [`PART`] rows (in parallel when large)
 //! and the block sums added in block order, so results do not depend on the thread count; they
 //! differ from the unfused chain's (which sums over all rows at once) by rounding only.
 
+use super::norm::{LANES, fold_lanes, lane_sum};
 use crate::autograd::tracking;
 use crate::error::{Result, arg_err, shape_err};
 use crate::gemm::{Operand, gemm};
@@ -30,24 +31,6 @@ const PART: usize = 8 * TILE;
 
 /// Rows from which tiles are spread over threads.
 const PAR_ROWS: usize = 2 * PART;
-
-/// Lanes of the f64 row sums (as in the unfused LayerNorm, so the statistics are the same).
-const LANES: usize = 8;
-
-fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
-    let mut acc = [0.0f64; LANES];
-    let chunks = row.chunks_exact(LANES);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for (a, &v) in acc.iter_mut().zip(c) {
-            *a += f(v);
-        }
-    }
-    for (a, &v) in acc.iter_mut().zip(rest) {
-        *a += f(v);
-    }
-    ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
-}
 
 /// Parameter-gradient partial sums of one block of rows.
 struct Partial {
@@ -245,8 +228,7 @@ impl Tensor {
                                 lane_pass(gh, hs);
                             }
                             lane_pass(gc.remainder(), hc.remainder());
-                            let s2 = ((s2l[0] + s2l[4]) + (s2l[2] + s2l[6]))
-                                + ((s2l[1] + s2l[5]) + (s2l[3] + s2l[7]));
+                            let s2 = fold_lanes(&s2l);
                             let (c1, c2) = ((s1 / nout as f64) as f32, (s2 / nout as f64) as f32);
                             let rs = rstd[r];
                             for (o, &hv) in gzr.iter_mut().zip(hr) {

@@ -240,11 +240,11 @@ fn plane_norm(
 /// Layer normalisation over rows of `d` contiguous elements, affine per position.
 /// Lanes of the f64 row sums below: independent accumulators that vectorise (a single running
 /// f64 sum cannot be reordered, so it ran one addition at a time).
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 
 /// `Σ f(row[j])` in f64 over [`LANES`] interleaved accumulators, folded in a fixed order.
 #[inline]
-fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
+pub(crate) fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
     let mut acc = [0.0f64; LANES];
     let chunks = row.chunks_exact(LANES);
     let rest = chunks.remainder();
@@ -261,7 +261,7 @@ fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
 
 /// The accumulators pairwise, in a fixed order.
 #[inline]
-fn fold_lanes(acc: &[f64; LANES]) -> f64 {
+pub(crate) fn fold_lanes(acc: &[f64; LANES]) -> f64 {
     ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
 }
 

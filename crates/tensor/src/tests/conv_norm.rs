@@ -399,18 +399,14 @@ fn conv1d_channels_last_is_identical_on_one_and_two_threads() {
     let w = randn(&[128, 64, 5], 9, 0.1);
     let bias = randn(&[128], 10, 0.1);
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                conv1d_grads(
-                    |x, w, bb| x.conv1d(w, Some(bb), 1, 2).unwrap(),
-                    &x,
-                    &w,
-                    &bias,
-                )
-            })
+        super::with_threads(threads, || {
+            conv1d_grads(
+                |x, w, bb| x.conv1d(w, Some(bb), 1, 2).unwrap(),
+                &x,
+                &w,
+                &bias,
+            )
+        })
     };
     assert_eq!(run(1), run(2));
 }

@@ -117,15 +117,11 @@ fn fused_layer_is_identical_on_one_and_two_threads() {
     let x = randn(&[40, 128, 6], 3, 1.0);
     let l = layer(6, 32, 5);
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                let mut out = vec![no_grad(|| fused(&x, &l)).to_vec()];
-                out.extend(grads(fused, &x, &l));
-                out
-            })
+        super::with_threads(threads, || {
+            let mut out = vec![no_grad(|| fused(&x, &l)).to_vec()];
+            out.extend(grads(fused, &x, &l));
+            out
+        })
     };
     assert_eq!(run(1), run(2));
 }

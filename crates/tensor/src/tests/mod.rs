@@ -54,6 +54,15 @@ pub(crate) fn assert_close(a: &[f32], b: &[f32], tol: f32) {
     }
 }
 
+/// Runs `f` on a fresh rayon pool of `threads` threads (for thread-count independence tests).
+pub(crate) fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
 pub(crate) fn gc(f: impl Fn(&[Tensor]) -> crate::Result<Tensor>, inputs: &[Tensor]) {
     check_gradients(f, inputs, GradCheck::default()).unwrap();
 }

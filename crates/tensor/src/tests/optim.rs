@@ -196,49 +196,45 @@ fn ema_copies_frozen_parameters_and_buffers() {
 fn adamw_is_identical_on_one_and_two_threads() {
     // Enough parameters (2 × 70 000 values) for the updates to run on threads.
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                let store = ParamStore::new(3);
-                let a = store
-                    .root()
-                    .param(
-                        "a",
-                        &[70_000],
-                        Init::Normal {
-                            mean: 0.0,
-                            std: 1.0,
-                        },
-                    )
+        super::with_threads(threads, || {
+            let store = ParamStore::new(3);
+            let a = store
+                .root()
+                .param(
+                    "a",
+                    &[70_000],
+                    Init::Normal {
+                        mean: 0.0,
+                        std: 1.0,
+                    },
+                )
+                .unwrap();
+            let b = store
+                .root()
+                .param(
+                    "b",
+                    &[350, 200],
+                    Init::Normal {
+                        mean: 0.0,
+                        std: 1.0,
+                    },
+                )
+                .unwrap();
+            let mut opt = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
+            for _ in 0..3 {
+                let loss = a
+                    .value()
+                    .square()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .add(&b.value().tanh().unwrap().sum_all().unwrap())
                     .unwrap();
-                let b = store
-                    .root()
-                    .param(
-                        "b",
-                        &[350, 200],
-                        Init::Normal {
-                            mean: 0.0,
-                            std: 1.0,
-                        },
-                    )
-                    .unwrap();
-                let mut opt = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
-                for _ in 0..3 {
-                    let loss = a
-                        .value()
-                        .square()
-                        .unwrap()
-                        .sum_all()
-                        .unwrap()
-                        .add(&b.value().tanh().unwrap().sum_all().unwrap())
-                        .unwrap();
-                    opt.step(&loss.backward().unwrap()).unwrap();
-                }
-                let bits = |t: Tensor| t.to_vec().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-                (bits(a.detached()), bits(b.detached()))
-            })
+                opt.step(&loss.backward().unwrap()).unwrap();
+            }
+            let bits = |t: Tensor| t.to_vec().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            (bits(a.detached()), bits(b.detached()))
+        })
     };
     assert_eq!(run(1), run(2));
 }
