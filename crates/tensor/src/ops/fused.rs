@@ -9,8 +9,9 @@
 //! LayerNorm adjoint and both products of the Linear layer. What is kept for the backward pass
 //! is the output and the normalised pre-activation `x̂ = (z − μ)/σ` (with σ⁻¹ per row).
 //!
-//! The row statistics use the LayerNorm op's f64 lane sums. The forward arithmetic per element is that of [`Tensor::linear`], [`Tensor::layer_norm`] and
-//! [`Tensor::relu`] in sequence (the same row statistics in f64, the same `(z − μ)·σ⁻¹·γ + β`).
+//! The forward arithmetic per element is that of [`Tensor::linear`], [`Tensor::layer_norm`] and
+//! [`Tensor::relu`] in sequence (the LayerNorm op's f64 lane sums for the row statistics, the
+//! same `(z − μ)·σ⁻¹·γ + β`), so the forward output is bit-identical to the three ops.
 //! The parameter gradients are summed over fixed blocks of [`PART`] rows (in parallel when large)
 //! and the block sums added in block order, so results do not depend on the thread count; they
 //! differ from the unfused chain's (which sums over all rows at once) by rounding only.
