@@ -145,3 +145,14 @@ fn fused_layer_refuses_mismatched_shapes() {
             .is_err()
     );
 }
+
+#[test]
+fn fused_forward_is_bit_identical_to_a_parallel_unfused_chain() {
+    // 2048 × 64 → 128: the unfused Linear is large enough to run faer on two threads, the fused
+    // op's tiles run sequentially on each thread.
+    let x = randn(&[16, 128, 64], 11, 1.0);
+    let l = layer(64, 128, 12);
+    let (a, b) = super::with_threads(2, || no_grad(|| (fused(&x, &l), unfused(&x, &l))));
+    let bits = |t: &Tensor| t.to_vec().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b));
+}
