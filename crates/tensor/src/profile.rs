@@ -140,7 +140,7 @@ pub fn reset() {
 /// A training step allocates and frees buffers of 1–16 MB hundreds of times (activations and
 /// gradients of the per-point layers). glibc serves those with `mmap` and gives them back with
 /// `munmap`, so every step faults in fresh zeroed pages: 3.7–4.8 × fewer page faults and about 9 %
-/// less CPU time per step of `configs/cpu/pocodp3.toml` with this setting (docs/benchmarks.md).
+/// less CPU time over the train-step bench with these settings (docs/benchmarks.md).
 /// Sets `M_MMAP_THRESHOLD` to 32 MiB (the largest glibc accepts), `M_TRIM_THRESHOLD` to 1 GiB
 /// and `M_TOP_PAD` to 64 MiB. The process then keeps up to that much freed memory mapped.
 /// Returns whether the settings were applied (false on targets other than Linux with glibc,

@@ -532,7 +532,7 @@ impl Tensor {
             inputs.push(b);
         }
         let track = tracking(&inputs);
-        let (y, col) = forward(self.data(), weight.data(), bias.map(|b| b.data()), &g);
+        let (y, col, wr) = forward(self.data(), weight.data(), bias.map(|b| b.data()), &g);
         if !track {
             return Tensor::from_parts(y, out_shape);
         }
@@ -542,7 +542,7 @@ impl Tensor {
             "conv1d",
             inputs.into_iter().cloned().collect(),
             Box::new(move |gy, ins, needs| {
-                let (gx, gw) = backward(gy, ins[1].data(), &col, &g, needs[0], needs[1]);
+                let (gx, gw) = backward(gy, &wr, &col, &g, needs[0], needs[1]);
                 let mut grads = vec![gx, gw];
                 if ins.len() > 2 {
                     grads.push(needs[2].then(|| bias_grad(gy, g.b, g.o, g.lo)));

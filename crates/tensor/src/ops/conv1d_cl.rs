@@ -120,13 +120,14 @@ fn im2col_cl(xt: &[f32], g: &Conv1dGeom) -> Vec<f32> {
     col
 }
 
-/// Forward: returns `y [B, O, lo]` and the column matrix (for the backward pass).
+/// Forward: returns `y [B, O, lo]`, the column matrix and the re-laid weight `[O, K·C]` (both
+/// for the backward pass).
 pub(crate) fn forward(
     x: &[f32],
     w: &[f32],
     bias: Option<&[f32]>,
     g: &Conv1dGeom,
-) -> (Vec<f32>, Vec<f32>) {
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let xt = transpose_batched(x, g.c, g.l);
     let col = im2col_cl(&xt, g);
     drop(xt);
@@ -145,14 +146,14 @@ pub(crate) fn forward(
         bias.is_some(),
         None,
     );
-    (transpose_batched(&yt, g.lo, g.o), col)
+    (transpose_batched(&yt, g.lo, g.o), col, wr)
 }
 
 /// Backward: the input gradient `[B, C, L]` (if `need_x`) and the weight gradient `[O, C, K]`
-/// (if `need_w`) from `gy [B, O, lo]`, the weight and the saved column matrix.
+/// (if `need_w`) from `gy [B, O, lo]` and the forward's column matrix and re-laid weight.
 pub(crate) fn backward(
     gy: &[f32],
-    w: &[f32],
+    wr: &[f32],
     col: &[f32],
     g: &Conv1dGeom,
     need_x: bool,
@@ -172,13 +173,12 @@ pub(crate) fn backward(
         weight_from_kc(&gwr, g)
     });
     let gx = need_x.then(|| {
-        let wr = weight_to_kc(w, g);
         let mut dcol = vec![0.0f32; g.rows() * g.kc()];
         gemm(
             &mut dcol,
             g.kc(),
             Operand::new(&gyt, g.rows(), g.o),
-            Operand::new(&wr, g.o, g.kc()),
+            Operand::new(wr, g.o, g.kc()),
             false,
             None,
         );
