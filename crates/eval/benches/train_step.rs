@@ -7,7 +7,9 @@
 //! ```
 //!
 //! Samples per second = batch size / time per step (printed after the criterion report).
-//! `POCO_BENCH_DOWN_DIMS=64,128,256` overrides the configs' U-Net widths (`denoiser.down_dims`).
+//! `POCO_BENCH_DOWN_DIMS=64,128,256` overrides the configs' U-Net widths (`denoiser.down_dims`);
+//! `POCO_BENCH_CONFIGS=dp3.toml` measures only the named configs (comma-separated, from
+//! configs/cpu; default `pocodp3.toml,dp3.toml`).
 
 use std::path::Path;
 use std::time::Instant;
@@ -98,7 +100,11 @@ fn bench_train_step(c: &mut Criterion) {
     }
     let mut group = c.benchmark_group("train_step");
     group.sample_size(10);
-    for file in ["pocodp3.toml", "dp3.toml"] {
+    let files = std::env::var("POCO_BENCH_CONFIGS")
+        .ok()
+        .filter(|f| !f.trim().is_empty())
+        .unwrap_or_else(|| "pocodp3.toml,dp3.toml".to_string());
+    for file in files.split(',').map(str::trim) {
         let s = setup(file);
         let batch_size = s.policy.config().training.batch_size;
         let windows: Vec<_> = s.dataset.train_windows()[..batch_size].to_vec();

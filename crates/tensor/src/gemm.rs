@@ -188,26 +188,7 @@ pub(crate) fn gemm(
     }
 }
 
-/// Executes `vzeroupper` when the CPU has AVX.
-///
-/// faer 0.24's AVX-512 matrix kernels return with the upper halves of the vector registers
-/// dirty. Until the next `vzeroupper`, every legacy-SSE instruction that thread runs (the
-/// default x86-64 target compiles scalar f32 code to SSE, and glibc's `expf`/`log1pf` are SSE
-/// code) pays a false dependency on the upper state: training a small U-Net spent over 40 % of
-/// its time in `expf`/`log1pf` (Mish) until this was added after every faer product.
-pub(crate) fn clear_upper_simd_state() {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx")]
-        fn zero_upper() {
-            std::arch::x86_64::_mm256_zeroupper();
-        }
-        if std::arch::is_x86_feature_detected!("avx") {
-            // SAFETY: AVX was detected at run time just above.
-            unsafe { zero_upper() }
-        }
-    }
-}
+pub(crate) use crate::simd::clear_upper_simd_state;
 
 /// The logical matrix of `op` copied into a dense row-major buffer.
 fn materialize(op: &Operand<'_>) -> Vec<f32> {

@@ -41,7 +41,8 @@ impl ConvBlock {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.norm.forward(&self.conv.forward(x)?)?.mish()?)
+        // GroupNorm → Mish fused (equal to the two ops to rounding; one pass per group).
+        Ok(self.norm.forward_mish(&self.conv.forward(x)?)?)
     }
 }
 

@@ -133,6 +133,17 @@ impl GroupNorm {
     pub fn groups(&self) -> usize {
         self.groups
     }
+
+    /// `mish(self.forward(x))` as one fused op ([`Tensor::group_norm_mish`]): equal to the
+    /// two ops to rounding, one pass per group (the diffusion U-Net's conv block).
+    pub fn forward_mish(&self, x: &Tensor) -> Result<Tensor> {
+        x.group_norm_mish(
+            self.groups,
+            &self.weight.value(),
+            &self.bias.value(),
+            self.eps,
+        )
+    }
 }
 
 impl Module for GroupNorm {

@@ -7,6 +7,7 @@ pub(crate) mod binary;
 pub(crate) mod conv;
 pub(crate) mod conv1d_cl;
 pub(crate) mod fused;
+pub(crate) mod group_norm_mish;
 pub(crate) mod layout;
 pub(crate) mod loss;
 pub(crate) mod matmul;

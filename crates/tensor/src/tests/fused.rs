@@ -156,3 +156,132 @@ fn fused_forward_is_bit_identical_to_a_parallel_unfused_chain() {
     let bits = |t: &Tensor| t.to_vec().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&a), bits(&b));
 }
+
+// ---- mish(group_norm(x)) ----
+
+fn gn_params(c: usize, seed: u64) -> (Tensor, Tensor) {
+    (
+        randn(&[c], seed, 0.5).add_scalar(1.0).unwrap(),
+        randn(&[c], seed + 1, 0.3),
+    )
+}
+
+/// Gradients of Σ r ⊙ f(x, γ, β) with respect to x, γ and β.
+fn gn_grads(
+    f: impl Fn(&Tensor, &Tensor, &Tensor) -> Tensor,
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+) -> Vec<Vec<f32>> {
+    let (x, w, b) = (x.with_grad(), w.with_grad(), b.with_grad());
+    let y = f(&x, &w, &b);
+    let r = randn(y.dims(), 98, 1.0);
+    let gr = y.mul(&r).unwrap().sum_all().unwrap().backward().unwrap();
+    [&x, &w, &b]
+        .iter()
+        .map(|t| gr.wrt(t).unwrap().to_vec())
+        .collect()
+}
+
+#[test]
+fn group_norm_mish_matches_group_norm_then_mish() {
+    // U-Net shapes (8 groups over 16/8/4 positions), one group per channel, a rank-4 input,
+    // a plane length that is not a multiple of the 16 lanes, and one large enough for threads.
+    for (dims, groups) in [
+        (vec![3usize, 64, 16], 8usize),
+        (vec![2, 256, 4], 8),
+        (vec![4, 6, 7], 6),
+        (vec![2, 8, 3, 5], 2),
+        (vec![64, 128, 8], 8),
+    ] {
+        let c = dims[1];
+        let x = randn(&dims, c as u64, 2.0).add_scalar(0.5).unwrap();
+        let (w, b) = gn_params(c, 5);
+        let fused = |x: &Tensor, w: &Tensor, b: &Tensor| x.group_norm_mish(groups, w, b, 1e-5).unwrap();
+        let chain = |x: &Tensor, w: &Tensor, b: &Tensor| {
+            x.group_norm(groups, Some(w), Some(b), 1e-5)
+                .unwrap()
+                .mish()
+                .unwrap()
+        };
+        let (p, q) = no_grad(|| (fused(&x, &w, &b), chain(&x, &w, &b)));
+        assert_eq!(p.dims(), q.dims());
+        assert_close(&p.to_vec(), &q.to_vec(), 2e-6);
+        for (k, (u, v)) in gn_grads(fused, &x, &w, &b)
+            .iter()
+            .zip(&gn_grads(chain, &x, &w, &b))
+            .enumerate()
+        {
+            let scale = v.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let d = u.iter().zip(v).fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
+            assert!(
+                d <= 1e-5 * (1.0 + scale),
+                "input {k} of {dims:?}/{groups}: max difference {d} (scale {scale})"
+            );
+        }
+    }
+}
+
+#[test]
+fn group_norm_mish_matches_a_float64_reference_and_the_softplus_threshold() {
+    // Hand-checkable: one group of [1, 2, 2] = {−1, 1, 3, 5}: μ = 2, σ² = 5; γ = (1, 4) and
+    // β = (0, 30) put channel 1 above Mish's threshold 20 (identity there).
+    let x = Tensor::from_vec(vec![-1.0, 1.0, 3.0, 5.0], &[1, 2, 2]).unwrap();
+    let w = Tensor::from_vec(vec![1.0, 4.0], &[2]).unwrap();
+    let b = Tensor::from_vec(vec![0.0, 30.0], &[2]).unwrap();
+    let y = x.group_norm_mish(1, &w, &b, 1e-5).unwrap().to_vec();
+    let sd = (5.0f64 + 1e-5).sqrt();
+    let mish = |h: f64| if h > 20.0 { h } else { h * h.exp().ln_1p().tanh() };
+    let want = [
+        mish(-3.0 / sd),
+        mish(-1.0 / sd),
+        mish(4.0 / sd + 30.0),
+        mish(12.0 / sd + 30.0),
+    ];
+    for (g, w) in y.iter().zip(want) {
+        assert!((*g as f64 - w).abs() <= 1e-6 * (1.0 + w.abs()), "{y:?} vs {want:?}");
+    }
+}
+
+#[test]
+fn group_norm_mish_gradients_match_finite_differences() {
+    let x = randn(&[2, 4, 5], 21, 1.5);
+    let (w, b) = gn_params(4, 22);
+    gc(|v| v[0].group_norm_mish(2, &v[1], &v[2], 1e-5), &[x, w, b]);
+}
+
+#[test]
+fn group_norm_mish_is_identical_on_one_and_two_threads() {
+    // 64 × 128 × 8 = 65 536 elements: the groups run on threads.
+    let x = randn(&[64, 128, 8], 31, 1.0);
+    let (w, b) = gn_params(128, 32);
+    let f = |x: &Tensor, w: &Tensor, b: &Tensor| x.group_norm_mish(8, w, b, 1e-5).unwrap();
+    let run = |threads: usize| {
+        super::with_threads(threads, || {
+            let mut out = vec![no_grad(|| f(&x, &w, &b)).to_vec()];
+            out.extend(gn_grads(f, &x, &w, &b));
+            out
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn group_norm_mish_refuses_bad_groups_shapes_and_eps() {
+    let x = randn(&[2, 6, 4], 0, 1.0);
+    let (w, b) = gn_params(6, 0);
+    let e = x.group_norm_mish(4, &w, &b, 1e-5).unwrap_err().to_string();
+    assert!(e.contains("6 channels") && e.contains("4 groups"), "{e}");
+    let e = x
+        .group_norm_mish(2, &randn(&[5], 0, 1.0), &b, 1e-5)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("weight") && e.contains("[6]"), "{e}");
+    let e = randn(&[6], 0, 1.0)
+        .group_norm_mish(2, &w, &b, 1e-5)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("[B, C, *]"), "{e}");
+    assert!(x.group_norm_mish(2, &w, &b, -1.0).is_err());
+    assert!(x.group_norm_mish(0, &w, &b, 1e-5).is_err());
+}
