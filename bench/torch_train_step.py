@@ -128,6 +128,13 @@ def bench_config(path, args):
                step_median_ms=med * 1e3, step_min_ms=min(times) * 1e3, steps_per_s=1.0 / med,
                samples_per_s=b / med, repeat=args.repeat,
                parameters=sum(p.numel() for p in params))
+    if args.profile:
+        # Where PyTorch's step goes, op by op (self CPU time), to set beside POCO_PROFILE_OPS=1.
+        from torch.profiler import ProfilerActivity, profile
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(10):
+                step()
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=25))
     print(f"torch {torch.__version__} threads {args.threads} {path} batch {b}: "
           f"{row['step_median_ms']:.1f} ms per step median ({row['step_min_ms']:.1f} min) = "
           f"{row['steps_per_s']:.2f} steps/s, {row['samples_per_s']:.0f} samples/s, "
@@ -144,6 +151,8 @@ def main():
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--repeat", type=int, default=20)
     parser.add_argument("--json")
+    parser.add_argument("--profile", action="store_true",
+                        help="also print torch.profiler's per-op table over 10 steps (after the timing)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)

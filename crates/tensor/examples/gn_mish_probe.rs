@@ -7,7 +7,9 @@ use std::time::Instant;
 fn main() {
     let reps = 30;
     for (c, l) in [(64usize, 16usize), (128, 8), (256, 4), (128, 4), (64, 8)] {
-        let x = Tensor::randn(&[64, c, l], &mut Rng::new(1)).unwrap().with_grad();
+        let x = Tensor::randn(&[64, c, l], &mut Rng::new(1))
+            .unwrap()
+            .with_grad();
         let w = Tensor::randn(&[c], &mut Rng::new(2)).unwrap().with_grad();
         let b = Tensor::randn(&[c], &mut Rng::new(3)).unwrap().with_grad();
         let r = Tensor::randn(&[64, c, l], &mut Rng::new(4)).unwrap();

@@ -221,7 +221,10 @@ mod tests {
             ] {
                 // Below x = −87 the exponential is clamped: ~1e-36 instead of ~0.
                 let tol = (8.0 * f32::EPSILON as f64 * want.abs()).max(1e-34);
-                assert!((got as f64 - want).abs() <= tol, "mish({x}) = {got} vs {want}");
+                assert!(
+                    (got as f64 - want).abs() <= tol,
+                    "mish({x}) = {got} vs {want}"
+                );
                 // The two terms are O(1) and cancel near the minimum at x ≈ −1.19: absolute there.
                 let tol = 8.0 * f32::EPSILON as f64 * want_grad.abs().max(1.0);
                 assert!(

@@ -44,6 +44,14 @@ impl ConvBlock {
         // GroupNorm → Mish fused (equal to the two ops to rounding; one pass per group).
         Ok(self.norm.forward_mish(&self.conv.forward(x)?)?)
     }
+
+    /// The block followed by FiLM (`·scale + shift` per sample and channel, `[B, C]`), fused
+    /// into the GroupNorm → Mish pass.
+    fn forward_film(&self, x: &Tensor, scale: Option<&Tensor>, shift: &Tensor) -> Result<Tensor> {
+        Ok(self
+            .norm
+            .forward_mish_film(&self.conv.forward(x)?, scale, shift)?)
+    }
 }
 
 /// ConditionalResidualBlock1D: ConvBlock → FiLM → ConvBlock → + residual.
@@ -88,18 +96,16 @@ impl ResidualBlock {
 
     /// `x` `[B, C_in, L]`, `mish_cond` = Mish of the block condition `[B, cond_dim]`.
     fn forward(&self, x: &Tensor, mish_cond: &Tensor) -> Result<Tensor> {
-        let h = self.blocks[0].forward(x)?;
-        let batch = x.dims()[0];
         let embed = self.cond_encoder.forward(mish_cond)?;
         let c = self.out_channels;
+        // FiLM on the first conv block's output, fused into its GroupNorm → Mish pass.
         let h = match self.film {
             FilmMode::ScaleBias => {
-                let embed = embed.reshape(&[batch, 2 * c, 1])?;
                 let scale = embed.narrow(1, 0, c)?;
                 let bias = embed.narrow(1, c, c)?;
-                h.mul(&scale)?.add(&bias)?
+                self.blocks[0].forward_film(x, Some(&scale), &bias)?
             }
-            FilmMode::Bias => h.add(&embed.reshape(&[batch, c, 1])?)?,
+            FilmMode::Bias => self.blocks[0].forward_film(x, None, &embed)?,
         };
         let h = self.blocks[1].forward(&h)?;
         let residual = match &self.residual {

@@ -6,11 +6,11 @@
 //! AVX2+FMA, and portably. [`poco_tensor::simd::simd_level`] picks one per process at run time.
 //! A given machine always runs the same code path, so results are reproducible.
 
+pub use poco_tensor::simd::clear_upper_simd_state;
 pub(crate) use poco_tensor::simd::{LANES, madd, mish_one};
 /// Defines `$name(args)` running a `const FMA: bool` kernel on this CPU's best instruction set
 /// (poco-tensor's [`simd_dispatch!`](poco_tensor::simd_dispatch)).
 pub(crate) use poco_tensor::simd_dispatch as dispatch;
-pub use poco_tensor::simd::clear_upper_simd_state;
 
 /// Sums 16 lanes in a fixed pairwise order.
 #[inline(always)]

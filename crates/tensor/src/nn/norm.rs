@@ -144,6 +144,25 @@ impl GroupNorm {
             self.eps,
         )
     }
+
+    /// [`GroupNorm::forward_mish`] followed by FiLM, `·scale + shift` per sample and channel
+    /// (`[B, C]` or `[B, C, 1]`; no scale: shift only), as one fused op
+    /// ([`Tensor::group_norm_mish_film`]).
+    pub fn forward_mish_film(
+        &self,
+        x: &Tensor,
+        scale: Option<&Tensor>,
+        shift: &Tensor,
+    ) -> Result<Tensor> {
+        x.group_norm_mish_film(
+            self.groups,
+            &self.weight.value(),
+            &self.bias.value(),
+            self.eps,
+            scale,
+            shift,
+        )
+    }
 }
 
 impl Module for GroupNorm {

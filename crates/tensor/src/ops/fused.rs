@@ -41,6 +41,125 @@ struct Partial {
     gbeta: Vec<f64>,
 }
 
+/// Forward, per row of a tile: the LayerNorm statistics of `z` (f64 lane sums, as
+/// [`Tensor::layer_norm`]), `x̂` into `ht`, `1/σ` into `st`, and `relu(x̂·γ + β)` over `z` in
+/// `yt`. No fused multiply-adds, so every instruction set gives the unfused chain's bits; the
+/// dispatch only lets the loops use wide registers.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn normalise_rows<const FMA: bool>(
+    yt: &mut [f32],
+    ht: &mut [f32],
+    st: &mut [f32],
+    nout: usize,
+    gamma: &[f32],
+    beta: &[f32],
+    eps: f32,
+) {
+    for ((zr, hr), s) in yt
+        .chunks_exact_mut(nout)
+        .zip(ht.chunks_exact_mut(nout))
+        .zip(st)
+    {
+        let n = nout as f64;
+        let mean = lane_sum(zr, |v| v as f64) / n;
+        let var = lane_sum(zr, |v| (v as f64 - mean).powi(2)) / n;
+        let (m, rs) = (mean as f32, (1.0 / (var + eps as f64).sqrt()) as f32);
+        *s = rs;
+        for (((z, h), &g), &bt) in zr.iter_mut().zip(hr.iter_mut()).zip(gamma).zip(beta) {
+            let xh = (*z - m) * rs;
+            *h = xh;
+            let o = xh * g + bt;
+            *z = if o > 0.0 { o } else { 0.0 };
+        }
+    }
+}
+
+crate::simd_dispatch!(fn normalise_rows_dispatch(
+    yt: &mut [f32],
+    ht: &mut [f32],
+    st: &mut [f32],
+    nout: usize,
+    gamma: &[f32],
+    beta: &[f32],
+    eps: f32,
+) => normalise_rows);
+
+/// Backward, per row of a tile: the ReLU mask, the LayerNorm affine's gradients (into `part`)
+/// and the LayerNorm adjoint into `gzt` (the gradient of `z`); `g`, `y`, `xhat` and `rstd` are
+/// the tile's rows. No fused multiply-adds (see [`normalise_rows`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn backward_rows<const FMA: bool>(
+    gzt: &mut [f32],
+    g: &[f32],
+    y: &[f32],
+    xhat: &[f32],
+    rstd: &[f32],
+    gamma: &[f32],
+    part: &mut Partial,
+    nout: usize,
+    need_params: bool,
+) {
+    for (i, gzr) in gzt.chunks_exact_mut(nout).enumerate() {
+        let (gr, yr, hr) = (
+            &g[i * nout..(i + 1) * nout],
+            &y[i * nout..(i + 1) * nout],
+            &xhat[i * nout..(i + 1) * nout],
+        );
+        // ReLU mask, then the LayerNorm affine's gradients and ĝ = g·γ.
+        for (((((o, &gv), &yv), &hv), &gm), (a, c)) in gzr
+            .iter_mut()
+            .zip(gr)
+            .zip(yr)
+            .zip(hr)
+            .zip(gamma)
+            .zip(part.gg.iter_mut().zip(part.gbeta.iter_mut()))
+        {
+            let gl = if yv > 0.0 { gv } else { 0.0 };
+            *a += (gl * hv) as f64;
+            *c += gl as f64;
+            *o = gl * gm;
+        }
+        let s1 = lane_sum(gzr, |v| v as f64);
+        let mut s2l = [0.0f64; LANES];
+        let mut lane_pass = |gh: &[f32], hs: &[f32]| {
+            for (i, (&gv, &hv)) in gh.iter().zip(hs).enumerate() {
+                s2l[i] += (gv * hv) as f64;
+            }
+        };
+        let mut gc = gzr.chunks_exact(LANES);
+        let mut hc = hr.chunks_exact(LANES);
+        for (gh, hs) in (&mut gc).zip(&mut hc) {
+            lane_pass(gh, hs);
+        }
+        lane_pass(gc.remainder(), hc.remainder());
+        let s2 = fold_lanes(&s2l);
+        let (c1, c2) = ((s1 / nout as f64) as f32, (s2 / nout as f64) as f32);
+        let rs = rstd[i];
+        for (o, &hv) in gzr.iter_mut().zip(hr) {
+            *o = rs * (*o - c1 - hv * c2);
+        }
+        if need_params {
+            for (a, &v) in part.gb.iter_mut().zip(gzr.iter()) {
+                *a += v as f64;
+            }
+        }
+    }
+}
+
+crate::simd_dispatch!(fn backward_rows_dispatch(
+    gzt: &mut [f32],
+    g: &[f32],
+    y: &[f32],
+    xhat: &[f32],
+    rstd: &[f32],
+    gamma: &[f32],
+    part: &mut Partial,
+    nout: usize,
+    need_params: bool,
+) => backward_rows);
+
 impl Tensor {
     /// `relu(layer_norm(x·Wᵀ + b))` over the last dimension, as one op: `self` is `[…, in]`,
     /// `weight` `[out, in]`, `bias`, `norm_weight` (γ) and `norm_bias` (β) `[out]`; the result
@@ -113,23 +232,7 @@ impl Tensor {
                 true,
                 Some(Par::Seq),
             );
-            for ((zr, hr), s) in yt
-                .chunks_exact_mut(nout)
-                .zip(ht.chunks_exact_mut(nout))
-                .zip(st)
-            {
-                let n = nout as f64;
-                let mean = lane_sum(zr, |v| v as f64) / n;
-                let var = lane_sum(zr, |v| (v as f64 - mean).powi(2)) / n;
-                let (m, rs) = (mean as f32, (1.0 / (var + eps as f64).sqrt()) as f32);
-                *s = rs;
-                for (((z, h), &g), &bt) in zr.iter_mut().zip(hr.iter_mut()).zip(gamma).zip(beta) {
-                    let xh = (*z - m) * rs;
-                    *h = xh;
-                    let o = xh * g + bt;
-                    *z = if o > 0.0 { o } else { 0.0 };
-                }
-            }
+            normalise_rows_dispatch(yt, ht, st, nout, gamma, beta, eps);
         };
         // Tiles of TILE rows, the last one taking the remainder (TILE to 2·TILE − 1 rows), so
         // that no tile is a product of ≤ 16 rows, which the GEMM would run on another path
@@ -195,52 +298,18 @@ impl Tensor {
                     for (ti, t0) in (r0..r1).step_by(TILE).enumerate() {
                         let nr = TILE.min(r1 - t0);
                         let gzt = &mut gz[..nr * nout];
-                        for (i, gzr) in gzt.chunks_exact_mut(nout).enumerate() {
-                            let r = t0 + i;
-                            let (gr, yr, hr) = (
-                                &g[r * nout..(r + 1) * nout],
-                                &y[r * nout..(r + 1) * nout],
-                                &xhat[r * nout..(r + 1) * nout],
-                            );
-                            // ReLU mask, then the LayerNorm affine's gradients and ĝ = g·γ.
-                            for (((((o, &gv), &yv), &hv), &gm), (a, c)) in gzr
-                                .iter_mut()
-                                .zip(gr)
-                                .zip(yr)
-                                .zip(hr)
-                                .zip(gamma)
-                                .zip(part.gg.iter_mut().zip(part.gbeta.iter_mut()))
-                            {
-                                let gl = if yv > 0.0 { gv } else { 0.0 };
-                                *a += (gl * hv) as f64;
-                                *c += gl as f64;
-                                *o = gl * gm;
-                            }
-                            let s1 = lane_sum(gzr, |v| v as f64);
-                            let mut s2l = [0.0f64; LANES];
-                            let mut lane_pass = |gh: &[f32], hs: &[f32]| {
-                                for (i, (&gv, &hv)) in gh.iter().zip(hs).enumerate() {
-                                    s2l[i] += (gv * hv) as f64;
-                                }
-                            };
-                            let mut gc = gzr.chunks_exact(LANES);
-                            let mut hc = hr.chunks_exact(LANES);
-                            for (gh, hs) in (&mut gc).zip(&mut hc) {
-                                lane_pass(gh, hs);
-                            }
-                            lane_pass(gc.remainder(), hc.remainder());
-                            let s2 = fold_lanes(&s2l);
-                            let (c1, c2) = ((s1 / nout as f64) as f32, (s2 / nout as f64) as f32);
-                            let rs = rstd[r];
-                            for (o, &hv) in gzr.iter_mut().zip(hr) {
-                                *o = rs * (*o - c1 - hv * c2);
-                            }
-                            if need_params {
-                                for (a, &v) in part.gb.iter_mut().zip(gzr.iter()) {
-                                    *a += v as f64;
-                                }
-                            }
-                        }
+                        let span = t0 * nout..(t0 + nr) * nout;
+                        backward_rows_dispatch(
+                            gzt,
+                            &g[span.clone()],
+                            &y[span.clone()],
+                            &xhat[span],
+                            &rstd[t0..t0 + nr],
+                            gamma,
+                            &mut part,
+                            nout,
+                            need_params,
+                        );
                         let xt = &x[t0 * nin..(t0 + nr) * nin];
                         if need_params {
                             // gW += gzᵀ·x over the tile.

@@ -1,5 +1,7 @@
-//! Fused `mish(group_norm(x))`: the second half of the diffusion U-Net's conv block
-//! (Conv1d → GroupNorm → Mish), forward and backward, in one pass per group.
+//! Fused `mish(group_norm(x))`, optionally followed by FiLM (`·scale + shift` per sample and
+//! channel): the diffusion U-Net's conv block after its Conv1d (GroupNorm → Mish, and in the
+//! residual block's first conv block the FiLM conditioning), forward and backward, in one pass
+//! per group.
 //!
 //! Run as two ops, GroupNorm writes its output, Mish reads it and writes its own, and both
 //! backward passes go through memory again; GroupNorm's statistics run as one f64 addition at a
@@ -10,8 +12,10 @@
 //!   as [`Tensor::group_norm`]), then `y = mish(x·a_c + d_c)` with `a_c = γ_c/√(σ² + ε)` and
 //!   `d_c = β_c − μ·a_c`, Mish from the branch-free polynomial exponential of
 //!   [`crate::simd`] (the one poco-diffusion's packed inference U-Net uses), vectorised.
+//! - FiLM: `y = m·scale[b, c] + shift[b, c]` on the Mish output `m` of each channel.
 //! - backward: `h = x·a_c + d_c` is recomputed (nothing but the per-group mean and 1/σ is
-//!   kept), `ĝ = g·mish'(h)`, and the GroupNorm adjoint
+//!   kept; with FiLM, `m = mish(h)` too, for `d scale = Σ g·m` and `d shift = Σ g`),
+//!   `ĝ = g·scale·mish'(h)`, and the GroupNorm adjoint
 //!   `dx = (ĝγ_c − Σĝγ/n − x̂·Σ(ĝγx̂)/n)/σ`, `dγ_c = Σ ĝx̂`, `dβ_c = Σ ĝ` (f64 sums).
 //!
 //! The result equals `x.group_norm(G, γ, β, ε)?.mish()?` to rounding, not bit for bit (the
@@ -28,6 +32,14 @@ use std::sync::Arc;
 
 /// Elements from which groups are spread over threads.
 const PAR_ELEMS: usize = 1 << 15;
+
+/// The FiLM epilogue of one group: per-channel values of its sample.
+#[derive(Clone, Copy)]
+enum Film<'a> {
+    None,
+    Shift(&'a [f32]),
+    ScaleShift(&'a [f32], &'a [f32]),
+}
 
 /// `Σ f(v)` in f64 over [`LANES`] interleaved accumulators, folded pairwise in a fixed order.
 #[inline(always)]
@@ -90,6 +102,7 @@ fn forward_group<const FMA: bool>(
     gamma: &[f32],
     beta: &[f32],
     eps: f32,
+    film: Film<'_>,
     stats: &mut (f32, f32),
 ) {
     let n = x.len().max(1) as f64;
@@ -107,6 +120,23 @@ fn forward_group<const FMA: bool>(
         }
     }
     map_in_place(y, mish_one::<FMA>);
+    match film {
+        Film::None => {}
+        Film::Shift(shift) => {
+            for (ys, &b) in y.chunks_mut(s).zip(shift) {
+                for v in ys {
+                    *v += b;
+                }
+            }
+        }
+        Film::ScaleShift(scale, shift) => {
+            for ((ys, &a), &b) in y.chunks_mut(s).zip(scale).zip(shift) {
+                for v in ys {
+                    *v = madd::<FMA>(*v, a, b);
+                }
+            }
+        }
+    }
 }
 
 crate::simd_dispatch!(fn forward_group_dispatch(
@@ -116,6 +146,7 @@ crate::simd_dispatch!(fn forward_group_dispatch(
     gamma: &[f32],
     beta: &[f32],
     eps: f32,
+    film: Film<'_>,
     stats: &mut (f32, f32),
 ) => forward_group);
 
@@ -130,7 +161,10 @@ fn backward_group<const FMA: bool>(
     gamma: &[f32],
     beta: &[f32],
     stats: (f32, f32),
+    film: Film<'_>,
     sums: &mut [(f64, f64)],
+    film_sums: &mut [(f64, f64)],
+    scratch: &mut Vec<f32>,
 ) {
     let (m, r) = stats;
     let (mean, rstd) = (m as f64, r as f64);
@@ -142,16 +176,46 @@ fn backward_group<const FMA: bool>(
             *o = madd::<FMA>(v, a, d);
         }
     }
-    {
-        let (hc, ht) = gx.as_chunks_mut::<LANES>();
-        let (gc, gt) = g.as_chunks::<LANES>();
-        for (h, gv) in hc.iter_mut().zip(gc) {
-            for (h, &gv) in h.iter_mut().zip(gv) {
+    match film {
+        Film::None | Film::Shift(_) => {
+            if let Film::Shift(_) = film {
+                for (gs, fs) in g.chunks(s).zip(film_sums.iter_mut()) {
+                    fs.1 = gs.iter().map(|&v| v as f64).sum();
+                }
+            }
+            let (hc, ht) = gx.as_chunks_mut::<LANES>();
+            let (gc, gt) = g.as_chunks::<LANES>();
+            for (h, gv) in hc.iter_mut().zip(gc) {
+                for (h, &gv) in h.iter_mut().zip(gv) {
+                    *h = gv * mish_grad_one::<FMA>(*h);
+                }
+            }
+            for (h, &gv) in ht.iter_mut().zip(gt) {
                 *h = gv * mish_grad_one::<FMA>(*h);
             }
         }
-        for (h, &gv) in ht.iter_mut().zip(gt) {
-            *h = gv * mish_grad_one::<FMA>(*h);
+        Film::ScaleShift(scale, _) => {
+            // m = mish(h) into `scratch` and mish'(h) into gx, then per channel
+            // d scale = Σ g·m and ĝ = g·scale·mish'(h).
+            scratch.clear();
+            scratch.extend_from_slice(gx);
+            map_in_place(scratch, mish_one::<FMA>);
+            map_in_place(gx, mish_grad_one::<FMA>);
+            for (c, ((gs, ms), out)) in g
+                .chunks(s)
+                .zip(scratch.chunks(s))
+                .zip(gx.chunks_mut(s))
+                .enumerate()
+            {
+                let a = scale[c];
+                let (mut ds, mut dsh) = (0.0f64, 0.0f64);
+                for ((o, &gv), &mv) in out.iter_mut().zip(gs).zip(ms) {
+                    ds += (gv * mv) as f64;
+                    dsh += gv as f64;
+                    *o *= gv * a;
+                }
+                film_sums[c] = (ds, dsh);
+            }
         }
     }
     // Per channel Σ ĝ·x̂ and Σ ĝ; per group Σ ĝγ and Σ ĝγx̂.
@@ -159,9 +223,11 @@ fn backward_group<const FMA: bool>(
     for (c, (xs, gh)) in x.chunks(s).zip(gx.chunks(s)).enumerate() {
         let (sgx, sg) = if s < LANES {
             // Short planes (the U-Net's deepest levels): one accumulator each.
-            gh.iter().zip(xs).fold((0.0f64, 0.0f64), |(a, b), (&gv, &xv)| {
-                (a + (gv * ((xv - m) * r)) as f64, b + gv as f64)
-            })
+            gh.iter()
+                .zip(xs)
+                .fold((0.0f64, 0.0f64), |(a, b), (&gv, &xv)| {
+                    (a + (gv * ((xv - m) * r)) as f64, b + gv as f64)
+                })
         } else {
             let (mut sgx, mut sg) = ([0.0f64; LANES], [0.0f64; LANES]);
             for (i, (&gv, &xv)) in gh.iter().zip(xs).enumerate() {
@@ -192,8 +258,26 @@ crate::simd_dispatch!(fn backward_group_dispatch(
     gamma: &[f32],
     beta: &[f32],
     stats: (f32, f32),
+    film: Film<'_>,
     sums: &mut [(f64, f64)],
+    film_sums: &mut [(f64, f64)],
+    scratch: &mut Vec<f32>,
 ) => backward_group);
+
+/// Checks a FiLM operand: `[B, C]` or `[B, C, 1]`.
+fn check_film(op: &'static str, what: &str, t: &Tensor, b: usize, c: usize) -> Result<()> {
+    let d = t.dims();
+    if d == [b, c] || d == [b, c, 1] {
+        return Ok(());
+    }
+    shape_err(
+        op,
+        format!(
+            "{what} {} does not fit; expects [{b}, {c}] or [{b}, {c}, 1]",
+            t.shape()
+        ),
+    )
+}
 
 impl Tensor {
     /// `mish(group_norm(x))` as one op (the U-Net conv block's GroupNorm → Mish): input
@@ -208,14 +292,48 @@ impl Tensor {
         bias: &Tensor,
         eps: f32,
     ) -> Result<Tensor> {
-        let op = "group_norm_mish";
+        self.gn_mish(groups, weight, bias, eps, None, None)
+    }
+
+    /// [`Tensor::group_norm_mish`] followed by FiLM (feature-wise modulation, the U-Net's
+    /// conditioning): `y[b, c, :] = mish(group_norm(x))[b, c, :]·scale[b, c] + shift[b, c]`,
+    /// with `scale` (optional: shift only) and `shift` each `[B, C]` or `[B, C, 1]`. Equal to
+    /// the chain `…group_norm_mish(…)?.mul(scale)?.add(shift)?` to rounding, in one pass.
+    #[allow(clippy::too_many_arguments)]
+    pub fn group_norm_mish_film(
+        &self,
+        groups: usize,
+        weight: &Tensor,
+        bias: &Tensor,
+        eps: f32,
+        scale: Option<&Tensor>,
+        shift: &Tensor,
+    ) -> Result<Tensor> {
+        self.gn_mish(groups, weight, bias, eps, scale, Some(shift))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn gn_mish(
+        &self,
+        groups: usize,
+        weight: &Tensor,
+        bias: &Tensor,
+        eps: f32,
+        scale: Option<&Tensor>,
+        shift: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let op = if shift.is_some() {
+            "group_norm_mish_film"
+        } else {
+            "group_norm_mish"
+        };
         if eps.is_nan() || eps < 0.0 || eps.is_infinite() {
             return arg_err(op, format!("eps must be finite and ≥ 0, got {eps}"));
         }
         if self.rank() < 2 {
             return shape_err(op, format!("expects [B, C, *], got {}", self.shape()));
         }
-        let c = self.dims()[1];
+        let (nb, c) = (self.dims()[0], self.dims()[1]);
         if groups == 0 || !c.is_multiple_of(groups) {
             return arg_err(
                 op,
@@ -230,19 +348,35 @@ impl Tensor {
                 );
             }
         }
+        if let Some(t) = scale {
+            check_film(op, "scale", t, nb, c)?;
+        }
+        if let Some(t) = shift {
+            check_film(op, "shift", t, nb, c)?;
+        }
         let s: usize = self.dims()[2..].iter().product();
         let cpg = c / groups;
         let block = cpg * s;
         let xd = self.data();
         let (w, b) = (weight.data(), bias.data());
-        let ng = self.dims()[0] * groups;
+        let (sc, sh) = (scale.map(|t| t.data()), shift.map(|t| t.data()));
+        // The FiLM values of group gi (sample gi / groups, its channels).
+        let film_of = move |gi: usize| -> Film<'_> {
+            let at = (gi / groups) * c + (gi % groups) * cpg;
+            match (sc, sh) {
+                (Some(a), Some(b)) => Film::ScaleShift(&a[at..at + cpg], &b[at..at + cpg]),
+                (None, Some(b)) => Film::Shift(&b[at..at + cpg]),
+                _ => Film::None,
+            }
+        };
+        let ng = nb * groups;
         let par = xd.len() >= PAR_ELEMS && block > 0;
         let mut y = vec![0.0f32; xd.len()];
         let mut stats = vec![(0.0f32, 0.0f32); ng];
         let fwd = |(gi, (ys, st)): (usize, (&mut [f32], &mut (f32, f32)))| {
             let cs = (gi % groups) * cpg..(gi % groups + 1) * cpg;
             let xs = &xd[gi * block..(gi + 1) * block];
-            forward_group_dispatch(xs, ys, s, &w[cs.clone()], &b[cs], eps, st);
+            forward_group_dispatch(xs, ys, s, &w[cs.clone()], &b[cs], eps, film_of(gi), st);
         };
         if block > 0 {
             if par {
@@ -257,20 +391,39 @@ impl Tensor {
                     .for_each(fwd);
             }
         }
-        if !tracking(&[self, weight, bias]) {
+        let mut inputs = vec![self, weight, bias];
+        inputs.extend(scale);
+        inputs.extend(shift);
+        if !tracking(&inputs) {
             return Ok(Tensor::from_parts(y, self.shape));
         }
         let stats = Arc::new(stats);
+        let (has_scale, has_shift) = (scale.is_some(), shift.is_some());
         Ok(Tensor::from_op(
             y,
             self.shape,
             op,
-            vec![self.clone(), weight.clone(), bias.clone()],
+            inputs.into_iter().cloned().collect(),
             Box::new(move |g, ins, needs| {
                 let (xd, w, b) = (ins[0].data(), ins[1].data(), ins[2].data());
+                let sc = has_scale.then(|| ins[3].data());
+                let sh = has_shift.then(|| ins[if has_scale { 4 } else { 3 }].data());
+                let film_of = |gi: usize| -> Film<'_> {
+                    let at = (gi / groups) * c + (gi % groups) * cpg;
+                    match (sc, sh) {
+                        (Some(a), Some(b)) => Film::ScaleShift(&a[at..at + cpg], &b[at..at + cpg]),
+                        (None, Some(b)) => Film::Shift(&b[at..at + cpg]),
+                        _ => Film::None,
+                    }
+                };
                 let mut gx = vec![0.0f32; xd.len()];
                 let mut sums = vec![(0.0f64, 0.0f64); ng * cpg];
-                let bwd = |(gi, (out, sm)): (usize, (&mut [f32], &mut [(f64, f64)]))| {
+                let mut film_sums = vec![(0.0f64, 0.0f64); ng * cpg];
+                let bwd = |scratch: &mut Vec<f32>,
+                           (gi, (out, (sm, fs))): (
+                    usize,
+                    (&mut [f32], (&mut [(f64, f64)], &mut [(f64, f64)])),
+                )| {
                     let cs = (gi % groups) * cpg..(gi % groups + 1) * cpg;
                     let range = gi * block..(gi + 1) * block;
                     backward_group_dispatch(
@@ -281,20 +434,24 @@ impl Tensor {
                         &w[cs.clone()],
                         &b[cs],
                         stats[gi],
+                        film_of(gi),
                         sm,
+                        fs,
+                        scratch,
                     );
                 };
                 if block > 0 {
                     if par {
                         gx.par_chunks_mut(block)
-                            .zip(sums.par_chunks_mut(cpg))
+                            .zip(sums.par_chunks_mut(cpg).zip(film_sums.par_chunks_mut(cpg)))
                             .enumerate()
-                            .for_each(bwd);
+                            .for_each_init(Vec::new, bwd);
                     } else {
+                        let mut scratch = Vec::new();
                         gx.chunks_mut(block)
-                            .zip(sums.chunks_mut(cpg))
+                            .zip(sums.chunks_mut(cpg).zip(film_sums.chunks_mut(cpg)))
                             .enumerate()
-                            .for_each(bwd);
+                            .for_each(|item| bwd(&mut scratch, item));
                     }
                 }
                 // Per-channel sums over the samples, in sample order ((b, c) = index b·C + c).
@@ -305,11 +462,21 @@ impl Tensor {
                     }
                     acc.into_iter().map(|v| v as f32).collect()
                 };
-                Ok(vec![
+                let per_sample = |pick: fn(&(f64, f64)) -> f64| -> Vec<f32> {
+                    film_sums.iter().map(|v| pick(v) as f32).collect()
+                };
+                let mut grads = vec![
                     needs[0].then_some(gx),
                     needs[1].then(|| per_channel(|v| v.0)),
                     needs[2].then(|| per_channel(|v| v.1)),
-                ])
+                ];
+                if has_scale {
+                    grads.push(needs[3].then(|| per_sample(|v| v.0)));
+                }
+                if has_shift {
+                    grads.push(needs[grads.len()].then(|| per_sample(|v| v.1)));
+                }
+                Ok(grads)
             }),
         ))
     }

@@ -197,7 +197,8 @@ fn group_norm_mish_matches_group_norm_then_mish() {
         let c = dims[1];
         let x = randn(&dims, c as u64, 2.0).add_scalar(0.5).unwrap();
         let (w, b) = gn_params(c, 5);
-        let fused = |x: &Tensor, w: &Tensor, b: &Tensor| x.group_norm_mish(groups, w, b, 1e-5).unwrap();
+        let fused =
+            |x: &Tensor, w: &Tensor, b: &Tensor| x.group_norm_mish(groups, w, b, 1e-5).unwrap();
         let chain = |x: &Tensor, w: &Tensor, b: &Tensor| {
             x.group_norm(groups, Some(w), Some(b), 1e-5)
                 .unwrap()
@@ -213,7 +214,10 @@ fn group_norm_mish_matches_group_norm_then_mish() {
             .enumerate()
         {
             let scale = v.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            let d = u.iter().zip(v).fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
+            let d = u
+                .iter()
+                .zip(v)
+                .fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
             assert!(
                 d <= 1e-5 * (1.0 + scale),
                 "input {k} of {dims:?}/{groups}: max difference {d} (scale {scale})"
@@ -231,7 +235,13 @@ fn group_norm_mish_matches_a_float64_reference_and_the_softplus_threshold() {
     let b = Tensor::from_vec(vec![0.0, 30.0], &[2]).unwrap();
     let y = x.group_norm_mish(1, &w, &b, 1e-5).unwrap().to_vec();
     let sd = (5.0f64 + 1e-5).sqrt();
-    let mish = |h: f64| if h > 20.0 { h } else { h * h.exp().ln_1p().tanh() };
+    let mish = |h: f64| {
+        if h > 20.0 {
+            h
+        } else {
+            h * h.exp().ln_1p().tanh()
+        }
+    };
     let want = [
         mish(-3.0 / sd),
         mish(-1.0 / sd),
@@ -239,7 +249,10 @@ fn group_norm_mish_matches_a_float64_reference_and_the_softplus_threshold() {
         mish(12.0 / sd + 30.0),
     ];
     for (g, w) in y.iter().zip(want) {
-        assert!((*g as f64 - w).abs() <= 1e-6 * (1.0 + w.abs()), "{y:?} vs {want:?}");
+        assert!(
+            (*g as f64 - w).abs() <= 1e-6 * (1.0 + w.abs()),
+            "{y:?} vs {want:?}"
+        );
     }
 }
 
@@ -284,4 +297,125 @@ fn group_norm_mish_refuses_bad_groups_shapes_and_eps() {
     assert!(e.contains("[B, C, *]"), "{e}");
     assert!(x.group_norm_mish(2, &w, &b, -1.0).is_err());
     assert!(x.group_norm_mish(0, &w, &b, 1e-5).is_err());
+}
+
+/// Gradients of Σ r ⊙ f(x, γ, β, scale, shift) with respect to all five.
+fn film_grads(f: impl Fn(&[Tensor]) -> Tensor, inputs: &[Tensor]) -> Vec<Vec<f32>> {
+    let leaves: Vec<Tensor> = inputs.iter().map(|t| t.with_grad()).collect();
+    let y = f(&leaves);
+    let r = randn(y.dims(), 97, 1.0);
+    let gr = y.mul(&r).unwrap().sum_all().unwrap().backward().unwrap();
+    // An input the op does not use (the scale of a shift-only FiLM) has no gradient: empty.
+    leaves
+        .iter()
+        .map(|t| gr.wrt(t).map(|g| g.to_vec()).unwrap_or_default())
+        .collect()
+}
+
+#[test]
+fn group_norm_mish_film_matches_the_chain_with_mul_and_add() {
+    for (dims, groups, with_scale) in [
+        (vec![3usize, 64, 16], 8usize, true),
+        (vec![2, 256, 4], 8, true),
+        (vec![4, 6, 7], 3, false),
+        (vec![64, 128, 8], 8, true),
+    ] {
+        let (b, c) = (dims[0], dims[1]);
+        let x = randn(&dims, c as u64 + 1, 1.5);
+        let (w, bb) = gn_params(c, 6);
+        let scale = randn(&[b, c, 1], 40, 0.5).add_scalar(1.0).unwrap();
+        let shift = randn(&[b, c, 1], 41, 0.5);
+        let fused = |v: &[Tensor]| {
+            let scale = with_scale.then_some(&v[3]);
+            v[0].group_norm_mish_film(groups, &v[1], &v[2], 1e-5, scale, &v[4])
+                .unwrap()
+        };
+        let chain = |v: &[Tensor]| {
+            let m = v[0]
+                .group_norm(groups, Some(&v[1]), Some(&v[2]), 1e-5)
+                .unwrap()
+                .mish()
+                .unwrap();
+            let m = if with_scale { m.mul(&v[3]).unwrap() } else { m };
+            m.add(&v[4]).unwrap()
+        };
+        let inputs = [x, w, bb, scale, shift];
+        let (p, q) = no_grad(|| (fused(&inputs), chain(&inputs)));
+        assert_close(&p.to_vec(), &q.to_vec(), 2e-6);
+        let (gp, gq) = (film_grads(fused, &inputs), film_grads(chain, &inputs));
+        for (k, (u, v)) in gp.iter().zip(&gq).enumerate() {
+            if k == 3 && !with_scale {
+                continue; // the scale is not an input of the shift-only op
+            }
+            let scale = v.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let d = u
+                .iter()
+                .zip(v)
+                .fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
+            assert!(
+                d <= 1e-5 * (1.0 + scale),
+                "input {k} of {dims:?}/{groups} (scale {with_scale}): max difference {d}"
+            );
+        }
+    }
+}
+
+#[test]
+fn group_norm_mish_film_gradients_match_finite_differences() {
+    let x = randn(&[2, 4, 5], 23, 1.5);
+    let (w, b) = gn_params(4, 24);
+    let scale = randn(&[2, 4], 25, 0.5).add_scalar(1.0).unwrap();
+    let shift = randn(&[2, 4], 26, 0.5);
+    gc(
+        |v| v[0].group_norm_mish_film(2, &v[1], &v[2], 1e-5, Some(&v[3]), &v[4]),
+        &[x.clone(), w.clone(), b.clone(), scale, shift.clone()],
+    );
+    gc(
+        |v| v[0].group_norm_mish_film(2, &v[1], &v[2], 1e-5, None, &v[3]),
+        &[x, w, b, shift],
+    );
+}
+
+#[test]
+fn group_norm_mish_film_is_identical_on_one_and_two_threads() {
+    let x = randn(&[64, 128, 8], 33, 1.0);
+    let (w, b) = gn_params(128, 34);
+    let scale = randn(&[64, 128, 1], 35, 0.5);
+    let shift = randn(&[64, 128, 1], 36, 0.5);
+    let inputs = [x, w, b, scale, shift];
+    let f = |v: &[Tensor]| {
+        v[0].group_norm_mish_film(8, &v[1], &v[2], 1e-5, Some(&v[3]), &v[4])
+            .unwrap()
+    };
+    let run = |threads: usize| {
+        super::with_threads(threads, || {
+            let mut out = vec![no_grad(|| f(&inputs)).to_vec()];
+            out.extend(film_grads(f, &inputs));
+            out
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn group_norm_mish_film_refuses_mismatched_film_shapes() {
+    let x = randn(&[2, 6, 4], 0, 1.0);
+    let (w, b) = gn_params(6, 0);
+    let e = x
+        .group_norm_mish_film(2, &w, &b, 1e-5, None, &randn(&[2, 5], 0, 1.0))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("shift") && e.contains("[2, 6]"), "{e}");
+    let e = x
+        .group_norm_mish_film(
+            2,
+            &w,
+            &b,
+            1e-5,
+            Some(&randn(&[6], 0, 1.0)),
+            &randn(&[2, 6], 0, 1.0),
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("scale"), "{e}");
 }
