@@ -1,16 +1,15 @@
-//! conv1d for training batches: one GEMM over every output position of the batch.
+//! conv1d for training batches, channels-last: one GEMM over every output position of the
+//! batch.
 //!
-//! A 1-D convolution over `[B, C, L]` with kernel `K` is one product
-//! `Z[o, (b, t)] = Σ_(j, c) W[o, c, j] · col[(b, t), (j, c)]`, where row `(b, t)` of the column
-//! matrix holds the `K` input columns `x[b, :, t·s + j − p]` side by side (gathered from the
-//! sample's `C × L` plane, which sits in L1). The diffusion U-Net's convolutions at training
-//! batch sizes (`B·L` = 256–1024 output positions, `C·K` up to 2560, a 16-step horizon) then run
-//! as one well-shaped product that faer spreads over the threads, where the per-sample path
-//! needs one small product per group of samples. `Z` is `[O, B·lo]`, so the output
-//! `y[b, o, :] = Z[o, b·lo..]` is made of contiguous runs (no element transpose), and the
-//! output gradient is laid out the same way for the backward pass: weight gradient
-//! `G·col`, input gradient `col2im(Gᵀ·W)`, with `G[o, (b, t)] = gy[b, o, t]`. The column
-//! matrix is kept from the forward pass.
+//! A 1-D convolution over `[B, C, L]` with kernel `K` is, with the input moved to `[B, L, C]`,
+//! one product `y[(b, t), o] = Σ_(j, c) col[(b, t), (j, c)] · W[o, c, j]`, where row `(b, t)` of
+//! the column matrix is the `K` input rows `x[b, t·s + j − p, :]` side by side: `K` contiguous
+//! copies of `C` values, not `C·K` gathers of `L` values as in the channels-first im2col. The
+//! diffusion U-Net's convolutions at training batch sizes (`B·L` = 256–1024 output rows, `C·K` up
+//! to 2560, a 16-step horizon) then run as one well-shaped product that faer spreads over the
+//! threads, where the channels-first path needs one product per group of images and transposes
+//! around each. The column matrix is kept for the backward pass (weight gradient `gyᵀ·col`,
+//! input gradient `col2im(gy·W)`).
 //!
 //! Used by [`Tensor::conv1d`](crate::Tensor::conv1d) when the batch has at least two samples and
 //! [`MIN_ROWS`] output positions; single-sample inference keeps the channels-first path (its
@@ -56,14 +55,25 @@ impl Conv1dGeom {
     }
 }
 
-/// `[A, B, run] → [B, A, run]`: swaps the two leading axes, moving contiguous runs.
-fn swap_leading(x: &[f32], a: usize, b: usize, run: usize) -> Vec<f32> {
-    let mut out = Vec::with_capacity(x.len());
-    for j in 0..b {
-        for i in 0..a {
-            let at = (i * b + j) * run;
-            out.extend_from_slice(&x[at..at + run]);
+/// `[B, R, S] → [B, S, R]` per sample.
+fn transpose_batched(x: &[f32], r: usize, s: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; x.len()];
+    let plane = r * s;
+    let one = |(src, dst): (&[f32], &mut [f32])| {
+        for i in 0..r {
+            for (j, &v) in src[i * s..(i + 1) * s].iter().enumerate() {
+                dst[j * r + i] = v;
+            }
         }
+    };
+    if x.len() >= 1 << 16 && rayon::current_num_threads() > 1 {
+        x.par_chunks(plane.max(1))
+            .zip(out.par_chunks_mut(plane.max(1)))
+            .for_each(one);
+    } else {
+        x.chunks(plane.max(1))
+            .zip(out.chunks_mut(plane.max(1)))
+            .for_each(one);
     }
     out
 }
@@ -94,20 +104,16 @@ fn weight_from_kc(wr: &[f32], g: &Conv1dGeom) -> Vec<f32> {
     out
 }
 
-/// The column matrix `[B·lo, K·C]` of a channels-first input `x [B, C, L]`: row `(b, t)`
-/// holds, for each tap `j`, the `C` values `x[b, :, t·s + j − p]` (zeros outside `0..L`),
-/// gathered from the sample's `C × L` plane (a few KiB, in L1) at stride `L`.
-fn im2col(x: &[f32], g: &Conv1dGeom) -> Vec<f32> {
-    let (c, l) = (g.c, g.l);
-    let mut col = Vec::with_capacity(g.rows() * g.kc());
-    for b in 0..g.b {
-        let plane = &x[b * c * l..(b + 1) * c * l];
-        for t in 0..g.lo {
-            for j in 0..g.k {
-                match g.src(t, j) {
-                    Some(pos) => col.extend((0..c).map(|ci| plane[ci * l + pos])),
-                    None => col.extend(std::iter::repeat_n(0.0f32, c)),
-                }
+/// The column matrix `[B·lo, K·C]` of a channels-last input `xt [B, L, C]`.
+fn im2col_cl(xt: &[f32], g: &Conv1dGeom) -> Vec<f32> {
+    let (c, kc) = (g.c, g.kc());
+    let mut col = vec![0.0f32; g.rows() * kc];
+    for (r, row) in col.chunks_exact_mut(kc.max(1)).enumerate() {
+        let (b, t) = (r / g.lo, r % g.lo);
+        for j in 0..g.k {
+            if let Some(pos) = g.src(t, j) {
+                let at = (b * g.l + pos) * c;
+                row[j * c..(j + 1) * c].copy_from_slice(&xt[at..at + c]);
             }
         }
     }
@@ -116,34 +122,31 @@ fn im2col(x: &[f32], g: &Conv1dGeom) -> Vec<f32> {
 
 /// Forward: returns `y [B, O, lo]`, the column matrix and the re-laid weight `[O, K·C]` (both
 /// for the backward pass).
-///
-/// The product is `Z = Wr · colᵀ` (`[O, B·lo]`), so that `y[b, o, :]` is the contiguous run
-/// `Z[o, b·lo..(b + 1)·lo]`: the output needs only runs of `lo` values moved, not a transpose.
 pub(crate) fn forward(
     x: &[f32],
     w: &[f32],
     bias: Option<&[f32]>,
     g: &Conv1dGeom,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let col = im2col(x, g);
+    let xt = transpose_batched(x, g.c, g.l);
+    let col = im2col_cl(&xt, g);
+    drop(xt);
     let wr = weight_to_kc(w, g);
-    let rows = g.rows();
-    let mut z = match bias {
-        Some(bs) => bs
-            .iter()
-            .flat_map(|&v| std::iter::repeat_n(v, rows))
-            .collect(),
-        None => vec![0.0f32; g.o * rows],
-    };
+    let mut yt = vec![0.0f32; g.rows() * g.o];
+    if let Some(bs) = bias {
+        for row in yt.chunks_exact_mut(g.o.max(1)) {
+            row.copy_from_slice(bs);
+        }
+    }
     gemm(
-        &mut z,
-        rows,
-        Operand::new(&wr, g.o, g.kc()),
-        Operand::new(&col, rows, g.kc()).t(),
+        &mut yt,
+        g.o,
+        Operand::new(&col, g.rows(), g.kc()),
+        Operand::new(&wr, g.o, g.kc()).t(),
         bias.is_some(),
         None,
     );
-    (swap_leading(&z, g.o, g.b, g.lo), col, wr)
+    (transpose_batched(&yt, g.lo, g.o), col, wr)
 }
 
 /// Backward: the input gradient `[B, C, L]` (if `need_x`) and the weight gradient `[O, C, K]`
@@ -156,57 +159,57 @@ pub(crate) fn backward(
     need_x: bool,
     need_w: bool,
 ) -> (Option<Vec<f32>>, Option<Vec<f32>>) {
-    // G [O, B·lo] with G[o, b·lo + t] = gy[b, o, t].
-    let gz = swap_leading(gy, g.b, g.o, g.lo);
-    let rows = g.rows();
+    let gyt = transpose_batched(gy, g.o, g.lo);
     let gw = need_w.then(|| {
         let mut gwr = vec![0.0f32; g.o * g.kc()];
         gemm(
             &mut gwr,
             g.kc(),
-            Operand::new(&gz, g.o, rows),
-            Operand::new(col, rows, g.kc()),
+            Operand::new(&gyt, g.rows(), g.o).t(),
+            Operand::new(col, g.rows(), g.kc()),
             false,
             None,
         );
         weight_from_kc(&gwr, g)
     });
     let gx = need_x.then(|| {
-        let mut dcol = vec![0.0f32; rows * g.kc()];
+        let mut dcol = vec![0.0f32; g.rows() * g.kc()];
         gemm(
             &mut dcol,
             g.kc(),
-            Operand::new(&gz, g.o, rows).t(),
+            Operand::new(&gyt, g.rows(), g.o),
             Operand::new(wr, g.o, g.kc()),
             false,
             None,
         );
-        // col2im straight into the channels-first gradient: each tap's C values go back to
-        // the input column they came from, in (t, j) order.
-        let (c, l) = (g.c, g.l);
-        let mut gx = vec![0.0f32; g.b * c * l];
-        let per_sample = |(b, plane): (usize, &mut [f32])| {
+        // col2im: each tap's C values go back to the input row they came from, in (t, j) order.
+        let c = g.c;
+        let mut gxt = vec![0.0f32; g.b * g.l * c];
+        let per_sample = |(b, dst): (usize, &mut [f32])| {
             for t in 0..g.lo {
                 let row = &dcol[(b * g.lo + t) * g.kc()..(b * g.lo + t + 1) * g.kc()];
                 for j in 0..g.k {
                     if let Some(pos) = g.src(t, j) {
-                        for (ci, &v) in row[j * c..(j + 1) * c].iter().enumerate() {
-                            plane[ci * l + pos] += v;
+                        for (d, &s) in dst[pos * c..(pos + 1) * c]
+                            .iter_mut()
+                            .zip(&row[j * c..(j + 1) * c])
+                        {
+                            *d += s;
                         }
                     }
                 }
             }
         };
         if dcol.len() >= 1 << 16 && rayon::current_num_threads() > 1 {
-            gx.par_chunks_mut((c * l).max(1))
+            gxt.par_chunks_mut((g.l * c).max(1))
                 .enumerate()
                 .for_each(per_sample);
         } else {
-            gx.chunks_mut((c * l).max(1))
+            gxt.chunks_mut((g.l * c).max(1))
                 .enumerate()
                 .for_each(per_sample);
         }
-        gx
+        transpose_batched(&gxt, g.l, c)
     });
     (gx, gw)
 }
