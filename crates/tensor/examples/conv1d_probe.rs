@@ -14,8 +14,12 @@ fn main() {
         (512, 128, 4),
         (256, 64, 8),
     ] {
-        let x = Tensor::randn(&[64, c, l], &mut Rng::new(1)).unwrap().with_grad();
-        let w = Tensor::randn(&[o, c, 5], &mut Rng::new(2)).unwrap().with_grad();
+        let x = Tensor::randn(&[64, c, l], &mut Rng::new(1))
+            .unwrap()
+            .with_grad();
+        let w = Tensor::randn(&[o, c, 5], &mut Rng::new(2))
+            .unwrap()
+            .with_grad();
         let b = Tensor::randn(&[o], &mut Rng::new(3)).unwrap().with_grad();
         let r = Tensor::randn(&[64, o, l], &mut Rng::new(4)).unwrap();
         let (mut fwd, mut all) = (f64::MAX, f64::MAX);

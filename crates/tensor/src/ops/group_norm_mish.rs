@@ -264,6 +264,13 @@ crate::simd_dispatch!(fn backward_group_dispatch(
     scratch: &mut Vec<f32>,
 ) => backward_group);
 
+/// One group's slices of the backward pass: its index, its part of the input gradient, and its
+/// channels' (Σ ĝ·x̂, Σ ĝ) and FiLM (d scale, d shift) sums.
+type GroupGrads<'a> = (
+    usize,
+    (&'a mut [f32], (&'a mut [(f64, f64)], &'a mut [(f64, f64)])),
+);
+
 /// Checks a FiLM operand: `[B, C]` or `[B, C, 1]`.
 fn check_film(op: &'static str, what: &str, t: &Tensor, b: usize, c: usize) -> Result<()> {
     let d = t.dims();
@@ -419,11 +426,7 @@ impl Tensor {
                 let mut gx = vec![0.0f32; xd.len()];
                 let mut sums = vec![(0.0f64, 0.0f64); ng * cpg];
                 let mut film_sums = vec![(0.0f64, 0.0f64); ng * cpg];
-                let bwd = |scratch: &mut Vec<f32>,
-                           (gi, (out, (sm, fs))): (
-                    usize,
-                    (&mut [f32], (&mut [(f64, f64)], &mut [(f64, f64)])),
-                )| {
+                let bwd = |scratch: &mut Vec<f32>, (gi, (out, (sm, fs))): GroupGrads<'_>| {
                     let cs = (gi % groups) * cpg..(gi % groups + 1) * cpg;
                     let range = gi * block..(gi + 1) * block;
                     backward_group_dispatch(
