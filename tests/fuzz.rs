@@ -8,11 +8,89 @@
 //! properties: it never panics, and every refusal is a typed error that names the file. Any
 //! violation is saved under `target/fuzz-findings/` with the iteration that produced it.
 //!
+//! A third property is measured by a counting allocator: the most memory a parser holds at once
+//! on its thread while reading a mutant must stay below [`ALLOC_FACTOR`] × the input's size +
+//! [`ALLOC_SLACK`], so a declared length or shape (a `u64::MAX` count, a 1 TB tensor) is
+//! checked against the file before anything is allocated for it.
+//!
 //! `POCO_FUZZ_ITERS` sets the executions per parser (default 10 000, the CI smoke run;
 //! docs/reliability.md reports a 10⁶ run). Same iteration count, same mutants.
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
+
+/// Bytes a parser may hold at once per byte of input (decompressed chunks, decoded images and
+/// the structures built from them), beyond [`ALLOC_SLACK`].
+const ALLOC_FACTOR: usize = 64;
+
+/// Fixed allowance per execution: the MCAP reader's ceiling on a decompressed chunk (32 MiB, a
+/// chunk header's declared size is reserved before decompressing, so a damaged one can claim up
+/// to that), plus buffers and the optimiser and EMA the checkpoint mutants are loaded into.
+const ALLOC_SLACK: usize = 40 << 20;
+
+/// The system allocator, counting the bytes live on each thread and their peak.
+struct Counting;
+
+thread_local! {
+    static LIVE: Cell<isize> = const { Cell::new(0) };
+    static PEAK: Cell<isize> = const { Cell::new(0) };
+}
+
+fn count(delta: isize) {
+    // `try_with`: allocations during thread teardown are not counted.
+    let _ = LIVE.try_with(|live| {
+        let now = live.get() + delta;
+        live.set(now);
+        let _ = PEAK.try_with(|peak| peak.set(peak.get().max(now)));
+    });
+}
+
+// SAFETY: every call is forwarded to `System` unchanged; the counters only observe sizes.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: the caller's contract for `alloc` is passed on.
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            count(layout.size() as isize);
+        }
+        p
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: as for `alloc`.
+        let p = unsafe { System.alloc_zeroed(layout) };
+        if !p.is_null() {
+            count(layout.size() as isize);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from this allocator, i.e. from `System`, with `layout`.
+        unsafe { System.dealloc(ptr, layout) };
+        count(-(layout.size() as isize));
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        // SAFETY: as for `dealloc`; `new_size` is the caller's.
+        let p = unsafe { System.realloc(ptr, layout, new_size) };
+        if !p.is_null() {
+            count(new_size as isize - layout.size() as isize);
+        }
+        p
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+/// Runs `f`, returning its result and the most bytes it held at once on this thread.
+fn peak_bytes<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    let base = LIVE.with(Cell::get);
+    PEAK.with(|p| p.set(base));
+    let out = f();
+    let peak = PEAK.with(Cell::get);
+    (out, (peak - base).max(0) as usize)
+}
 
 /// SplitMix64: the mutants depend on the parser's name and the iteration only.
 struct Mutator(u64);
@@ -129,6 +207,8 @@ fn fuzz(name: &str, corpus: &[Vec<u8>], mut parse: impl FnMut(&[u8]) -> Outcome)
         .fold(0u64, |h, b| h.wrapping_mul(31).wrapping_add(u64::from(b)));
     let n = iterations();
     let (mut accepted, mut refused) = (0usize, 0usize);
+    // The most bytes held at once, and the size of that input.
+    let mut worst = (0usize, 0usize);
     let mut findings = Vec::new();
     let previous = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
@@ -136,7 +216,16 @@ fn fuzz(name: &str, corpus: &[Vec<u8>], mut parse: impl FnMut(&[u8]) -> Outcome)
         let mut m = Mutator(salt ^ (i as u64).wrapping_mul(0x2545_f491_4f6c_dd1d));
         let pick = m.below(corpus.len());
         let input = m.mutate(&corpus[pick]);
-        let outcome = match catch_unwind(AssertUnwindSafe(|| parse(&input))) {
+        let (result, held) = peak_bytes(|| catch_unwind(AssertUnwindSafe(|| parse(&input))));
+        if held > worst.0 {
+            worst = (held, input.len());
+        }
+        let bound = ALLOC_FACTOR * input.len() + ALLOC_SLACK;
+        let outcome = match result {
+            Ok(_) if held > bound => Outcome::Violation(format!(
+                "held {held} bytes at once for a {}-byte input (bound {bound})",
+                input.len()
+            )),
             Ok(o) => o,
             Err(panic) => Outcome::Violation(format!(
                 "panicked: {}",
@@ -161,8 +250,11 @@ fn fuzz(name: &str, corpus: &[Vec<u8>], mut parse: impl FnMut(&[u8]) -> Outcome)
     }
     std::panic::set_hook(previous);
     println!(
-        "{name}: {n} executions, {accepted} accepted, {refused} refused, {} findings",
-        findings.len()
+        "{name}: {n} executions, {accepted} accepted, {refused} refused, {} findings; most \
+         memory held at once {:.2} MiB (for a {}-byte input)",
+        findings.len(),
+        worst.0 as f64 / (1 << 20) as f64,
+        worst.1
     );
     assert!(
         findings.is_empty(),

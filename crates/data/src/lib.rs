@@ -49,6 +49,7 @@ mod codec;
 mod episode;
 mod error;
 mod inspect;
+mod lengths;
 mod reader;
 mod record;
 mod schemas;

@@ -64,9 +64,12 @@ pub(crate) struct McapSource {
 const MAGIC_LEN: u64 = 8;
 /// Footer record: opcode (1) + length (8) + summary_start (8) + summary_offset_start (8) + crc (4).
 const FOOTER_LEN: u64 = 29;
-/// Cap on any single record (or decompressed chunk): a damaged length field must not make the
-/// reader allocate without bound.
-const MIN_RECORD_LIMIT: u64 = 256 << 20;
+/// Cap on any single record or decompressed chunk, unless the file is larger: a damaged length
+/// field must not make the reader allocate without bound. The `mcap` crate reserves a chunk's
+/// declared uncompressed size before decompressing it, so this is what a file whose chunk
+/// header was damaged can make the reader hold at most; 8× the 4 MiB chunks poco's writer
+/// makes (`tests/fuzz.rs` checks the reader stays below it).
+pub(crate) const MIN_RECORD_LIMIT: u64 = 32 << 20;
 
 fn read_exact_at(file: &mut File, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
     file.seek(SeekFrom::Start(offset))?;
@@ -192,6 +195,9 @@ impl McapSource {
             }
             if self.past_data_end {
                 continue;
+            }
+            if let Err(detail) = crate::lengths::check_record(opcode, data) {
+                return Some(Err(self.corrupt(detail)));
             }
             let record = match mcap::parse_record(opcode, data) {
                 Ok(r) => r,
@@ -340,8 +346,34 @@ fn read_summary(path: &Path, file: &mut File, file_size: u64) -> Result<SummaryI
     let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
     let mut counts_by_id = BTreeMap::new();
     let mut chunk_count = 0;
-    for record in mcap::read::LinearReader::sans_magic(&bytes[..summary_len]) {
-        let record = record.map_err(|e| corrupt("summary section", e.to_string()))?;
+    // Records one by one (opcode, u64 length, body), each body's declared lengths checked
+    // before it is parsed (see `lengths`).
+    let mut rest = &bytes[..summary_len];
+    while !rest.is_empty() {
+        if rest.len() < 9 {
+            return Err(corrupt(
+                "summary section",
+                format!("{} stray bytes after the last record", rest.len()),
+            ));
+        }
+        let opcode = rest[0];
+        let mut len = [0u8; 8];
+        len.copy_from_slice(&rest[1..9]);
+        let len = u64::from_le_bytes(len);
+        if len > (rest.len() - 9) as u64 {
+            return Err(corrupt(
+                "summary section",
+                format!(
+                    "a record (opcode {opcode:#04x}) declares {len} bytes, but only {} remain",
+                    rest.len() - 9
+                ),
+            ));
+        }
+        let (data, next) = rest[9..].split_at(len as usize);
+        rest = next;
+        crate::lengths::check_record(opcode, data).map_err(|d| corrupt("summary section", d))?;
+        let record = mcap::parse_record(opcode, data)
+            .map_err(|e| corrupt("summary section", e.to_string()))?;
         match record {
             Record::Schema { header, .. } => {
                 schemas.insert(header.id, (header.name, header.encoding));
