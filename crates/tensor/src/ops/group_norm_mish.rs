@@ -271,6 +271,24 @@ type GroupGrads<'a> = (
     (&'a mut [f32], (&'a mut [(f64, f64)], &'a mut [(f64, f64)])),
 );
 
+/// The FiLM values of group `gi` of a `[B, C, *]` input in `groups` groups: the `C/G`
+/// channels of sample `gi / groups` that the group holds.
+fn group_film<'a>(
+    scale: Option<&'a [f32]>,
+    shift: Option<&'a [f32]>,
+    gi: usize,
+    groups: usize,
+    c: usize,
+) -> Film<'a> {
+    let cpg = c / groups;
+    let at = (gi / groups) * c + (gi % groups) * cpg;
+    match (scale, shift) {
+        (Some(a), Some(b)) => Film::ScaleShift(&a[at..at + cpg], &b[at..at + cpg]),
+        (None, Some(b)) => Film::Shift(&b[at..at + cpg]),
+        _ => Film::None,
+    }
+}
+
 /// Checks a FiLM operand: `[B, C]` or `[B, C, 1]`.
 fn check_film(op: &'static str, what: &str, t: &Tensor, b: usize, c: usize) -> Result<()> {
     let d = t.dims();
@@ -367,15 +385,7 @@ impl Tensor {
         let xd = self.data();
         let (w, b) = (weight.data(), bias.data());
         let (sc, sh) = (scale.map(|t| t.data()), shift.map(|t| t.data()));
-        // The FiLM values of group gi (sample gi / groups, its channels).
-        let film_of = move |gi: usize| -> Film<'_> {
-            let at = (gi / groups) * c + (gi % groups) * cpg;
-            match (sc, sh) {
-                (Some(a), Some(b)) => Film::ScaleShift(&a[at..at + cpg], &b[at..at + cpg]),
-                (None, Some(b)) => Film::Shift(&b[at..at + cpg]),
-                _ => Film::None,
-            }
-        };
+        let film_of = |gi: usize| group_film(sc, sh, gi, groups, c);
         let ng = nb * groups;
         let par = xd.len() >= PAR_ELEMS && block > 0;
         let mut y = vec![0.0f32; xd.len()];
@@ -415,14 +425,7 @@ impl Tensor {
                 let (xd, w, b) = (ins[0].data(), ins[1].data(), ins[2].data());
                 let sc = has_scale.then(|| ins[3].data());
                 let sh = has_shift.then(|| ins[if has_scale { 4 } else { 3 }].data());
-                let film_of = |gi: usize| -> Film<'_> {
-                    let at = (gi / groups) * c + (gi % groups) * cpg;
-                    match (sc, sh) {
-                        (Some(a), Some(b)) => Film::ScaleShift(&a[at..at + cpg], &b[at..at + cpg]),
-                        (None, Some(b)) => Film::Shift(&b[at..at + cpg]),
-                        _ => Film::None,
-                    }
-                };
+                let film_of = |gi: usize| group_film(sc, sh, gi, groups, c);
                 let mut gx = vec![0.0f32; xd.len()];
                 let mut sums = vec![(0.0f64, 0.0f64); ng * cpg];
                 let mut film_sums = vec![(0.0f64, 0.0f64); ng * cpg];

@@ -20,6 +20,21 @@ fn layer(nin: usize, nout: usize, seed: u64) -> Layer {
     }
 }
 
+/// A fused op's gradient against its unfused chain's: equal to rounding, relative to the
+/// gradient's largest entry (1e-5 · (1 + max |q|)).
+fn assert_grad_close(p: &[f32], q: &[f32], what: &str) {
+    assert_eq!(p.len(), q.len(), "{what}: lengths differ");
+    let scale = q.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    let d = p
+        .iter()
+        .zip(q)
+        .fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
+    assert!(
+        d <= 1e-5 * (1.0 + scale),
+        "{what}: max difference {d} (scale {scale})"
+    );
+}
+
 fn unfused(x: &Tensor, l: &Layer) -> Tensor {
     let nout = l.w.dims()[0];
     x.linear(&l.w, Some(&l.b))
@@ -73,15 +88,7 @@ fn fused_layer_matches_the_unfused_chain_forward_and_backward() {
         );
         let (ga, gb) = (grads(fused, &x, &l), grads(unfused, &x, &l));
         for (k, (p, q)) in ga.iter().zip(&gb).enumerate() {
-            let scale = q.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            let d = p
-                .iter()
-                .zip(q)
-                .fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
-            assert!(
-                d <= 1e-5 * (1.0 + scale),
-                "input {k} of [{rows}, {nin}] → {nout}: max difference {d} (scale {scale})"
-            );
+            assert_grad_close(p, q, &format!("input {k} of [{rows}, {nin}] → {nout}"));
         }
     }
 }
@@ -213,15 +220,7 @@ fn group_norm_mish_matches_group_norm_then_mish() {
             .zip(&gn_grads(chain, &x, &w, &b))
             .enumerate()
         {
-            let scale = v.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            let d = u
-                .iter()
-                .zip(v)
-                .fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
-            assert!(
-                d <= 1e-5 * (1.0 + scale),
-                "input {k} of {dims:?}/{groups}: max difference {d} (scale {scale})"
-            );
+            assert_grad_close(u, v, &format!("input {k} of {dims:?}/{groups}"));
         }
     }
 }
@@ -347,14 +346,10 @@ fn group_norm_mish_film_matches_the_chain_with_mul_and_add() {
             if k == 3 && !with_scale {
                 continue; // the scale is not an input of the shift-only op
             }
-            let scale = v.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            let d = u
-                .iter()
-                .zip(v)
-                .fold(0.0f32, |m, (u, v)| m.max((u - v).abs()));
-            assert!(
-                d <= 1e-5 * (1.0 + scale),
-                "input {k} of {dims:?}/{groups} (scale {with_scale}): max difference {d}"
+            assert_grad_close(
+                u,
+                v,
+                &format!("input {k} of {dims:?}/{groups} (scale {with_scale})"),
             );
         }
     }
