@@ -9,6 +9,8 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
+pub(crate) use crate::simd::clear_upper_simd_state;
+
 /// Products with fewer multiply-adds (m·n·k) than this run on one thread.
 pub(crate) const PAR_MIN_FLOPS: usize = 128 * 128 * 128;
 
@@ -187,8 +189,6 @@ pub(crate) fn gemm(
         rayon::broadcast(|_| clear_upper_simd_state());
     }
 }
-
-pub(crate) use crate::simd::clear_upper_simd_state;
 
 /// The logical matrix of `op` copied into a dense row-major buffer.
 fn materialize(op: &Operand<'_>) -> Vec<f32> {

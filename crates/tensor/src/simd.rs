@@ -92,6 +92,21 @@ macro_rules! simd_dispatch {
     };
 }
 
+/// The [`LANES`] accumulators summed pairwise in a fixed order (lane `i` with lane `i + 8`,
+/// then `i + 4`, …), for f32 or f64 lanes.
+#[inline(always)]
+pub fn reduce_lanes<T: Copy + std::ops::Add<Output = T>>(lanes: &[T; LANES]) -> T {
+    let mut v = *lanes;
+    let mut width = LANES / 2;
+    while width > 0 {
+        for i in 0..width {
+            v[i] = v[i] + v[i + width];
+        }
+        width /= 2;
+    }
+    v[0]
+}
+
 /// `a·b + c`, fused when the kernel was compiled with FMA.
 #[inline(always)]
 pub fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
@@ -144,6 +159,18 @@ pub fn mish_grad_one<const FMA: bool>(x: f32) -> f32 {
     let d = n + 2.0;
     let g = n / d + x * (4.0 * e * (e + 1.0)) / (d * d);
     if x > 20.0 { 1.0 } else { g }
+}
+
+/// `(mish(x), mish'(x))` from one exponential: the same values as [`mish_one`] and
+/// [`mish_grad_one`], bit for bit.
+#[inline(always)]
+pub fn mish_with_grad_one<const FMA: bool>(x: f32) -> (f32, f32) {
+    let e = exp_mish_range::<FMA>(x);
+    let n = e * (e + 2.0);
+    let d = n + 2.0;
+    let y = x * n / d;
+    let g = n / d + x * (4.0 * e * (e + 1.0)) / (d * d);
+    if x > 20.0 { (x, 1.0) } else { (y, g) }
 }
 
 /// Executes `vzeroupper` when the CPU has AVX.
@@ -233,6 +260,39 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn mish_with_its_gradient_equals_the_two_separate_functions_bit_for_bit() {
+        for i in 0..4000 {
+            let x = i as f32 * 0.031 - 100.0;
+            let (y, g) = mish_with_grad_one::<true>(x);
+            assert_eq!(y.to_bits(), mish_one::<true>(x).to_bits(), "mish({x})");
+            assert_eq!(
+                g.to_bits(),
+                mish_grad_one::<true>(x).to_bits(),
+                "mish'({x})"
+            );
+            let (y, g) = mish_with_grad_one::<false>(x);
+            assert_eq!(y.to_bits(), mish_one::<false>(x).to_bits(), "mish({x})");
+            assert_eq!(
+                g.to_bits(),
+                mish_grad_one::<false>(x).to_bits(),
+                "mish'({x})"
+            );
+        }
+    }
+
+    #[test]
+    fn lanes_reduce_pairwise_in_a_fixed_order() {
+        let lanes: [f32; LANES] = std::array::from_fn(|i| i as f32);
+        assert_eq!(reduce_lanes(&lanes), 120.0);
+        // 1e8 + 1 + … cancels differently in another order: check the documented one.
+        let mut v = [0.0f32; LANES];
+        v[0] = 1e8;
+        v[8] = -1e8;
+        v[1] = 1.0;
+        assert_eq!(reduce_lanes(&v), 1.0);
     }
 
     #[test]

@@ -13,18 +13,7 @@ pub(crate) use poco_tensor::simd::{LANES, madd, mish_one};
 pub(crate) use poco_tensor::simd_dispatch as dispatch;
 
 /// Sums 16 lanes in a fixed pairwise order.
-#[inline(always)]
-pub(crate) fn reduce(lanes: &[f32; LANES]) -> f32 {
-    let mut v = *lanes;
-    let mut width = LANES / 2;
-    while width > 0 {
-        for i in 0..width {
-            v[i] += v[i + width];
-        }
-        width /= 2;
-    }
-    v[0]
-}
+pub(crate) use poco_tensor::simd::reduce_lanes as reduce;
 
 #[inline(always)]
 fn mish_slice_kernel<const FMA: bool>(values: &mut [f32]) {

@@ -25,7 +25,7 @@
 
 use crate::autograd::tracking;
 use crate::error::{Result, arg_err, shape_err};
-use crate::simd::{LANES, madd, mish_grad_one, mish_one};
+use crate::simd::{LANES, madd, mish_grad_one, mish_one, mish_with_grad_one, reduce_lanes};
 use crate::tensor::Tensor;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -54,19 +54,7 @@ fn laned_sum(values: &[f32], f: impl Fn(f32) -> f64) -> f64 {
     for (a, &v) in acc.iter_mut().zip(tail) {
         *a += f(v);
     }
-    fold(acc)
-}
-
-#[inline(always)]
-fn fold(mut acc: [f64; LANES]) -> f64 {
-    let mut width = LANES / 2;
-    while width > 0 {
-        for i in 0..width {
-            acc[i] += acc[i + width];
-        }
-        width /= 2;
-    }
-    acc[0]
+    reduce_lanes(&acc)
 }
 
 /// The per-channel affine of one group: `h = x·a + d`.
@@ -195,12 +183,22 @@ fn backward_group<const FMA: bool>(
             }
         }
         Film::ScaleShift(scale, _) => {
-            // m = mish(h) into `scratch` and mish'(h) into gx, then per channel
-            // d scale = Σ g·m and ĝ = g·scale·mish'(h).
+            // m = mish(h) into `scratch` and mish'(h) into gx (one exponential for both),
+            // then per channel d scale = Σ g·m and ĝ = g·scale·mish'(h).
             scratch.clear();
-            scratch.extend_from_slice(gx);
-            map_in_place(scratch, mish_one::<FMA>);
-            map_in_place(gx, mish_grad_one::<FMA>);
+            scratch.resize(gx.len(), 0.0);
+            {
+                let (hc, ht) = gx.as_chunks_mut::<LANES>();
+                let (mc, mt) = scratch.as_chunks_mut::<LANES>();
+                for (h, m) in hc.iter_mut().zip(mc) {
+                    for (h, m) in h.iter_mut().zip(m) {
+                        (*m, *h) = mish_with_grad_one::<FMA>(*h);
+                    }
+                }
+                for (h, m) in ht.iter_mut().zip(mt) {
+                    (*m, *h) = mish_with_grad_one::<FMA>(*h);
+                }
+            }
             for (c, ((gs, ms), out)) in g
                 .chunks(s)
                 .zip(scratch.chunks(s))
@@ -234,7 +232,7 @@ fn backward_group<const FMA: bool>(
                 sgx[i % LANES] += (gv * ((xv - m) * r)) as f64;
                 sg[i % LANES] += gv as f64;
             }
-            (fold(sgx), fold(sg))
+            (reduce_lanes(&sgx), reduce_lanes(&sg))
         };
         sums[c] = (sgx, sg);
         s1 += sg * gamma[c] as f64;
