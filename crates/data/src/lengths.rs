@@ -1,8 +1,8 @@
 //! Declared lengths inside MCAP records, checked against the record before it is parsed.
 //!
 //! The `mcap` crate's record parser reserves a string, byte field or map for the length the
-//! record declares before reading it: a flipped length byte in a 40-byte metadata record made
-//! it reserve 4 GB (found by `tests/fuzz.rs`'s allocation bound). [`check_record`] walks the
+//! record declares before reading it: a flipped length byte in a metadata record made it
+//! reserve 960 MB (found by `tests/fuzz.rs`'s allocation bound). [`check_record`] walks the
 //! fields of every record kind of the MCAP specification (<https://mcap.dev/spec>) and refuses a
 //! record whose strings, byte fields, arrays or maps claim more bytes than the record holds, so
 //! the parser is only ever handed lengths it can satisfy and allocates at most the record's size.
