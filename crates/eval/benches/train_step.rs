@@ -17,10 +17,9 @@ use std::time::Instant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use poco_data::EpisodeWriter;
 use poco_eval::PolicyConfig;
-use poco_eval::config::TactileEncoderKind;
 use poco_eval::dataset::Dataset;
 use poco_eval::policy::Policy;
-use poco_eval::pose::PoseFrontEnd;
+use poco_tactile::PoseFrontEnd;
 use poco_eval::testing::{TempDir, sane_episode_with, untrained_pose_dir};
 use poco_eval::train::batch_loss_and_gradients;
 use poco_tactile::SensorSpec;
@@ -71,7 +70,7 @@ fn setup(config_file: &str) -> Setup {
             .expect("write");
     }
     writer.finish().expect("finish");
-    let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
+    let pose = if config.needs_pose_front_end() {
         let pose_dir = dir.path().join("pose");
         untrained_pose_dir(&config, &pose_dir, 0).expect("pose dir");
         Some(PoseFrontEnd::load(&pose_dir).expect("pose"))

@@ -10,7 +10,7 @@
 
 use poco_data::EpisodeReader;
 use poco_eval::dataset::quantize_unit;
-use poco_eval::pose::PoseFrontEnd;
+use poco_tactile::PoseFrontEnd;
 use poco_tactile::quat_exp;
 
 #[derive(Default)]
@@ -128,7 +128,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 bytes.extend(r.image.data.iter().map(|&v| quantize_unit(v)));
             }
         }
-        let inputs = front.pose_inputs(&bytes, episode.steps.len())?;
+        let inputs = front.pose_inputs_u8(&bytes, episode.steps.len())?;
         for (step, row) in episode.steps.iter().zip(inputs.chunks_exact(7)) {
             let p = &step.observation.privileged;
             let gate = row[6] > 0.5;

@@ -17,11 +17,11 @@ use poco_tensor::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::collect::env_config_for;
-use crate::config::{PolicyConfig, TactileEncoderKind};
+use crate::config::PolicyConfig;
 use crate::dataset::{AffineNormalizer, InputSpec, Normalizer};
 use crate::error::{EvalError, Result};
 use crate::policy::{ParameterCounts, Policy};
-use crate::pose::PoseFrontEnd;
+use poco_tactile::PoseFrontEnd;
 use crate::progress::{Progress, ProgressMode};
 use crate::stats::LatencyStats;
 
@@ -132,7 +132,7 @@ pub fn bench_policy(
     let env_config = env_config_for(config);
     let sensor = env_config.tactile.spec();
     let spec = InputSpec::new(config, &sensor);
-    let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
+    let pose = if config.needs_pose_front_end() {
         std::fs::create_dir_all(scratch).map_err(|e| EvalError::io(scratch, "create", e))?;
         crate::testing::untrained_pose_dir(config, scratch, config.seed)?;
         Some(PoseFrontEnd::load(scratch)?)

@@ -14,7 +14,7 @@ use poco_sim::camera::CameraConfig;
 use poco_sim::pose_data::{PoseCollection, collect_pose_sequences};
 use poco_sim::{ActionNoise, Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 
-use crate::config::{Camera, ImageEncoderKind, PointCloudEncoderKind, PolicyConfig};
+use crate::config::{Camera, ImageEncoderKind, PolicyConfig};
 use crate::error::{EvalError, Result};
 use crate::progress::{Progress, ProgressMode};
 
@@ -54,7 +54,11 @@ impl SensorSizes {
         if config.image.encoder == ImageEncoderKind::Resnet18 {
             sizes.camera_size = Some(config.image.image_size);
         }
-        if config.point_cloud.encoder == PointCloudEncoderKind::None {
+        if config
+            .point_cloud
+            .capabilities()
+            .is_ok_and(|p| p.points.is_none())
+        {
             sizes.points = SensorSizes::default().points;
         }
         sizes

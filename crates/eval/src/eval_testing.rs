@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use poco_tensor::optim::{AdamW, AdamWConfig};
 
 use crate::bench::workspace_normalizer;
-use crate::config::{PolicyConfig, TactileEncoderKind};
+use crate::config::PolicyConfig;
 use crate::dataset::InputSpec;
 use crate::error::Result;
 use crate::policy::{CheckpointParts, CheckpointState, Policy, save_checkpoint};
-use crate::pose::PoseFrontEnd;
+use poco_tactile::PoseFrontEnd;
 
 /// [`crate::testing::tiny_config`] with 16×16 tactile images (the SSIM contact gate needs at
 /// least its 11-pixel window; the tiny default is 8) and `extra` appended.
@@ -29,7 +29,7 @@ pub fn untrained_run(config: &PolicyConfig, dir: &Path) -> Result<PathBuf> {
         .with_resolution(config.tactile.image_size)
         .spec();
     let spec = InputSpec::new(config, &sensor);
-    let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
+    let pose = if config.needs_pose_front_end() {
         let pose_dir = dir.join("pose-untrained");
         std::fs::create_dir_all(&pose_dir)
             .map_err(|e| crate::EvalError::io(&pose_dir, "create", e))?;

@@ -57,7 +57,6 @@ pub mod dataset;
 mod error;
 pub mod plot;
 pub mod policy;
-pub mod pose;
 pub mod progress;
 pub mod testing;
 pub mod train;

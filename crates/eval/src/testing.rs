@@ -174,14 +174,7 @@ pub fn untrained_pose_dir(
     let store = poco_tensor::ParamStore::new(seed);
     let estimator = poco_tactile::PoseEstimator::new(
         &store.root().pp("pose_estimator"),
-        poco_tactile::PoseEstimatorConfig {
-            image: crate::policy::image_encoder_config(config),
-            head_hidden: config.tactile.pose_head_hidden,
-            label_scale: poco_tactile::PoseLabelScale {
-                translation_per_metre: config.tactile.pose_translation_scale,
-                rotation_per_radian: config.tactile.pose_rotation_scale,
-            },
-        },
+        config.tactile.pose_estimator(),
     )?;
     estimator.save(dir)?;
     let s = config.tactile.image_size;
@@ -190,5 +183,5 @@ pub fn untrained_pose_dir(
         left: poco_tactile::FingerGate::new(&reference, 0.9)?,
         right: poco_tactile::FingerGate::new(&reference, 0.9)?,
     };
-    crate::pose::save_gate(&dir.join(crate::pose::GATE_FILE), &gate)
+    Ok(poco_tactile::save_gate(&dir.join(poco_tactile::GATE_FILE), &gate)?)
 }

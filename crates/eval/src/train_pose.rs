@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use poco_data::{DataError, EpisodeReader, PoseSequenceReader};
 use poco_tactile::{
-    PoseBatch, PoseErrors, PoseEstimator, PoseEstimatorConfig, PoseLabelScale, PoseTrainer,
+    PoseBatch, PoseErrors, PoseEstimator, PoseTrainer,
     TactileFrame, TactileImage, evaluate_pose,
 };
 use poco_tensor::optim::{AdamWConfig, LrSchedule};
@@ -25,8 +25,8 @@ use crate::config::PolicyConfig;
 use crate::dataset::{quantize_unit, split_episodes};
 use crate::error::{EvalError, Result};
 use crate::plot::{Series, line_chart_png};
-use crate::policy::{image_encoder_config, write_atomic};
-use crate::pose::{GATE_FILE, calibrate_gate, save_gate};
+use crate::policy::write_atomic;
+use poco_tactile::{GATE_FILE, calibrate_gate, save_gate};
 use crate::progress::{Progress, ProgressMode};
 
 /// The report file of a pose-estimator run.
@@ -258,14 +258,7 @@ pub fn train_pose(
     let store = ParamStore::new(p.seed);
     let estimator = PoseEstimator::new(
         &store.root().pp("pose_estimator"),
-        PoseEstimatorConfig {
-            image: image_encoder_config(config),
-            head_hidden: config.tactile.pose_head_hidden,
-            label_scale: PoseLabelScale {
-                translation_per_metre: config.tactile.pose_translation_scale,
-                rotation_per_radian: config.tactile.pose_rotation_scale,
-            },
-        },
+        config.tactile.pose_estimator(),
     )?;
     let mut trainer = PoseTrainer::new(
         &estimator,

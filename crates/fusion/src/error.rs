@@ -30,6 +30,15 @@ pub enum FusionError {
     /// An invalid configuration.
     #[error("invalid fusion config: {0}")]
     InvalidConfig(String),
+    /// The policy's encoders do not give what the configured fusion combines, or its
+    /// parameters are wrong; `key` is the policy-config key to change.
+    #[error("{key}: {message}")]
+    Unfit {
+        /// The config key (`fusion.kind`, `fusion.params`, `tactile.feature_dim`).
+        key: &'static str,
+        /// What is wrong.
+        message: String,
+    },
     /// An error from poco-tensor.
     #[error(transparent)]
     Tensor(#[from] TensorError),

@@ -9,14 +9,27 @@
 //! - [`ConcatFusion`]: concatenation, as the "w/o Attn" ablation (`[F_pc; F_pose]`), the
 //!   variant that keeps `F_contact`, or any other list of features.
 //!
-//! [`FusionConfig`] picks one by name, so an ablation is a config change.
+//! [`FusionConfig`] (the `[fusion]` section of a policy config) picks one by name from the
+//! registry [`fusions`], so an ablation is a config change, and code outside poco adds a
+//! fusion with [`register_fusion`] (a [`FusionFactory`]) without editing the crates that
+//! compose a policy.
 //!
 //! ```
-//! use poco_fusion::{Features, Fusion, FusionConfig};
+//! use poco_fusion::{Features, Fusion, FusionConfig, FusionInputs};
 //! use poco_tensor::{ParamStore, Tensor};
 //!
+//! // What PoCoDP3's encoders give: F_pc, F_pose and F_contact, 64 values each.
+//! let inputs = FusionInputs {
+//!     vision_dim: 64,
+//!     point_cloud: true,
+//!     tactile_dim: 64,
+//!     pose: true,
+//!     contact: true,
+//!     tactile_encoder: "dual_branch".into(),
+//!     pose_encoders: vec!["dual_branch".into()],
+//! };
 //! let store = ParamStore::new(0);
-//! let fusion = FusionConfig::default().build(&store.root().pp("fusion"))?; // contact attention
+//! let fusion = FusionConfig::default().build(&inputs, &store.root().pp("fusion"))?; // contact attention
 //! let f = Tensor::ones(&[2, 64])?;
 //! let out = fusion.fuse(&Features { f_pc: &f, f_pose: Some(&f), f_contact: Some(&f) })?;
 //! assert_eq!(out.fused.dims(), &[2, 64]);
@@ -28,13 +41,15 @@
 
 mod attention;
 mod concat;
+mod config;
 mod error;
 
 pub use attention::ContactAttention;
 pub use concat::{ConcatFusion, FeatureKind};
+pub use config::{FusionConfig, FusionFactory, FusionInputs, VisionOnly, fusions, register_fusion};
 pub use error::{FusionError, Result};
 
-use poco_tensor::{Tensor, VarBuilder};
+use poco_tensor::Tensor;
 
 /// The features of one batch of observation steps, each `[B, d]`. `F_pose` and `F_contact`
 /// are optional because some tactile encoders (and plain DP3) do not produce them; a fusion
@@ -66,53 +81,6 @@ pub trait Fusion: Send + Sync {
     fn out_dim(&self) -> usize;
     /// The config name of this fusion.
     fn name(&self) -> &'static str;
-}
-
-/// Which fusion to build, by name.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
-pub enum FusionConfig {
-    /// [`ContactAttention`] (PoCoDP3's default).
-    ContactAttention {
-        /// Feature size `d` (default 64).
-        #[serde(default = "default_dim")]
-        dim: usize,
-    },
-    /// [`ConcatFusion`] of the listed features (default `[point_cloud, pose]`, "w/o Attn").
-    Concat {
-        /// Feature size of each part (default 64).
-        #[serde(default = "default_dim")]
-        dim: usize,
-        /// The features, in order.
-        #[serde(default = "default_parts")]
-        parts: Vec<FeatureKind>,
-    },
-}
-
-fn default_dim() -> usize {
-    64
-}
-
-fn default_parts() -> Vec<FeatureKind> {
-    vec![FeatureKind::PointCloud, FeatureKind::Pose]
-}
-
-impl Default for FusionConfig {
-    fn default() -> Self {
-        FusionConfig::ContactAttention { dim: 64 }
-    }
-}
-
-impl FusionConfig {
-    /// Builds the fusion, its parameters (if any) under `vb`.
-    pub fn build(&self, vb: &VarBuilder) -> Result<Box<dyn Fusion>> {
-        Ok(match self {
-            FusionConfig::ContactAttention { dim } => Box::new(ContactAttention::new(vb, *dim)?),
-            FusionConfig::Concat { dim, parts } => {
-                Box::new(ConcatFusion::new(parts.clone(), *dim)?)
-            }
-        })
-    }
 }
 
 pub(crate) fn require<'a>(

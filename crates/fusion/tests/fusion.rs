@@ -5,6 +5,7 @@ mod common;
 
 use poco_fusion::{
     ConcatFusion, ContactAttention, FeatureKind, Features, Fusion, FusionConfig, FusionError,
+    FusionFactory, FusionInputs, fusions, register_fusion,
 };
 use poco_tensor::gradcheck::{GradCheck, check_param_gradients};
 use poco_tensor::{ParamStore, Rng, Tensor};
@@ -241,20 +242,116 @@ fn fusions_name_missing_and_misshapen_features() {
     assert!(ConcatFusion::new(vec![], 4).is_err());
 }
 
+fn pocodp3_inputs() -> FusionInputs {
+    FusionInputs {
+        vision_dim: 64,
+        point_cloud: true,
+        tactile_dim: 64,
+        pose: true,
+        contact: true,
+        tactile_encoder: "dual_branch".into(),
+        pose_encoders: vec!["dual_branch".into(), "wo_pose_est".into()],
+    }
+}
+
 #[test]
 fn fusion_config_picks_the_fusion_by_name_and_rejects_unknown_fields() {
     let store = ParamStore::new(9);
+    let inputs = pocodp3_inputs();
     let attn: FusionConfig = toml::from_str("kind = \"contact_attention\"").unwrap();
     assert_eq!(attn, FusionConfig::default());
     assert_eq!(
-        attn.build(&store.root().pp("a")).unwrap().name(),
+        attn.build(&inputs, &store.root().pp("a")).unwrap().name(),
         "contact_attention"
     );
-    let concat: FusionConfig =
-        toml::from_str("kind = \"concat\"\nparts = [\"point_cloud\", \"pose\", \"contact\"]")
-            .unwrap();
-    let built = concat.build(&store.root().pp("c")).unwrap();
+    let concat: FusionConfig = toml::from_str("kind = \"concat_contact\"").unwrap();
+    let built = concat.build(&inputs, &store.root().pp("c")).unwrap();
     assert_eq!(built.out_dim(), 192);
+    let without_pose = FusionInputs {
+        pose: false,
+        tactile_encoder: "contact_only".into(),
+        ..inputs.clone()
+    };
+    assert_eq!(
+        concat.build(&without_pose, &store.root().pp("d")).unwrap().out_dim(),
+        128
+    );
     assert!(toml::from_str::<FusionConfig>("kind = \"concat\"\nparst = []").is_err());
-    assert!(toml::from_str::<FusionConfig>("kind = \"cross\"").is_err());
+    let unknown: FusionConfig = toml::from_str("kind = \"cross\"").unwrap();
+    let e = unknown.check(&inputs).unwrap_err().to_string();
+    assert!(e.contains("fusion.kind") && e.contains("concat_contact"), "{e}");
+    // Built-ins take no parameters; a saved section without them serialises as before.
+    let with_params: FusionConfig = toml::from_str("kind = \"concat\"\n[params]\nx = 1").unwrap();
+    assert!(with_params.check(&inputs).unwrap_err().to_string().contains("fusion.params"));
+    assert_eq!(toml::to_string(&attn).unwrap(), "kind = \"contact_attention\"\n");
+}
+
+#[test]
+fn fusions_check_the_features_they_combine() {
+    let inputs = pocodp3_inputs();
+    let no_pose = FusionInputs {
+        pose: false,
+        tactile_encoder: "contact_only".into(),
+        ..inputs.clone()
+    };
+    let e = FusionConfig::of_kind("contact_attention").check(&no_pose).unwrap_err().to_string();
+    assert!(e.contains("F_pose") && e.contains("\"wo_pose_est\""), "{e}");
+    let e = FusionConfig::of_kind("none").check(&inputs).unwrap_err().to_string();
+    assert!(e.contains("contact_attention, concat, concat_contact"), "{e}");
+    let small = FusionInputs { tactile_dim: 32, ..inputs.clone() };
+    let e = FusionConfig::of_kind("concat").check(&small).unwrap_err().to_string();
+    assert!(e.starts_with("tactile.feature_dim"), "{e}");
+    let dp3 = FusionInputs {
+        pose: false,
+        contact: false,
+        tactile_encoder: "none".into(),
+        ..inputs
+    };
+    let store = ParamStore::new(1);
+    let none = FusionConfig::of_kind("none").build(&dp3, &store.root()).unwrap();
+    let f = Tensor::ones(&[3, 64]).unwrap();
+    let out = none
+        .fuse(&Features { f_pc: &f, f_pose: None, f_contact: None })
+        .unwrap();
+    assert!(out.fused.bit_eq(&f) && out.attention.is_none() && none.out_dim() == 64);
+}
+
+#[test]
+fn a_fusion_registered_outside_the_crate_is_built_by_name() {
+    struct Sum;
+    impl Fusion for Sum {
+        fn fuse(&self, f: &Features<'_>) -> poco_fusion::Result<poco_fusion::FusionOutput> {
+            let pose = f.f_pose.ok_or(FusionError::MissingFeature { fusion: "sum", feature: "F_pose" })?;
+            Ok(poco_fusion::FusionOutput { fused: f.f_pc.add(pose)?, attention: None })
+        }
+        fn out_dim(&self) -> usize {
+            64
+        }
+        fn name(&self) -> &'static str {
+            "sum"
+        }
+    }
+    struct SumFactory;
+    impl FusionFactory for SumFactory {
+        fn check(&self, inputs: &FusionInputs, _: &toml::Table) -> poco_fusion::Result<()> {
+            inputs.require_pose()
+        }
+        fn build(
+            &self,
+            _: &FusionInputs,
+            _: &toml::Table,
+            _: &poco_tensor::VarBuilder,
+        ) -> poco_fusion::Result<Box<dyn Fusion>> {
+            Ok(Box::new(Sum))
+        }
+    }
+    register_fusion("test_sum", std::sync::Arc::new(SumFactory)).unwrap();
+    assert!(register_fusion("test_sum", std::sync::Arc::new(SumFactory)).is_err());
+    assert!(fusions().names().contains(&"test_sum".to_string()));
+    let config: FusionConfig = toml::from_str("kind = \"test_sum\"").unwrap();
+    let store = ParamStore::new(2);
+    let fusion = config.build(&pocodp3_inputs(), &store.root()).unwrap();
+    let f = Tensor::ones(&[1, 64]).unwrap();
+    let out = fusion.fuse(&Features { f_pc: &f, f_pose: Some(&f), f_contact: None }).unwrap();
+    assert!(out.fused.data().iter().all(|&v| v == 2.0));
 }

@@ -33,6 +33,14 @@ pub enum PointCloudError {
         /// Number of points in the cloud.
         len: usize,
     },
+    /// A config key does not fit the encoder; `key` is the policy-config key to change.
+    #[error("{key}: {message}")]
+    Unfit {
+        /// The config key (`point_cloud.widths`).
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A parameter (box, intrinsics, sample count, …) is invalid.
     #[error("invalid {what}: {reason}")]
     InvalidParameter {

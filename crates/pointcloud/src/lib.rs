@@ -28,6 +28,7 @@
 #![deny(missing_docs)]
 
 mod cloud;
+mod config;
 mod crop;
 mod depth;
 mod encoder;
@@ -36,6 +37,10 @@ mod normalize;
 mod sampling;
 
 pub use cloud::PointCloud;
+pub use config::{
+    PointCloudCapabilities, PointCloudConfig, PointCloudEncoderFactory, point_cloud_encoders,
+    register_point_cloud_encoder,
+};
 pub use crop::{Aabb, crop};
 pub use depth::{DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics};
 pub use encoder::{

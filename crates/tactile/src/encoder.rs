@@ -1,31 +1,51 @@
-//! The [`TactileEncoder`] trait and its three implementations: PoCoDP3's dual-branch encoder,
-//! the "w/o PoseEst" ablation, and contact only.
-
-use std::path::PathBuf;
+//! The [`TactileEncoder`] trait and its built-in implementations: PoCoDP3's dual-branch
+//! encoder, the "w/o PoseEst" ablation, contact only, and none. [`crate::TactileConfig`] picks
+//! one by name from the registry ([`crate::tactile_encoders`]).
 
 use poco_tensor::nn::Mode;
-use poco_tensor::{Tensor, VarBuilder, no_grad};
+use poco_tensor::{Tensor, VarBuilder};
 
+use crate::config::TactileCapabilities;
 use crate::error::{Result, TactileError};
-use crate::image_encoder::{BackboneNorm, TactileImageEncoder, TactileImageEncoderConfig};
+use crate::image_encoder::{TactileImageEncoder, TactileImageEncoderConfig};
 use crate::markers::ContactBranch;
 use crate::pose_branch::PoseBranch;
-use crate::pose_estimator::PoseEstimator;
 
-/// One batch of tactile observations (`B` = batch × observation steps), already tensors.
-#[derive(Clone, Copy, Debug)]
+/// One batch of tactile observations (`B` = batch × observation steps), already tensors. Each
+/// encoder reads what its [`TactileCapabilities`] name; the rest may be absent.
+#[derive(Clone, Copy, Debug, Default)]
 pub struct TactileInput<'a> {
-    /// Left finger images `[B, 3, H, W]` in `[0, 1]`.
-    pub left_image: &'a Tensor,
-    /// Right finger images `[B, 3, H, W]`.
-    pub right_image: &'a Tensor,
-    /// Left marker inputs `[B, M, 4]` ([`crate::markers_to_tensor`]).
-    pub left_markers: &'a Tensor,
-    /// Right marker inputs `[B, M, 4]`.
-    pub right_markers: &'a Tensor,
-    /// The contact indicator `c` of eq. 4 `[B, 1]`, from the SSIM gate ([`crate::ContactGate`]),
-    /// computed per frame outside the network (it is not differentiable).
-    pub contact: &'a Tensor,
+    /// Marker inputs, left and right, `[B, M, 4]` each ([`crate::markers_to_tensor`]).
+    pub markers: Option<(&'a Tensor, &'a Tensor)>,
+    /// Tactile images in `[0, 1]`, left and right, `[B, 3, H, W]` each.
+    pub images: Option<(&'a Tensor, &'a Tensor)>,
+    /// The frozen pose front end's output ([`crate::PoseFrontEnd::pose_inputs`]): `T̂` in the
+    /// estimator's label units `[B, 6]` (not yet masked) and the contact indicator `c` of
+    /// eq. 4 `[B, 1]`.
+    pub pose: Option<(&'a Tensor, &'a Tensor)>,
+}
+
+impl<'a> TactileInput<'a> {
+    fn missing(encoder: &'static str, input: &'static str) -> TactileError {
+        TactileError::MissingInput { encoder, input }
+    }
+
+    /// The marker inputs, or an error naming `encoder`.
+    pub fn require_markers(&self, encoder: &'static str) -> Result<(&'a Tensor, &'a Tensor)> {
+        self.markers
+            .ok_or_else(|| Self::missing(encoder, "marker inputs"))
+    }
+
+    /// The tactile images, or an error naming `encoder`.
+    pub fn require_images(&self, encoder: &'static str) -> Result<(&'a Tensor, &'a Tensor)> {
+        self.images
+            .ok_or_else(|| Self::missing(encoder, "tactile images"))
+    }
+
+    /// The pose front end's `[T̂; c]`, or an error naming `encoder`.
+    pub fn require_pose(&self, encoder: &'static str) -> Result<(&'a Tensor, &'a Tensor)> {
+        self.pose.ok_or_else(|| Self::missing(encoder, "pose inputs"))
+    }
 }
 
 /// What a tactile encoder produces.
@@ -35,9 +55,6 @@ pub struct TactileFeatures {
     pub f_pose: Option<Tensor>,
     /// The contact-aware feature `F_contact` `[B, d]`.
     pub f_contact: Option<Tensor>,
-    /// The estimated pose `T̂_obj` `[B, 6]` in metres and radians, zero where `c = 0`
-    /// (dual-branch only; for logging).
-    pub pose: Option<Tensor>,
 }
 
 /// Encodes both fingers' tactile observations into `F_pose` and/or `F_contact`.
@@ -48,73 +65,44 @@ pub trait TactileEncoder: Send + Sync {
     fn feature_dim(&self) -> usize;
     /// The config name of this encoder.
     fn name(&self) -> &'static str;
+    /// What it reads and gives.
+    fn capabilities(&self) -> TactileCapabilities;
 }
 
 /// PoCoDP3's dual-branch tactile encoder (Fig. 2b):
 /// - contact-aware: markers → [`ContactBranch`] → `F_contact`;
-/// - pose-aware: images → frozen [`PoseEstimator`] → `T̂_obj` (label units), zeroed where
-///   `c = 0` → `[T̂; c]` → [`PoseBranch`] → `F_pose`.
+/// - pose-aware: `[T̂; c]` from the frozen pose front end ([`crate::PoseFrontEnd`]: the trained
+///   estimator of eqs. 1–2 on the images, the SSIM gate of eq. 4), `T̂` zeroed where `c = 0`
+///   → [`PoseBranch`] → `F_pose`.
 ///
-/// The estimator always runs in evaluation mode without gradient (it is trained on its own and
-/// frozen); the two branches' MLPs train with the policy. Parameters: `contact.*`,
-/// `pose_estimator.*` (frozen), `pose.*`.
+/// The estimator is trained on its own and frozen, so it runs outside the network, once per
+/// observation (the data set caches its output); the two branches' MLPs train with the policy.
+/// Parameters: `contact.*`, `pose.*`.
 pub struct DualBranchEncoder {
     contact: ContactBranch,
-    estimator: PoseEstimator,
     pose: PoseBranch,
     dim: usize,
 }
 
 impl DualBranchEncoder {
-    /// Builds the encoder around an estimator already built under `vb.pp("pose_estimator")`
-    /// (fresh or loaded), and freezes the estimator.
-    pub fn new(vb: &VarBuilder, dim: usize, estimator: PoseEstimator) -> Result<Self> {
-        estimator.freeze()?;
+    /// Builds both branches (`widths`: the per-marker layers; `None` = `[64, 128, 256]`).
+    pub fn new(vb: &VarBuilder, dim: usize, widths: Option<Vec<usize>>) -> Result<Self> {
         Ok(Self {
-            contact: ContactBranch::new(&vb.pp("contact"), dim)?,
-            estimator,
+            contact: ContactBranch::with_widths(&vb.pp("contact"), dim, widths)?,
             pose: PoseBranch::new(&vb.pp("pose"), dim)?,
             dim,
         })
-    }
-
-    /// Builds the encoder and loads the trained estimator saved in `dir`
-    /// ([`PoseEstimator::save`]).
-    pub fn with_checkpoint(vb: &VarBuilder, dim: usize, dir: &std::path::Path) -> Result<Self> {
-        let estimator = PoseEstimator::load(dir, &vb.pp("pose_estimator"))?;
-        Self::new(vb, dim, estimator)
-    }
-
-    /// The frozen estimator.
-    pub fn estimator(&self) -> &PoseEstimator {
-        &self.estimator
     }
 }
 
 impl TactileEncoder for DualBranchEncoder {
     fn encode(&self, input: &TactileInput<'_>, _mode: Mode) -> Result<TactileFeatures> {
-        let f_contact = self
-            .contact
-            .forward(input.left_markers, input.right_markers)?;
-        let scaled = no_grad(|| {
-            self.estimator
-                .forward_scaled(input.left_image, input.right_image, Mode::Eval)
-        })?
-        .detach();
-        let f_pose = self.pose.forward(&scaled, input.contact)?;
-        let unscale: Vec<f32> = self
-            .estimator
-            .config()
-            .label_scale
-            .unscale(&[1.0; 6])
-            .to_vec();
-        let pose = scaled
-            .mul(input.contact)?
-            .mul(&Tensor::from_vec(unscale, &[1, 6])?)?;
+        const NAME: &str = "dual_branch";
+        let (l, r) = input.require_markers(NAME)?;
+        let (t_hat, c) = input.require_pose(NAME)?;
         Ok(TactileFeatures {
-            f_pose: Some(f_pose),
-            f_contact: Some(f_contact),
-            pose: Some(pose),
+            f_pose: Some(self.pose.forward(t_hat, c)?),
+            f_contact: Some(self.contact.forward(l, r)?),
         })
     }
 
@@ -124,6 +112,16 @@ impl TactileEncoder for DualBranchEncoder {
 
     fn name(&self) -> &'static str {
         "dual_branch"
+    }
+
+    fn capabilities(&self) -> TactileCapabilities {
+        TactileCapabilities {
+            markers: true,
+            images: false,
+            pose_front_end: true,
+            pose_feature: true,
+            contact_feature: true,
+        }
     }
 }
 
@@ -140,7 +138,12 @@ pub struct ImageFeatureEncoder {
 
 impl ImageFeatureEncoder {
     /// Builds the encoder; `image.feature_dim` must equal `dim`.
-    pub fn new(vb: &VarBuilder, dim: usize, image: TactileImageEncoderConfig) -> Result<Self> {
+    pub fn new(
+        vb: &VarBuilder,
+        dim: usize,
+        widths: Option<Vec<usize>>,
+        image: TactileImageEncoderConfig,
+    ) -> Result<Self> {
         if image.feature_dim != dim {
             return Err(TactileError::InvalidParameter {
                 what: "w/o PoseEst encoder",
@@ -151,7 +154,7 @@ impl ImageFeatureEncoder {
             });
         }
         Ok(Self {
-            contact: ContactBranch::new(&vb.pp("contact"), dim)?,
+            contact: ContactBranch::with_widths(&vb.pp("contact"), dim, widths)?,
             image: TactileImageEncoder::new(&vb.pp("image"), image)?,
             dim,
         })
@@ -160,16 +163,13 @@ impl ImageFeatureEncoder {
 
 impl TactileEncoder for ImageFeatureEncoder {
     fn encode(&self, input: &TactileInput<'_>, mode: Mode) -> Result<TactileFeatures> {
-        let f_contact = self
-            .contact
-            .forward(input.left_markers, input.right_markers)?;
-        let (f_image, _gate) = self
-            .image
-            .forward(input.left_image, input.right_image, mode)?;
+        const NAME: &str = "wo_pose_est";
+        let (l, r) = input.require_markers(NAME)?;
+        let (li, ri) = input.require_images(NAME)?;
+        let (f_image, _gate) = self.image.forward(li, ri, mode)?;
         Ok(TactileFeatures {
             f_pose: Some(f_image),
-            f_contact: Some(f_contact),
-            pose: None,
+            f_contact: Some(self.contact.forward(l, r)?),
         })
     }
 
@@ -178,7 +178,17 @@ impl TactileEncoder for ImageFeatureEncoder {
     }
 
     fn name(&self) -> &'static str {
-        "without_pose_estimator"
+        "wo_pose_est"
+    }
+
+    fn capabilities(&self) -> TactileCapabilities {
+        TactileCapabilities {
+            markers: true,
+            images: true,
+            pose_front_end: false,
+            pose_feature: true,
+            contact_feature: true,
+        }
     }
 }
 
@@ -190,9 +200,9 @@ pub struct ContactOnlyEncoder {
 
 impl ContactOnlyEncoder {
     /// Builds the encoder.
-    pub fn new(vb: &VarBuilder, dim: usize) -> Result<Self> {
+    pub fn new(vb: &VarBuilder, dim: usize, widths: Option<Vec<usize>>) -> Result<Self> {
         Ok(Self {
-            contact: ContactBranch::new(&vb.pp("contact"), dim)?,
+            contact: ContactBranch::with_widths(&vb.pp("contact"), dim, widths)?,
             dim,
         })
     }
@@ -200,13 +210,10 @@ impl ContactOnlyEncoder {
 
 impl TactileEncoder for ContactOnlyEncoder {
     fn encode(&self, input: &TactileInput<'_>, _mode: Mode) -> Result<TactileFeatures> {
+        let (l, r) = input.require_markers("contact_only")?;
         Ok(TactileFeatures {
             f_pose: None,
-            f_contact: Some(
-                self.contact
-                    .forward(input.left_markers, input.right_markers)?,
-            ),
-            pose: None,
+            f_contact: Some(self.contact.forward(l, r)?),
         })
     }
 
@@ -217,69 +224,45 @@ impl TactileEncoder for ContactOnlyEncoder {
     fn name(&self) -> &'static str {
         "contact_only"
     }
-}
 
-/// Which tactile encoder to build, by name.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
-pub enum TactileEncoderConfig {
-    /// [`DualBranchEncoder`] with the trained estimator saved in `pose_checkpoint`.
-    DualBranch {
-        /// Feature size (default 64).
-        #[serde(default = "default_dim")]
-        dim: usize,
-        /// Directory written by [`PoseEstimator::save`] (`poco train-pose --out`).
-        pose_checkpoint: PathBuf,
-    },
-    /// [`ImageFeatureEncoder`] ("w/o PoseEst").
-    WithoutPoseEstimator {
-        /// Feature size (default 64).
-        #[serde(default = "default_dim")]
-        dim: usize,
-        /// The image encoder (default: ResNet-18 at 84 px with GroupNorm, 16 channels per
-        /// group, as Diffusion Policy uses for image encoders trained end to end).
-        #[serde(default = "default_end_to_end_image")]
-        image: TactileImageEncoderConfig,
-    },
-    /// [`ContactOnlyEncoder`].
-    ContactOnly {
-        /// Feature size (default 64).
-        #[serde(default = "default_dim")]
-        dim: usize,
-    },
-}
-
-fn default_dim() -> usize {
-    64
-}
-
-fn default_end_to_end_image() -> TactileImageEncoderConfig {
-    TactileImageEncoderConfig {
-        norm: BackboneNorm::GroupNorm {
-            channels_per_group: 16,
-        },
-        ..TactileImageEncoderConfig::default()
+    fn capabilities(&self) -> TactileCapabilities {
+        TactileCapabilities {
+            markers: true,
+            contact_feature: true,
+            ..TactileCapabilities::default()
+        }
     }
 }
 
-impl TactileEncoderConfig {
-    /// Builds the encoder under `vb` (loading the pose checkpoint for the dual branch).
-    pub fn build(&self, vb: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
-        Ok(match self {
-            TactileEncoderConfig::DualBranch {
-                dim,
-                pose_checkpoint,
-            } => Box::new(DualBranchEncoder::with_checkpoint(
-                vb,
-                *dim,
-                pose_checkpoint,
-            )?),
-            TactileEncoderConfig::WithoutPoseEstimator { dim, image } => {
-                Box::new(ImageFeatureEncoder::new(vb, *dim, image.clone())?)
-            }
-            TactileEncoderConfig::ContactOnly { dim } => {
-                Box::new(ContactOnlyEncoder::new(vb, *dim)?)
-            }
+/// No touch (DP3 and the DP baseline): reads nothing, gives nothing, has no parameters.
+pub struct NoTactileEncoder {
+    dim: usize,
+}
+
+impl NoTactileEncoder {
+    /// The empty encoder (`dim` is the section's feature size, reported but unused).
+    pub fn new(dim: usize) -> Self {
+        Self { dim }
+    }
+}
+
+impl TactileEncoder for NoTactileEncoder {
+    fn encode(&self, _: &TactileInput<'_>, _: Mode) -> Result<TactileFeatures> {
+        Ok(TactileFeatures {
+            f_pose: None,
+            f_contact: None,
         })
+    }
+
+    fn feature_dim(&self) -> usize {
+        self.dim
+    }
+
+    fn name(&self) -> &'static str {
+        "none"
+    }
+
+    fn capabilities(&self) -> TactileCapabilities {
+        TactileCapabilities::default()
     }
 }

@@ -89,6 +89,22 @@ pub enum TactileError {
         /// Why.
         reason: &'static str,
     },
+    /// An encoder was not given an input its capabilities name.
+    #[error("the {encoder} tactile encoder needs {input}, which the batch does not have")]
+    MissingInput {
+        /// The encoder's config name.
+        encoder: &'static str,
+        /// The missing input.
+        input: &'static str,
+    },
+    /// A config key does not fit the encoder; `key` is the policy-config key to change.
+    #[error("{key}: {message}")]
+    Unfit {
+        /// The config key (`tactile.image_size`).
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
     /// An error from poco-pointcloud (the shared PointNet).
     #[error(transparent)]
     PointCloud(#[from] poco_pointcloud::PointCloudError),

@@ -15,8 +15,13 @@
 //!   estimator ([`PoseEstimator`], eqs. 1–2, trained by [`PoseTrainer`], evaluated in mm and
 //!   degrees by [`evaluate_pose`], saved as its own checkpoint), the pose-aware MLP
 //!   ([`PoseBranch`]: `[T̂; c]` → `F_pose`), and the [`TactileEncoder`] trait with the
-//!   dual-branch encoder, the "w/o PoseEst" ablation and contact only, picked by
-//!   [`TactileEncoderConfig`].
+//!   dual-branch encoder, the "w/o PoseEst" ablation, contact only and none;
+//! - the frozen pose front end [`PoseFrontEnd`] (estimator + contact gate, saved and loaded
+//!   together), which turns tactile images into the dual-branch encoder's `[T̂; c]` for the
+//!   data set's cache and for inference alike;
+//! - the `[tactile]` config section [`TactileConfig`], which names an encoder in the registry
+//!   [`tactile_encoders`] (extended from outside with [`register_tactile_encoder`]) and derives
+//!   what it reads from its [`TactileCapabilities`].
 //!
 //! ```
 //! use nalgebra::{UnitQuaternion, Vector3};
@@ -35,10 +40,12 @@
 //! ```
 #![deny(missing_docs)]
 
+mod config;
 mod contact;
 mod encoder;
 mod error;
 mod frame;
+mod front_end;
 mod gated;
 mod image_encoder;
 mod markers;
@@ -49,9 +56,16 @@ mod rotation;
 mod ssim;
 
 pub use contact::{ContactCalibration, ContactGate, ContactState, FingerGate};
+pub use config::{
+    NormKind, TactileCapabilities, TactileConfig, TactileEncoderFactory, check_resnet,
+    check_widths, register_tactile_encoder, tactile_encoders,
+};
 pub use encoder::{
-    ContactOnlyEncoder, DualBranchEncoder, ImageFeatureEncoder, TactileEncoder,
-    TactileEncoderConfig, TactileFeatures, TactileInput,
+    ContactOnlyEncoder, DualBranchEncoder, ImageFeatureEncoder, NoTactileEncoder, TactileEncoder,
+    TactileFeatures, TactileInput,
+};
+pub use front_end::{
+    GATE_FILE, POSE_INPUT_DIM, PoseFrontEnd, calibrate_gate, load_gate, save_gate,
 };
 pub use error::{Result, TactileError};
 pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};

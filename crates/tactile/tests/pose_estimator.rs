@@ -6,8 +6,9 @@
 mod common;
 
 use poco_tactile::{
-    BackboneNorm, DualBranchEncoder, PoseBatch, PoseEstimator, PoseEstimatorConfig, PoseTrainer,
-    TactileEncoder, TactileImageEncoderConfig, TactileInput, evaluate_pose,
+    BackboneNorm, ContactGate, DualBranchEncoder, FingerGate, GATE_FILE, PoseBatch, PoseEstimator,
+    PoseEstimatorConfig, PoseFrontEnd, PoseTrainer, TactileEncoder, TactileImage,
+    TactileImageEncoderConfig, TactileInput, evaluate_pose, save_gate,
 };
 use poco_tensor::nn::Mode;
 use poco_tensor::optim::AdamWConfig;
@@ -222,32 +223,61 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
     assert_eq!(loaded.config(), estimator.config());
     assert!(loaded.predict(&b.left, &b.right).unwrap().bit_eq(&before));
 
-    // Inside the policy: under `pose_estimator`, frozen; gradients reach the branches only.
+    // The front end: the saved estimator, frozen, and a contact gate saved beside it. Left
+    // frames equal to the gate's reference are not in contact; the blob frames are.
+    let reference = TactileImage::filled(SIZE, SIZE, 0.3);
+    let gate = ContactGate {
+        left: FingerGate::new(&reference, 0.9).unwrap(),
+        right: FingerGate::new(&reference, 0.9).unwrap(),
+    };
+    save_gate(&dir.join(GATE_FILE), &gate).unwrap();
+    let front = PoseFrontEnd::load(&dir).unwrap();
+    assert!(
+        front
+            .estimator()
+            .parameters()
+            .iter()
+            .filter(|p| p.kind() == poco_tensor::ParamKind::Trainable)
+            .all(|p| p.is_frozen())
+    );
+    let per = 3 * SIZE * SIZE;
+    let mut frames = Vec::new();
+    frames.extend_from_slice(&b.left.data()[..per]);
+    frames.extend_from_slice(&b.right.data()[..per]);
+    frames.extend(std::iter::repeat_n(0.3, 2 * per));
+    let inputs = front.pose_inputs(&frames, 2).unwrap();
+    let scaled = estimator
+        .forward_scaled(
+            &b.left.narrow(0, 0, 1).unwrap(),
+            &b.right.narrow(0, 0, 1).unwrap(),
+            Mode::Eval,
+        )
+        .unwrap();
+    assert_eq!(&inputs[..6], scaled.data(), "T̂ in label units");
+    assert_eq!((inputs[6], inputs[13]), (1.0, 0.0), "c per frame");
+    // Stored 8-bit images give the numbers of their decoded values.
+    let bytes: Vec<u8> = frames.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+    let decoded: Vec<f32> = bytes.iter().map(|&q| f32::from(q) / 255.0).collect();
+    assert_eq!(
+        front.pose_inputs_u8(&bytes, 2).unwrap(),
+        front.pose_inputs(&decoded, 2).unwrap()
+    );
+
+    // Inside the policy the encoder reads `[T̂; c]`; gradients reach both branches, and the
+    // frozen estimator is not part of it.
     let policy = ParamStore::new(10);
-    let enc = DualBranchEncoder::with_checkpoint(&policy.root().pp("tactile"), 8, &dir).unwrap();
+    let enc = DualBranchEncoder::new(&policy.root().pp("tactile"), 8, None).unwrap();
     let markers = Tensor::rand_uniform(&[2, 5, 4], -1.0, 1.0, &mut rng).unwrap();
-    let contact = Tensor::from_vec(vec![1.0, 0.0], &[2, 1]).unwrap();
+    let mut t_hat = inputs[..6].to_vec();
+    t_hat.extend_from_slice(&inputs[7..13]);
+    let t_hat = Tensor::from_vec(t_hat, &[2, 6]).unwrap();
+    let contact = Tensor::from_vec(vec![inputs[6], inputs[13]], &[2, 1]).unwrap();
     let input = TactileInput {
-        left_image: &b.left,
-        right_image: &b.right,
-        left_markers: &markers,
-        right_markers: &markers,
-        contact: &contact,
+        markers: Some((&markers, &markers)),
+        images: None,
+        pose: Some((&t_hat, &contact)),
     };
     let out = enc.encode(&input, Mode::Train).unwrap();
-    let pose = out.pose.clone().unwrap();
-    assert!(
-        pose.narrow(0, 0, 1)
-            .unwrap()
-            .bit_eq(&before.narrow(0, 0, 1).unwrap())
-    );
-    assert!(
-        pose.narrow(0, 1, 1)
-            .unwrap()
-            .data()
-            .iter()
-            .all(|v| *v == 0.0)
-    );
     let loss = out
         .f_pose
         .unwrap()
@@ -259,22 +289,21 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
         .unwrap();
     let grads = loss.backward().unwrap();
     for p in policy.all() {
-        let frozen = p.name().starts_with("tactile.pose_estimator.");
-        assert_eq!(
-            p.is_frozen(),
-            frozen && p.kind() == poco_tensor::ParamKind::Trainable,
-            "{}",
-            p.name()
-        );
-        if frozen {
-            assert!(grads.get(&p).is_none(), "{} received a gradient", p.name());
-        } else if p.kind() == poco_tensor::ParamKind::Trainable {
+        assert!(!p.name().contains("pose_estimator"), "{}", p.name());
+        if p.kind() == poco_tensor::ParamKind::Trainable {
             assert!(grads.get(&p).is_some(), "{} received no gradient", p.name());
         }
     }
+    // Missing inputs are named.
+    let e = enc
+        .encode(&TactileInput { markers: Some((&markers, &markers)), ..TactileInput::default() }, Mode::Eval)
+        .err()
+        .expect("no pose inputs");
+    assert!(e.to_string().contains("pose inputs"), "{e}");
     // Frozen means unchanged by a policy step as well as by evaluation.
     assert!(
-        enc.estimator()
+        front
+            .estimator()
             .predict(&b.left, &b.right)
             .unwrap()
             .bit_eq(&before)
@@ -294,27 +323,23 @@ fn pose_checkpoint_errors_name_the_file() {
 
 #[test]
 fn without_pose_estimator_and_contact_only_encoders_train_end_to_end() {
-    use poco_tactile::{ContactOnlyEncoder, ImageFeatureEncoder, TactileEncoderConfig};
+    use poco_tactile::{ContactOnlyEncoder, ImageFeatureEncoder, TactileConfig};
     let store = ParamStore::new(11);
     let image = micro_config(BackboneNorm::GroupNorm {
         channels_per_group: 2,
     })
     .image;
-    let enc = ImageFeatureEncoder::new(&store.root().pp("wo"), 4, image).unwrap();
-    let only = ContactOnlyEncoder::new(&store.root().pp("co"), 4).unwrap();
+    let enc = ImageFeatureEncoder::new(&store.root().pp("wo"), 4, None, image).unwrap();
+    let only = ContactOnlyEncoder::new(&store.root().pp("co"), 4, None).unwrap();
     let mut rng = Rng::new(12);
     let b = batch(2, &mut rng);
     let markers = Tensor::rand_uniform(&[2, 5, 4], -1.0, 1.0, &mut rng).unwrap();
-    let contact = Tensor::zeros(&[2, 1]).unwrap();
     let input = TactileInput {
-        left_image: &b.left,
-        right_image: &b.right,
-        left_markers: &markers,
-        right_markers: &markers,
-        contact: &contact,
+        markers: Some((&markers, &markers)),
+        images: Some((&b.left, &b.right)),
+        pose: None,
     };
     let out = enc.encode(&input, Mode::Train).unwrap();
-    assert!(out.pose.is_none());
     let f_image = out.f_pose.unwrap();
     assert_eq!(f_image.dims(), &[2, 4]);
     // No contact gate: the image feature is not zeroed when c = 0.
@@ -333,12 +358,24 @@ fn without_pose_estimator_and_contact_only_encoders_train_end_to_end() {
     }
     let co = only.encode(&input, Mode::Train).unwrap();
     assert!(co.f_pose.is_none() && co.f_contact.is_some());
-    let cfg: TactileEncoderConfig = serde_json::from_str("{\"kind\": \"contact_only\"}").unwrap();
-    assert_eq!(
-        cfg.build(&store.root().pp("x")).unwrap().name(),
-        "contact_only"
-    );
-    assert!(serde_json::from_str::<TactileEncoderConfig>("{\"kind\": \"dual_branch\"}").is_err());
+    // The config section builds each encoder by name, with what it reads as capabilities.
+    let cfg: TactileConfig = serde_json::from_str("{\"encoder\": \"contact_only\"}").unwrap();
+    let built = cfg.build(&store.root().pp("x")).unwrap();
+    assert_eq!(built.name(), "contact_only");
+    assert_eq!(built.capabilities(), cfg.capabilities().unwrap());
+    assert!(built.capabilities().markers && !built.capabilities().reads_images());
+    for name in ["dual_branch", "wo_pose_est", "contact_only", "none"] {
+        let c = TactileConfig::of_encoder(name);
+        let built = c.build(&ParamStore::new(1).root()).unwrap();
+        assert_eq!(built.name(), name);
+        assert_eq!(built.capabilities(), c.capabilities().unwrap(), "{name}");
+    }
+    let e = serde_json::from_str::<TactileConfig>("{\"encoder\": \"resnet\"}")
+        .unwrap()
+        .validate()
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("tactile.encoder") && e.contains("wo_pose_est"), "{e}");
 }
 
 #[test]

@@ -107,6 +107,7 @@ pub mod gradcheck;
 pub mod nn;
 pub mod optim;
 pub mod profile;
+pub mod registry;
 pub mod simd;
 
 pub use autograd::{Gradients, is_grad_enabled, no_grad};

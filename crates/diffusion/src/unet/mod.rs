@@ -16,11 +16,13 @@ mod linear;
 mod model;
 mod norm;
 mod packed;
+mod section;
 mod simd;
 
 pub use config::{FilmMode, ParamSpec, UnetConfig, UnetSummary};
 pub use model::ConditionalUnet1D;
 pub use packed::{NamedWeights, PackedUnet, WeightSource};
+pub use section::{DenoiserConfig, HeadNetworks};
 pub use simd::clear_upper_simd_state;
 
 pub(crate) use kernels::sinusoidal_embedding;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::collect::SensorSizes;
-use crate::config::{ImageEncoderKind, PointCloudEncoderKind, PolicyConfig};
+use crate::config::{ImageEncoderKind, PolicyConfig};
 use crate::error::{EvalError, Result};
 use crate::evaluate::DEFAULT_EVAL_SEED;
 
@@ -430,10 +430,10 @@ impl Ablation {
         for v in &self.variants {
             let c = &v.config;
             let label = v.variant.label.as_str();
-            if c.point_cloud.encoder == PointCloudEncoderKind::Dp3 {
-                agree(&mut points, c.point_cloud.points, "points", label)?;
+            if let Some(n) = c.point_cloud.capabilities().ok().and_then(|p| p.points) {
+                agree(&mut points, n, "points", label)?;
             }
-            if c.tactile.uses_images() {
+            if c.tactile.capabilities().is_ok_and(|t| t.reads_images()) {
                 agree(
                     &mut tactile,
                     c.tactile.image_size,

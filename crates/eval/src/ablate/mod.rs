@@ -42,7 +42,7 @@ pub use table::{
 };
 
 use crate::collect::{CollectOptions, CollectPoseOptions, SensorSizes, collect, collect_pose};
-use crate::config::{PolicyConfig, TactileEncoderKind, fnv1a};
+use crate::config::{PolicyConfig, fnv1a};
 use crate::error::{EvalError, Result};
 use crate::evaluate::{EvalOptions, EvalReport, evaluate};
 use crate::policy::{CheckpointState, RUN_FILE, WeightsChoice, latest_checkpoint, write_atomic};
@@ -464,7 +464,7 @@ pub fn ablate(options: &AblateOptions) -> Result<AblateSummary> {
             }
             let demos = grid.demos(task)?;
             for variant in &ablation.variants {
-                let pose = if variant.config.tactile.encoder == TactileEncoderKind::DualBranch {
+                let pose = if variant.config.needs_pose_front_end() {
                     Some(grid.pose(task, &demos, &variant.config)?)
                 } else {
                     None

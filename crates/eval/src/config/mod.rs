@@ -20,7 +20,7 @@
 
 mod sections;
 mod training;
-mod validate;
+pub(crate) mod validate;
 
 use std::path::Path;
 
@@ -30,11 +30,14 @@ use poco_diffusion::{GeneratorConfig, ReferenceGuidedConfig};
 
 use crate::error::{EvalError, Result};
 
+// The components' own sections, re-exported so a config's types are in one place.
+pub use poco_diffusion::unet::{DenoiserConfig, HeadNetworks};
+pub use poco_fusion::FusionConfig;
+pub use poco_pointcloud::PointCloudConfig;
+pub use poco_tactile::{NormKind, TactileConfig};
 pub use sections::{
-    ActionConfig, ActionRepresentation, Camera, DenoiserConfig, FusionConfig, FusionKind,
-    HeadNetworks, HorizonConfig, ImageConfig, ImageEncoderKind, NormKind, PointCloudConfig,
-    PointCloudEncoderKind, SamplingConfig, StateConfig, StateEncoderKind, TactileConfig,
-    TactileEncoderKind,
+    ActionConfig, ActionRepresentation, Camera, HorizonConfig, ImageConfig, ImageEncoderKind,
+    SamplingConfig, StateConfig, StateEncoderKind,
 };
 pub use training::{LrScheduleKind, PoseTrainingConfig, TrainingConfig};
 
@@ -132,6 +135,33 @@ impl PolicyConfig {
     /// Checks every value and every rule across sections (see `docs/configs.md`), naming the key.
     pub fn validate(&self) -> Result<()> {
         validate::validate(self)
+    }
+
+    /// What the tactile encoder reads and gives (its registry entry's capabilities); an error
+    /// naming `tactile.encoder` when it is not registered.
+    pub fn tactile_capabilities(&self) -> Result<poco_tactile::TactileCapabilities> {
+        self.tactile.capabilities().map_err(validate::config_error)
+    }
+
+    /// What the point-cloud encoder reads and gives; an error naming `point_cloud.encoder`
+    /// when it is not registered.
+    pub fn point_cloud_capabilities(&self) -> Result<poco_pointcloud::PointCloudCapabilities> {
+        self.point_cloud
+            .capabilities()
+            .map_err(validate::config_error)
+    }
+
+    /// Whether the policy runs the frozen pose front end (the trained estimator and the
+    /// contact gate: `poco train-pose`), as its tactile encoder's capabilities say.
+    pub fn needs_pose_front_end(&self) -> bool {
+        self.tactile
+            .capabilities()
+            .is_ok_and(|c| c.pose_front_end)
+    }
+
+    /// What the encoders give the fusion, from their capabilities.
+    pub fn fusion_inputs(&self) -> Result<poco_fusion::FusionInputs> {
+        validate::fusion_inputs(self)
     }
 
     /// Values per row of the action normaliser: one action (`ACTION_DIM`), or a whole chunk

@@ -1,9 +1,9 @@
-//! The sections of a [`super::PolicyConfig`] that describe the model: horizons, encoders,
-//! fusion, denoiser and sampling. Every default lives in the section's `Default` impl.
+//! The sections of a [`super::PolicyConfig`] that belong to the policy rather than to one
+//! component: horizons, actions, the DP image encoder, the state encoder and sampling. The
+//! components' own sections (`[point_cloud]`, `[tactile]`, `[fusion]`, `[denoiser]`,
+//! `[generator]`) live in their crates. Every default lives in the section's `Default` impl.
 
 use serde::{Deserialize, Serialize};
-
-use poco_diffusion::unet::FilmMode;
 
 /// How the network's actions are expressed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -68,140 +68,6 @@ impl Default for HorizonConfig {
             action_steps: 8,
             temporal_ensemble: None,
         }
-    }
-}
-
-/// Which point-cloud encoder to use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PointCloudEncoderKind {
-    /// DP3's PointNet (per-point MLP with LayerNorm, max-pool, projection): `F_pc`.
-    Dp3,
-    /// No point cloud (the image baseline).
-    None,
-}
-
-/// The point-cloud encoder (docs/configs.md `[point_cloud]`).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PointCloudConfig {
-    /// `dp3` or `none` (default `dp3`).
-    pub encoder: PointCloudEncoderKind,
-    /// Np, points per cloud; the data must have exactly this many (default 512).
-    pub points: usize,
-    /// Feed the RGB colour of each point too (DP3's XYZRGB encoder; default false).
-    pub color: bool,
-    /// Size of `F_pc` (default 64).
-    pub out_dim: usize,
-    /// Widths of the per-point layers; absent = DP3's (`[64, 128, 256]`, XYZRGB adds 512).
-    pub widths: Option<Vec<usize>>,
-}
-
-impl Default for PointCloudConfig {
-    fn default() -> Self {
-        Self {
-            encoder: PointCloudEncoderKind::Dp3,
-            points: 512,
-            color: false,
-            out_dim: 64,
-            widths: None,
-        }
-    }
-}
-
-/// Which tactile encoder to use (docs/methods.md §4–5).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TactileEncoderKind {
-    /// PoCoDP3: contact-aware marker branch (`F_contact`) and pose-aware branch (frozen pose
-    /// estimator → `[T̂; c]` → MLP → `F_pose`).
-    DualBranch,
-    /// Ablation "w/o PoseEst": a fresh ResNet-18 on the tactile images (attention pooling,
-    /// gated fusion) in place of `F_pose`, trained end to end; the marker branch stays.
-    WoPoseEst,
-    /// The marker branch only (`F_contact`).
-    ContactOnly,
-    /// No touch (DP3 and DP baselines).
-    None,
-}
-
-/// Normalisation inside a ResNet-18.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum NormKind {
-    /// BatchNorm (torchvision).
-    BatchNorm,
-    /// GroupNorm with `group_channels` channels per group (robomimic / Diffusion Policy).
-    GroupNorm,
-}
-
-/// The tactile encoder and, for `dual_branch`, the pose estimator it loads (`poco train-pose`
-/// builds the estimator from these keys).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TactileConfig {
-    /// `dual_branch`, `wo_pose_est`, `contact_only` or `none` (default `dual_branch`).
-    pub encoder: TactileEncoderKind,
-    /// Tactile image height and width in pixels; the data must match (default 84).
-    pub image_size: usize,
-    /// Channels of the ResNet-18's first stage (default 64, torchvision's).
-    pub resnet_width: usize,
-    /// ResNet normalisation: `batch_norm` or `group_norm` (default `batch_norm`).
-    pub resnet_norm: NormKind,
-    /// Channels per group when `resnet_norm = "group_norm"` (default 16).
-    pub group_channels: usize,
-    /// Attention-pooling heads; absent = one per 64 channels of the last feature map.
-    pub attention_heads: Option<usize>,
-    /// Size of `F_pose`, `F_contact` and each finger's image feature (default 64).
-    pub feature_dim: usize,
-    /// Widths of the per-marker layers of the contact branch; absent = `[64, 128, 256]`.
-    pub marker_widths: Option<Vec<usize>>,
-    /// Hidden width of the pose estimator's regression head (default 64).
-    pub pose_head_hidden: usize,
-    /// Pose-label scale: multiplier of the translation in metres (default 100).
-    pub pose_translation_scale: f32,
-    /// Pose-label scale: multiplier of the log map in radians (default 10).
-    pub pose_rotation_scale: f32,
-    /// Contact-gate margin below the lowest no-contact SSIM (default 0.01).
-    pub contact_margin: f64,
-}
-
-impl Default for TactileConfig {
-    fn default() -> Self {
-        Self {
-            encoder: TactileEncoderKind::DualBranch,
-            image_size: 84,
-            resnet_width: 64,
-            resnet_norm: NormKind::BatchNorm,
-            group_channels: 16,
-            attention_heads: None,
-            feature_dim: 64,
-            marker_widths: None,
-            pose_head_hidden: 64,
-            pose_translation_scale: 100.0,
-            pose_rotation_scale: 10.0,
-            contact_margin: 0.01,
-        }
-    }
-}
-
-impl TactileConfig {
-    /// Whether this encoder uses the tactile images.
-    pub fn uses_images(&self) -> bool {
-        matches!(
-            self.encoder,
-            TactileEncoderKind::DualBranch | TactileEncoderKind::WoPoseEst
-        )
-    }
-
-    /// Whether this encoder produces `F_pose` (or the image feature in its place).
-    pub fn has_pose_feature(&self) -> bool {
-        self.uses_images()
-    }
-
-    /// Whether this encoder produces `F_contact`.
-    pub fn has_contact_feature(&self) -> bool {
-        self.encoder != TactileEncoderKind::None
     }
 }
 
@@ -302,79 +168,6 @@ impl Default for StateConfig {
             hidden: 64,
             out_dim: 64,
             privileged: false,
-        }
-    }
-}
-
-/// How the modality features are fused (docs/methods.md §6).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FusionKind {
-    /// Contact-driven attention (eqs. 5–8): `F_contact` queries `[F̂_pc, F̂_pose]` → `F_fus`.
-    ContactAttention,
-    /// Ablation "w/o Attn": `[F_pc; F_pose]` (drops `F_contact` too).
-    Concat,
-    /// `[F_pc; F_pose; F_contact]` (`[F_pc; F_contact]` for the contact-only encoder): separates
-    /// the two changes of "w/o Attn".
-    ConcatContact,
-    /// No fusion: the vision feature alone (DP3: `F_pc`; DP: the camera features).
-    None,
-}
-
-/// The fusion of the modality features.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FusionConfig {
-    /// `contact_attention`, `concat`, `concat_contact` or `none` (default `contact_attention`).
-    pub kind: FusionKind,
-}
-
-impl Default for FusionConfig {
-    fn default() -> Self {
-        Self {
-            kind: FusionKind::ContactAttention,
-        }
-    }
-}
-
-/// How many networks the reference-guided generator's two heads use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum HeadNetworks {
-    /// One U-Net with 2·Da outputs (`[Â_ref, ε̂]`): half the cost.
-    One,
-    /// Two U-Nets, `A_ref^θ` and `ε_θ`, as the paper names them.
-    Two,
-}
-
-/// The conditional 1-D U-Net (docs/methods.md §1).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DenoiserConfig {
-    /// Channels per level (default DP3's `[512, 1024, 2048]`); H must be divisible by
-    /// 2^(levels−1).
-    pub down_dims: Vec<usize>,
-    /// Convolution kernel size, odd (default 5).
-    pub kernel_size: usize,
-    /// Sinusoidal step-embedding size, even (default 128).
-    pub step_embed_dim: usize,
-    /// GroupNorm groups; every entry of `down_dims` must be divisible by it (default 8).
-    pub n_groups: usize,
-    /// FiLM: `scale_bias` (h·scale + bias) or `bias` (default `scale_bias`).
-    pub film: FilmMode,
-    /// Reference-guided only: `one` U-Net with 2·Da outputs or `two` networks (default `one`).
-    pub networks: HeadNetworks,
-}
-
-impl Default for DenoiserConfig {
-    fn default() -> Self {
-        Self {
-            down_dims: vec![512, 1024, 2048],
-            kernel_size: 5,
-            step_embed_dim: 128,
-            n_groups: 8,
-            film: FilmMode::ScaleBias,
-            networks: HeadNetworks::One,
         }
     }
 }

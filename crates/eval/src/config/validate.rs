@@ -1,12 +1,8 @@
 //! The checks of a [`PolicyConfig`]: each value on its own, then the rules across sections.
 
 use poco_diffusion::GeneratorConfig;
-use poco_diffusion::unet::UnetConfig;
 
-use super::{
-    FusionKind, HeadNetworks, ImageEncoderKind, NormKind, PointCloudEncoderKind, PolicyConfig,
-    StateEncoderKind, TactileEncoderKind,
-};
+use super::{HeadNetworks, ImageEncoderKind, NormKind, PolicyConfig, StateEncoderKind};
 use crate::error::{EvalError, Result};
 
 fn fail<T>(key: &str, message: impl Into<String>) -> Result<T> {
@@ -23,15 +19,6 @@ fn positive(key: &str, value: usize) -> Result<()> {
 fn finite_positive(key: &str, value: f64) -> Result<()> {
     if !(value.is_finite() && value > 0.0) {
         return fail(key, format!("= {value}: must be a finite number > 0"));
-    }
-    Ok(())
-}
-
-fn widths(key: &str, widths: &Option<Vec<usize>>) -> Result<()> {
-    if let Some(w) = widths
-        && (w.is_empty() || w.contains(&0))
-    {
-        return fail(key, format!("= {w:?}: needs at least one width, all ≥ 1"));
     }
     Ok(())
 }
@@ -92,78 +79,70 @@ fn horizon(c: &PolicyConfig) -> Result<()> {
     Ok(())
 }
 
+/// A component's config error as poco-eval's, keeping the key the component names.
+pub(crate) trait ComponentConfigError: std::fmt::Display {
+    /// `(key, message)` when the error is about a config key.
+    fn config_key(&self) -> Option<(String, String)>;
+}
+
+impl ComponentConfigError for poco_tactile::TactileError {
+    fn config_key(&self) -> Option<(String, String)> {
+        match self {
+            poco_tactile::TactileError::Unfit { key, message } => Some((key.clone(), message.clone())),
+            _ => None,
+        }
+    }
+}
+
+impl ComponentConfigError for poco_pointcloud::PointCloudError {
+    fn config_key(&self) -> Option<(String, String)> {
+        match self {
+            poco_pointcloud::PointCloudError::Unfit { key, message } => {
+                Some((key.clone(), message.clone()))
+            }
+            _ => None,
+        }
+    }
+}
+
+impl ComponentConfigError for poco_fusion::FusionError {
+    fn config_key(&self) -> Option<(String, String)> {
+        match self {
+            poco_fusion::FusionError::Unfit { key, message } => {
+                Some((key.to_string(), message.clone()))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// Maps a component's config error to [`EvalError::Config`] with its key (errors that are not
+/// about a key keep their section).
+pub(crate) fn config_error<E: ComponentConfigError>(e: E) -> EvalError {
+    match e.config_key() {
+        Some((key, message)) => EvalError::config(key, message),
+        None => EvalError::config("", e.to_string()),
+    }
+}
+
 fn encoders(c: &PolicyConfig) -> Result<()> {
     let pc = &c.point_cloud;
-    if pc.encoder == PointCloudEncoderKind::Dp3 {
-        positive("point_cloud.points", pc.points)?;
-        if pc.points > poco_sim::MAX_POINTS {
-            return fail(
-                "point_cloud.points",
-                format!(
-                    "= {}: the simulator renders at most {} points per cloud",
-                    pc.points,
-                    poco_sim::MAX_POINTS
-                ),
-            );
-        }
-        positive("point_cloud.out_dim", pc.out_dim)?;
-        widths("point_cloud.widths", &pc.widths)?;
-        if pc.color && pc.widths.as_ref().is_some_and(|w| w.len() < 2) {
-            return fail(
-                "point_cloud.widths",
-                "the XYZRGB encoder (color = true) needs at least two widths",
-            );
-        }
-    }
-    let t = &c.tactile;
-    if t.encoder != TactileEncoderKind::None {
-        positive("tactile.feature_dim", t.feature_dim)?;
-        widths("tactile.marker_widths", &t.marker_widths)?;
-    }
-    if t.encoder == TactileEncoderKind::DualBranch && t.image_size < 11 {
+    pc.validate().map_err(config_error)?;
+    let pc_caps = pc.capabilities().map_err(config_error)?;
+    if let Some(points) = pc_caps.points
+        && points > poco_sim::MAX_POINTS
+    {
         return fail(
-            "tactile.image_size",
+            "point_cloud.points",
             format!(
-                "= {}: the contact gate's SSIM needs at least 11×11 images (its Gaussian window)",
-                t.image_size
+                "= {points}: the simulator renders at most {} points per cloud",
+                poco_sim::MAX_POINTS
             ),
         );
     }
-    if t.uses_images() {
-        if t.image_size < 8 {
-            return fail(
-                "tactile.image_size",
-                format!("= {}: must be at least 8 pixels", t.image_size),
-            );
-        }
-        resnet("tactile", t.resnet_width, t.resnet_norm, t.group_channels)?;
-        let channels = 8 * t.resnet_width;
-        let heads = t.attention_heads.unwrap_or((channels / 64).max(1));
-        if heads == 0 || !channels.is_multiple_of(heads) {
-            return fail(
-                "tactile.attention_heads",
-                format!(
-                    "= {heads}: must divide the {channels} channels of the last feature map \
-                     (8 × resnet_width)"
-                ),
-            );
-        }
-        positive("tactile.pose_head_hidden", t.pose_head_hidden)?;
-        finite_positive(
-            "tactile.pose_translation_scale",
-            f64::from(t.pose_translation_scale),
-        )?;
-        finite_positive(
-            "tactile.pose_rotation_scale",
-            f64::from(t.pose_rotation_scale),
-        )?;
-        if !(t.contact_margin.is_finite() && t.contact_margin >= 0.0) {
-            return fail(
-                "tactile.contact_margin",
-                format!("= {}: must be a finite number ≥ 0", t.contact_margin),
-            );
-        }
-    }
+    let t = &c.tactile;
+    t.validate().map_err(config_error)?;
+    let t_caps = t.capabilities().map_err(config_error)?;
     let im = &c.image;
     if im.encoder == ImageEncoderKind::Resnet18 {
         if im.cameras.is_empty() {
@@ -191,12 +170,13 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
                 ),
             );
         }
-        resnet(
+        poco_tactile::check_resnet(
             "image",
             im.resnet_width,
             NormKind::GroupNorm,
             im.group_channels,
-        )?;
+        )
+        .map_err(config_error)?;
         positive("image.keypoints", im.keypoints)?;
         positive("image.feature_dim", im.feature_dim)?;
     }
@@ -204,10 +184,8 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
         positive("state.hidden", c.state.hidden)?;
         positive("state.out_dim", c.state.out_dim)?;
     }
-    if pc.encoder == PointCloudEncoderKind::None
-        && im.encoder == ImageEncoderKind::None
-        && !c.state.privileged
-    {
+    let points = pc_caps.points.is_some();
+    if !points && im.encoder == ImageEncoderKind::None && !c.state.privileged {
         return fail(
             "point_cloud.encoder",
             "the policy needs a vision input: point_cloud.encoder = \"dp3\" or \
@@ -215,13 +193,14 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
              runs without one)",
         );
     }
-    if pc.encoder == PointCloudEncoderKind::Dp3 && im.encoder == ImageEncoderKind::Resnet18 {
+    if points && im.encoder == ImageEncoderKind::Resnet18 {
         return fail(
             "image.encoder",
-            "\"resnet18\" (the DP baseline) cannot be combined with point_cloud.encoder = \"dp3\"",
+            "\"resnet18\" (the DP baseline) cannot be combined with a point-cloud encoder \
+             (point_cloud.encoder = \"none\")",
         );
     }
-    if im.encoder == ImageEncoderKind::Resnet18 && t.encoder != TactileEncoderKind::None {
+    if im.encoder == ImageEncoderKind::Resnet18 && t_caps.gives_features() {
         return fail(
             "tactile.encoder",
             "the image baseline (image.encoder = \"resnet18\") takes no touch: set \"none\"",
@@ -230,107 +209,41 @@ fn encoders(c: &PolicyConfig) -> Result<()> {
     Ok(())
 }
 
-fn resnet(section: &str, width: usize, norm: NormKind, group_channels: usize) -> Result<()> {
-    positive(&format!("{section}.resnet_width"), width)?;
-    if norm == NormKind::GroupNorm && (group_channels == 0 || !width.is_multiple_of(group_channels))
-    {
-        return fail(
-            &format!("{section}.group_channels"),
-            format!(
-                "= {group_channels}: must divide resnet_width = {width} (every stage has a \
-                 multiple of it)"
-            ),
-        );
-    }
-    Ok(())
+/// What the encoders give the fusion, from their capabilities (the vision feature is the point
+/// cloud's `F_pc` or, for the image baseline, the cameras' features side by side).
+pub(crate) fn fusion_inputs(c: &PolicyConfig) -> Result<poco_fusion::FusionInputs> {
+    let pc = c.point_cloud.capabilities().map_err(config_error)?;
+    let t = c.tactile.capabilities().map_err(config_error)?;
+    let vision_dim = if pc.points.is_some() {
+        pc.out_dim
+    } else if c.image.encoder == ImageEncoderKind::Resnet18 {
+        c.image.cameras.len() * c.image.feature_dim
+    } else {
+        0
+    };
+    Ok(poco_fusion::FusionInputs {
+        vision_dim,
+        point_cloud: pc.points.is_some(),
+        tactile_dim: c.tactile.feature_dim,
+        pose: t.pose_feature,
+        contact: t.contact_feature,
+        tactile_encoder: c.tactile.encoder.clone(),
+        pose_encoders: c.tactile.pose_feature_encoders(),
+    })
 }
 
 fn fusion(c: &PolicyConfig) -> Result<()> {
-    let t = &c.tactile;
-    let pc = c.point_cloud.encoder == PointCloudEncoderKind::Dp3;
-    let kind = c.fusion.kind;
-    let tactile_name = match t.encoder {
-        TactileEncoderKind::DualBranch => "dual_branch",
-        TactileEncoderKind::WoPoseEst => "wo_pose_est",
-        TactileEncoderKind::ContactOnly => "contact_only",
-        TactileEncoderKind::None => "none",
-    };
-    match kind {
-        FusionKind::None => {
-            if t.encoder != TactileEncoderKind::None {
-                return fail(
-                    "fusion.kind",
-                    format!(
-                        "\"none\" keeps only the vision feature but tactile.encoder = \
-                         \"{tactile_name}\"; allowed with touch: contact_attention, concat, \
-                         concat_contact"
-                    ),
-                );
-            }
-        }
-        FusionKind::ContactAttention | FusionKind::Concat => {
-            if !pc {
-                return fail(
-                    "fusion.kind",
-                    "needs F_pc: set point_cloud.encoder = \"dp3\" (or fusion.kind = \"none\")",
-                );
-            }
-            if !t.has_pose_feature() {
-                return fail(
-                    "fusion.kind",
-                    format!(
-                        "needs F_pose, which tactile.encoder = \"{tactile_name}\" does not give; \
-                         use \"dual_branch\" or \"wo_pose_est\""
-                    ),
-                );
-            }
-            if kind == FusionKind::ContactAttention && !t.has_contact_feature() {
-                return fail("fusion.kind", "contact_attention needs F_contact");
-            }
-        }
-        FusionKind::ConcatContact => {
-            if !pc {
-                return fail(
-                    "fusion.kind",
-                    "needs F_pc: set point_cloud.encoder = \"dp3\"",
-                );
-            }
-            if !t.has_contact_feature() {
-                return fail(
-                    "fusion.kind",
-                    "concat_contact needs F_contact: tactile.encoder must not be \"none\"",
-                );
-            }
-        }
-    }
-    if kind != FusionKind::None && t.feature_dim != c.point_cloud.out_dim {
-        return fail(
-            "tactile.feature_dim",
-            format!(
-                "= {} must equal point_cloud.out_dim = {} (the fusion combines them)",
-                t.feature_dim, c.point_cloud.out_dim
-            ),
-        );
-    }
-    Ok(())
+    let inputs = fusion_inputs(c)?;
+    c.fusion.check(&inputs).map_err(config_error)
 }
 
 fn denoiser(c: &PolicyConfig) -> Result<()> {
     let d = &c.denoiser;
-    let unet = UnetConfig {
-        action_dim: poco_data::ACTION_DIM,
-        global_cond_dim: 1,
-        down_dims: d.down_dims.clone(),
-        kernel_size: d.kernel_size,
-        step_embed_dim: d.step_embed_dim,
-        n_groups: d.n_groups,
-        film: d.film,
-        output_multiplier: 1,
-    };
-    unet.validate()
+    d.unet(poco_data::ACTION_DIM, 1, 1)
+        .validate()
         .map_err(|e| EvalError::config("denoiser", e.to_string()))?;
     let levels = d.down_dims.len();
-    let factor = 1usize << (levels - 1).min(16);
+    let factor = d.horizon_factor();
     if !c.horizon.prediction.is_multiple_of(factor) {
         return fail(
             "horizon.prediction",

@@ -6,7 +6,7 @@ use poco_tensor::Tensor;
 use super::inputs::InputSpec;
 use super::normalizer::Normalizer;
 use crate::error::{EvalError, Result};
-use crate::pose::POSE_INPUT_DIM;
+use poco_tactile::POSE_INPUT_DIM;
 
 /// One observation step's streams, borrowed (from the data set's columns or from freshly
 /// extracted [`super::StepInputs`]).

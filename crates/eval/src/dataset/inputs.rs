@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use poco_data::{Observation, RgbImage, STATE_DIM};
 use poco_tactile::{SensorSpec, marker_features};
 
-use crate::config::{Camera, ImageEncoderKind, PointCloudEncoderKind, PolicyConfig};
+use crate::config::{Camera, ImageEncoderKind, PolicyConfig};
 use crate::error::{EvalError, Result};
 
 /// The streams (and their sizes) a policy reads from each observation.
@@ -129,15 +129,17 @@ impl SensorSpecDef {
 }
 
 impl InputSpec {
-    /// What `config` reads, for sensors described by `sensor` (from the data file).
+    /// What `config` reads, for sensors described by `sensor` (from the data file): derived
+    /// from the capabilities of its point-cloud and tactile encoders (a config that does not
+    /// validate reads nothing from an encoder it cannot find).
     pub fn new(config: &PolicyConfig, sensor: &SensorSpec) -> Self {
-        let pc = &config.point_cloud;
-        let t = &config.tactile;
+        let pc = config.point_cloud.capabilities().unwrap_or_default();
+        let t = config.tactile.capabilities().unwrap_or_default();
         Self {
-            points: (pc.encoder == PointCloudEncoderKind::Dp3).then_some(pc.points),
-            point_channels: if pc.color { 6 } else { 3 },
-            markers: t.has_contact_feature(),
-            tactile_image: t.uses_images().then_some(t.image_size),
+            points: pc.points,
+            point_channels: if pc.points.is_some() { pc.channels } else { 3 },
+            markers: t.markers,
+            tactile_image: t.reads_images().then_some(config.tactile.image_size),
             cameras: if config.image.encoder == ImageEncoderKind::Resnet18 {
                 config.image.cameras.clone()
             } else {

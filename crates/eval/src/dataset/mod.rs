@@ -24,9 +24,9 @@ const _: () = assert!(
     "rotation_floor indexes the robot state with the action layout"
 );
 
-use crate::config::{PolicyConfig, TactileEncoderKind};
+use crate::config::PolicyConfig;
 use crate::error::{EvalError, Result};
-use crate::pose::{POSE_INPUT_DIM, PoseFrontEnd};
+use poco_tactile::{POSE_INPUT_DIM, PoseFrontEnd};
 
 pub use batch::{Batch, ObsBatch, StepView};
 pub use inputs::{
@@ -91,7 +91,7 @@ impl Dataset {
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Self> {
         let path = path.as_ref();
-        let dual = config.tactile.encoder == TactileEncoderKind::DualBranch;
+        let dual = config.needs_pose_front_end();
         if dual && pose.is_none() {
             return Err(EvalError::config(
                 "tactile.encoder",
@@ -167,7 +167,7 @@ impl Dataset {
             if let Some(front) = pose.filter(|_| dual) {
                 columns
                     .pose_input
-                    .extend(front.pose_inputs(&tactile, episode.steps.len())?);
+                    .extend(front.pose_inputs_u8(&tactile, episode.steps.len())?);
             }
             episodes.push(EpisodeInfo {
                 first: observations,
@@ -438,7 +438,7 @@ fn check_settings(
             ));
         }
         if let Some(front) = pose
-            && config.tactile.encoder == TactileEncoderKind::DualBranch
+            && config.needs_pose_front_end()
             && front.image_size() != s
         {
             return Err(EvalError::checkpoint(

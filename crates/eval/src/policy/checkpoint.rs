@@ -21,10 +21,10 @@ use poco_tensor::{
 use serde::{Deserialize, Serialize};
 
 use super::Policy;
-use crate::config::{PolicyConfig, TactileEncoderKind};
+use crate::config::PolicyConfig;
 use crate::dataset::{InputSpec, Normalizer};
 use crate::error::{EvalError, Result};
-use crate::pose::{GATE_FILE, PoseFrontEnd};
+use poco_tactile::{GATE_FILE, PoseFrontEnd};
 
 /// The config file of a run.
 pub const CONFIG_FILE: &str = "config.toml";
@@ -460,7 +460,7 @@ impl Policy {
         info: &RunInfo,
         checkpoint: &Path,
     ) -> Result<Policy> {
-        let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
+        let pose = if config.needs_pose_front_end() {
             if !info.has_pose {
                 return Err(EvalError::checkpoint(
                     run_dir,

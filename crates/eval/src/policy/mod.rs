@@ -5,11 +5,12 @@
 mod checkpoint;
 mod encoder;
 mod history;
+mod image_encoder;
 
 use std::time::Instant;
 
 use poco_data::{ACTION_DIM, Action, Observation};
-use poco_diffusion::unet::{ConditionalUnet1D, UnetConfig};
+use poco_diffusion::unet::ConditionalUnet1D;
 use poco_diffusion::{
     ActionGenerator, ChunkShape, Denoiser, DenoiserPair, GeneratorConfig, TimestepSpacing,
 };
@@ -17,10 +18,10 @@ use poco_tensor::nn::Mode;
 use poco_tensor::{ParamStore, Rng, Tensor, no_grad};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{HeadNetworks, PolicyConfig, TactileEncoderKind};
+use crate::config::{HeadNetworks, PolicyConfig};
 use crate::dataset::{Batch, InputSpec, Normalizer, ObsBatch, StepInputs, StepView};
 use crate::error::{EvalError, Result};
-use crate::pose::PoseFrontEnd;
+use poco_tactile::PoseFrontEnd;
 
 pub use checkpoint::{
     CHECKPOINT_DIR, CONFIG_FILE, CheckpointState, LATEST_FILE, POSE_DIR, ParamRecord, RUN_FILE,
@@ -29,7 +30,8 @@ pub use checkpoint::{
 pub(crate) use checkpoint::{
     CheckpointParts, load_training_state, read_run_config, save_checkpoint, write_atomic,
 };
-pub use encoder::{EncodedObs, ObservationEncoder, image_encoder_config};
+pub use encoder::{EncodedObs, ObservationEncoder};
+pub use image_encoder::{DpImageEncoder, crop_images};
 pub use history::ObservationHistory;
 
 /// The denoiser: one U-Net, or the reference-guided method's two (`A_ref^θ`, `ε_θ`).
@@ -137,8 +139,7 @@ impl Policy {
                 ),
             });
         }
-        let dual = config.tactile.encoder == TactileEncoderKind::DualBranch;
-        if dual && pose.is_none() {
+        if config.needs_pose_front_end() && pose.is_none() {
             return Err(EvalError::config(
                 "tactile.encoder",
                 "\"dual_branch\" needs the trained pose estimator (--pose DIR)",
@@ -150,16 +151,7 @@ impl Policy {
         let chunk = ChunkShape::new(config.horizon.prediction, ACTION_DIM)?;
         let generator = config.generator.build(chunk)?;
         let d = &config.denoiser;
-        let unet = |multiplier: usize| UnetConfig {
-            action_dim: ACTION_DIM,
-            global_cond_dim: encoder.condition_dim(),
-            down_dims: d.down_dims.clone(),
-            kernel_size: d.kernel_size,
-            step_embed_dim: d.step_embed_dim,
-            n_groups: d.n_groups,
-            film: d.film,
-            output_multiplier: multiplier,
-        };
+        let unet = |multiplier: usize| d.unet(ACTION_DIM, encoder.condition_dim(), multiplier);
         let outputs = generator.denoiser_output_dim();
         let denoiser = match d.networks {
             HeadNetworks::One => {
@@ -366,11 +358,15 @@ impl Policy {
             .iter()
             .map(|o| StepInputs::extract(o, &self.spec))
             .collect::<Result<Vec<_>>>()?;
-        let pose_inputs = match (&self.pose, self.config.tactile.encoder) {
-            (Some(front), TactileEncoderKind::DualBranch) => {
-                let tactile: Vec<u8> = extracted
+        let front_end = self.config.needs_pose_front_end();
+        let pose_inputs = match &self.pose {
+            Some(front) if front_end => {
+                // The front end reads the images as the data set stores them: on the 8-bit
+                // grid (`StepInputs` quantises them, so training and inference see the same
+                // numbers), as floats.
+                let tactile: Vec<f32> = extracted
                     .iter()
-                    .flat_map(|s| s.tactile.iter().copied())
+                    .flat_map(|s| s.tactile.iter().map(|&q| f32::from(q) / 255.0))
                     .collect();
                 front.pose_inputs(&tactile, extracted.len())?
             }
@@ -379,7 +375,7 @@ impl Policy {
         let pose_dim = if pose_inputs.is_empty() {
             0
         } else {
-            crate::pose::POSE_INPUT_DIM
+            poco_tactile::POSE_INPUT_DIM
         };
         let views: Vec<StepView<'_>> = (0..to)
             .map(|k| {
@@ -401,7 +397,7 @@ impl Policy {
             to,
             &self.spec,
             &self.normalizer,
-            self.config.tactile.encoder == TactileEncoderKind::DualBranch,
+            front_end,
         )
     }
 

@@ -25,7 +25,7 @@ fn build_with(
     dir: &TempDir,
     action: Option<AffineNormalizer>,
 ) -> Result<Policy> {
-    let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
+    let pose = if config.needs_pose_front_end() {
         let pose_dir = dir.path().join("pose");
         untrained_pose_dir(config, &pose_dir, 3).unwrap();
         Some(PoseFrontEnd::load(&pose_dir).unwrap())
@@ -150,7 +150,7 @@ fn every_cpu_config_builds_a_policy_and_paper_configs_validate() {
         let config = PolicyConfig::from_file(path).unwrap();
         if path.parent().is_some_and(|p| p.ends_with("cpu")) {
             let dir = TempDir::new("cpu-config");
-            let pose = if config.tactile.encoder == TactileEncoderKind::DualBranch {
+            let pose = if config.needs_pose_front_end() {
                 untrained_pose_dir(&config, dir.path(), 1).unwrap();
                 Some(PoseFrontEnd::load(dir.path()).unwrap())
             } else {

@@ -30,7 +30,7 @@ use crate::policy::{
     Policy, RUN_FILE, check_compatible, latest_checkpoint, load_training_state, read_run_config,
     save_checkpoint,
 };
-use crate::pose::PoseFrontEnd;
+use poco_tactile::PoseFrontEnd;
 use crate::progress::{Progress, ProgressMode};
 
 pub use lock::{LOCK_FILE, RunLock};
@@ -193,10 +193,8 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
     } else {
         options.pose.clone()
     };
-    let pose = match (&pose_dir, config.tactile.encoder) {
-        (Some(dir), crate::config::TactileEncoderKind::DualBranch) => {
-            Some(PoseFrontEnd::load(dir)?)
-        }
+    let pose = match &pose_dir {
+        Some(dir) if config.needs_pose_front_end() => Some(PoseFrontEnd::load(dir)?),
         _ => None,
     };
     let mut progress = Progress::new(options.progress, "load data", 0);

@@ -1,7 +1,7 @@
 //! The frozen pose-aware front end of the dual-branch tactile encoder: the trained in-hand pose
-//! estimator ([`poco_tactile::PoseEstimator`], loaded from `poco train-pose --out DIR`) and the
-//! SSIM contact gate `c` of eq. 4 ([`poco_tactile::ContactGate`], calibrated by `train-pose` and
-//! saved beside the estimator).
+//! estimator ([`PoseEstimator`], eqs. 1–2, saved by `poco train-pose --out DIR`) and the SSIM
+//! contact gate `c` of eq. 4 ([`ContactGate`], calibrated on the same data and saved beside the
+//! estimator) — in one place, used by the data set's cache and by inference alike.
 //!
 //! Both are fixed while the policy trains, so [`PoseFrontEnd::pose_inputs`] computes
 //! `[T̂_obj; c]` once per observation (T̂ in the estimator's label units, as the dual-branch
@@ -10,12 +10,26 @@
 
 use std::path::{Path, PathBuf};
 
-use poco_tactile::{
-    ContactCalibration, ContactGate, FingerGate, PoseEstimator, TactileFrame, TactileImage,
-};
 use poco_tensor::{ParamStore, Tensor, load_tensors, save_tensors};
 
-use crate::error::{EvalError, Result};
+use crate::contact::{ContactCalibration, ContactGate, FingerGate};
+use crate::error::{Result, TactileError};
+use crate::frame::{Finger, TactileFrame, TactileImage};
+use crate::pose_estimator::PoseEstimator;
+
+fn checkpoint_error(path: &Path, reason: impl Into<String>) -> TactileError {
+    TactileError::Checkpoint {
+        path: path.display().to_string(),
+        reason: reason.into(),
+    }
+}
+
+fn input_error(what: &'static str, reason: impl Into<String>) -> TactileError {
+    TactileError::InvalidParameter {
+        what,
+        reason: reason.into(),
+    }
+}
 
 /// File of the calibrated contact gate inside a pose directory.
 pub const GATE_FILE: &str = "contact_gate.safetensors";
@@ -37,27 +51,45 @@ impl PoseFrontEnd {
     pub fn load(dir: impl AsRef<Path>) -> Result<Self> {
         let dir = dir.as_ref();
         if !dir.is_dir() {
-            return Err(EvalError::checkpoint(
+            return Err(checkpoint_error(
                 dir,
                 "pose directory not found (write one with `poco train-pose --out DIR`)",
             ));
         }
         let store = ParamStore::new(0);
         let estimator = PoseEstimator::load(dir, &store.root().pp("pose_estimator"))?;
-        estimator.freeze()?;
         let [h, w] = estimator.config().image.image_size;
         if h != w {
-            return Err(EvalError::checkpoint(
+            return Err(checkpoint_error(
                 dir,
                 format!("pose estimator images are {h}×{w}; poco's sensors are square"),
             ));
         }
         let gate = load_gate(&dir.join(GATE_FILE), h)?;
+        Self::new(estimator, gate, store, dir)
+    }
+
+    /// The front end of an estimator built (or loaded) under `store` and a gate; freezes the
+    /// estimator. `dir` is where it came from (for messages and copies).
+    pub fn new(
+        estimator: PoseEstimator,
+        gate: ContactGate,
+        store: ParamStore,
+        dir: impl AsRef<Path>,
+    ) -> Result<Self> {
+        estimator.freeze()?;
+        let [h, w] = estimator.config().image.image_size;
+        if h != w {
+            return Err(input_error(
+                "pose front end",
+                format!("estimator images are {h}×{w}; poco's sensors are square"),
+            ));
+        }
         Ok(Self {
             estimator,
             gate,
             image_size: h,
-            dir: dir.to_path_buf(),
+            dir: dir.as_ref().to_path_buf(),
             _store: store,
         })
     }
@@ -83,18 +115,28 @@ impl PoseFrontEnd {
     }
 
     /// `[T̂; c]` for `frames` observations whose 8-bit tactile images `[2, 3, s, s]` (left,
-    /// right) are concatenated in `tactile`: `frames · 7` values.
-    pub fn pose_inputs(&self, tactile: &[u8], frames: usize) -> Result<Vec<f32>> {
+    /// right) are concatenated in `tactile` (how the data set stores them): `frames · 7`
+    /// values. The same numbers as [`PoseFrontEnd::pose_inputs`] on the images `q / 255`.
+    pub fn pose_inputs_u8(&self, tactile: &[u8], frames: usize) -> Result<Vec<f32>> {
+        let unit: Vec<f32> = tactile.iter().map(|&q| f32::from(q) / 255.0).collect();
+        self.pose_inputs(&unit, frames)
+    }
+
+    /// `[T̂; c]` for `frames` observations whose tactile images `[2, 3, s, s]` (left, right,
+    /// values in `[0, 1]`) are concatenated in `tactile`: `frames · 7` values, `T̂` in the
+    /// estimator's label units (not yet masked by `c`), `c = 1` when both fingers' SSIM gates
+    /// report contact (eq. 4).
+    pub fn pose_inputs(&self, tactile: &[f32], frames: usize) -> Result<Vec<f32>> {
         let s = self.image_size;
         let per_finger = 3 * s * s;
         if tactile.len() != frames * 2 * per_finger {
-            return Err(EvalError::Input {
-                what: "tactile images",
-                message: format!(
-                    "{} bytes for {frames} frames of two {s}×{s} images",
+            return Err(input_error(
+                "tactile images",
+                format!(
+                    "{} values for {frames} frames of two {s}×{s} images",
                     tactile.len()
                 ),
-            });
+            ));
         }
         let mut out = Vec::with_capacity(frames * POSE_INPUT_DIM);
         const CHUNK: usize = 64;
@@ -105,19 +147,12 @@ impl PoseFrontEnd {
             let mut contact = Vec::with_capacity(n);
             for f in first..first + n {
                 let frame = &tactile[f * 2 * per_finger..(f + 1) * 2 * per_finger];
-                let l: Vec<f32> = frame[..per_finger]
-                    .iter()
-                    .map(|&q| f32::from(q) / 255.0)
-                    .collect();
-                let r: Vec<f32> = frame[per_finger..]
-                    .iter()
-                    .map(|&q| f32::from(q) / 255.0)
-                    .collect();
-                let (cl, _) = self.gate.left.test(&image(s, &l))?;
-                let (cr, _) = self.gate.right.test(&image(s, &r))?;
+                let (l, r) = frame.split_at(per_finger);
+                let (cl, _) = self.gate.left.test(&image(s, l))?;
+                let (cr, _) = self.gate.right.test(&image(s, r))?;
                 contact.push(if cl && cr { 1.0 } else { 0.0 });
-                left.extend(l);
-                right.extend(r);
+                left.extend_from_slice(l);
+                right.extend_from_slice(r);
             }
             let lt = Tensor::from_vec(left, &[n, 3, s, s])?;
             let rt = Tensor::from_vec(right, &[n, 3, s, s])?;
@@ -162,21 +197,17 @@ pub fn calibrate_gate(frames: &[(&TactileFrame, [bool; 2])], margin: f64) -> Res
             })
             .collect();
         let Some(first) = images.first() else {
-            return Err(EvalError::Input {
-                what: "contact-gate calibration",
-                message: format!(
-                    "no frame without contact on the {} finger",
-                    if finger == 0 { "left" } else { "right" }
-                ),
+            return Err(TactileError::NoCalibrationFrames {
+                finger: if finger == 0 { "left" } else { "right" },
             });
         };
         let mut mean = vec![0.0f64; first.data.len()];
         for im in &images {
             if im.data.len() != mean.len() {
-                return Err(EvalError::Input {
-                    what: "contact-gate calibration",
-                    message: "tactile images of different sizes".into(),
-                });
+                return Err(input_error(
+                    "contact-gate calibration",
+                    "tactile images of different sizes",
+                ));
             }
             for (m, &v) in mean.iter_mut().zip(&im.data) {
                 *m += f64::from(v);
@@ -189,9 +220,9 @@ pub fn calibrate_gate(frames: &[(&TactileFrame, [bool; 2])], margin: f64) -> Res
             data: mean.iter().map(|m| (m / n) as f32).collect(),
         };
         let finger_id = if finger == 0 {
-            poco_tactile::Finger::Left
+            Finger::Left
         } else {
-            poco_tactile::Finger::Right
+            Finger::Right
         };
         gates.push(FingerGate::calibrate(
             &reference,
@@ -204,10 +235,10 @@ pub fn calibrate_gate(frames: &[(&TactileFrame, [bool; 2])], margin: f64) -> Res
     let left = gates.pop();
     match (left, right) {
         (Some(left), Some(right)) => Ok(ContactGate { left, right }),
-        _ => Err(EvalError::Input {
-            what: "contact-gate calibration",
-            message: "internal: two gates expected".into(),
-        }),
+        _ => Err(input_error(
+            "contact-gate calibration",
+            "internal: two gates expected",
+        )),
     }
 }
 
@@ -230,9 +261,9 @@ pub fn save_gate(path: &Path, gate: &ContactGate) -> Result<()> {
 }
 
 /// Loads a gate saved by [`save_gate`]; the reference must be `size × size`.
-fn load_gate(path: &Path, size: usize) -> Result<ContactGate> {
+pub fn load_gate(path: &Path, size: usize) -> Result<ContactGate> {
     if !path.is_file() {
-        return Err(EvalError::checkpoint(
+        return Err(checkpoint_error(
             path,
             "contact gate missing (rerun `poco train-pose`, which calibrates it)",
         ));
@@ -243,14 +274,14 @@ fn load_gate(path: &Path, size: usize) -> Result<ContactGate> {
             .iter()
             .find(|(n, _)| n == name)
             .map(|(_, t)| t.clone())
-            .ok_or_else(|| EvalError::checkpoint(path, format!("tensor `{name}` is missing")))
+            .ok_or_else(|| checkpoint_error(path, format!("tensor `{name}` is missing")))
     };
     let mut fingers = Vec::new();
     for name in ["left", "right"] {
         let grey = get(&format!("{name}.reference_grey"))?;
         let threshold = get(&format!("{name}.threshold"))?;
         if grey.dims() != [size, size] || threshold.dims() != [1] || !grey.all_finite() {
-            return Err(EvalError::checkpoint(
+            return Err(checkpoint_error(
                 path,
                 format!(
                     "{name} gate: reference {:?} (needs [{size}, {size}]) or threshold {:?}",
@@ -275,6 +306,6 @@ fn load_gate(path: &Path, size: usize) -> Result<ContactGate> {
     let left = fingers.pop();
     match (left, right) {
         (Some(left), Some(right)) => Ok(ContactGate { left, right }),
-        _ => Err(EvalError::checkpoint(path, "two finger gates expected")),
+        _ => Err(checkpoint_error(path, "two finger gates expected")),
     }
 }
