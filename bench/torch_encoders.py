@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """PyTorch reference for poco's perception encoders (poco-pointcloud, poco-tactile, poco-fusion).
 
-The same architectures as the Rust crates, written from their descriptions (DESIGN.md §3.1–3.4,
-../shared/research/dp-dp3-architecture.md §2, PoCoDP3 eqs. 1–8) with the Rust parameter names, which
+The same architectures as the Rust crates, written from their descriptions (docs/design.md §3–5,
+docs/methods.md §4 and §6, PoCoDP3 eqs. 1–8) with the Rust parameter names, which
 for the DP3 encoder are DP3's own (`mlp.0.weight`, `final_projection.0.weight`, `state_mlp.0.weight`):
 
   PointNetXYZ        DP3's PointNetEncoderXYZ: per-point 3→64→128→256 (Linear→LayerNorm→ReLU),

@@ -6,7 +6,7 @@ Setup (once):   python3 -m venv .venv && .venv/bin/pip install torch numpy
 Run:            .venv/bin/python bench/torch_tensor.py            # torch, 2 threads
 numpy GEMM:     env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE .venv/bin/python bench/torch_tensor.py --numpy-gemm
                 (the machine sets those two variables; with them OpenBLAS runs at half speed —
-                unset them for this one command only, see DESIGN.md §8)
+                unset them for this one command only, see docs/benchmarks.md)
 
 Prints one line per case: name, median milliseconds, GFLOP/s where meaningful. Medians over
 `--reps` timed repetitions after warm-up.

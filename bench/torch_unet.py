@@ -2,7 +2,7 @@
 """PyTorch reference for poco-diffusion's ConditionalUnet1D.
 
 Diffusion Policy's 1-D conditional U-Net, written here from its architecture description
-(../shared/research/dp-dp3-architecture.md §1; DESIGN.md §3.5) with the exact state-dict names of
+(docs/methods.md §1; docs/design.md §6) with the exact state-dict names of
 Diffusion Policy / DP3 (`diffusion_step_encoder.1.weight`, `down_modules.0.0.blocks.0.block.0.weight`,
 `down_modules.0.0.cond_encoder.1.weight`, `down_modules.0.2.conv.weight`, `mid_modules.…`,
 `up_modules.…`, `final_conv.0.block.0.weight`, `final_conv.1.bias`), so a checkpoint of either

@@ -233,7 +233,8 @@ mod tests {
     fn linear_schedules_match_closed_forms_at_1_half_and_t() {
         let s = ReferenceSchedule::new(&ReferenceScheduleConfig::default(), T).unwrap();
         let tf = T as f64;
-        // DERIVED (research notes A2): ᾱ_t = t(2T+1−t)/(T(T+1)), β̄_t² = t(t+1)/(T(T+1)).
+        // Closed forms of the linear defaults (docs/design.md §7):
+        // ᾱ_t = t(2T+1−t)/(T(T+1)), β̄_t² = t(t+1)/(T(T+1)).
         for t in [1usize, T / 2, T] {
             let x = t as f64;
             assert!(close(

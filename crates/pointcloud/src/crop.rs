@@ -5,7 +5,7 @@ use crate::error::{PointCloudError, Result};
 
 /// An axis-aligned box `[min, max]` (metres, in the cloud's frame), bounds inclusive.
 ///
-/// DP3's wrappers crop every cloud to such a box before sampling (research notes §2), e.g.
+/// DP3's wrappers crop every cloud to such a box before sampling (docs/design.md §3), e.g.
 /// MetaWorld's `min [−0.5, −1.5, −0.795], max [1, −0.4, 100]`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]

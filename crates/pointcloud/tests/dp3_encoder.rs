@@ -19,7 +19,7 @@ fn dp3_xyz_encoder_and_its_gradients_match_pytorch_with_dp3_parameter_names() {
     let store = ParamStore::new(0);
     let enc = PointNetEncoder::new(&store.root(), PointNetConfig::default()).unwrap();
     common::load_into(&store, &fx);
-    assert_eq!(store.num_parameters(), 59_072); // DP3's count (research notes §1)
+    assert_eq!(store.num_parameters(), 59_072); // DP3's layers' count (docs/design.md §3)
     let out = enc.encode(&common::tensor(&fx, "fixture.input0")).unwrap();
     assert_close(
         &out,

@@ -93,7 +93,7 @@ fn zero_pose_flange_is_the_hand_worked_dh_pose() {
         want,
         Vector3::new(0.81725, 0.19145, -0.005491),
         1e-12,
-        "research §D value",
+        "docs/design.md §9 value",
     );
     // Orientation: the flange (tool0 z) faces +y; tool0 x is -x, tool0 y is +z.
     let tool = robot.link_id("tool0").unwrap();
@@ -113,17 +113,17 @@ fn upright_pose_flange_is_the_hand_worked_dh_pose() {
     let q = [0.0, -FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, 0.0];
     let want = Vector3::new(D5, D4, D1 - A2 - A3 + D6); // (0.09465, 0.10915, 0.988709)
     assert_close(position(&robot, &q, "tool0"), want, 1e-9, "tool0 upright");
-    // research §D prints this pose to five decimals: (0.09465, 0.10915, 0.98871).
+    // docs/design.md §9 lists this pose to five decimals: (0.09465, 0.10915, 0.98871).
     assert_rounds_to(
         want,
         Vector3::new(0.09465, 0.10915, 0.98871),
-        "research §D value",
+        "docs/design.md §9 value",
     );
 }
 
 #[test]
 fn ur_kinematics_self_test_pose_matches_research_value() {
-    // ur_kin.cpp's self-test pose q = (0, 0, 1, 0, 1, 0); research §D prints the flange at
+    // ur_kin.cpp's self-test pose q = (0, 0, 1, 0, 1, 0); docs/design.md §9 lists the flange at
     // (0.59471, 0.15362, -0.35032) in base_link, to five decimals.
     let robot = Robot::ur5();
     let q = [0.0, 0.0, 1.0, 0.0, 1.0, 0.0];

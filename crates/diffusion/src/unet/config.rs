@@ -363,7 +363,7 @@ mod tests {
 
     #[test]
     fn dp3_sized_unet_has_the_analytic_255_07_million_parameters() {
-        // docs/methods.md §1 (analytic) and bench/torch_unet.py count (PyTorch):
+        // docs/design.md §6 (analytic) and bench/torch_unet.py count (PyTorch):
         // 255,074,436 at Da = 4 and 255,153,306 at Da = 26.
         assert_eq!(dp3(4).parameter_count(), 255_074_436);
         assert_eq!(dp3(26).parameter_count(), 255_153_306);
@@ -374,7 +374,7 @@ mod tests {
             step_embed_dim: 256,
             ..UnetConfig::default()
         };
-        // DP low-dim Push-T: 65.78 M (research), 65,783,298 (PyTorch).
+        // DP low-dim Push-T: 65.78 M (analytic, docs/design.md §6), 65,783,298 (PyTorch).
         assert_eq!(low_dim.parameter_count(), 65_783_298);
     }
 
