@@ -250,7 +250,7 @@ pub fn default_steps(generator: &GeneratorConfig) -> usize {
 }
 
 /// FNV-1a, 64 bits: a stable hash (std's `DefaultHasher` may change between releases).
-pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
+pub fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= u64::from(b);

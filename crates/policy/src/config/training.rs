@@ -67,7 +67,7 @@ pub struct TrainingConfig {
     /// ≈ 460 into [−1, 1], so the denoiser spends its loss on that wobble and the conditioning
     /// amplifies it into an episode fingerprint; with a floor of 0.1 it is scaled by at most 20
     /// and an entry that does move (the ±10° tilt compensation, range 0.35) keeps its limits
-    /// ([`crate::dataset::AffineNormalizer::fit_with_min_range`], docs/configs.md). A fit-time
+    /// ([`crate::inputs::AffineNormalizer::fit_with_min_range`], docs/configs.md). A fit-time
     /// choice stored with the checkpoint's normaliser, so not part of the fingerprint.
     #[serde(skip_serializing_if = "is_zero")]
     pub rotation_min_range: f32,

@@ -153,7 +153,7 @@ pub struct StateConfig {
     pub out_dim: usize,
     /// Diagnostic only: append the simulator's privileged state to the robot state (the true
     /// in-hand pose label, the pads' contact flags, and the grasped object's and the fixture's
-    /// poses: [`crate::dataset::PRIVILEGED_DIM`] values). The state-oracle config
+    /// poses: [`crate::inputs::PRIVILEGED_DIM`] values). The state-oracle config
     /// (configs/diagnostic/state-oracle.toml) uses it to test the action side of the pipeline
     /// without perception (default false; left out of saved configs when false, so the
     /// fingerprints of configs without it are unchanged).

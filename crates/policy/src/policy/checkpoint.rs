@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Policy;
 use crate::config::PolicyConfig;
-use crate::dataset::{InputSpec, Normalizer};
+use crate::inputs::{InputSpec, Normalizer};
 use crate::error::{EvalError, Result};
 use poco_tactile::{GATE_FILE, PoseFrontEnd};
 
@@ -63,7 +63,7 @@ fn write_checksums(dir: &Path) -> Result<()> {
 
 /// Verifies checkpoint directory `dir` against its `CHECKSUMS` (if it has one): every listed
 /// file that is present has its recorded checksum. A damaged file is named.
-pub(crate) fn verify_checksums(dir: &Path) -> Result<()> {
+pub fn verify_checksums(dir: &Path) -> Result<()> {
     let list = dir.join(CHECKSUMS);
     let text = match std::fs::read_to_string(&list) {
         Ok(t) => t,
@@ -163,7 +163,7 @@ fn io<'a>(path: &'a Path, action: &'static str) -> impl FnOnce(std::io::Error) -
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension(format!(
         "{}.tmp-{}",
         path.extension().and_then(|e| e.to_str()).unwrap_or(""),
@@ -349,7 +349,7 @@ fn differing_sections(trained: &serde_json::Value, config: &PolicyConfig) -> Vec
 }
 
 /// Reads a run's `config.toml`.
-pub(crate) fn read_run_config(run_dir: &Path) -> Result<PolicyConfig> {
+pub fn read_run_config(run_dir: &Path) -> Result<PolicyConfig> {
     PolicyConfig::from_file(run_dir.join(CONFIG_FILE))
 }
 
@@ -454,7 +454,7 @@ impl Policy {
     }
 
     /// A policy for a run's config and spec with the checkpoint's normaliser and fresh weights.
-    pub(crate) fn from_run_parts(
+    pub fn from_run_parts(
         run_dir: &Path,
         config: PolicyConfig,
         info: &RunInfo,
@@ -516,15 +516,19 @@ fn copy_pose_dir(from: &Path, to: &Path) -> Result<()> {
 }
 
 /// Everything training writes into a checkpoint.
-pub(crate) struct CheckpointParts<'a> {
+pub struct CheckpointParts<'a> {
+    /// The policy (its live weights and normaliser).
     pub policy: &'a Policy,
+    /// The EMA of the weights, when training keeps one.
     pub ema: Option<&'a poco_tensor::optim::Ema>,
+    /// The optimiser state.
     pub optimizer: &'a poco_tensor::optim::AdamW,
+    /// Where training stands.
     pub state: &'a CheckpointState,
 }
 
 /// Writes a checkpoint and makes it the run's newest; returns its directory.
-pub(crate) fn save_checkpoint(run_dir: &Path, parts: &CheckpointParts<'_>) -> Result<PathBuf> {
+pub fn save_checkpoint(run_dir: &Path, parts: &CheckpointParts<'_>) -> Result<PathBuf> {
     let root = run_dir.join(CHECKPOINT_DIR);
     std::fs::create_dir_all(&root).map_err(io(&root, "create"))?;
     let name = format!("step-{:010}", parts.state.step);
@@ -575,7 +579,7 @@ pub(crate) fn save_checkpoint(run_dir: &Path, parts: &CheckpointParts<'_>) -> Re
 }
 
 /// The run's checkpoint directories (`step-…`), oldest first.
-pub(crate) fn checkpoint_dirs(run_dir: &Path) -> Vec<PathBuf> {
+pub fn checkpoint_dirs(run_dir: &Path) -> Vec<PathBuf> {
     let mut out: Vec<PathBuf> = std::fs::read_dir(run_dir.join(CHECKPOINT_DIR))
         .map(|entries| {
             entries
@@ -601,7 +605,7 @@ fn read_state(dir: &Path) -> Result<CheckpointState> {
 /// and `optimizer`; returns where training stood and, when the newest was damaged (a checksum
 /// or a file that does not load) and an older kept one was used instead, why — the `latest`
 /// pointer then names the one used.
-pub(crate) fn load_training_state(
+pub fn load_training_state(
     run_dir: &Path,
     policy: &mut Policy,
     mut ema: Option<&mut poco_tensor::optim::Ema>,

@@ -9,11 +9,6 @@
 //! 3.9 kB, state, action, `[T̂; c]`), so 200 episodes of 150 steps take about 300 MB; the DP
 //! baseline's two 84×84 RGB views add 42 kB per observation (8-bit), 1.3 GB for the same set.
 
-mod batch;
-mod inputs;
-mod normalizer;
-pub mod relative;
-pub mod windows;
 
 use std::path::{Path, PathBuf};
 
@@ -28,12 +23,17 @@ use crate::config::PolicyConfig;
 use crate::error::{EvalError, Result};
 use poco_tactile::{POSE_INPUT_DIM, PoseFrontEnd};
 
-pub use batch::{Batch, ObsBatch, StepView};
-pub use inputs::{
+// What a policy reads from an observation, and its batches and normaliser, live with the policy
+// (poco-policy's `inputs`), so inference never goes through the training data set; re-exported
+// here beside the data set that fills them.
+pub use poco_policy::inputs::relative;
+pub use poco_policy::inputs::{Batch, ObsBatch, StepView};
+pub use poco_policy::inputs::{
     InputSpec, PRIVILEGED_DIM, SensorSpecDef, StepInputs, privileged_vector, quantize_unit,
 };
-pub use normalizer::{AffineNormalizer, Normalizer, RANGE_EPS};
-pub use windows::{Window, episode_windows, split_episodes};
+pub use poco_policy::inputs::{AffineNormalizer, Normalizer, RANGE_EPS};
+pub use poco_policy::inputs::windows;
+pub use poco_policy::inputs::{Window, episode_windows, split_episodes};
 
 /// One episode of the data set.
 #[derive(Clone, Debug, PartialEq)]
@@ -539,7 +539,7 @@ fn fit_normalizer(
         state: if spec.privileged {
             // Robot state: the rotation floor; the privileged block: its floored ranges.
             let mut state_floor = floor.to_vec();
-            state_floor.extend(inputs::privileged_min_range());
+            state_floor.extend(poco_policy::inputs::privileged_min_range());
             AffineNormalizer::fit_with_min_range(
                 "robot and privileged states",
                 &gather(&columns.state, spec.state_dim()),

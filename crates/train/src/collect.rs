@@ -14,96 +14,30 @@ use poco_sim::camera::CameraConfig;
 use poco_sim::pose_data::{PoseCollection, collect_pose_sequences};
 use poco_sim::{ActionNoise, Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 
-use crate::config::{Camera, ImageEncoderKind, PolicyConfig};
+use crate::config::Camera;
+// What a policy needs rendered is the policy's; re-exported for `poco collect`.
+pub use poco_policy::sensors::{SensorSizes, env_config_for};
 use crate::error::{EvalError, Result};
 use crate::progress::{Progress, ProgressMode};
 
 /// The scripted experts `--expert` can name.
 pub const EXPERT_NAMES: [&str; 2] = ["scripted", "scripted-nominal"];
 
-/// Sensor sizes of recorded data (what the simulator renders).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
-pub struct SensorSizes {
-    /// Points per cloud (default 512).
-    pub points: usize,
-    /// Tactile image height and width (default 84).
-    pub tactile_size: usize,
-    /// RGB image size of the front and wrist cameras; `None` records no RGB (default 84).
-    pub camera_size: Option<usize>,
-}
-
-impl Default for SensorSizes {
-    fn default() -> Self {
-        Self {
-            points: 512,
-            tactile_size: 84,
-            camera_size: Some(84),
-        }
+/// The sensor settings every episode recorded in `env` carries.
+fn sensor_settings(env: &EnvConfig) -> SensorSettings {
+    let res = |c: &Option<CameraConfig>| {
+        c.as_ref().map(|c| CameraResolution {
+            width: c.width,
+            height: c.height,
+        })
+    };
+    SensorSettings {
+        num_points: env.num_points,
+        point_colors: false,
+        rgb_front: res(&env.rgb_front),
+        rgb_wrist: res(&env.rgb_wrist),
+        tactile: env.tactile.spec(),
     }
-}
-
-impl SensorSizes {
-    /// The sizes a policy config reads (cameras only for the image baseline; point count and
-    /// tactile size from its sections).
-    pub fn for_config(config: &PolicyConfig) -> Self {
-        let mut sizes = Self {
-            points: config.point_cloud.points,
-            tactile_size: config.tactile.image_size,
-            camera_size: None,
-        };
-        if config.image.encoder == ImageEncoderKind::Resnet18 {
-            sizes.camera_size = Some(config.image.image_size);
-        }
-        if config
-            .point_cloud
-            .capabilities()
-            .is_ok_and(|p| p.points.is_none())
-        {
-            sizes.points = SensorSizes::default().points;
-        }
-        sizes
-    }
-
-    /// The simulator settings that render these sizes (everything else at poco-sim's defaults).
-    pub fn env_config(&self) -> EnvConfig {
-        let mut config = EnvConfig {
-            num_points: self.points,
-            rgb_front: self.camera_size.map(|s| CameraConfig::front(s, s)),
-            rgb_wrist: self.camera_size.map(|s| CameraConfig::wrist(s, s)),
-            ..EnvConfig::default()
-        };
-        config.tactile = config.tactile.with_resolution(self.tactile_size);
-        // poco-sim's default 64 × 64 depth image leaves ≈ 90 distinct points above the table
-        // (7.6 mm per pixel on the objects): enough for the small demo clouds. Clouds of 256
-        // points or more take the paper setup's 128 × 128 camera (≈ 360 points, 3.8 mm per
-        // pixel), so they are not padded and the grasp target is read to a few millimetres.
-        if self.points >= 256 {
-            config.depth_camera = EnvConfig::paper().depth_camera;
-        }
-        config
-    }
-
-    /// The settings every episode of such a file carries.
-    fn sensor_settings(&self, env: &EnvConfig) -> SensorSettings {
-        let res = |c: &Option<CameraConfig>| {
-            c.as_ref().map(|c| CameraResolution {
-                width: c.width,
-                height: c.height,
-            })
-        };
-        SensorSettings {
-            num_points: env.num_points,
-            point_colors: false,
-            rgb_front: res(&env.rgb_front),
-            rgb_wrist: res(&env.rgb_wrist),
-            tactile: env.tactile.spec(),
-        }
-    }
-}
-
-/// An [`EnvConfig`] for a policy config: what `poco eval` rolls out in.
-pub fn env_config_for(config: &PolicyConfig) -> EnvConfig {
-    SensorSizes::for_config(config).env_config()
 }
 
 /// What `poco collect` does.
@@ -246,11 +180,6 @@ pub fn record_episode(
         }
     };
     let config = env.config().clone();
-    let sizes = SensorSizes {
-        points: config.num_points,
-        tactile_size: config.tactile.image_width,
-        camera_size: config.rgb_front.as_ref().map(|c| c.width),
-    };
     let mut extra = BTreeMap::new();
     extra.insert(
         "tactile_noise_std".into(),
@@ -271,7 +200,7 @@ pub fn record_episode(
             success,
             control_rate_hz: f64::from(config.control_hz),
             expert: expert_name.to_string(),
-            sensors: sizes.sensor_settings(&config),
+            sensors: sensor_settings(&config),
             extra,
         },
         steps,

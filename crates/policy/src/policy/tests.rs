@@ -1,5 +1,5 @@
 use super::*;
-use crate::dataset::{AffineNormalizer, Window};
+use crate::inputs::{AffineNormalizer, Window};
 use crate::testing::{
     TempDir, config_files, sane_episode, sane_sensor, tiny_config, untrained_pose_dir,
 };
@@ -74,7 +74,7 @@ fn relative_policy_needs_a_chunk_normaliser_and_places_its_chunk_at_the_current_
         .unwrap()
         .chunk;
     let mut want: Vec<f32> = raw.iter().flat_map(|a| a.to_vector()).collect();
-    crate::dataset::relative::to_absolute(&mut want, &history[1].state.to_vector()).unwrap();
+    crate::inputs::relative::to_absolute(&mut want, &history[1].state.to_vector()).unwrap();
     let got: Vec<f32> = p.chunk.iter().flat_map(|a| a.to_vector()).collect();
     for (g, w) in got.iter().zip(&want) {
         assert!((g - w).abs() < 1e-5, "{g} vs {w}");

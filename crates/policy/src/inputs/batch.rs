@@ -3,7 +3,7 @@
 
 use poco_tensor::Tensor;
 
-use super::inputs::InputSpec;
+use super::spec::InputSpec;
 use super::normalizer::Normalizer;
 use crate::error::{EvalError, Result};
 use poco_tactile::POSE_INPUT_DIM;

@@ -24,7 +24,7 @@ use poco_tensor::{Tensor, VarBuilder};
 use super::image_encoder::{DpImageEncoder, crop_images};
 use crate::config::validate::config_error;
 use crate::config::{Camera, ImageEncoderKind, PolicyConfig, StateEncoderKind};
-use crate::dataset::ObsBatch;
+use crate::inputs::ObsBatch;
 use crate::error::{EvalError, Result};
 
 enum StateEncoder {
@@ -86,7 +86,7 @@ impl ObservationEncoder {
         }
         let state_in = poco_data::STATE_DIM
             + if config.state.privileged {
-                crate::dataset::PRIVILEGED_DIM
+                crate::inputs::PRIVILEGED_DIM
             } else {
                 0
             };

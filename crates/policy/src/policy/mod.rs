@@ -19,7 +19,7 @@ use poco_tensor::{ParamStore, Rng, Tensor, no_grad};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{HeadNetworks, PolicyConfig};
-use crate::dataset::{Batch, InputSpec, Normalizer, ObsBatch, StepInputs, StepView};
+use crate::inputs::{Batch, InputSpec, Normalizer, ObsBatch, StepInputs, StepView};
 use crate::error::{EvalError, Result};
 use poco_tactile::PoseFrontEnd;
 
@@ -27,7 +27,7 @@ pub use checkpoint::{
     CHECKPOINT_DIR, CONFIG_FILE, CheckpointState, LATEST_FILE, POSE_DIR, ParamRecord, RUN_FILE,
     RunInfo, WeightsChoice, check_compatible, latest_checkpoint, named_checkpoint, read_run_info,
 };
-pub(crate) use checkpoint::{
+pub use checkpoint::{
     CheckpointParts, load_training_state, read_run_config, save_checkpoint, write_atomic,
 };
 pub use encoder::{EncodedObs, ObservationEncoder};
@@ -190,10 +190,10 @@ impl Policy {
     }
 
     /// The simulator settings that render this policy's inputs: the config's sensor sizes
-    /// ([`crate::collect::env_config_for`]) at the tactile resolution the run was trained on
+    /// ([`crate::sensors::env_config_for`]) at the tactile resolution the run was trained on
     /// (tactile-free configs still read markers).
     pub fn env_config(&self) -> poco_sim::EnvConfig {
-        let mut env_config = crate::collect::env_config_for(&self.config);
+        let mut env_config = crate::sensors::env_config_for(&self.config);
         let sensor = &self.spec.sensor;
         env_config.tactile.image_width = sensor.image_width;
         env_config.tactile.image_height = sensor.image_height;
@@ -440,7 +440,7 @@ impl Policy {
                 what: "observation history",
                 message: "no observation".into(),
             })?;
-            crate::dataset::relative::to_absolute(&mut values, &newest.state.to_vector())?;
+            crate::inputs::relative::to_absolute(&mut values, &newest.state.to_vector())?;
         }
         let chunk: Vec<Action> = values
             .chunks_exact(ACTION_DIM)
