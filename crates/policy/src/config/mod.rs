@@ -7,7 +7,7 @@
 //! an error. `docs/configs.md` lists every key.
 //!
 //! ```
-//! use poco_eval::PolicyConfig;
+//! use poco_policy::PolicyConfig;
 //! let config = PolicyConfig::from_toml_str(
 //!     "[denoiser]\ndown_dims = [64, 128, 256]\n[training]\nepochs = 3\n",
 //! )?;
@@ -15,7 +15,7 @@
 //! assert_eq!(config.horizon.prediction, 16); // default
 //! let bad = PolicyConfig::from_toml_str("[training]\nlearning_rate = 1e-4\n").unwrap_err();
 //! assert!(bad.to_string().contains("training.learning_rate"), "{bad}");
-//! # Ok::<(), poco_eval::EvalError>(())
+//! # Ok::<(), poco_policy::EvalError>(())
 //! ```
 
 mod sections;
