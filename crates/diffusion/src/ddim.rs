@@ -11,15 +11,15 @@ use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::chunk::{ChunkShape, StepOutput};
+use crate::ddpm::{step_origin, with_clean_end};
 use crate::ddpm_objective::{
     DiffusionConfig, Prediction, clean_and_noise, clip_unit, diffusion_training_loss,
 };
 use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
-use crate::generator::{
-    ActionGenerator, Recorder, check_condition, check_denoiser_fits, normal_noise,
-};
+use crate::generator::ActionGenerator;
 use crate::noise_schedule::{NoiseSchedule, check_same_len};
+use crate::sampler::{Scheduler, SchedulerStep, sample_with};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
 use crate::trace::SamplingTrace;
 
@@ -142,6 +142,9 @@ pub struct Ddim {
 }
 
 impl Ddim {
+    /// The step count the paper's DDIM baselines sample with (Sec. IV-B).
+    pub const DEFAULT_STEPS: usize = 15;
+
     /// The generator for chunks of shape `chunk`.
     pub fn new(config: DdimConfig, chunk: ChunkShape) -> Result<Self> {
         chunk.validate()?;
@@ -178,7 +181,11 @@ impl ActionGenerator for Ddim {
     }
 
     fn default_steps(&self) -> usize {
-        15
+        Self::DEFAULT_STEPS
+    }
+
+    fn max_steps(&self) -> Option<usize> {
+        Some(self.config.objective.num_train_steps)
     }
 
     fn training_loss(
@@ -207,35 +214,47 @@ impl ActionGenerator for Ddim {
         rng: &mut Rng,
         trace: Option<&mut SamplingTrace>,
     ) -> Result<Tensor> {
-        check_denoiser_fits(self, denoiser)?;
-        let batch = check_condition("ddim", denoiser, condition)?;
-        let grid = ddim_grid(&self.config, steps)?;
-        let dims = self.chunk.dims(batch);
-        let n = batch * self.chunk.len();
-        let mut state = normal_noise(rng, n);
-        let mut recorder = Recorder(trace);
-        recorder.start(dims);
-        recorder.state(grid[0] as f32, &state);
-        for (k, &t) in grid.iter().enumerate() {
-            let prev = grid.get(k + 1).copied();
-            let times = vec![t as f32; batch];
-            let output =
-                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
-            let noise = (self.config.eta > 0.0 && prev.is_some()).then(|| normal_noise(rng, n));
-            let step = ddim_step(
-                &self.schedule,
-                &self.config,
-                t,
-                prev,
-                &state,
-                &output,
-                noise.as_deref(),
-            )?;
-            recorder.step(&step.clean_estimate, None);
-            state = step.next;
-            recorder.state(prev.map_or(-1.0, |p| p as f32), &state);
-        }
-        Ok(Tensor::from_vec(state, &dims)?)
+        sample_with(self, denoiser, condition, steps, rng, trace)
+    }
+}
+
+/// DDIM sampling from `A ~ N(0, I)` on [`ddim_grid`] with [`ddim_step`] (eq. 12), fresh noise
+/// on every step but the last when η > 0. Grid points are training steps, `None` the clean
+/// sample after the last one (traced as −1).
+impl Scheduler for Ddim {
+    type Time = Option<usize>;
+
+    fn timesteps(&self, steps: usize) -> Result<Vec<Option<usize>>> {
+        Ok(with_clean_end(ddim_grid(&self.config, steps)?))
+    }
+
+    fn trace_time(&self, time: Option<usize>) -> f32 {
+        time.map_or(-1.0, |t| t as f32)
+    }
+
+    fn step_noise(&self, _from: Option<usize>, to: Option<usize>) -> bool {
+        self.config.eta > 0.0 && to.is_some()
+    }
+
+    fn step(
+        &self,
+        from: Option<usize>,
+        to: Option<usize>,
+        sample: &[f32],
+        model_output: &[f32],
+        noise: Option<&[f32]>,
+    ) -> Result<SchedulerStep> {
+        let t = step_origin("ddim", from)?;
+        ddim_step(
+            &self.schedule,
+            &self.config,
+            t,
+            to,
+            sample,
+            model_output,
+            noise,
+        )
+        .map(SchedulerStep::from)
     }
 }
 

@@ -17,11 +17,10 @@ use serde::{Deserialize, Serialize};
 use crate::chunk::{ChunkShape, StepOutput};
 use crate::ddpm_objective::{DiffusionConfig, clean_and_noise, clip_unit, diffusion_training_loss};
 use crate::denoiser::Denoiser;
-use crate::error::Result;
-use crate::generator::{
-    ActionGenerator, Recorder, check_condition, check_denoiser_fits, normal_noise,
-};
+use crate::error::{DiffusionError, Result};
+use crate::generator::ActionGenerator;
 use crate::noise_schedule::{NoiseSchedule, check_same_len};
+use crate::sampler::{Scheduler, SchedulerStep, sample_with};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
 use crate::trace::SamplingTrace;
 
@@ -151,6 +150,10 @@ impl ActionGenerator for Ddpm {
         )
     }
 
+    fn max_steps(&self) -> Option<usize> {
+        Some(self.config.objective.num_train_steps)
+    }
+
     fn sample_traced(
         &self,
         denoiser: &dyn Denoiser,
@@ -159,36 +162,61 @@ impl ActionGenerator for Ddpm {
         rng: &mut Rng,
         trace: Option<&mut SamplingTrace>,
     ) -> Result<Tensor> {
-        check_denoiser_fits(self, denoiser)?;
-        let batch = check_condition("ddpm", denoiser, condition)?;
-        let grid = ddpm_timesteps(&self.config, steps)?;
-        let dims = self.chunk.dims(batch);
-        let n = batch * self.chunk.len();
-        let mut state = normal_noise(rng, n);
-        let mut recorder = Recorder(trace);
-        recorder.start(dims);
-        recorder.state(grid[0] as f32, &state);
-        for (k, &t) in grid.iter().enumerate() {
-            let prev = grid.get(k + 1).copied();
-            let times = vec![t as f32; batch];
-            let output =
-                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
-            let noise = prev.map(|_| normal_noise(rng, n));
-            let step = ddpm_step(
-                &self.schedule,
-                &self.config.objective,
-                t,
-                prev,
-                &state,
-                &output,
-                noise.as_deref(),
-            )?;
-            recorder.step(&step.clean_estimate, None);
-            state = step.next;
-            recorder.state(prev.map_or(-1.0, |p| p as f32), &state);
-        }
-        Ok(Tensor::from_vec(state, &dims)?)
+        sample_with(self, denoiser, condition, steps, rng, trace)
     }
+}
+
+/// Ancestral sampling from `A ~ N(0, I)` on [`ddpm_timesteps`] with [`ddpm_step`], fresh noise
+/// on every step but the last. Grid points are training steps, `None` the clean sample after
+/// step 0 (traced as −1).
+impl Scheduler for Ddpm {
+    type Time = Option<usize>;
+
+    fn timesteps(&self, steps: usize) -> Result<Vec<Option<usize>>> {
+        Ok(with_clean_end(ddpm_timesteps(&self.config, steps)?))
+    }
+
+    fn trace_time(&self, time: Option<usize>) -> f32 {
+        time.map_or(-1.0, |t| t as f32)
+    }
+
+    fn step_noise(&self, _from: Option<usize>, to: Option<usize>) -> bool {
+        to.is_some()
+    }
+
+    fn step(
+        &self,
+        from: Option<usize>,
+        to: Option<usize>,
+        sample: &[f32],
+        model_output: &[f32],
+        noise: Option<&[f32]>,
+    ) -> Result<SchedulerStep> {
+        let t = step_origin("ddpm", from)?;
+        ddpm_step(
+            &self.schedule,
+            &self.config.objective,
+            t,
+            to,
+            sample,
+            model_output,
+            noise,
+        )
+        .map(SchedulerStep::from)
+    }
+}
+
+/// A DDPM/DDIM grid of training steps followed by the clean end (`None`, ᾱ = 1).
+pub(crate) fn with_clean_end(grid: Vec<usize>) -> Vec<Option<usize>> {
+    grid.into_iter().map(Some).chain([None]).collect()
+}
+
+/// The training step a DDPM/DDIM step starts from (never the clean end).
+pub(crate) fn step_origin(what: &'static str, from: Option<usize>) -> Result<usize> {
+    from.ok_or_else(|| DiffusionError::InvalidSampling {
+        what,
+        reason: "no step starts from the clean sample".into(),
+    })
 }
 
 #[cfg(test)]

@@ -14,9 +14,10 @@ use crate::chunk::{ChunkShape, StepOutput};
 use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
 use crate::generator::{
-    ActionGenerator, Recorder, check_actions, check_condition, check_denoiser_fits, normal_noise,
+    ActionGenerator, check_actions, check_condition, check_denoiser_fits, normal_noise,
 };
 use crate::noise_schedule::check_same_len;
+use crate::sampler::{Scheduler, SchedulerStep, sample_with};
 use crate::trace::SamplingTrace;
 
 /// Configuration of the flow-matching generator.
@@ -109,6 +110,9 @@ pub struct FlowMatching {
 }
 
 impl FlowMatching {
+    /// The step count of the paper's flow-matching variant (Sec. IV-B).
+    pub const DEFAULT_STEPS: usize = 5;
+
     /// The generator for chunks of shape `chunk`.
     pub fn new(config: FlowMatchingConfig, chunk: ChunkShape) -> Result<Self> {
         chunk.validate()?;
@@ -136,7 +140,7 @@ impl ActionGenerator for FlowMatching {
     }
 
     fn default_steps(&self) -> usize {
-        5
+        Self::DEFAULT_STEPS
     }
 
     /// Per batch entry `τ ~ U[0, 1)` and `ε ~ N(0, I)` (in that order from `rng`),
@@ -176,24 +180,36 @@ impl ActionGenerator for FlowMatching {
         rng: &mut Rng,
         trace: Option<&mut SamplingTrace>,
     ) -> Result<Tensor> {
-        check_denoiser_fits(self, denoiser)?;
-        let batch = check_condition(self.name(), denoiser, condition)?;
-        let grid = flow_times(steps)?;
-        let dims = self.chunk.dims(batch);
-        let mut state = normal_noise(rng, batch * self.chunk.len());
-        let mut recorder = Recorder(trace);
-        recorder.start(dims);
-        recorder.state(grid[0], &state);
-        for pair in grid.windows(2) {
-            let times = vec![pair[0] * self.config.time_scale; batch];
-            let velocity =
-                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
-            let step = euler_step(pair[0], pair[1], &state, &velocity)?;
-            recorder.step(&step.clean_estimate, None);
-            state = step.next;
-            recorder.state(pair[1], &state);
-        }
-        Ok(Tensor::from_vec(state, &dims)?)
+        sample_with(self, denoiser, condition, steps, rng, trace)
+    }
+}
+
+/// Euler integration of `dA/dτ = v̂` from `A_0 ~ N(0, I)` at τ = 0 to τ = 1 on [`flow_times`]
+/// with [`euler_step`]; deterministic. The denoiser sees `τ · time_scale`, the trace τ.
+impl Scheduler for FlowMatching {
+    type Time = f32;
+
+    fn timesteps(&self, steps: usize) -> Result<Vec<f32>> {
+        flow_times(steps)
+    }
+
+    fn trace_time(&self, tau: f32) -> f32 {
+        tau
+    }
+
+    fn model_time(&self, tau: f32) -> f32 {
+        tau * self.config.time_scale
+    }
+
+    fn step(
+        &self,
+        from: f32,
+        to: f32,
+        sample: &[f32],
+        model_output: &[f32],
+        _noise: Option<&[f32]>,
+    ) -> Result<SchedulerStep> {
+        euler_step(from, to, sample, model_output).map(SchedulerStep::from)
     }
 }
 

@@ -1,15 +1,10 @@
 //! The [`ActionGenerator`] trait (objective + sampler) and what its implementations share.
 
 use poco_tensor::{Rng, Tensor};
-use serde::{Deserialize, Serialize};
 
 use crate::chunk::ChunkShape;
-use crate::ddim::{Ddim, DdimConfig};
-use crate::ddpm::{Ddpm, DdpmConfig};
 use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result, check_finite};
-use crate::flow_matching::{FlowMatching, FlowMatchingConfig};
-use crate::reference_guided::{ReferenceGuided, ReferenceGuidedConfig};
 use crate::trace::SamplingTrace;
 
 /// An action generator: how a [`Denoiser`] is trained (the objective) and how it turns an
@@ -29,6 +24,13 @@ pub trait ActionGenerator: Send + Sync {
     /// 5 flow matching).
     fn default_steps(&self) -> usize;
 
+    /// The most sampling steps this generator can take — its training steps for the
+    /// discrete-step generators — or `None` when any number of steps works (flow matching).
+    /// Config validation checks `sampling.steps` against it. Default: `None`.
+    fn max_steps(&self) -> Option<usize> {
+        None
+    }
+
     /// The training loss for clean chunks `actions` (`[B, H, Da]`) under `condition`
     /// (`[B, C]`): a scalar tensor whose gradients reach the denoiser's parameters and the
     /// condition. Noise levels and noise are drawn from `rng`.
@@ -42,7 +44,8 @@ pub trait ActionGenerator: Send + Sync {
 
     /// Samples one chunk per row of `condition` (`[B, C]`) with `steps` denoiser calls,
     /// recording every intermediate state into `trace` when given. Returns `[B, H, Da]`
-    /// (no gradients).
+    /// (no gradients). The built-in generators implement it as [`crate::sample_with`] with
+    /// their [`crate::Scheduler`]; so can any other.
     fn sample_traced(
         &self,
         denoiser: &dyn Denoiser,
@@ -61,44 +64,6 @@ pub trait ActionGenerator: Send + Sync {
         rng: &mut Rng,
     ) -> Result<Tensor> {
         self.sample_traced(denoiser, condition, steps, rng, None)
-    }
-}
-
-/// Any of the four generators, as a config file names it (`kind = "ddim"` plus that
-/// generator's fields).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum GeneratorConfig {
-    /// DDPM ([`DdpmConfig`]).
-    Ddpm(DdpmConfig),
-    /// DDIM ([`DdimConfig`]).
-    Ddim(DdimConfig),
-    /// Reference-guided diffusion ([`ReferenceGuidedConfig`]).
-    ReferenceGuided(ReferenceGuidedConfig),
-    /// Flow matching ([`FlowMatchingConfig`]).
-    FlowMatching(FlowMatchingConfig),
-}
-
-impl GeneratorConfig {
-    /// The `kind` a config file names it by (`"ddpm"`, `"ddim"`, `"reference_guided"`,
-    /// `"flow_matching"`).
-    pub fn kind(&self) -> &'static str {
-        match self {
-            GeneratorConfig::Ddpm(_) => "ddpm",
-            GeneratorConfig::Ddim(_) => "ddim",
-            GeneratorConfig::ReferenceGuided(_) => "reference_guided",
-            GeneratorConfig::FlowMatching(_) => "flow_matching",
-        }
-    }
-
-    /// Builds the generator for chunks of shape `chunk`.
-    pub fn build(&self, chunk: ChunkShape) -> Result<Box<dyn ActionGenerator>> {
-        Ok(match self {
-            GeneratorConfig::Ddpm(c) => Box::new(Ddpm::new(*c, chunk)?),
-            GeneratorConfig::Ddim(c) => Box::new(Ddim::new(*c, chunk)?),
-            GeneratorConfig::ReferenceGuided(c) => Box::new(ReferenceGuided::new(*c, chunk)?),
-            GeneratorConfig::FlowMatching(c) => Box::new(FlowMatching::new(*c, chunk)?),
-        })
     }
 }
 
@@ -168,33 +133,6 @@ pub(crate) fn normal_noise(rng: &mut Rng, n: usize) -> Vec<f32> {
     (0..n).map(|_| rng.normal()).collect()
 }
 
-/// Records states into an optional trace.
-pub(crate) struct Recorder<'a>(pub Option<&'a mut SamplingTrace>);
-
-impl Recorder<'_> {
-    pub fn start(&mut self, shape: [usize; 3]) {
-        if let Some(trace) = self.0.as_deref_mut() {
-            *trace = SamplingTrace::new(shape);
-        }
-    }
-
-    pub fn state(&mut self, time: f32, state: &[f32]) {
-        if let Some(trace) = self.0.as_deref_mut() {
-            trace.times.push(time);
-            trace.states.push(state.to_vec());
-        }
-    }
-
-    pub fn step(&mut self, clean_estimate: &[f32], disagreement: Option<&[f32]>) {
-        if let Some(trace) = self.0.as_deref_mut() {
-            trace.clean_estimates.push(clean_estimate.to_vec());
-            if let Some(d) = disagreement {
-                trace.disagreements.push(d.to_vec());
-            }
-        }
-    }
-}
-
 /// The mean squared error between `prediction` and the constant `target`, weighted per output
 /// channel: `Σ_j w_j · mean over (b, h) of (pred − target)²_j`, i.e. one MSE per head.
 pub(crate) fn weighted_channel_mse(
@@ -217,23 +155,4 @@ pub(crate) fn weighted_channel_mse(
         .mul(&weights)?
         .sum_all()?
         .mul_scalar(1.0 / rows as f32)?)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::{DdimConfig, DdpmConfig, FlowMatchingConfig, ReferenceGuidedConfig};
-
-    #[test]
-    fn kind_is_the_config_files_tag() {
-        for c in [
-            GeneratorConfig::Ddpm(DdpmConfig::default()),
-            GeneratorConfig::Ddim(DdimConfig::default()),
-            GeneratorConfig::ReferenceGuided(ReferenceGuidedConfig::default()),
-            GeneratorConfig::FlowMatching(FlowMatchingConfig::default()),
-        ] {
-            let v = serde_json::to_value(&c).unwrap();
-            assert_eq!(v["kind"], c.kind());
-        }
-    }
 }

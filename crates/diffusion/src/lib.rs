@@ -3,7 +3,7 @@
 //! Turns an observation condition into an action chunk `[H, Da]`: the denoising networks and the
 //! four interchangeable action generators of the PoCoDP3 study (docs/methods.md §1–2).
 //!
-//! ## The two traits
+//! ## The two core traits
 //!
 //! - [`Denoiser`]: `(noisy actions [B, H, Da], time per entry, condition [B, C]) → [B, H, Dout]`.
 //!   Implemented by the conditional 1-D U-Net of Diffusion Policy / DP3
@@ -20,11 +20,28 @@
 //!     heads `[Â_ref, ε̂]`, loss λ_ref‖A_ref − Â_ref‖² + λ_ε‖ε − ε̂‖², exact few-step sampler;
 //!   - [`FlowMatching`]: straight noise→data path, velocity prediction, Euler steps.
 //!
-//! [`GeneratorConfig`] picks one by name from a config file. The step math of every sampler is
-//! also public on plain slices ([`ddpm::ddpm_step`], [`ddim::ddim_step`],
-//! [`reference_guided::reference_step`], [`flow_matching::euler_step`]), and sampling can record
-//! every intermediate state ([`SamplingTrace`], with the paper's distance-to-target and
-//! update-cosine analyses) and summarise many samples ([`DiversityStats`], [`ModeCoverage`]).
+//! ## One sampling loop
+//!
+//! Every sampler is a [`Scheduler`], a step object as in diffusers: the time grid for a step
+//! count ([`Scheduler::timesteps`]), the starting state, and how the denoiser's prediction at
+//! one grid point becomes the state at the next ([`Scheduler::step`], returning a
+//! [`SchedulerStep`] with the clean estimate and, for the reference-guided sampler, the heads'
+//! disagreement). One generic loop, [`sample_with`], does the rest for all of them — the input
+//! checks, the noise draws, the denoiser calls and the trace — and each generator's
+//! `sample_traced` is that loop. The step math is also public on plain slices
+//! ([`ddpm::ddpm_step`], [`ddim::ddim_step`], [`reference_guided::reference_step`] (eqs. 11–12),
+//! [`flow_matching::euler_step`]). Sampling can record every intermediate state
+//! ([`SamplingTrace`], with the paper's distance-to-target and update-cosine analyses) and
+//! many samples can be summarised ([`DiversityStats`], [`ModeCoverage`]).
+//!
+//! ## Configs and the generator registry
+//!
+//! [`GeneratorConfig`] picks a generator by `kind` from a config file. Generators defined
+//! outside this crate join the built-in four with [`register_generator`]: a config naming the
+//! registered kind parses into [`GeneratorConfig::Registered`] and
+//! [`GeneratorConfig::build`] calls the registered factory with the rest of the table.
+//! [`GeneratorConfig::default_steps`] and [`GeneratorConfig::max_steps`] give the step count a
+//! generator samples with by default and the most it can take.
 //!
 //! ## Example: train a reference-guided MLP for a step, then sample with 5 steps
 //!
@@ -67,10 +84,12 @@ mod diversity;
 mod error;
 pub mod flow_matching;
 mod generator;
+mod generator_config;
 mod mlp_denoiser;
 mod noise_schedule;
 pub mod reference_guided;
 mod reference_schedule;
+mod sampler;
 #[cfg(test)]
 mod test_support;
 mod timesteps;
@@ -86,10 +105,15 @@ pub use denoiser::{Denoiser, DenoiserPair};
 pub use diversity::{DiversityStats, ModeCoverage};
 pub use error::{DiffusionError, Result};
 pub use flow_matching::{FlowMatching, FlowMatchingConfig};
-pub use generator::{ActionGenerator, GeneratorConfig};
+pub use generator::ActionGenerator;
+pub use generator_config::{
+    BUILT_IN_GENERATORS, GeneratorConfig, GeneratorFactory, register_generator,
+    registered_generators,
+};
 pub use mlp_denoiser::{MlpDenoiser, MlpDenoiserConfig};
 pub use noise_schedule::{BetaSchedule, NoiseSchedule, SQUAREDCOS_MAX_BETA};
 pub use reference_guided::{ReferenceGuided, ReferenceGuidedConfig, ReferenceObjective};
 pub use reference_schedule::{CoefficientShape, ReferenceSchedule, ReferenceScheduleConfig};
+pub use sampler::{Scheduler, SchedulerStep, sample_with};
 pub use timesteps::{TimestepSpacing, ddim_timesteps, reference_timesteps};
 pub use trace::SamplingTrace;

@@ -25,11 +25,12 @@ use crate::chunk::ChunkShape;
 use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
 use crate::generator::{
-    ActionGenerator, Recorder, check_actions, check_condition, check_denoiser_fits, normal_noise,
+    ActionGenerator, check_actions, check_condition, check_denoiser_fits, normal_noise,
     weighted_channel_mse,
 };
 use crate::noise_schedule::check_same_len;
 use crate::reference_schedule::{ReferenceSchedule, ReferenceScheduleConfig};
+use crate::sampler::{Scheduler, SchedulerStep, sample_with};
 use crate::timesteps::reference_timesteps;
 use crate::trace::SamplingTrace;
 
@@ -212,6 +213,9 @@ pub struct ReferenceGuided {
 }
 
 impl ReferenceGuided {
+    /// The step count the paper samples reference-guided diffusion with (Sec. IV-B).
+    pub const DEFAULT_STEPS: usize = 5;
+
     /// The generator for chunks of shape `chunk`.
     pub fn new(config: ReferenceGuidedConfig, chunk: ChunkShape) -> Result<Self> {
         chunk.validate()?;
@@ -281,7 +285,11 @@ impl ActionGenerator for ReferenceGuided {
     }
 
     fn default_steps(&self) -> usize {
-        5
+        Self::DEFAULT_STEPS
+    }
+
+    fn max_steps(&self) -> Option<usize> {
+        Some(self.schedule.num_train_steps())
     }
 
     /// Eq. 13 with the input of eq. 14: per batch entry `t ~ U{1 … T}` and `ε ~ N(0, I)` (in
@@ -342,8 +350,8 @@ impl ActionGenerator for ReferenceGuided {
     }
 
     /// Starts from `A_T = β̄_T ε` and applies [`reference_step`] on
-    /// [`reference_timesteps`]`(T, steps)`, ending with the clean step to t = 0. The trace
-    /// records the heads' disagreement δ at every step.
+    /// [`reference_timesteps`]`(T, steps)`, ending with the clean step to t = 0 (see the
+    /// [`Scheduler`] impl). The trace records the heads' disagreement δ at every step.
     fn sample_traced(
         &self,
         denoiser: &dyn Denoiser,
@@ -352,48 +360,62 @@ impl ActionGenerator for ReferenceGuided {
         rng: &mut Rng,
         trace: Option<&mut SamplingTrace>,
     ) -> Result<Tensor> {
-        check_denoiser_fits(self, denoiser)?;
-        let batch = check_condition(self.name(), denoiser, condition)?;
-        let total = self.schedule.num_train_steps();
-        let grid = reference_timesteps(total, steps)?;
-        let dims = self.chunk.dims(batch);
-        let n = batch * self.chunk.len();
-        let start_scale = self.schedule.beta_bar(total) as f32;
-        let mut state: Vec<f32> = normal_noise(rng, n)
-            .iter()
-            .map(|e| start_scale * e)
-            .collect();
-        let mut recorder = Recorder(trace);
-        recorder.start(dims);
-        recorder.state(grid[0] as f32, &state);
-        for pair in grid.windows(2) {
-            let (t, s) = (pair[0], pair[1]);
-            let times = vec![t as f32; batch];
-            let output =
-                denoiser.predict(&state, batch, self.chunk.horizon, &times, condition.data())?;
-            let (reference, noise_hat) = match self.config.objective {
-                ReferenceObjective::ReferenceAndNoise => self.split_heads(&output),
-                ReferenceObjective::Reference => {
-                    let noise = self.implied_noise(t, &state, &output);
-                    (output, noise)
-                }
-            };
-            let z = (self.config.eta > 0.0 && s > 0).then(|| normal_noise(rng, n));
-            let step = reference_step(
-                &self.schedule,
-                &self.config,
-                t,
-                s,
-                &state,
-                &reference,
-                &noise_hat,
-                z.as_deref(),
-            )?;
-            recorder.step(&step.clean_estimate, Some(&step.disagreement));
-            state = step.next;
-            recorder.state(s as f32, &state);
-        }
-        Ok(Tensor::from_vec(state, &dims)?)
+        sample_with(self, denoiser, condition, steps, rng, trace)
+    }
+}
+
+/// The exact few-step sampler: from `A_T = β̄_T ε` (eq. 14 at t = T with A_0 unknown) over
+/// [`reference_timesteps`]`(T, steps)` with [`reference_step`] (eq. 12, the last step eq. 11's
+/// clean step), fresh noise on every step above t = 0 when η > 0. The denoiser's output is split
+/// into `[Â_ref, ε̂]` ([`ReferenceGuided::split_heads`]), or with
+/// [`ReferenceObjective::Reference`] completed by [`ReferenceGuided::implied_noise`]. Grid
+/// points are the steps `t ∈ 0 … T`.
+impl Scheduler for ReferenceGuided {
+    type Time = usize;
+
+    fn timesteps(&self, steps: usize) -> Result<Vec<usize>> {
+        reference_timesteps(self.schedule.num_train_steps(), steps)
+    }
+
+    fn trace_time(&self, t: usize) -> f32 {
+        t as f32
+    }
+
+    fn initial_state(&self, noise: Vec<f32>) -> Vec<f32> {
+        let start_scale = self.schedule.beta_bar(self.schedule.num_train_steps()) as f32;
+        noise.iter().map(|e| start_scale * e).collect()
+    }
+
+    fn step_noise(&self, _t: usize, s: usize) -> bool {
+        self.config.eta > 0.0 && s > 0
+    }
+
+    fn step(
+        &self,
+        t: usize,
+        s: usize,
+        sample: &[f32],
+        model_output: &[f32],
+        noise: Option<&[f32]>,
+    ) -> Result<SchedulerStep> {
+        let (reference, noise_hat) = match self.config.objective {
+            ReferenceObjective::ReferenceAndNoise => self.split_heads(model_output),
+            ReferenceObjective::Reference => (
+                model_output.to_vec(),
+                self.implied_noise(t, sample, model_output),
+            ),
+        };
+        reference_step(
+            &self.schedule,
+            &self.config,
+            t,
+            s,
+            sample,
+            &reference,
+            &noise_hat,
+            noise,
+        )
+        .map(SchedulerStep::from)
     }
 }
 

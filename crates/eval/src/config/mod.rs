@@ -211,12 +211,9 @@ impl PolicyConfig {
 /// The paper's step count per generator (Sec. IV-B: DDIM 15, reference-guided 5, FM 5; DDPM
 /// samples with all its training steps).
 pub fn default_steps(generator: &GeneratorConfig) -> usize {
-    match generator {
-        GeneratorConfig::Ddpm(c) => c.objective.num_train_steps,
-        GeneratorConfig::Ddim(_) => 15,
-        GeneratorConfig::ReferenceGuided(_) => 5,
-        GeneratorConfig::FlowMatching(_) => 5,
-    }
+    // Only a registered generator whose factory rejects its parameters fails here; `validate`
+    // reports that under `generator`, and 0 steps are refused by every sampler.
+    generator.default_steps().unwrap_or(0)
 }
 
 /// FNV-1a, 64 bits: a stable hash (std's `DefaultHasher` may change between releases).

@@ -371,21 +371,20 @@ fn generator(c: &PolicyConfig) -> Result<()> {
     let check = |r: poco_diffusion::Result<()>| {
         r.map_err(|e| EvalError::config("generator", e.to_string()))
     };
-    let train_steps = match &c.generator {
-        GeneratorConfig::Ddpm(g) => g.objective.num_train_steps,
-        GeneratorConfig::Ddim(g) => {
-            check(g.validate())?;
-            g.objective.num_train_steps
-        }
-        GeneratorConfig::ReferenceGuided(g) => {
-            check(g.build_schedule().map(|_| ()))?;
-            g.num_train_steps
-        }
-        GeneratorConfig::FlowMatching(g) => {
-            check(g.validate())?;
-            usize::MAX
-        }
-    };
+    match &c.generator {
+        GeneratorConfig::Ddpm(_) => {}
+        GeneratorConfig::Ddim(g) => check(g.validate())?,
+        GeneratorConfig::ReferenceGuided(g) => check(g.build_schedule().map(|_| ()))?,
+        GeneratorConfig::FlowMatching(g) => check(g.validate())?,
+        // Asking for its step limit builds it, which runs its factory's checks.
+        GeneratorConfig::Registered { .. } => {}
+    }
+    // The training steps (DDPM, DDIM, reference-guided), unbounded for flow matching.
+    let train_steps = c
+        .generator
+        .max_steps()
+        .map_err(|e| EvalError::config("generator", e.to_string()))?
+        .unwrap_or(usize::MAX);
     if train_steps == 0 {
         return fail("generator.num_train_steps", "must be at least 1");
     }
