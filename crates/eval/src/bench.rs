@@ -21,9 +21,9 @@ use crate::config::PolicyConfig;
 use crate::dataset::{AffineNormalizer, InputSpec, Normalizer};
 use crate::error::{EvalError, Result};
 use crate::policy::{ParameterCounts, Policy};
-use poco_tactile::PoseFrontEnd;
 use crate::progress::{Progress, ProgressMode};
 use crate::stats::LatencyStats;
+use poco_tactile::PoseFrontEnd;
 
 /// What to time.
 #[derive(Clone, Debug)]

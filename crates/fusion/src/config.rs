@@ -12,8 +12,8 @@
 
 use std::sync::{Arc, LazyLock};
 
-use poco_tensor::registry::Registry;
 use poco_tensor::VarBuilder;
+use poco_tensor::registry::Registry;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{FusionError, Result};
@@ -149,7 +149,12 @@ impl FusionFactory for ContactAttentionFactory {
         inputs.require_equal_dims()
     }
 
-    fn build(&self, inputs: &FusionInputs, _: &toml::Table, vb: &VarBuilder) -> Result<Box<dyn Fusion>> {
+    fn build(
+        &self,
+        inputs: &FusionInputs,
+        _: &toml::Table,
+        vb: &VarBuilder,
+    ) -> Result<Box<dyn Fusion>> {
         Ok(Box::new(ContactAttention::new(vb, inputs.tactile_dim)?))
     }
 }
@@ -164,8 +169,15 @@ impl FusionFactory for ConcatFactory {
         inputs.require_equal_dims()
     }
 
-    fn build(&self, inputs: &FusionInputs, _: &toml::Table, _: &VarBuilder) -> Result<Box<dyn Fusion>> {
-        Ok(Box::new(ConcatFusion::without_attention(inputs.tactile_dim)?))
+    fn build(
+        &self,
+        inputs: &FusionInputs,
+        _: &toml::Table,
+        _: &VarBuilder,
+    ) -> Result<Box<dyn Fusion>> {
+        Ok(Box::new(ConcatFusion::without_attention(
+            inputs.tactile_dim,
+        )?))
     }
 }
 
@@ -179,7 +191,12 @@ impl FusionFactory for ConcatContactFactory {
         inputs.require_equal_dims()
     }
 
-    fn build(&self, inputs: &FusionInputs, _: &toml::Table, _: &VarBuilder) -> Result<Box<dyn Fusion>> {
+    fn build(
+        &self,
+        inputs: &FusionInputs,
+        _: &toml::Table,
+        _: &VarBuilder,
+    ) -> Result<Box<dyn Fusion>> {
         let mut parts = vec![FeatureKind::PointCloud];
         if inputs.pose {
             parts.push(FeatureKind::Pose);
@@ -245,7 +262,12 @@ impl FusionFactory for NoneFactory {
         Ok(())
     }
 
-    fn build(&self, inputs: &FusionInputs, _: &toml::Table, _: &VarBuilder) -> Result<Box<dyn Fusion>> {
+    fn build(
+        &self,
+        inputs: &FusionInputs,
+        _: &toml::Table,
+        _: &VarBuilder,
+    ) -> Result<Box<dyn Fusion>> {
         Ok(Box::new(VisionOnly::new(inputs.vision_dim)))
     }
 }

@@ -273,17 +273,32 @@ fn fusion_config_picks_the_fusion_by_name_and_rejects_unknown_fields() {
         ..inputs.clone()
     };
     assert_eq!(
-        concat.build(&without_pose, &store.root().pp("d")).unwrap().out_dim(),
+        concat
+            .build(&without_pose, &store.root().pp("d"))
+            .unwrap()
+            .out_dim(),
         128
     );
     assert!(toml::from_str::<FusionConfig>("kind = \"concat\"\nparst = []").is_err());
     let unknown: FusionConfig = toml::from_str("kind = \"cross\"").unwrap();
     let e = unknown.check(&inputs).unwrap_err().to_string();
-    assert!(e.contains("fusion.kind") && e.contains("concat_contact"), "{e}");
+    assert!(
+        e.contains("fusion.kind") && e.contains("concat_contact"),
+        "{e}"
+    );
     // Built-ins take no parameters; a saved section without them serialises as before.
     let with_params: FusionConfig = toml::from_str("kind = \"concat\"\n[params]\nx = 1").unwrap();
-    assert!(with_params.check(&inputs).unwrap_err().to_string().contains("fusion.params"));
-    assert_eq!(toml::to_string(&attn).unwrap(), "kind = \"contact_attention\"\n");
+    assert!(
+        with_params
+            .check(&inputs)
+            .unwrap_err()
+            .to_string()
+            .contains("fusion.params")
+    );
+    assert_eq!(
+        toml::to_string(&attn).unwrap(),
+        "kind = \"contact_attention\"\n"
+    );
 }
 
 #[test]
@@ -294,12 +309,27 @@ fn fusions_check_the_features_they_combine() {
         tactile_encoder: "contact_only".into(),
         ..inputs.clone()
     };
-    let e = FusionConfig::of_kind("contact_attention").check(&no_pose).unwrap_err().to_string();
+    let e = FusionConfig::of_kind("contact_attention")
+        .check(&no_pose)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("F_pose") && e.contains("\"wo_pose_est\""), "{e}");
-    let e = FusionConfig::of_kind("none").check(&inputs).unwrap_err().to_string();
-    assert!(e.contains("contact_attention, concat, concat_contact"), "{e}");
-    let small = FusionInputs { tactile_dim: 32, ..inputs.clone() };
-    let e = FusionConfig::of_kind("concat").check(&small).unwrap_err().to_string();
+    let e = FusionConfig::of_kind("none")
+        .check(&inputs)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("contact_attention, concat, concat_contact"),
+        "{e}"
+    );
+    let small = FusionInputs {
+        tactile_dim: 32,
+        ..inputs.clone()
+    };
+    let e = FusionConfig::of_kind("concat")
+        .check(&small)
+        .unwrap_err()
+        .to_string();
     assert!(e.starts_with("tactile.feature_dim"), "{e}");
     let dp3 = FusionInputs {
         pose: false,
@@ -308,10 +338,16 @@ fn fusions_check_the_features_they_combine() {
         ..inputs
     };
     let store = ParamStore::new(1);
-    let none = FusionConfig::of_kind("none").build(&dp3, &store.root()).unwrap();
+    let none = FusionConfig::of_kind("none")
+        .build(&dp3, &store.root())
+        .unwrap();
     let f = Tensor::ones(&[3, 64]).unwrap();
     let out = none
-        .fuse(&Features { f_pc: &f, f_pose: None, f_contact: None })
+        .fuse(&Features {
+            f_pc: &f,
+            f_pose: None,
+            f_contact: None,
+        })
         .unwrap();
     assert!(out.fused.bit_eq(&f) && out.attention.is_none() && none.out_dim() == 64);
 }
@@ -321,8 +357,14 @@ fn a_fusion_registered_outside_the_crate_is_built_by_name() {
     struct Sum;
     impl Fusion for Sum {
         fn fuse(&self, f: &Features<'_>) -> poco_fusion::Result<poco_fusion::FusionOutput> {
-            let pose = f.f_pose.ok_or(FusionError::MissingFeature { fusion: "sum", feature: "F_pose" })?;
-            Ok(poco_fusion::FusionOutput { fused: f.f_pc.add(pose)?, attention: None })
+            let pose = f.f_pose.ok_or(FusionError::MissingFeature {
+                fusion: "sum",
+                feature: "F_pose",
+            })?;
+            Ok(poco_fusion::FusionOutput {
+                fused: f.f_pc.add(pose)?,
+                attention: None,
+            })
         }
         fn out_dim(&self) -> usize {
             64
@@ -352,6 +394,12 @@ fn a_fusion_registered_outside_the_crate_is_built_by_name() {
     let store = ParamStore::new(2);
     let fusion = config.build(&pocodp3_inputs(), &store.root()).unwrap();
     let f = Tensor::ones(&[1, 64]).unwrap();
-    let out = fusion.fuse(&Features { f_pc: &f, f_pose: Some(&f), f_contact: None }).unwrap();
+    let out = fusion
+        .fuse(&Features {
+            f_pc: &f,
+            f_pose: Some(&f),
+            f_contact: None,
+        })
+        .unwrap();
     assert!(out.fused.data().iter().all(|&v| v == 2.0));
 }

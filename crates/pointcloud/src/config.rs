@@ -144,8 +144,10 @@ impl PointCloudEncoderFactory for NoneFactory {
 
 static ENCODERS: LazyLock<Registry<dyn PointCloudEncoderFactory>> = LazyLock::new(|| {
     let registry: Registry<dyn PointCloudEncoderFactory> = Registry::new("point-cloud encoder");
-    let built_in: [(&str, Arc<dyn PointCloudEncoderFactory>); 2] =
-        [("dp3", Arc::new(Dp3Factory)), ("none", Arc::new(NoneFactory))];
+    let built_in: [(&str, Arc<dyn PointCloudEncoderFactory>); 2] = [
+        ("dp3", Arc::new(Dp3Factory)),
+        ("none", Arc::new(NoneFactory)),
+    ];
     for (name, factory) in built_in {
         // The built-in names are distinct and valid.
         let _ = registry.register(name, factory);
@@ -261,7 +263,10 @@ mod tests {
         .validate()
         .unwrap_err()
         .to_string();
-        assert!(e.contains("point_cloud.encoder") && e.contains("dp3, none"), "{e}");
+        assert!(
+            e.contains("point_cloud.encoder") && e.contains("dp3, none"),
+            "{e}"
+        );
         let e = PointCloudConfig {
             widths: Some(vec![]),
             ..PointCloudConfig::default()

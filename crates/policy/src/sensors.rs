@@ -74,4 +74,3 @@ impl SensorSizes {
 pub fn env_config_for(config: &PolicyConfig) -> EnvConfig {
     SensorSizes::for_config(config).env_config()
 }
-

@@ -183,5 +183,8 @@ pub fn untrained_pose_dir(
         left: poco_tactile::FingerGate::new(&reference, 0.9)?,
         right: poco_tactile::FingerGate::new(&reference, 0.9)?,
     };
-    Ok(poco_tactile::save_gate(&dir.join(poco_tactile::GATE_FILE), &gate)?)
+    Ok(poco_tactile::save_gate(
+        &dir.join(poco_tactile::GATE_FILE),
+        &gate,
+    )?)
 }

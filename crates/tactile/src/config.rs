@@ -17,11 +17,13 @@ use poco_tensor::VarBuilder;
 use poco_tensor::registry::Registry;
 use serde::{Deserialize, Serialize};
 
-use crate::encoder::{ContactOnlyEncoder, DualBranchEncoder, ImageFeatureEncoder, NoTactileEncoder};
+use crate::TactileEncoder;
+use crate::encoder::{
+    ContactOnlyEncoder, DualBranchEncoder, ImageFeatureEncoder, NoTactileEncoder,
+};
 use crate::error::{Result, TactileError};
 use crate::image_encoder::{BackboneNorm, TactileImageEncoderConfig};
 use crate::pose_estimator::{PoseEstimatorConfig, PoseLabelScale};
-use crate::TactileEncoder;
 
 /// What a tactile encoder reads from each observation and which features it gives.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -186,12 +188,12 @@ pub fn tactile_encoders() -> &'static Registry<dyn TactileEncoderFactory> {
 
 /// Registers a tactile encoder that configs can name as `[tactile] encoder = "name"`.
 pub fn register_tactile_encoder(name: &str, factory: Arc<dyn TactileEncoderFactory>) -> Result<()> {
-    tactile_encoders().register(name, factory).map_err(|reason| {
-        TactileError::InvalidParameter {
+    tactile_encoders()
+        .register(name, factory)
+        .map_err(|reason| TactileError::InvalidParameter {
             what: "tactile encoder registration",
             reason,
-        }
-    })
+        })
 }
 
 /// Normalisation inside a ResNet-18.
@@ -270,7 +272,10 @@ fn positive(key: &str, value: usize) -> Result<()> {
 
 fn finite_positive(key: &str, value: f64) -> Result<()> {
     if !(value.is_finite() && value > 0.0) {
-        return Err(unfit(key, format!("= {value}: must be a finite number > 0")));
+        return Err(unfit(
+            key,
+            format!("= {value}: must be a finite number > 0"),
+        ));
     }
     Ok(())
 }
@@ -280,14 +285,22 @@ pub fn check_widths(key: &str, widths: &Option<Vec<usize>>) -> Result<()> {
     if let Some(w) = widths
         && (w.is_empty() || w.contains(&0))
     {
-        return Err(unfit(key, format!("= {w:?}: needs at least one width, all ≥ 1")));
+        return Err(unfit(
+            key,
+            format!("= {w:?}: needs at least one width, all ≥ 1"),
+        ));
     }
     Ok(())
 }
 
 /// Checks a ResNet-18's width and GroupNorm grouping (`section.resnet_width`,
 /// `section.group_channels`).
-pub fn check_resnet(section: &str, width: usize, norm: NormKind, group_channels: usize) -> Result<()> {
+pub fn check_resnet(
+    section: &str,
+    width: usize,
+    norm: NormKind,
+    group_channels: usize,
+) -> Result<()> {
     positive(&format!("{section}.resnet_width"), width)?;
     if norm == NormKind::GroupNorm && (group_channels == 0 || !width.is_multiple_of(group_channels))
     {

@@ -44,7 +44,8 @@ impl<'a> TactileInput<'a> {
 
     /// The pose front end's `[T̂; c]`, or an error naming `encoder`.
     pub fn require_pose(&self, encoder: &'static str) -> Result<(&'a Tensor, &'a Tensor)> {
-        self.pose.ok_or_else(|| Self::missing(encoder, "pose inputs"))
+        self.pose
+            .ok_or_else(|| Self::missing(encoder, "pose inputs"))
     }
 }
 

@@ -55,20 +55,20 @@ mod pose_training;
 mod rotation;
 mod ssim;
 
-pub use contact::{ContactCalibration, ContactGate, ContactState, FingerGate};
 pub use config::{
     NormKind, TactileCapabilities, TactileConfig, TactileEncoderFactory, check_resnet,
     check_widths, register_tactile_encoder, tactile_encoders,
 };
+pub use contact::{ContactCalibration, ContactGate, ContactState, FingerGate};
 pub use encoder::{
     ContactOnlyEncoder, DualBranchEncoder, ImageFeatureEncoder, NoTactileEncoder, TactileEncoder,
     TactileFeatures, TactileInput,
 };
+pub use error::{Result, TactileError};
+pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
 pub use front_end::{
     GATE_FILE, POSE_INPUT_DIM, PoseFrontEnd, calibrate_gate, load_gate, save_gate,
 };
-pub use error::{Result, TactileError};
-pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
 pub use gated::GatedFusion;
 pub use image_encoder::{
     BackboneNorm, TactileImageEncoder, TactileImageEncoderConfig, images_to_tensor,

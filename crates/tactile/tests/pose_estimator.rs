@@ -256,7 +256,10 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
     assert_eq!(&inputs[..6], scaled.data(), "T̂ in label units");
     assert_eq!((inputs[6], inputs[13]), (1.0, 0.0), "c per frame");
     // Stored 8-bit images give the numbers of their decoded values.
-    let bytes: Vec<u8> = frames.iter().map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+    let bytes: Vec<u8> = frames
+        .iter()
+        .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
     let decoded: Vec<f32> = bytes.iter().map(|&q| f32::from(q) / 255.0).collect();
     assert_eq!(
         front.pose_inputs_u8(&bytes, 2).unwrap(),
@@ -296,7 +299,13 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
     }
     // Missing inputs are named.
     let e = enc
-        .encode(&TactileInput { markers: Some((&markers, &markers)), ..TactileInput::default() }, Mode::Eval)
+        .encode(
+            &TactileInput {
+                markers: Some((&markers, &markers)),
+                ..TactileInput::default()
+            },
+            Mode::Eval,
+        )
         .err()
         .expect("no pose inputs");
     assert!(e.to_string().contains("pose inputs"), "{e}");
@@ -375,7 +384,10 @@ fn without_pose_estimator_and_contact_only_encoders_train_end_to_end() {
         .validate()
         .unwrap_err()
         .to_string();
-    assert!(e.contains("tactile.encoder") && e.contains("wo_pose_est"), "{e}");
+    assert!(
+        e.contains("tactile.encoder") && e.contains("wo_pose_est"),
+        "{e}"
+    );
 }
 
 #[test]

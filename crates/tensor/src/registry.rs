@@ -66,7 +66,10 @@ impl<T: ?Sized + Send + Sync> Registry<T> {
         }
         let mut entries = self.entries.write().unwrap_or_else(|e| e.into_inner());
         if entries.iter().any(|(n, _)| n == name) {
-            return Err(format!("a {} named `{name}` is already registered", self.what));
+            return Err(format!(
+                "a {} named `{name}` is already registered",
+                self.what
+            ));
         }
         entries.push((name.to_string(), factory));
         Ok(())

@@ -16,9 +16,9 @@ use poco_sim::{ActionNoise, Env, EnvConfig, Expert, InHandKnowledge, ScriptedExp
 
 use crate::config::Camera;
 // What a policy needs rendered is the policy's; re-exported for `poco collect`.
-pub use poco_policy::sensors::{SensorSizes, env_config_for};
 use crate::error::{EvalError, Result};
 use crate::progress::{Progress, ProgressMode};
+pub use poco_policy::sensors::{SensorSizes, env_config_for};
 
 /// The scripted experts `--expert` can name.
 pub const EXPERT_NAMES: [&str; 2] = ["scripted", "scripted-nominal"];

@@ -23,6 +23,6 @@ pub mod train;
 pub mod train_pose;
 
 // The policy crate's modules, by the names this crate's code uses for them.
-use poco_policy::{config, error, policy};
 #[cfg(test)]
 use poco_policy::testing;
+use poco_policy::{config, error, policy};

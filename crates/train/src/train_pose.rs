@@ -14,8 +14,7 @@ use std::time::Instant;
 
 use poco_data::{DataError, EpisodeReader, PoseSequenceReader};
 use poco_tactile::{
-    PoseBatch, PoseErrors, PoseEstimator, PoseTrainer,
-    TactileFrame, TactileImage, evaluate_pose,
+    PoseBatch, PoseErrors, PoseEstimator, PoseTrainer, TactileFrame, TactileImage, evaluate_pose,
 };
 use poco_tensor::optim::{AdamWConfig, LrSchedule};
 use poco_tensor::{ParamStore, Rng, Tensor};
@@ -26,8 +25,8 @@ use crate::dataset::{quantize_unit, split_episodes};
 use crate::error::{EvalError, Result};
 use crate::plot::{Series, line_chart_png};
 use crate::policy::write_atomic;
-use poco_tactile::{GATE_FILE, calibrate_gate, save_gate};
 use crate::progress::{Progress, ProgressMode};
+use poco_tactile::{GATE_FILE, calibrate_gate, save_gate};
 
 /// The report file of a pose-estimator run.
 pub const POSE_REPORT_FILE: &str = "report.json";

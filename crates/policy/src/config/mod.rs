@@ -154,9 +154,7 @@ impl PolicyConfig {
     /// Whether the policy runs the frozen pose front end (the trained estimator and the
     /// contact gate: `poco train-pose`), as its tactile encoder's capabilities say.
     pub fn needs_pose_front_end(&self) -> bool {
-        self.tactile
-            .capabilities()
-            .is_ok_and(|c| c.pose_front_end)
+        self.tactile.capabilities().is_ok_and(|c| c.pose_front_end)
     }
 
     /// What the encoders give the fusion, from their capabilities.

@@ -88,7 +88,9 @@ pub(crate) trait ComponentConfigError: std::fmt::Display {
 impl ComponentConfigError for poco_tactile::TactileError {
     fn config_key(&self) -> Option<(String, String)> {
         match self {
-            poco_tactile::TactileError::Unfit { key, message } => Some((key.clone(), message.clone())),
+            poco_tactile::TactileError::Unfit { key, message } => {
+                Some((key.clone(), message.clone()))
+            }
             _ => None,
         }
     }

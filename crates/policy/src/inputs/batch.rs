@@ -3,8 +3,8 @@
 
 use poco_tensor::Tensor;
 
-use super::spec::InputSpec;
 use super::normalizer::Normalizer;
+use super::spec::InputSpec;
 use crate::error::{EvalError, Result};
 use poco_tactile::POSE_INPUT_DIM;
 

@@ -22,8 +22,8 @@ use serde::{Deserialize, Serialize};
 
 use super::Policy;
 use crate::config::PolicyConfig;
-use crate::inputs::{InputSpec, Normalizer};
 use crate::error::{EvalError, Result};
+use crate::inputs::{InputSpec, Normalizer};
 use poco_tactile::{GATE_FILE, PoseFrontEnd};
 
 /// The config file of a run.

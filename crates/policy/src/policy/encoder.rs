@@ -24,8 +24,8 @@ use poco_tensor::{Tensor, VarBuilder};
 use super::image_encoder::{DpImageEncoder, crop_images};
 use crate::config::validate::config_error;
 use crate::config::{Camera, ImageEncoderKind, PolicyConfig, StateEncoderKind};
-use crate::inputs::ObsBatch;
 use crate::error::{EvalError, Result};
+use crate::inputs::ObsBatch;
 
 enum StateEncoder {
     Mlp(StateMlp),

@@ -19,8 +19,8 @@ use poco_tensor::{ParamStore, Rng, Tensor, no_grad};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{HeadNetworks, PolicyConfig};
-use crate::inputs::{Batch, InputSpec, Normalizer, ObsBatch, StepInputs, StepView};
 use crate::error::{EvalError, Result};
+use crate::inputs::{Batch, InputSpec, Normalizer, ObsBatch, StepInputs, StepView};
 use poco_tactile::PoseFrontEnd;
 
 pub use checkpoint::{
@@ -31,8 +31,8 @@ pub use checkpoint::{
     CheckpointParts, load_training_state, read_run_config, save_checkpoint, write_atomic,
 };
 pub use encoder::{EncodedObs, ObservationEncoder};
-pub use image_encoder::{DpImageEncoder, crop_images};
 pub use history::ObservationHistory;
+pub use image_encoder::{DpImageEncoder, crop_images};
 
 /// The denoiser: one U-Net, or the reference-guided method's two (`A_ref^θ`, `ε_θ`).
 #[allow(clippy::large_enum_variant)] // one per policy
@@ -391,14 +391,7 @@ impl Policy {
                 }
             })
             .collect();
-        ObsBatch::build(
-            &views,
-            1,
-            to,
-            &self.spec,
-            &self.normalizer,
-            front_end,
-        )
+        ObsBatch::build(&views, 1, to, &self.spec, &self.normalizer, front_end)
     }
 
     /// One action chunk for the observation history (oldest first; see

@@ -9,7 +9,6 @@
 //! 3.9 kB, state, action, `[T̂; c]`), so 200 episodes of 150 steps take about 300 MB; the DP
 //! baseline's two 84×84 RGB views add 42 kB per observation (8-bit), 1.3 GB for the same set.
 
-
 use std::path::{Path, PathBuf};
 
 use poco_data::{ACTION_DIM, EpisodeReader};
@@ -27,12 +26,12 @@ use poco_tactile::{POSE_INPUT_DIM, PoseFrontEnd};
 // (poco-policy's `inputs`), so inference never goes through the training data set; re-exported
 // here beside the data set that fills them.
 pub use poco_policy::inputs::relative;
+pub use poco_policy::inputs::windows;
+pub use poco_policy::inputs::{AffineNormalizer, Normalizer, RANGE_EPS};
 pub use poco_policy::inputs::{Batch, ObsBatch, StepView};
 pub use poco_policy::inputs::{
     InputSpec, PRIVILEGED_DIM, SensorSpecDef, StepInputs, privileged_vector, quantize_unit,
 };
-pub use poco_policy::inputs::{AffineNormalizer, Normalizer, RANGE_EPS};
-pub use poco_policy::inputs::windows;
 pub use poco_policy::inputs::{Window, episode_windows, split_episodes};
 
 /// One episode of the data set.

@@ -30,8 +30,8 @@ use crate::policy::{
     Policy, RUN_FILE, check_compatible, latest_checkpoint, load_training_state, read_run_config,
     save_checkpoint,
 };
-use poco_tactile::PoseFrontEnd;
 use crate::progress::{Progress, ProgressMode};
+use poco_tactile::PoseFrontEnd;
 
 pub use lock::{LOCK_FILE, RunLock};
 pub use metrics::{EpochMetrics, METRICS_FILE, PLOT_FILE, SUMMARY_FILE, read_metrics};
