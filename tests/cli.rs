@@ -20,28 +20,11 @@ fn unknown_subcommand_is_an_error() {
     assert!(!out.status.success());
 }
 
-/// A scratch folder removed on drop.
-struct Scratch(std::path::PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Scratch {
-        let dir = std::env::temp_dir().join(format!("poco-cli-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scratch(dir)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 #[test]
 fn render_writes_a_png_of_the_documented_size_and_refuses_bad_input() {
-    let dir = Scratch::new("render");
-    let out = dir.0.join("frame.png");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let out = dir.join("frame.png");
     let run = poco()
         .args([
             "render",
@@ -64,7 +47,7 @@ fn render_writes_a_png_of_the_documented_size_and_refuses_bad_input() {
     let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
     assert_eq!((width, height), (1104, 830));
     // No temporary file is left beside it.
-    let names: Vec<_> = std::fs::read_dir(&dir.0).unwrap().collect();
+    let names: Vec<_> = std::fs::read_dir(dir).unwrap().collect();
     assert_eq!(names.len(), 1, "{names:?}");
 
     for (args, names_what) in [
@@ -78,17 +61,17 @@ fn render_writes_a_png_of_the_documented_size_and_refuses_bad_input() {
             .arg("render")
             .args(&args)
             .arg("--out")
-            .arg(dir.0.join("bad.png"))
+            .arg(dir.join("bad.png"))
             .output()
             .expect("run poco render");
         assert!(!bad.status.success());
         let stderr = String::from_utf8_lossy(&bad.stderr);
         assert!(stderr.contains(names_what), "{stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
-        assert!(!dir.0.join("bad.png").exists());
+        assert!(!dir.join("bad.png").exists());
     }
     // Into a directory that does not exist: one clear line, not the drawing library's dump.
-    let missing = dir.0.join("no-such-dir").join("x.png");
+    let missing = dir.join("no-such-dir").join("x.png");
     let bad = poco()
         .args(["render", "--task", "plug-insert", "--out"])
         .arg(&missing)
@@ -115,12 +98,13 @@ fn refused(args: &[&str]) -> String {
 
 #[test]
 fn zero_counts_wrapping_seeds_and_directory_outputs_are_refused_by_name() {
-    let dir = Scratch::new("refusals");
-    let out = dir.0.join("demos.mcap");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let out = dir.join("demos.mcap");
     let out = out.to_str().unwrap();
-    let run = dir.0.join("run");
+    let run = dir.join("run");
     let run = run.to_str().unwrap();
-    let dir_out = dir.0.display();
+    let dir_out = dir.display();
     for (args, names) in [
         (
             format!("eval --run {run} --workers 0"),

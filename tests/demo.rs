@@ -6,8 +6,8 @@ use std::process::Command;
 
 #[test]
 fn quick_demo_writes_its_report_and_table() {
-    let dir = std::env::temp_dir().join(format!("poco-e2e-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("demo");
     let out = Command::new(env!("CARGO_BIN_EXE_poco"))
         .args(["demo", "--quick", "--json", "--out"])
         .arg(&dir)
@@ -59,5 +59,4 @@ fn quick_demo_writes_its_report_and_table() {
         second["rows"][0]["successes"],
         report["rows"][0]["successes"]
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

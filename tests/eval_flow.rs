@@ -4,7 +4,7 @@
 //! whose config was swapped, zero steps) fail with a clear message and a non-zero exit, never a
 //! panic.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 fn poco(args: &[&str]) -> Output {
@@ -38,23 +38,15 @@ fn fails(args: &[&str]) -> String {
     stderr
 }
 
-struct Scratch(PathBuf);
+/// A temporary folder, removed on drop, with paths in it as the strings the command line takes.
+struct Scratch(tempfile::TempDir);
 
 impl Scratch {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("poco-e2e-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("create scratch dir");
-        Self(dir)
+    fn new() -> Self {
+        Self(tempfile::tempdir().expect("create scratch dir"))
     }
     fn path(&self, name: &str) -> String {
-        self.0.join(name).display().to_string()
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        self.0.path().join(name).display().to_string()
     }
 }
 
@@ -104,7 +96,7 @@ fn json(text: &str) -> serde_json::Value {
 
 #[test]
 fn collect_train_resume_evaluate_writes_a_complete_report() {
-    let dir = Scratch::new("flow");
+    let dir = Scratch::new();
     let config = dir.path("tiny.toml");
     std::fs::write(&config, TINY).unwrap();
     let data = dir.path("demos.mcap");
@@ -227,7 +219,7 @@ fn collect_train_resume_evaluate_writes_a_complete_report() {
 
 #[test]
 fn ablation_file_with_an_unknown_key_fails_before_any_work() {
-    let dir = Scratch::new("ablate-bad");
+    let dir = Scratch::new();
     let file = dir.path("bad.toml");
     std::fs::write(
         &file,

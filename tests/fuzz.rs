@@ -264,17 +264,11 @@ fn fuzz(name: &str, corpus: &[Vec<u8>], mut parse: impl FnMut(&[u8]) -> Outcome)
     );
 }
 
-/// A scratch directory for one parser's mutants.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("poco-fuzz-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 #[test]
 fn fuzz_mcap_episode_reader() {
     use poco_data::testing::synthetic_episode;
-    let dir = scratch("episodes");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let seed_file = dir.join("seed.mcap");
     let mut writer = poco_data::EpisodeWriter::create(&seed_file).unwrap();
     writer.write_episode(&synthetic_episode(1, 3)).unwrap();
@@ -295,13 +289,13 @@ fn fuzz_mcap_episode_reader() {
         }
         Outcome::Accepted
     });
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn fuzz_mcap_pose_sequence_reader() {
     use poco_data::testing::synthetic_pose_sequence;
-    let dir = scratch("pose");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let seed_file = dir.join("seed.mcap");
     let mut writer = poco_data::PoseSequenceWriter::create(&seed_file).unwrap();
     writer
@@ -323,14 +317,14 @@ fn fuzz_mcap_pose_sequence_reader() {
         }
         Outcome::Accepted
     });
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn fuzz_safetensors_checkpoints_and_optimiser_state() {
     use poco_tensor::nn::{BatchNorm2d, Linear};
     use poco_tensor::optim::{AdamW, AdamWConfig, Ema, EmaConfig};
-    let dir = scratch("safetensors");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let store = poco_tensor::ParamStore::new(3);
     Linear::new(&store.root().pp("fc"), 3, 2).unwrap();
     BatchNorm2d::new(&store.root().pp("bn"), 2).unwrap();
@@ -363,7 +357,6 @@ fn fuzz_safetensors_checkpoints_and_optimiser_state() {
         let _ = e.load_state_tensors(&tensors);
         Outcome::Accepted
     });
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -377,16 +370,16 @@ fn fuzz_run_json() {
     .iter()
     .map(|m| std::fs::read(root.join(m).join("run.json")).unwrap())
     .collect();
-    let dir = scratch("runjson");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let file = dir.join("run.json");
     fuzz("run-json", &corpus, |bytes| {
         std::fs::write(&file, bytes).unwrap();
-        match poco_eval::policy::read_run_info(&dir) {
+        match poco_eval::policy::read_run_info(dir) {
             Ok(_) => Outcome::Accepted,
             Err(e) => refusal(e.to_string(), &file),
         }
     });
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Every `.toml` under `configs/SUB` of the repository.
@@ -447,7 +440,8 @@ fn fuzz_urdf() {
             .as_bytes()
             .to_vec(),
     ];
-    let dir = scratch("urdf");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let file = dir.join("mutant.urdf");
     fuzz("urdf", &corpus, |bytes| {
         std::fs::write(&file, bytes).unwrap();
@@ -456,5 +450,4 @@ fn fuzz_urdf() {
             Err(e) => refusal(e.to_string(), &file),
         }
     });
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -41,9 +41,9 @@ fn assert_fails_with(out: &Output, needle: &str) {
     );
 }
 
-fn temp_urdf(name: &str, text: &str) -> PathBuf {
-    let path =
-        std::env::temp_dir().join(format!("poco-robot-cli-{}-{name}.urdf", std::process::id()));
+/// Writes `text` to `dir/name.urdf`.
+fn temp_urdf(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
+    let path = dir.path().join(format!("{name}.urdf"));
     std::fs::write(&path, text).expect("write temp URDF");
     path
 }
@@ -173,7 +173,9 @@ fn fk_input_errors_exit_1_with_one_line() {
 
 #[test]
 fn another_urdf_can_be_loaded_and_bad_ones_are_clear_errors() {
+    let dir = tempfile::tempdir().expect("temp dir");
     let planar = temp_urdf(
+        &dir,
         "planar",
         r#"<robot name="planar"><link name="base"/><link name="l1"/><link name="tip"/>
         <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
@@ -203,6 +205,7 @@ fn another_urdf_can_be_loaded_and_bad_ones_are_clear_errors() {
     assert_eq!(v["dof"], 1);
 
     let broken = temp_urdf(
+        &dir,
         "broken",
         r#"<robot name="b"><link name="a"/><joint name="j" type="fixed"><parent link="missing"/><child link="a"/></joint></robot>"#,
     );
@@ -210,7 +213,7 @@ fn another_urdf_can_be_loaded_and_bad_ones_are_clear_errors() {
         &poco(&["robot", "info", "--urdf", broken.to_str().unwrap()]),
         "missing",
     );
-    let garbage = temp_urdf("garbage", "this is not xml");
+    let garbage = temp_urdf(&dir, "garbage", "this is not xml");
     assert_fails_with(
         &poco(&["robot", "info", "--urdf", garbage.to_str().unwrap()]),
         "malformed URDF",
@@ -219,7 +222,4 @@ fn another_urdf_can_be_loaded_and_bad_ones_are_clear_errors() {
         &poco(&["robot", "info", "--urdf", "/nonexistent/x.urdf"]),
         "/nonexistent/x.urdf",
     );
-    for f in [planar, broken, garbage] {
-        let _ = std::fs::remove_file(f);
-    }
 }

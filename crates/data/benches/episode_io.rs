@@ -15,8 +15,7 @@ use poco_data::{EpisodeReader, EpisodeWriter, TactileImageEncoding, WriterOption
 const STEPS: usize = 50;
 
 fn bench_io(c: &mut Criterion) {
-    let dir = std::env::temp_dir().join(format!("poco-data-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = tempfile::tempdir().expect("temp dir");
     let episode = synthetic_episode_with(&SyntheticSpec::paper(), 1, STEPS);
     let mut group = c.benchmark_group("episode_io");
     group.sample_size(10);
@@ -29,7 +28,7 @@ fn bench_io(c: &mut Criterion) {
             tactile_encoding: encoding,
             ..WriterOptions::default()
         };
-        let path: PathBuf = dir.join(format!("{name}.mcap"));
+        let path: PathBuf = dir.path().join(format!("{name}.mcap"));
         let write = |path: &PathBuf| {
             let mut w = EpisodeWriter::create_with_options(path, options).expect("create");
             w.write_episode(&episode).expect("write");
@@ -55,7 +54,6 @@ fn bench_io(c: &mut Criterion) {
         });
     }
     group.finish();
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 criterion_group!(benches, bench_io);

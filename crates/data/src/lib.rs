@@ -22,8 +22,8 @@
 //!
 //! ```
 //! use poco_data::{EpisodeReader, EpisodeWriter, inspect};
-//! # let dir = std::env::temp_dir().join(format!("poco-data-doc-{}", std::process::id()));
-//! # std::fs::create_dir_all(&dir)?;
+//! # let tmp = tempfile::tempdir()?;
+//! # let dir = tmp.path();
 //! let path = dir.join("demo.mcap");
 //! let episode = poco_data::testing::synthetic_episode(0, 3);
 //!
@@ -39,7 +39,6 @@
 //! let summary = inspect(&path)?;
 //! assert_eq!(summary.total_steps(), 3);
 //! println!("{summary}");
-//! # std::fs::remove_dir_all(&dir)?;
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![deny(missing_docs)]

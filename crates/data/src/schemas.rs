@@ -37,6 +37,25 @@ fn floats(n: usize, description: &str) -> Value {
            "description": description})
 }
 
+/// An end-effector orientation as the 6-D representation (robot state and action).
+fn rotation_6d() -> Value {
+    floats(6, "first two rotation-matrix columns, column-major")
+}
+
+/// The in-hand pose label (privileged state and pose files).
+fn in_hand_pose() -> Value {
+    floats(
+        6,
+        "held object in the gripper frame: translation (m), quaternion log map (rad)",
+    )
+}
+
+/// The per-finger contact flags (privileged state and pose files).
+fn finger_contact() -> Value {
+    json!({"type": "array", "items": {"type": "boolean"},
+           "minItems": 2, "maxItems": 2, "description": "left, right"})
+}
+
 fn object(
     title: &str,
     description: &str,
@@ -216,10 +235,7 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                 ),
                 ("frame_id", json!({"type": "string"})),
                 ("ee_position", floats(3, "metres")),
-                (
-                    "ee_rotation_6d",
-                    floats(6, "first two rotation-matrix columns, column-major"),
-                ),
+                ("ee_rotation_6d", rotation_6d()),
                 (
                     "gripper_opening",
                     json!({"type": "number", "description": "metres"}),
@@ -234,10 +250,7 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                 ("timestamp", time("Timestamp")),
                 ("frame_id", json!({"type": "string"})),
                 ("ee_position", floats(3, "metres")),
-                (
-                    "ee_rotation_6d",
-                    floats(6, "first two rotation-matrix columns, column-major"),
-                ),
+                ("ee_rotation_6d", rotation_6d()),
                 (
                     "gripper",
                     json!({"type": "number", "description": "0 open, 1 closed"}),
@@ -263,19 +276,8 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                         "required": ["name", "position", "orientation"]
                     }}),
                 ),
-                (
-                    "in_hand_pose",
-                    floats(
-                        6,
-                        "held object in the gripper frame: translation (m), \
-                    quaternion log map (rad)",
-                    ),
-                ),
-                (
-                    "finger_contact",
-                    json!({"type": "array", "items": {"type": "boolean"},
-                    "minItems": 2, "maxItems": 2, "description": "left, right"}),
-                ),
+                ("in_hand_pose", in_hand_pose()),
+                ("finger_contact", finger_contact()),
             ]),
             true,
         ),
@@ -356,19 +358,8 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                     json!({"type": "number",
                     "description": "Exact simulated time, seconds since the sequence began"}),
                 ),
-                (
-                    "in_hand_pose",
-                    floats(
-                        6,
-                        "held object in the gripper frame: translation (m), \
-                    quaternion log map (rad)",
-                    ),
-                ),
-                (
-                    "finger_contact",
-                    json!({"type": "array", "items": {"type": "boolean"},
-                    "minItems": 2, "maxItems": 2, "description": "left, right"}),
-                ),
+                ("in_hand_pose", in_hand_pose()),
+                ("finger_contact", finger_contact()),
             ]),
             true,
         ),

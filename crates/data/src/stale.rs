@@ -92,8 +92,8 @@ mod tests {
 
     #[test]
     fn only_entries_of_dead_writers_are_swept() {
-        let dir = std::env::temp_dir().join(format!("poco-data-sweep-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         // A child that has exited is a dead writer; this process is a live one.
         let mut child = std::process::Command::new("true").spawn().unwrap();
         let dead = child.id();
@@ -107,13 +107,12 @@ mod tests {
             std::fs::write(dir.join(name), b"x").unwrap();
         }
         std::fs::create_dir_all(dir.join(format!("a.mcap.{dead}-1.partial"))).unwrap();
-        let removed = sweep_abandoned(&dir, |n| partial_writer("a.mcap", n));
+        let removed = sweep_abandoned(dir, |n| partial_writer("a.mcap", n));
         if cfg!(target_os = "linux") {
             assert_eq!(removed.len(), 2, "{removed:?}");
             assert!(!dir.join(format!("a.mcap.{dead}-0.partial")).exists());
         }
         assert!(dir.join(format!("a.mcap.{me}-0.partial")).exists());
         assert!(dir.join("a.mcap").exists());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

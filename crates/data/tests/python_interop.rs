@@ -9,7 +9,7 @@ mod common;
 use std::path::PathBuf;
 use std::process::Command;
 
-use common::{TempDir, read_all, write_episodes};
+use common::{read_all, write_episodes};
 use poco_data::testing::synthetic_episode;
 use poco_data::{TactileImageEncoding, WriterOptions, inspect, topics};
 
@@ -68,12 +68,12 @@ fn python_mcap_reads_the_file_and_decodes_the_same_values() {
         );
         return;
     };
-    let dir = TempDir::new("python");
+    let dir = tempfile::tempdir().unwrap();
     for (name, encoding) in [
         ("rgb8.mcap", TactileImageEncoding::Rgb8),
         ("f32.mcap", TactileImageEncoding::Float32),
     ] {
-        let path = dir.path(name);
+        let path = dir.path().join(name);
         let episodes: Vec<_> = (0..3)
             .map(|s| synthetic_episode(s, 3 + s as usize))
             .collect();

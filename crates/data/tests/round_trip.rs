@@ -2,13 +2,15 @@
 
 mod common;
 
-use common::{TempDir, assert_bit_identical, read_all, write_episodes};
+use common::{
+    assert_bit_identical, expect_invalid, read_all, step, write_episodes, write_pose_sequence,
+};
 use poco_data::testing::{
     SyntheticSpec, synthetic_episode, synthetic_episode_with, synthetic_pose_sequence,
 };
 use poco_data::{
-    DataError, EpisodeReader, EpisodeWriter, FileKind, Location, PoseSequenceReader,
-    PoseSequenceWriter, TactileImageEncoding, WriterOptions, inspect, topics,
+    EpisodeReader, EpisodeWriter, FileKind, Location, PoseSequenceReader, PoseSequenceWriter,
+    TactileImageEncoding, WriterOptions, inspect, topics,
 };
 
 fn float_options() -> WriterOptions {
@@ -20,8 +22,8 @@ fn float_options() -> WriterOptions {
 
 #[test]
 fn float32_tactile_round_trip_is_bit_exact_for_every_field() {
-    let dir = TempDir::new("exact");
-    let path = dir.path("exact.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("exact.mcap");
     let episodes: Vec<_> = (0..3)
         .map(|s| synthetic_episode(s, 4 + s as usize))
         .collect();
@@ -35,8 +37,8 @@ fn float32_tactile_round_trip_is_bit_exact_for_every_field() {
 
 #[test]
 fn rgb8_tactile_round_trip_is_within_half_a_step_and_every_other_field_is_exact() {
-    let dir = TempDir::new("rgb8");
-    let path = dir.path("rgb8.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rgb8.mcap");
     let episodes: Vec<_> = (0..2).map(|s| synthetic_episode(s, 5)).collect();
     write_episodes(&path, &episodes, WriterOptions::default());
     let mut back = read_all(&path).unwrap();
@@ -73,8 +75,8 @@ fn rgb8_tactile_round_trip_is_within_half_a_step_and_every_other_field_is_exact(
 
 #[test]
 fn episodes_without_cameras_or_colours_round_trip_and_declare_no_camera_channels() {
-    let dir = TempDir::new("nocam");
-    let path = dir.path("nocam.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nocam.mcap");
     let spec = SyntheticSpec {
         point_colors: false,
         cameras: None,
@@ -89,9 +91,13 @@ fn episodes_without_cameras_or_colours_round_trip_and_declare_no_camera_channels
 
 #[test]
 fn same_episodes_give_identical_bytes() {
-    let dir = TempDir::new("det");
+    let dir = tempfile::tempdir().unwrap();
     let episodes: Vec<_> = (0..3).map(|s| synthetic_episode(s, 6)).collect();
-    let (a, b, c) = (dir.path("a.mcap"), dir.path("b.mcap"), dir.path("c.mcap"));
+    let (a, b, c) = (
+        dir.path().join("a.mcap"),
+        dir.path().join("b.mcap"),
+        dir.path().join("c.mcap"),
+    );
     write_episodes(&a, &episodes, WriterOptions::default());
     write_episodes(&b, &episodes, WriterOptions::default());
     let other: Vec<_> = (1..4).map(|s| synthetic_episode(s, 6)).collect();
@@ -107,8 +113,8 @@ fn same_episodes_give_identical_bytes() {
 
 #[test]
 fn unfinished_writer_leaves_nothing_under_the_final_name() {
-    let dir = TempDir::new("atomic");
-    let path = dir.path("interrupted.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("interrupted.mcap");
     {
         let mut writer = EpisodeWriter::create(&path).unwrap();
         writer.write_episode(&synthetic_episode(0, 3)).unwrap();
@@ -116,14 +122,14 @@ fn unfinished_writer_leaves_nothing_under_the_final_name() {
         // Dropped here without finish: an interrupted collection.
     }
     assert!(!path.exists());
-    let left: Vec<_> = std::fs::read_dir(&dir.0).unwrap().collect();
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
     assert!(left.is_empty(), "temporary file not cleaned up: {left:?}");
 }
 
 #[test]
 fn existing_file_is_replaced_only_when_the_new_one_is_finished() {
-    let dir = TempDir::new("replace");
-    let path = dir.path("data.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("data.mcap");
     write_episodes(&path, &[synthetic_episode(0, 2)], WriterOptions::default());
     let old = std::fs::read(&path).unwrap();
     let mut writer = EpisodeWriter::create(&path).unwrap();
@@ -136,55 +142,22 @@ fn existing_file_is_replaced_only_when_the_new_one_is_finished() {
     assert_eq!(back[0].meta.seed, 5);
 }
 
-fn expect_invalid(err: DataError, channel: &str, location: Location, needle: &str) {
-    let text = err.to_string();
-    match err {
-        DataError::Invalid {
-            channel: c,
-            location: l,
-            reason,
-            ..
-        } => {
-            assert_eq!(c, channel, "{text}");
-            assert_eq!(l, location, "{text}");
-            assert!(reason.contains(needle), "{text}");
-        }
-        other => panic!("expected Invalid on {channel}, got {other}"),
-    }
-}
-
 #[test]
 fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
-    let dir = TempDir::new("reject");
-    let path = dir.path("checked.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("checked.mcap");
     let mut writer = EpisodeWriter::create(&path).unwrap();
 
     let mut e = synthetic_episode(0, 4);
     e.steps[2].observation.point_cloud.points.pop();
     let err = writer.write_episode(&e).unwrap_err();
     assert!(err.to_string().contains("checked.mcap"), "{err}");
-    expect_invalid(
-        err,
-        topics::POINTS,
-        Location::Step {
-            episode: 0,
-            step: 2,
-        },
-        "points",
-    );
+    expect_invalid(err, topics::POINTS, step(0, 2), "points");
 
     let mut e = synthetic_episode(0, 4);
     e.steps[1].action.gripper = f32::NAN;
     let err = writer.write_episode(&e).unwrap_err();
-    expect_invalid(
-        err,
-        topics::ACTION,
-        Location::Step {
-            episode: 0,
-            step: 1,
-        },
-        "non-finite",
-    );
+    expect_invalid(err, topics::ACTION, step(0, 1), "non-finite");
 
     let mut e = synthetic_episode(0, 4);
     e.steps[3].observation.tactile.right.markers.current.pop();
@@ -192,38 +165,19 @@ fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
     expect_invalid(
         err,
         topics::TACTILE_RIGHT_MARKERS,
-        Location::Step {
-            episode: 0,
-            step: 3,
-        },
+        step(0, 3),
         "rows x cols",
     );
 
     let mut e = synthetic_episode(0, 4);
     e.steps[2].observation.time_s = e.steps[1].observation.time_s;
     let err = writer.write_episode(&e).unwrap_err();
-    expect_invalid(
-        err,
-        topics::ROBOT_STATE,
-        Location::Step {
-            episode: 0,
-            step: 2,
-        },
-        "after",
-    );
+    expect_invalid(err, topics::ROBOT_STATE, step(0, 2), "after");
 
     let mut e = synthetic_episode(0, 4);
     e.steps[0].observation.rgb_wrist = None;
     let err = writer.write_episode(&e).unwrap_err();
-    expect_invalid(
-        err,
-        topics::RGB_WRIST,
-        Location::Step {
-            episode: 0,
-            step: 0,
-        },
-        "no image",
-    );
+    expect_invalid(err, topics::RGB_WRIST, step(0, 0), "no image");
 
     let mut e = synthetic_episode(0, 0);
     e.meta.task.clear();
@@ -257,8 +211,8 @@ fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
 
 #[test]
 fn inspect_reports_episodes_steps_channels_shapes_and_success() {
-    let dir = TempDir::new("inspect");
-    let path = dir.path("inspect.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("inspect.mcap");
     let episodes = vec![
         synthetic_episode(0, 4),
         synthetic_episode(1, 2),
@@ -317,8 +271,8 @@ fn inspect_reports_episodes_steps_channels_shapes_and_success() {
 
 #[test]
 fn pose_sequences_round_trip_bit_exact_and_inspect_as_pose_files() {
-    let dir = TempDir::new("pose");
-    let path = dir.path("pose.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("pose.mcap");
     let sequences: Vec<_> = (0..3)
         .map(|s| synthetic_pose_sequence(s, 3 + s as usize))
         .collect();
@@ -351,8 +305,8 @@ fn episode_pose_samples_carry_the_privileged_labels() {
 
 #[test]
 fn paper_sized_episode_round_trips() {
-    let dir = TempDir::new("paper");
-    let path = dir.path("paper.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("paper.mcap");
     let episodes = vec![synthetic_episode_with(&SyntheticSpec::paper(), 11, 3)];
     write_episodes(&path, &episodes, float_options());
     assert_bit_identical(&episodes, &read_all(&path).unwrap());
@@ -360,8 +314,8 @@ fn paper_sized_episode_round_trips() {
 
 #[test]
 fn file_with_no_episodes_reads_as_empty() {
-    let dir = TempDir::new("empty");
-    let path = dir.path("empty.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("empty.mcap");
     let report = EpisodeWriter::create(&path).unwrap().finish().unwrap();
     assert_eq!(report.count, 0);
     assert!(read_all(&path).unwrap().is_empty());
@@ -372,15 +326,11 @@ fn file_with_no_episodes_reads_as_empty() {
 #[test]
 fn every_message_has_exactly_the_fields_its_stored_schema_lists() {
     // Keeps the JSON Schemas stored in the file honest about the messages next to them.
-    let dir = TempDir::new("schemas");
-    let path = dir.path("schemas.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("schemas.mcap");
     write_episodes(&path, &[synthetic_episode(0, 2)], WriterOptions::default());
-    let pose = dir.path("pose.mcap");
-    let mut writer = PoseSequenceWriter::create(&pose).unwrap();
-    writer
-        .write_sequence(&synthetic_pose_sequence(0, 2))
-        .unwrap();
-    writer.finish().unwrap();
+    let pose = dir.path().join("pose.mcap");
+    write_pose_sequence(&pose);
     let mut seen = std::collections::BTreeSet::new();
     for file in [path, pose] {
         let bytes = std::fs::read(file).unwrap();

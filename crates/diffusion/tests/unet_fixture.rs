@@ -1,10 +1,9 @@
 //! poco's packed U-Net against the PyTorch reference (bench/torch_unet.py): the same weights and
 //! inputs give the same outputs.
 
-use std::collections::BTreeMap;
-
 use poco_diffusion::Denoiser;
 use poco_diffusion::unet::{ConditionalUnet1D, FilmMode, NamedWeights, PackedUnet, UnetConfig};
+use poco_tensor::testing::read_fixture;
 use poco_tensor::{ParamStore, Tensor};
 
 struct Fixture {
@@ -12,13 +11,6 @@ struct Fixture {
     weights: NamedWeights,
     batch: usize,
     horizon: usize,
-}
-
-fn decode_f32(bytes: &[u8]) -> Vec<f32> {
-    bytes
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect()
 }
 
 fn load(name: &str) -> Fixture {
@@ -49,14 +41,9 @@ fn load(name: &str) -> Fixture {
         },
         output_multiplier: get("out_mult").as_u64().unwrap() as usize,
     };
-    let tensors = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let mut map = BTreeMap::new();
-    for (name, view) in tensors.tensors() {
-        map.insert(name, (view.shape().to_vec(), decode_f32(view.data())));
-    }
     Fixture {
         config,
-        weights: NamedWeights(map),
+        weights: NamedWeights(read_fixture(&bytes)),
         batch: get("batch").as_u64().unwrap() as usize,
         horizon: get("horizon").as_u64().unwrap() as usize,
     }

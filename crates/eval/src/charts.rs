@@ -7,7 +7,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::error::{EvalError, Result};
-use crate::plot::register_font;
+use crate::plot::{draw_legend, draw_marked_line, register_font};
 
 /// Colours of successive series (Tableau 10).
 pub const PALETTE: [RGBColor; 10] = [
@@ -47,6 +47,20 @@ fn plot_error(path: &Path) -> impl Fn(String) -> EvalError + '_ {
     }
 }
 
+/// A chart on `root` with `title` and the label areas both charts use.
+fn titled<'a, 'b, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, plotters::coord::Shift>,
+    title: &'b str,
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut builder = ChartBuilder::on(root);
+    builder
+        .caption(title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(56);
+    builder
+}
+
 /// Draws grouped bars (one group per entry of `groups`, one bar per series in each) of values
 /// in [0, 1] into a PNG.
 pub fn grouped_bars_png(
@@ -62,11 +76,7 @@ pub fn grouped_bars_png(
     let width = 240 + 90 * n as u32 * series.len().max(1) as u32 / 2;
     let root = BitMapBackend::new(path, (width.clamp(640, 1600), 520)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(14)
-        .x_label_area_size(40)
-        .y_label_area_size(56)
+    let mut chart = titled(&root, title)
         .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), 0f64..1.05f64)
         .map_err(|e| fail(e.to_string()))?;
     let names = groups.to_vec();
@@ -119,14 +129,7 @@ pub fn grouped_bars_png(
             .draw_series(whiskers)
             .map_err(|e| fail(e.to_string()))?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| fail(e.to_string()))?;
+    draw_legend(&mut chart, Some(SeriesLabelPosition::UpperRight), 0.85).map_err(&fail)?;
     root.present().map_err(|e| fail(e.to_string()))?;
     Ok(())
 }
@@ -148,11 +151,7 @@ pub fn steps_chart_png(path: &Path, title: &str, series: &[StepSeries<'_>]) -> R
     let x_min = xs.fold(x_max, f64::min).clamp(1.0, x_max);
     let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(14)
-        .x_label_area_size(40)
-        .y_label_area_size(56)
+    let mut chart = titled(&root, title)
         .build_cartesian_2d((x_min * 0.9..x_max * 1.1).log_scale(), 0f64..1.05f64)
         .map_err(|e| fail(e.to_string()))?;
     chart
@@ -166,25 +165,9 @@ pub fn steps_chart_png(path: &Path, title: &str, series: &[StepSeries<'_>]) -> R
         let color = PALETTE[si % PALETTE.len()];
         let mut points = s.points.clone();
         points.sort_by(|a, b| a.0.total_cmp(&b.0));
-        chart
-            .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
-            .map_err(|e| fail(e.to_string()))?
-            .label(s.label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-        chart
-            .draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))
-            .map_err(|e| fail(e.to_string()))?;
+        draw_marked_line(&mut chart, &points, s.label, color, 4).map_err(&fail)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| fail(e.to_string()))?;
+    draw_legend(&mut chart, Some(SeriesLabelPosition::LowerRight), 0.85).map_err(&fail)?;
     root.present().map_err(|e| fail(e.to_string()))?;
     Ok(())
 }

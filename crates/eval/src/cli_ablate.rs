@@ -6,16 +6,13 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use clap::Args;
 use poco_eval::ablate::{AblateOptions, ablate, table_markdown};
 use poco_eval::progress::ProgressMode;
 
-/// Exit status after an interrupt.
-const EXIT_INTERRUPTED: u8 = 130;
+use crate::EXIT_INTERRUPTED;
 
 /// Train and evaluate an ablation grid (variants × tasks × training seeds); resumable.
 #[derive(Args, Debug)]
@@ -34,20 +31,6 @@ pub struct AblateArgs {
     json: bool,
 }
 
-fn interrupt_flag() -> Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let handler_flag = flag.clone();
-    ctrlc::set_handler(move || {
-        if handler_flag.swap(true, Ordering::SeqCst) {
-            eprintln!("second interrupt: exiting now (finished cells and checkpoints are kept)");
-            std::process::exit(i32::from(EXIT_INTERRUPTED));
-        }
-        eprintln!("interrupt: stopping after the current step (rerun the command to continue) …");
-    })
-    .context("cannot install the Ctrl-C handler")?;
-    Ok(flag)
-}
-
 /// Runs `poco ablate`.
 pub fn run(args: AblateArgs) -> Result<ExitCode> {
     let summary = ablate(&AblateOptions {
@@ -55,7 +38,10 @@ pub fn run(args: AblateArgs) -> Result<ExitCode> {
         out: args.out.clone(),
         table_only: args.table_only,
         progress: ProgressMode::Auto,
-        interrupt: Some(interrupt_flag()?),
+        interrupt: Some(crate::interrupt_flag(
+            "interrupt: stopping after the current step (rerun the command to continue) …",
+            Some("second interrupt: exiting now (finished cells and checkpoints are kept)"),
+        )?),
     })
     .with_context(|| format!("poco ablate --config {}", args.config.display()))?;
     if args.json {

@@ -3,8 +3,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -12,8 +10,7 @@ use poco_eval::demo::{DemoBudget, DemoOptions, demo, markdown};
 use poco_eval::evaluate::default_workers;
 use poco_eval::progress::ProgressMode;
 
-/// Exit status after an interrupt.
-const EXIT_INTERRUPTED: u8 = 130;
+use crate::EXIT_INTERRUPTED;
 
 /// Collect demonstrations on plug-insert, train the pose estimator, PoCoDP3 and DP3, evaluate
 /// both on held-out seeds and compare them (about ten minutes on two cores).
@@ -51,15 +48,10 @@ pub fn run(args: DemoArgs) -> Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(default_out));
-    let flag = Arc::new(AtomicBool::new(false));
-    let handler_flag = flag.clone();
-    ctrlc::set_handler(move || {
-        if handler_flag.swap(true, Ordering::SeqCst) {
-            std::process::exit(i32::from(EXIT_INTERRUPTED));
-        }
-        eprintln!("interrupt: stopping after the current step (rerun to continue) …");
-    })
-    .context("cannot install the Ctrl-C handler")?;
+    let flag = crate::interrupt_flag(
+        "interrupt: stopping after the current step (rerun to continue) …",
+        None,
+    )?;
     let mut options = DemoOptions::new(&out, budget);
     options.workers = args.workers;
     options.progress = ProgressMode::Auto;

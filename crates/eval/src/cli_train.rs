@@ -8,8 +8,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -18,8 +16,7 @@ use poco_eval::progress::ProgressMode;
 use poco_eval::train::{TrainOptions, TrainOutcome, train};
 use poco_eval::train_pose::train_pose;
 
-/// Exit status after an interrupted (and checkpointed) training run.
-pub const EXIT_INTERRUPTED: u8 = 130;
+use crate::EXIT_INTERRUPTED;
 
 /// Train a policy on recorded demonstrations.
 #[derive(Args, Debug)]
@@ -56,23 +53,6 @@ pub struct TrainArgs {
     json: bool,
 }
 
-fn interrupt_flag() -> Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let handler_flag = flag.clone();
-    ctrlc::set_handler(move || {
-        if handler_flag.swap(true, Ordering::SeqCst) {
-            eprintln!("second interrupt: exiting without a new checkpoint");
-            std::process::exit(i32::from(EXIT_INTERRUPTED));
-        }
-        eprintln!(
-            "interrupt (SIGINT/SIGTERM/SIGHUP): finishing the current step and writing a \
-             checkpoint …"
-        );
-    })
-    .context("cannot install the Ctrl-C handler")?;
-    Ok(flag)
-}
-
 /// Runs `poco train`.
 pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
     let config = match &args.config {
@@ -88,7 +68,11 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
         epochs: args.epochs,
         stop_after: args.stop_after,
         progress: ProgressMode::Auto,
-        interrupt: Some(interrupt_flag()?),
+        interrupt: Some(crate::interrupt_flag(
+            "interrupt (SIGINT/SIGTERM/SIGHUP): finishing the current step and writing a \
+             checkpoint …",
+            Some("second interrupt: exiting without a new checkpoint"),
+        )?),
         shards: args.shards.map(|n| n as usize),
     };
     let summary =

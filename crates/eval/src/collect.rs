@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use poco_data::{
-    CameraResolution, Episode, EpisodeMeta, EpisodeWriter, PoseSample, PoseSequence,
-    PoseSequenceMeta, PoseSequenceWriter, SensorSettings, Step,
+    CameraResolution, Episode, EpisodeMeta, EpisodeWriter, PoseSequence, PoseSequenceMeta,
+    PoseSequenceWriter, SensorSettings, Step,
 };
 use poco_sim::camera::CameraConfig;
 use poco_sim::pose_data::{PoseCollection, collect_pose_sequences};
@@ -180,6 +180,18 @@ pub struct CollectReport {
     pub seconds: f64,
 }
 
+/// The scripted expert for the task `env` was last reset to.
+pub(crate) fn scripted_expert(env: &SimEnv, knowledge: InHandKnowledge) -> Result<ScriptedExpert> {
+    let plan = env
+        .layout()
+        .map(|l| l.plan.clone())
+        .ok_or_else(|| EvalError::Input {
+            what: "simulator",
+            message: "no task layout after reset".into(),
+        })?;
+    Ok(ScriptedExpert::new(plan, knowledge))
+}
+
 fn expert_knowledge(name: &str) -> Result<InHandKnowledge> {
     match name {
         "scripted" => Ok(InHandKnowledge::Measured),
@@ -207,14 +219,7 @@ pub fn record_episode(
 ) -> Result<Episode> {
     let knowledge = expert_knowledge(expert_name)?;
     let mut obs = env.reset(seed)?;
-    let plan = env
-        .layout()
-        .map(|l| l.plan.clone())
-        .ok_or_else(|| EvalError::Input {
-            what: "simulator",
-            message: "no task layout after reset".into(),
-        })?;
-    let mut expert = ScriptedExpert::new(plan, knowledge);
+    let mut expert = scripted_expert(env, knowledge)?;
     let mut perturbation =
         noise.map(|n| ActionNoise::new(n.position_std, n.correlation_steps, seed));
     let mut steps = Vec::new();
@@ -460,17 +465,8 @@ pub fn collect_pose(options: &CollectPoseOptions, mode: ProgressMode) -> Result<
             .and_then(|l| l.bodies.iter().find(|b| b.body == l.target))
             .map(|b| b.name.clone())
             .unwrap_or_else(|| "object".into());
-        let samples_k: Vec<PoseSample> = sequence
-            .into_iter()
-            .map(|s| PoseSample {
-                time_s: s.time_s,
-                tactile: s.tactile,
-                in_hand_pose: s.in_hand_pose,
-                finger_contact: s.finger_contact,
-            })
-            .collect();
-        samples += samples_k.len();
-        in_contact += samples_k
+        samples += sequence.len();
+        in_contact += sequence
             .iter()
             .filter(|s| s.finger_contact[0] && s.finger_contact[1])
             .count();
@@ -493,7 +489,7 @@ pub fn collect_pose(options: &CollectPoseOptions, mode: ProgressMode) -> Result<
                 tactile: env_config.tactile.spec(),
                 extra,
             },
-            samples: samples_k,
+            samples: sequence,
         })?;
         progress.set(k as u64 + 1, &format!("{samples} samples"));
     }

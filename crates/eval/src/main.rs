@@ -12,8 +12,36 @@ mod cli_sim;
 mod cli_train;
 
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+
+/// Exit status after an interrupt.
+pub(crate) const EXIT_INTERRUPTED: u8 = 130;
+
+/// Installs the Ctrl-C (SIGINT, SIGTERM, SIGHUP) handler of a long command: the first signal
+/// prints `first` and raises the returned flag, which the command polls to stop cleanly; a
+/// second one prints `second` (if any) and exits at once with [`EXIT_INTERRUPTED`].
+pub(crate) fn interrupt_flag(
+    first: &'static str,
+    second: Option<&'static str>,
+) -> anyhow::Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let handler_flag = flag.clone();
+    ctrlc::set_handler(move || {
+        if handler_flag.swap(true, Ordering::SeqCst) {
+            if let Some(second) = second {
+                eprintln!("{second}");
+            }
+            std::process::exit(i32::from(EXIT_INTERRUPTED));
+        }
+        eprintln!("{first}");
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    Ok(flag)
+}
 
 /// A count that must be at least 1 (`--workers`, `--stop-after`, `--max-attempts`): 0 is
 /// refused by name instead of being silently read as 1 or ignored.

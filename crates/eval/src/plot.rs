@@ -38,6 +38,86 @@ pub struct Series<'a> {
     pub color: RGBColor,
 }
 
+/// Draws `points` as a line of `color` with a dot of `radius` pixels at each point, named
+/// `label` in the legend.
+pub(crate) fn draw_marked_line<DB, X, Y>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<X, Y>>,
+    points: &[(f64, f64)],
+    label: &str,
+    color: RGBColor,
+    radius: i32,
+) -> std::result::Result<(), String>
+where
+    DB: DrawingBackend,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    chart
+        .draw_series(LineSeries::new(
+            points.iter().copied(),
+            color.stroke_width(2),
+        ))
+        .map_err(|e| e.to_string())?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    chart
+        .draw_series(
+            points
+                .iter()
+                .map(|&p| Circle::new(p, radius, color.filled())),
+        )
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// Draws the legend: at `position` (plotters' default where `None`), on white at `opacity`,
+/// with a black border.
+pub(crate) fn draw_legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: Option<SeriesLabelPosition>,
+    opacity: f64,
+) -> std::result::Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    CT: CoordTranslate,
+{
+    let mut legend = chart.configure_series_labels();
+    if let Some(position) = position {
+        legend.position(position);
+    }
+    legend
+        .background_style(WHITE.mix(opacity))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+/// Draws a training-loss curve per epoch (`validation`, where given, beside it) into the PNG
+/// `path`, written under a temporary name beside it and renamed into place.
+pub fn loss_curve_png(
+    path: &Path,
+    title: &str,
+    train: &[(f64, f64)],
+    validation: Option<&[(f64, f64)]>,
+) -> Result<()> {
+    let mut series = vec![Series {
+        label: "train",
+        points: train,
+        color: BLUE,
+    }];
+    if let Some(points) = validation {
+        series.push(Series {
+            label: "validation",
+            points,
+            color: RED,
+        });
+    }
+    let tmp = path.with_extension(format!("tmp-{}.png", std::process::id()));
+    line_chart_png(&tmp, title, "epoch", "loss", &series)?;
+    std::fs::rename(&tmp, path).map_err(|e| EvalError::io(path, "rename into place", e))
+}
+
 /// Draws `series` against a shared x axis (`x_label`) and a logarithmic y axis into a PNG.
 pub fn line_chart_png(
     path: &Path,
@@ -94,26 +174,9 @@ pub fn line_chart_png(
         .draw()
         .map_err(|e| fail(e.to_string()))?;
     for s in series {
-        let points = usable(s);
-        let color = s.color;
-        chart
-            .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
-            .map_err(|e| fail(e.to_string()))?
-            .label(s.label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-        chart
-            .draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))
-            .map_err(|e| fail(e.to_string()))?;
+        draw_marked_line(&mut chart, &usable(s), s.label, s.color, 3).map_err(&fail)?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| fail(e.to_string()))?;
+    draw_legend(&mut chart, None, 0.8).map_err(&fail)?;
     root.present().map_err(|e| fail(e.to_string()))?;
     Ok(())
 }
@@ -128,25 +191,7 @@ mod tests {
         let path = dir.path().join("loss.png");
         let train = [(1.0, 1.0), (2.0, 0.5), (3.0, 0.3)];
         let val = [(1.0, 1.2), (3.0, 0.4)];
-        line_chart_png(
-            &path,
-            "loss",
-            "epoch",
-            "loss",
-            &[
-                Series {
-                    label: "train",
-                    points: &train,
-                    color: BLUE,
-                },
-                Series {
-                    label: "validation",
-                    points: &val,
-                    color: RED,
-                },
-            ],
-        )
-        .unwrap();
+        loss_curve_png(&path, "loss", &train, Some(&val)).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         assert!(bytes.len() > 2000, "{} bytes", bytes.len());

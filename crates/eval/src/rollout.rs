@@ -234,14 +234,7 @@ impl Agent for ExpertAgent {
     }
 
     fn begin_episode(&mut self, env: &SimEnv, _seed: u64) -> Result<()> {
-        let plan = env
-            .layout()
-            .map(|l| l.plan.clone())
-            .ok_or_else(|| EvalError::Input {
-                what: "simulator",
-                message: "no task layout after reset".into(),
-            })?;
-        self.expert = Some(ScriptedExpert::new(plan, self.knowledge));
+        self.expert = Some(crate::collect::scripted_expert(env, self.knowledge)?);
         Ok(())
     }
 

@@ -2,38 +2,30 @@
 //! directories, physically sane synthetic episodes, the list of shipped configs.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use poco_data::testing::{SyntheticSpec, synthetic_episode_with};
 use poco_data::{ACTION_DIM, Episode, STATE_DIM};
 use poco_tactile::SensorSpec;
 
-/// A directory under the system's temporary directory, removed on drop.
-pub struct TempDir(PathBuf);
+/// A directory under the system's temporary directory, removed on drop (a
+/// [`tempfile::TempDir`] whose name says which test made it).
+pub struct TempDir(tempfile::TempDir);
 
 impl TempDir {
-    /// A fresh, empty directory whose name starts with `poco-eval-{label}`.
+    /// A fresh, empty directory whose name starts with `poco-eval-{label}-`.
     pub fn new(label: &str) -> Self {
-        static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let path =
-            std::env::temp_dir().join(format!("poco-eval-{label}-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&path);
-        if let Err(e) = std::fs::create_dir_all(&path) {
-            panic!("cannot create {}: {e}", path.display());
+        match tempfile::Builder::new()
+            .prefix(&format!("poco-eval-{label}-"))
+            .tempdir()
+        {
+            Ok(dir) => Self(dir),
+            Err(e) => panic!("cannot create a temporary directory for {label}: {e}"),
         }
-        Self(path)
     }
 
     /// The directory.
     pub fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        self.0.path()
     }
 }
 

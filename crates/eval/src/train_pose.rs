@@ -24,7 +24,7 @@ use serde::Serialize;
 use crate::config::PolicyConfig;
 use crate::dataset::{quantize_unit, split_episodes};
 use crate::error::{EvalError, Result};
-use crate::plot::{Series, line_chart_png};
+use crate::plot::loss_curve_png;
 use crate::policy::{image_encoder_config, write_atomic};
 use crate::pose::{GATE_FILE, calibrate_gate, save_gate};
 use crate::progress::{Progress, ProgressMode};
@@ -347,20 +347,8 @@ pub fn train_pose(
     } else {
         (evaluate_pose(&estimator, &val_batches)?, "validation")
     };
-    let tmp = out.join(format!("loss.tmp-{}.png", std::process::id()));
-    line_chart_png(
-        &tmp,
-        "pose estimator: training loss (label units)",
-        "epoch",
-        "loss",
-        &[Series {
-            label: "train",
-            points: &curve,
-            color: plotters::style::BLUE,
-        }],
-    )?;
-    std::fs::rename(&tmp, out.join("loss.png"))
-        .map_err(|e| EvalError::io(out.join("loss.png"), "rename into place", e))?;
+    let title = "pose estimator: training loss (label units)";
+    loss_curve_png(&out.join("loss.png"), title, &curve, None)?;
     let report = PoseReport {
         out: out.to_path_buf(),
         data_file: data.to_path_buf(),

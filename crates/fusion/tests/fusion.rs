@@ -1,43 +1,54 @@
 //! Contact attention (eqs. 5–8) against PyTorch, its weights and gradients, and the
 //! concatenation fusions.
 
-mod common;
-
 use poco_fusion::{
     ConcatFusion, ContactAttention, FeatureKind, Features, Fusion, FusionConfig, FusionError,
 };
 use poco_tensor::gradcheck::{GradCheck, check_param_gradients};
+use poco_tensor::testing::{
+    assert_every_gradient_nonzero, assert_gradients_match, load_into, read_fixture,
+    sum_of_squares_gradients, tensor,
+};
 use poco_tensor::{ParamStore, Rng, Tensor};
+
+/// All three features present.
+fn all_three<'a>(f_pc: &'a Tensor, f_pose: &'a Tensor, f_contact: &'a Tensor) -> Features<'a> {
+    Features {
+        f_pc,
+        f_pose: Some(f_pose),
+        f_contact: Some(f_contact),
+    }
+}
+
+/// Three standard-normal tensors of shape `dims`, drawn in turn from `rng`.
+fn three_randn(dims: &[usize], rng: &mut Rng) -> (Tensor, Tensor, Tensor) {
+    let mut draw = || Tensor::randn(dims, rng).unwrap();
+    (draw(), draw(), draw())
+}
 
 #[test]
 fn contact_attention_and_its_gradients_match_pytorch() {
-    let fx = common::read_fixture(include_bytes!("fixtures/contact_attention.safetensors"));
+    let fx = read_fixture(include_bytes!("fixtures/contact_attention.safetensors"));
     let store = ParamStore::new(0);
     let fusion = ContactAttention::new(&store.root(), 64).unwrap();
-    common::load_into(&store, &fx);
+    load_into(&store, &fx);
     let (f_pc, f_pose, f_contact) = (
-        common::tensor(&fx, "fixture.input0"),
-        common::tensor(&fx, "fixture.input1"),
-        common::tensor(&fx, "fixture.input2"),
+        tensor(&fx, "fixture.input0"),
+        tensor(&fx, "fixture.input1"),
+        tensor(&fx, "fixture.input2"),
     );
-    let out = fusion
-        .fuse(&Features {
-            f_pc: &f_pc,
-            f_pose: Some(&f_pose),
-            f_contact: Some(&f_contact),
-        })
-        .unwrap();
+    let out = fusion.fuse(&all_three(&f_pc, &f_pose, &f_contact)).unwrap();
     let d = out
         .fused
-        .max_abs_diff(&common::tensor(&fx, "fixture.output"))
+        .max_abs_diff(&tensor(&fx, "fixture.output"))
         .unwrap();
     assert!(d < 1e-5, "F_fus differs from PyTorch by {d}");
     let alpha = out.attention.expect("attention weights");
     let da = alpha
-        .max_abs_diff(&common::tensor(&fx, "fixture.attention"))
+        .max_abs_diff(&tensor(&fx, "fixture.attention"))
         .unwrap();
     assert!(da < 1e-6, "α differs from PyTorch by {da}");
-    common::assert_gradients_match(&store, &fx, &out.fused);
+    assert_gradients_match(&store, &fx, &out.fused);
 }
 
 #[test]
@@ -53,13 +64,7 @@ fn attention_weights_lie_in_unit_interval_and_sum_to_one() {
                 .unwrap()
         };
         let (a, b, c) = (f(&mut rng), f(&mut rng), f(&mut rng));
-        let out = fusion
-            .fuse(&Features {
-                f_pc: &a,
-                f_pose: Some(&b),
-                f_contact: Some(&c),
-            })
-            .unwrap();
+        let out = fusion.fuse(&all_three(&a, &b, &c)).unwrap();
         let alpha = out.attention.unwrap();
         assert_eq!(alpha.dims(), &[5, 2]);
         for row in alpha.data().chunks(2) {
@@ -85,18 +90,8 @@ fn attention_output_is_the_alpha_weighted_sum_of_values() {
         .set_data(vec![0.0; 64])
         .unwrap();
     let mut rng = Rng::new(4);
-    let (a, b, c) = (
-        Tensor::randn(&[3, 8], &mut rng).unwrap(),
-        Tensor::randn(&[3, 8], &mut rng).unwrap(),
-        Tensor::randn(&[3, 8], &mut rng).unwrap(),
-    );
-    let out = fusion
-        .fuse(&Features {
-            f_pc: &a,
-            f_pose: Some(&b),
-            f_contact: Some(&c),
-        })
-        .unwrap();
+    let (a, b, c) = three_randn(&[3, 8], &mut rng);
+    let out = fusion.fuse(&all_three(&a, &b, &c)).unwrap();
     for v in out.attention.unwrap().data() {
         assert!((v - 0.5).abs() < 1e-7);
     }
@@ -124,56 +119,20 @@ fn attention_gradients_reach_every_parameter_and_match_finite_differences() {
     let store = ParamStore::new(5);
     let fusion = ContactAttention::new(&store.root(), 4).unwrap();
     let mut rng = Rng::new(6);
-    let (a, b, c) = (
-        Tensor::randn(&[3, 4], &mut rng).unwrap(),
-        Tensor::randn(&[3, 4], &mut rng).unwrap(),
-        Tensor::randn(&[3, 4], &mut rng).unwrap(),
-    );
-    let run = || {
-        fusion
-            .fuse(&Features {
-                f_pc: &a,
-                f_pose: Some(&b),
-                f_contact: Some(&c),
-            })
-            .expect("fuses")
-            .fused
-    };
+    let (a, b, c) = three_randn(&[3, 4], &mut rng);
+    let run = || fusion.fuse(&all_three(&a, &b, &c)).expect("fuses").fused;
     let params = store.trainable();
     assert_eq!(params.len(), 9);
-    let grads = run()
-        .square()
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    for p in &params {
-        let g = grads
-            .get(p)
-            .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
-        assert!(
-            g.data().iter().any(|v| *v != 0.0),
-            "zero gradient for {}",
-            p.name()
-        );
-    }
+    let grads = sum_of_squares_gradients(&run());
+    assert_every_gradient_nonzero(&grads, &params);
     check_param_gradients(|| Ok(run()), &params, GradCheck::default()).unwrap();
 }
 
 #[test]
 fn concat_fusions_stack_the_listed_features() {
     let mut rng = Rng::new(7);
-    let (a, b, c) = (
-        Tensor::randn(&[2, 4], &mut rng).unwrap(),
-        Tensor::randn(&[2, 4], &mut rng).unwrap(),
-        Tensor::randn(&[2, 4], &mut rng).unwrap(),
-    );
-    let features = Features {
-        f_pc: &a,
-        f_pose: Some(&b),
-        f_contact: Some(&c),
-    };
+    let (a, b, c) = three_randn(&[2, 4], &mut rng);
+    let features = all_three(&a, &b, &c);
     let wo_attn = ConcatFusion::without_attention(4).unwrap();
     let out = wo_attn.fuse(&features).unwrap();
     assert_eq!(out.fused.dims(), &[2, 8]);
@@ -220,13 +179,7 @@ fn fusions_name_missing_and_misshapen_features() {
         "{err}"
     );
     let wrong = Tensor::zeros(&[3, 4]).unwrap();
-    let err = attn
-        .fuse(&Features {
-            f_pc: &a,
-            f_pose: Some(&wrong),
-            f_contact: Some(&a),
-        })
-        .unwrap_err();
+    let err = attn.fuse(&all_three(&a, &wrong, &a)).unwrap_err();
     assert!(
         matches!(
             err,

@@ -1,66 +1,44 @@
 //! The DP3 encoders against PyTorch (fixtures from `bench/torch_encoders.py fixture`), order
 //! invariance, and finite-difference gradients on tiny sizes.
 
-mod common;
-
 use poco_pointcloud::{PointCloudEncoder, PointNetConfig, PointNetEncoder, StateMlp};
 use poco_tensor::gradcheck::{GradCheck, check_param_gradients};
+use poco_tensor::testing::{
+    assert_close, assert_every_gradient_nonzero, assert_matches_fixture,
+    check_gradients_away_from_kinks, sum_of_squares_gradients, tensor,
+};
 use poco_tensor::{ParamStore, Rng, Tensor};
-
-fn assert_close(a: &Tensor, b: &Tensor, tol: f32, what: &str) {
-    assert_eq!(a.dims(), b.dims(), "{what}");
-    let d = a.max_abs_diff(b).expect("same shape");
-    assert!(d < tol, "{what}: max |diff| {d}");
-}
 
 #[test]
 fn dp3_xyz_encoder_and_its_gradients_match_pytorch_with_dp3_parameter_names() {
-    let fx = common::read_fixture(include_bytes!("fixtures/dp3_xyz.safetensors"));
     let store = ParamStore::new(0);
     let enc = PointNetEncoder::new(&store.root(), PointNetConfig::default()).unwrap();
-    common::load_into(&store, &fx);
     assert_eq!(store.num_parameters(), 59_072); // DP3's count (research notes §1)
-    let out = enc.encode(&common::tensor(&fx, "fixture.input0")).unwrap();
-    assert_close(
-        &out,
-        &common::tensor(&fx, "fixture.output"),
-        2e-5,
-        "dp3_xyz",
-    );
-    common::assert_gradients_match(&store, &fx, &out);
+    let fixture = include_bytes!("fixtures/dp3_xyz.safetensors");
+    assert_matches_fixture(&store, fixture, 2e-5, "dp3_xyz", |fx| {
+        enc.encode(&tensor(fx, "fixture.input0")).unwrap()
+    });
 }
 
 #[test]
 fn dp3_xyzrgb_encoder_and_its_gradients_match_pytorch() {
-    let fx = common::read_fixture(include_bytes!("fixtures/dp3_xyzrgb.safetensors"));
     let store = ParamStore::new(0);
     let enc = PointNetEncoder::new(&store.root(), PointNetConfig::xyzrgb()).unwrap();
-    common::load_into(&store, &fx);
-    let out = enc.encode(&common::tensor(&fx, "fixture.input0")).unwrap();
-    assert_close(
-        &out,
-        &common::tensor(&fx, "fixture.output"),
-        2e-5,
-        "dp3_xyzrgb",
-    );
-    common::assert_gradients_match(&store, &fx, &out);
+    let fixture = include_bytes!("fixtures/dp3_xyzrgb.safetensors");
+    assert_matches_fixture(&store, fixture, 2e-5, "dp3_xyzrgb", |fx| {
+        enc.encode(&tensor(fx, "fixture.input0")).unwrap()
+    });
 }
 
 #[test]
 fn state_mlp_and_its_gradients_match_pytorch() {
-    let fx = common::read_fixture(include_bytes!("fixtures/state_mlp.safetensors"));
     let store = ParamStore::new(0);
     let mlp = StateMlp::new(&store.root().pp("state_mlp"), 9, 64, 64).unwrap();
-    common::load_into(&store, &fx);
     assert_eq!(store.num_parameters(), 4_800);
-    let out = mlp.forward(&common::tensor(&fx, "fixture.input0")).unwrap();
-    assert_close(
-        &out,
-        &common::tensor(&fx, "fixture.output"),
-        1e-5,
-        "state_mlp",
-    );
-    common::assert_gradients_match(&store, &fx, &out);
+    let fixture = include_bytes!("fixtures/state_mlp.safetensors");
+    assert_matches_fixture(&store, fixture, 1e-5, "state_mlp", |fx| {
+        mlp.forward(&tensor(fx, "fixture.input0")).unwrap()
+    });
 }
 
 #[test]
@@ -120,32 +98,17 @@ fn pointnet_gradients_reach_every_parameter_and_match_finite_differences() {
         let enc = PointNetEncoder::new(&store.root(), cfg).unwrap();
         let x = Tensor::randn(&[2, 5, c], &mut Rng::new(12)).unwrap();
         let params = store.trainable();
-        let loss = enc.encode(&x).unwrap().square().unwrap().sum_all().unwrap();
-        let grads = loss.backward().unwrap();
-        for p in &params {
-            let g = grads
-                .get(p)
-                .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
-            assert!(
-                g.data().iter().any(|v| *v != 0.0),
-                "zero gradient for {}",
-                p.name()
-            );
-        }
+        let grads = sum_of_squares_gradients(&enc.encode(&x).unwrap());
+        assert_every_gradient_nonzero(&grads, &params);
         // ReLU and the max-pool are piecewise linear: where a kink lies within ±h the
         // one-sided difference from the kink-free side is used (see the helper). The PyTorch
         // fixtures check all gradients at full size.
-        let (central, one_sided) = common::check_gradients_away_from_kinks(
+        check_gradients_away_from_kinks(
             || enc.encode(&x).expect("encodes"),
             &params,
             3e-3,
             2e-4,
             2e-3,
-        );
-        // Most elements must be checked by the central difference, away from any kink.
-        assert!(
-            one_sided * 2 < central,
-            "{one_sided} one-sided vs {central} central"
         );
     }
 }

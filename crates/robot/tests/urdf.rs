@@ -455,9 +455,8 @@ fn gripper_pads_and_fingers_have_the_documented_collision_boxes() {
 #[test]
 fn a_model_error_in_a_file_names_the_file() {
     // Found by tests/fuzz.rs: a joint naming an undefined link was reported without the file.
-    let dir = std::env::temp_dir().join(format!("poco-urdf-infile-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("broken.urdf");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("broken.urdf");
     std::fs::write(
         &path,
         r#"<robot name="r"><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="ghost"/></joint></robot>"#,
@@ -476,5 +475,4 @@ fn a_model_error_in_a_file_names_the_file() {
         text.contains("broken.urdf") && text.contains("ghost"),
         "{text}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

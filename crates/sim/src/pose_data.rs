@@ -6,7 +6,6 @@
 //! sequences.
 
 use poco_data::Action;
-use poco_tactile::TactileFrame;
 
 use crate::env::SimEnv;
 use crate::error::Result;
@@ -14,18 +13,9 @@ use crate::math::{Pose, Quat, Vec3, rotation_to_6d};
 use crate::rng::SimRng;
 use crate::{Env, Expert, InHandKnowledge, ScriptedExpert};
 
-/// One labelled sample.
-#[derive(Clone, Debug, PartialEq)]
-pub struct PoseSample {
-    /// Simulated time since the sequence began, seconds.
-    pub time_s: f64,
-    /// Both tactile readings.
-    pub tactile: TactileFrame,
-    /// Object pose in the TCP frame, `[t (m); log q (rad)]` (zero without a grasp).
-    pub in_hand_pose: [f32; 6],
-    /// Whether each pad touches the object.
-    pub finger_contact: [bool; 2],
-}
+/// One labelled sample: the type poco-data stores (the object pose in the TCP frame is zero
+/// without a grasp).
+pub use poco_data::PoseSample;
 
 /// Settings of the collection.
 #[derive(Clone, Debug, PartialEq)]

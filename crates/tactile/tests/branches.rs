@@ -2,20 +2,16 @@
 //! against PyTorch (fixtures from `bench/torch_encoders.py fixture`), invariances, and
 //! finite-difference gradients on tiny sizes.
 
-mod common;
-
 use poco_tactile::{
     ContactBranch, GatedFusion, MarkerField, PoseBranch, SensorSpec, marker_features,
     markers_to_tensor,
 };
 use poco_tensor::gradcheck::{GradCheck, check_param_gradients};
+use poco_tensor::testing::{
+    assert_close, assert_every_gradient_nonzero, assert_matches_fixture,
+    check_gradients_away_from_kinks, sum_of_squares_gradients, tensor,
+};
 use poco_tensor::{ParamStore, Rng, Tensor};
-
-fn assert_close(a: &Tensor, b: &Tensor, tol: f32, what: &str) {
-    assert_eq!(a.dims(), b.dims(), "{what}");
-    let d = a.max_abs_diff(b).expect("same shape");
-    assert!(d < tol, "{what}: max |diff| {d}");
-}
 
 /// Reorders the markers (axis 1) of a `[B, M, 4]` tensor.
 fn permute_markers(x: &Tensor, perm: &[usize]) -> Tensor {
@@ -24,44 +20,24 @@ fn permute_markers(x: &Tensor, perm: &[usize]) -> Tensor {
 
 #[test]
 fn contact_branch_and_its_gradients_match_pytorch() {
-    let fx = common::read_fixture(include_bytes!("fixtures/contact_branch.safetensors"));
     let store = ParamStore::new(0);
     let branch = ContactBranch::new(&store.root(), 64).unwrap();
-    common::load_into(&store, &fx);
-    let out = branch
-        .forward(
-            &common::tensor(&fx, "fixture.input0"),
-            &common::tensor(&fx, "fixture.input1"),
-        )
-        .unwrap();
-    assert_close(
-        &out,
-        &common::tensor(&fx, "fixture.output"),
-        2e-5,
-        "contact branch",
-    );
-    common::assert_gradients_match(&store, &fx, &out);
+    let fixture = include_bytes!("fixtures/contact_branch.safetensors");
+    assert_matches_fixture(&store, fixture, 2e-5, "contact branch", |fx| {
+        let (left, right) = (tensor(fx, "fixture.input0"), tensor(fx, "fixture.input1"));
+        branch.forward(&left, &right).unwrap()
+    });
 }
 
 #[test]
 fn pose_branch_and_its_gradients_match_pytorch() {
-    let fx = common::read_fixture(include_bytes!("fixtures/pose_branch.safetensors"));
     let store = ParamStore::new(0);
     let branch = PoseBranch::new(&store.root(), 64).unwrap();
-    common::load_into(&store, &fx);
-    let out = branch
-        .forward(
-            &common::tensor(&fx, "fixture.input0"),
-            &common::tensor(&fx, "fixture.input1"),
-        )
-        .unwrap();
-    assert_close(
-        &out,
-        &common::tensor(&fx, "fixture.output"),
-        1e-5,
-        "pose branch",
-    );
-    common::assert_gradients_match(&store, &fx, &out);
+    let fixture = include_bytes!("fixtures/pose_branch.safetensors");
+    assert_matches_fixture(&store, fixture, 1e-5, "pose branch", |fx| {
+        let (pose, contact) = (tensor(fx, "fixture.input0"), tensor(fx, "fixture.input1"));
+        branch.forward(&pose, &contact).unwrap()
+    });
 }
 
 #[test]
@@ -91,39 +67,17 @@ fn contact_branch_gradients_reach_every_parameter_and_match_finite_differences()
     let left = Tensor::rand_uniform(&[2, 6, 4], -1.0, 1.0, &mut rng).unwrap();
     let right = Tensor::rand_uniform(&[2, 6, 4], -1.0, 1.0, &mut rng).unwrap();
     let params = store.trainable();
-    let grads = branch
-        .forward(&left, &right)
-        .unwrap()
-        .square()
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    for p in &params {
-        let g = grads
-            .get(p)
-            .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
-        assert!(
-            g.data().iter().any(|v| *v != 0.0),
-            "zero gradient for {}",
-            p.name()
-        );
-    }
+    let grads = sum_of_squares_gradients(&branch.forward(&left, &right).unwrap());
+    assert_every_gradient_nonzero(&grads, &params);
     // ReLU and the max-pool over markers are piecewise linear: where a kink lies within ±h
     // the one-sided difference from the kink-free side is used (see the helper); the PyTorch
     // fixture above checks all gradients at full size.
-    let (central, one_sided) = common::check_gradients_away_from_kinks(
+    check_gradients_away_from_kinks(
         || branch.forward(&left, &right).expect("runs"),
         &params,
         3e-3,
         2e-4,
         2e-3,
-    );
-    // Most elements must be checked by the central difference, away from any kink.
-    assert!(
-        one_sided * 2 < central,
-        "{one_sided} one-sided vs {central} central"
     );
 }
 

@@ -3,14 +3,16 @@
 //! normal. Also: checkpoints round-trip, and inside the dual-branch encoder the estimator is
 //! frozen.
 
-mod common;
-
 use poco_tactile::{
     BackboneNorm, DualBranchEncoder, PoseBatch, PoseEstimator, PoseEstimatorConfig, PoseTrainer,
     TactileEncoder, TactileImageEncoderConfig, TactileInput, evaluate_pose,
 };
 use poco_tensor::nn::Mode;
 use poco_tensor::optim::AdamWConfig;
+use poco_tensor::testing::{
+    assert_every_gradient_nonzero, assert_matches_fixture, check_gradients_away_from_kinks,
+    sum_of_squares_gradients, tensor,
+};
 use poco_tensor::{ParamStore, Rng, Tensor};
 
 const SIZE: usize = 32;
@@ -68,18 +70,43 @@ fn batch(n: usize, rng: &mut Rng) -> PoseBatch {
     }
 }
 
-fn tiny_config() -> PoseEstimatorConfig {
+/// The tactile input of batch `b`'s images, with `markers` on both fingers.
+fn tactile_input<'a>(
+    b: &'a PoseBatch,
+    markers: &'a Tensor,
+    contact: &'a Tensor,
+) -> TactileInput<'a> {
+    TactileInput {
+        left_image: &b.left,
+        right_image: &b.right,
+        left_markers: markers,
+        right_markers: markers,
+        contact,
+    }
+}
+
+/// An estimator for `SIZE`×`SIZE` images with a one-head attention pool.
+fn config(
+    base_width: usize,
+    norm: BackboneNorm,
+    feature_dim: usize,
+    head_hidden: usize,
+) -> PoseEstimatorConfig {
     PoseEstimatorConfig {
         image: TactileImageEncoderConfig {
             image_size: [SIZE, SIZE],
-            base_width: 8,
-            norm: BackboneNorm::BatchNorm,
+            base_width,
+            norm,
             heads: Some(1),
-            feature_dim: 32,
+            feature_dim,
         },
-        head_hidden: 32,
+        head_hidden,
         ..PoseEstimatorConfig::default()
     }
+}
+
+fn tiny_config() -> PoseEstimatorConfig {
+    config(8, BackboneNorm::BatchNorm, 32, 32)
 }
 
 #[test]
@@ -119,17 +146,7 @@ fn pose_estimator_learns_blob_position_and_orientation() {
 }
 
 fn micro_config(norm: BackboneNorm) -> PoseEstimatorConfig {
-    PoseEstimatorConfig {
-        image: TactileImageEncoderConfig {
-            image_size: [SIZE, SIZE],
-            base_width: 2,
-            norm,
-            heads: Some(1),
-            feature_dim: 4,
-        },
-        head_hidden: 5,
-        ..PoseEstimatorConfig::default()
-    }
+    config(2, norm, 4, 5)
 }
 
 #[test]
@@ -140,16 +157,7 @@ fn pose_estimator_gradients_reach_every_parameter_and_match_finite_differences()
     let b = batch(1, &mut Rng::new(4));
     let params = estimator.trainable();
     let grads = estimator.loss(&b, Mode::Train).unwrap().backward().unwrap();
-    for p in &params {
-        let g = grads
-            .get(p)
-            .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
-        assert!(
-            g.data().iter().any(|v| *v != 0.0),
-            "zero gradient for {}",
-            p.name()
-        );
-    }
+    assert_every_gradient_nonzero(&grads, &params);
     // Finite differences on the small tensors (every norm, bias, the gate, the head, the
     // pooling's projections and the stem), in evaluation mode so BatchNorm is a fixed affine
     // map; kinks handled as for the PointNets.
@@ -159,7 +167,7 @@ fn pose_estimator_gradients_reach_every_parameter_and_match_finite_differences()
         .cloned()
         .collect();
     assert!(small.len() > 40, "{}", small.len());
-    let (central, one_sided) = common::check_gradients_away_from_kinks(
+    check_gradients_away_from_kinks(
         || {
             estimator
                 .forward_scaled(&b.left, &b.right, Mode::Eval)
@@ -169,10 +177,6 @@ fn pose_estimator_gradients_reach_every_parameter_and_match_finite_differences()
         3e-4,
         2e-4,
         2e-3,
-    );
-    assert!(
-        one_sided * 2 < central,
-        "{one_sided} one-sided vs {central} central"
     );
 }
 
@@ -202,7 +206,8 @@ fn pose_loss_ignores_masked_samples_and_rejects_empty_batches() {
 
 #[test]
 fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
-    let dir = std::env::temp_dir().join(format!("poco-pose-ckpt-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("pose");
     let store = ParamStore::new(7);
     let estimator = PoseEstimator::new(
         &store.root().pp("pose"),
@@ -227,13 +232,7 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
     let enc = DualBranchEncoder::with_checkpoint(&policy.root().pp("tactile"), 8, &dir).unwrap();
     let markers = Tensor::rand_uniform(&[2, 5, 4], -1.0, 1.0, &mut rng).unwrap();
     let contact = Tensor::from_vec(vec![1.0, 0.0], &[2, 1]).unwrap();
-    let input = TactileInput {
-        left_image: &b.left,
-        right_image: &b.right,
-        left_markers: &markers,
-        right_markers: &markers,
-        contact: &contact,
-    };
+    let input = tactile_input(&b, &markers, &contact);
     let out = enc.encode(&input, Mode::Train).unwrap();
     let pose = out.pose.clone().unwrap();
     assert!(
@@ -248,16 +247,8 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
             .iter()
             .all(|v| *v == 0.0)
     );
-    let loss = out
-        .f_pose
-        .unwrap()
-        .add(&out.f_contact.unwrap())
-        .unwrap()
-        .square()
-        .unwrap()
-        .sum_all()
-        .unwrap();
-    let grads = loss.backward().unwrap();
+    let features = out.f_pose.unwrap().add(&out.f_contact.unwrap()).unwrap();
+    let grads = sum_of_squares_gradients(&features);
     for p in policy.all() {
         let frozen = p.name().starts_with("tactile.pose_estimator.");
         assert_eq!(
@@ -279,12 +270,12 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
             .unwrap()
             .bit_eq(&before)
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn pose_checkpoint_errors_name_the_file() {
-    let dir = std::env::temp_dir().join(format!("poco-pose-missing-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("missing");
     let store = ParamStore::new(0);
     let err = PoseEstimator::load(&dir, &store.root())
         .err()
@@ -306,26 +297,14 @@ fn without_pose_estimator_and_contact_only_encoders_train_end_to_end() {
     let b = batch(2, &mut rng);
     let markers = Tensor::rand_uniform(&[2, 5, 4], -1.0, 1.0, &mut rng).unwrap();
     let contact = Tensor::zeros(&[2, 1]).unwrap();
-    let input = TactileInput {
-        left_image: &b.left,
-        right_image: &b.right,
-        left_markers: &markers,
-        right_markers: &markers,
-        contact: &contact,
-    };
+    let input = tactile_input(&b, &markers, &contact);
     let out = enc.encode(&input, Mode::Train).unwrap();
     assert!(out.pose.is_none());
     let f_image = out.f_pose.unwrap();
     assert_eq!(f_image.dims(), &[2, 4]);
     // No contact gate: the image feature is not zeroed when c = 0.
     assert!(f_image.data().iter().any(|v| *v != 0.0));
-    let grads = f_image
-        .square()
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
+    let grads = sum_of_squares_gradients(&f_image);
     for p in store.under("wo.image") {
         if p.kind() == poco_tensor::ParamKind::Trainable {
             assert!(grads.get(&p).is_some(), "{} received no gradient", p.name());
@@ -346,7 +325,6 @@ fn pose_estimator_and_its_gradients_match_pytorch_in_evaluation_mode() {
     // bench/torch_encoders.py: torchvision ResNet-18 layout at width 8, CLIP's
     // AttentionPool2d with 2 heads, gated fusion, head 16→12→6; BatchNorm running statistics
     // and affine parameters perturbed.
-    let fx = common::read_fixture(include_bytes!("fixtures/pose_estimator_tiny.safetensors"));
     let store = ParamStore::new(0);
     let config = PoseEstimatorConfig {
         image: TactileImageEncoderConfig {
@@ -360,17 +338,9 @@ fn pose_estimator_and_its_gradients_match_pytorch_in_evaluation_mode() {
         ..PoseEstimatorConfig::default()
     };
     let estimator = PoseEstimator::new(&store.root(), config).unwrap();
-    common::load_into(&store, &fx);
-    let out = estimator
-        .forward_scaled(
-            &common::tensor(&fx, "fixture.input0"),
-            &common::tensor(&fx, "fixture.input1"),
-            Mode::Eval,
-        )
-        .unwrap();
-    let d = out
-        .max_abs_diff(&common::tensor(&fx, "fixture.output"))
-        .unwrap();
-    assert!(d < 2e-5, "pose estimator differs from PyTorch by {d}");
-    common::assert_gradients_match(&store, &fx, &out);
+    let fixture = include_bytes!("fixtures/pose_estimator_tiny.safetensors");
+    assert_matches_fixture(&store, fixture, 2e-5, "pose estimator", |fx| {
+        let (left, right) = (tensor(fx, "fixture.input0"), tensor(fx, "fixture.input1"));
+        estimator.forward_scaled(&left, &right, Mode::Eval).unwrap()
+    });
 }

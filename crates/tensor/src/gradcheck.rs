@@ -8,7 +8,7 @@
 //! what is left is f32 rounding in the forward pass, of order 1e-7·|L|/h. An element passes
 //! when |analytic − numeric| ≤ atol + rtol·|numeric|.
 
-use crate::autograd::no_grad;
+use crate::autograd::{Gradients, no_grad};
 use crate::error::{Result, TensorError};
 use crate::param::Param;
 use crate::rng::Rng;
@@ -38,12 +38,23 @@ impl Default for GradCheck {
     }
 }
 
-fn projection(y: &Tensor, r: &[f32]) -> f64 {
+pub(crate) fn projection(y: &Tensor, r: &[f32]) -> f64 {
     y.data()
         .iter()
         .zip(r)
         .map(|(&a, &b)| a as f64 * b as f64)
         .sum()
+}
+
+/// The random projection direction `r` for `y` and the gradients of `L = Σ y·r`.
+pub(crate) fn projected_backward(y: &Tensor, seed: u64) -> Result<(Vec<f32>, Gradients)> {
+    let mut rng = Rng::new(seed);
+    let r: Vec<f32> = (0..y.numel())
+        .map(|_| rng.uniform_range(-1.0, 1.0))
+        .collect();
+    let rt = Tensor::from_vec(r.clone(), y.dims())?;
+    let grads = y.mul(&rt)?.sum_all()?.backward()?;
+    Ok((r, grads))
 }
 
 fn fail(what: String) -> TensorError {
@@ -63,13 +74,7 @@ pub fn check_gradients(
     cfg: GradCheck,
 ) -> Result<()> {
     let leaves: Vec<Tensor> = inputs.iter().map(|t| t.with_grad()).collect();
-    let y = f(&leaves)?;
-    let mut rng = Rng::new(cfg.seed);
-    let r: Vec<f32> = (0..y.numel())
-        .map(|_| rng.uniform_range(-1.0, 1.0))
-        .collect();
-    let rt = Tensor::from_vec(r.clone(), y.dims())?;
-    let grads = y.mul(&rt)?.sum_all()?.backward()?;
+    let (r, grads) = projected_backward(&f(&leaves)?, cfg.seed)?;
     for (k, leaf) in leaves.iter().enumerate() {
         let analytic = grads
             .wrt(leaf)
@@ -103,39 +108,7 @@ pub fn check_param_gradients(
     params: &[Param],
     cfg: GradCheck,
 ) -> Result<()> {
-    let y = f()?;
-    let mut rng = Rng::new(cfg.seed);
-    let r: Vec<f32> = (0..y.numel())
-        .map(|_| rng.uniform_range(-1.0, 1.0))
-        .collect();
-    let rt = Tensor::from_vec(r.clone(), y.dims())?;
-    let grads = y.mul(&rt)?.sum_all()?.backward()?;
-    for p in params {
-        let analytic = grads
-            .get(p)
-            .map(|g| g.to_vec())
-            .unwrap_or_else(|| vec![0.0; p.numel()]);
-        let base = p.detached();
-        let bv = base.to_vec();
-        for i in 0..bv.len() {
-            let eval = |value: f32| -> Result<f64> {
-                let mut v = bv.clone();
-                v[i] = value;
-                p.set_data(v)?;
-                let out = no_grad(&f).map(|y| projection(&y, &r));
-                p.set(&base)?;
-                out
-            };
-            let numeric = numeric_derivative(eval, bv[i], cfg.step)?;
-            compare(
-                &format!("{} element {i}", p.name()),
-                analytic[i] as f64,
-                numeric,
-                &cfg,
-            )?;
-        }
-    }
-    Ok(())
+    check_param_gradients_sampled(f, params, cfg, usize::MAX)
 }
 
 /// Like [`check_param_gradients`], but checks only `per_param` elements of each parameter,
@@ -147,13 +120,7 @@ pub fn check_param_gradients_sampled(
     cfg: GradCheck,
     per_param: usize,
 ) -> Result<()> {
-    let y = f()?;
-    let mut rng = Rng::new(cfg.seed);
-    let r: Vec<f32> = (0..y.numel())
-        .map(|_| rng.uniform_range(-1.0, 1.0))
-        .collect();
-    let rt = Tensor::from_vec(r.clone(), y.dims())?;
-    let grads = y.mul(&rt)?.sum_all()?.backward()?;
+    let (r, grads) = projected_backward(&f()?, cfg.seed)?;
     for p in params {
         let analytic = grads
             .get(p)

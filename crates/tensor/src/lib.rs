@@ -24,6 +24,8 @@
 //!   `save_under` / `load_under` for a sub-model), [`save_tensors`] / [`load_tensors`] for
 //!   optimiser and EMA state.
 //! - [`gradcheck`]: finite-difference gradient checks for layers built on this crate.
+//! - `testing` (feature `testing`, for other crates' tests): PyTorch fixture loading and a
+//!   kink-aware gradient check.
 //!
 //! ## Cheat-sheet
 //!
@@ -55,11 +57,10 @@
 //! store.freeze("down_modules")?;                           // no gradients below this prefix
 //! let inference = no_grad(|| head.forward_t(&h.mean(&[2], false)?, Mode::Eval))?;
 //! assert!(!inference.tracks_grad());
-//! # let dir = std::env::temp_dir().join(format!("poco-tensor-doc-{}", std::process::id()));
-//! # std::fs::create_dir_all(&dir).unwrap();
+//! # let tmp = tempfile::tempdir().unwrap();
+//! # let dir = tmp.path();
 //! store.save(dir.join("model.safetensors"))?;             // atomic; names = PyTorch state dict
 //! store.load(dir.join("model.safetensors"))?;             // checks every name and shape
-//! # std::fs::remove_dir_all(&dir).unwrap();
 //! # Ok(())
 //! # }
 //! ```
@@ -108,6 +109,8 @@ pub mod nn;
 pub mod optim;
 pub mod profile;
 pub mod simd;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
 
 pub use autograd::{Gradients, is_grad_enabled, no_grad};
 pub use checkpoint::{

@@ -2,35 +2,9 @@
 #![allow(dead_code)]
 
 use std::borrow::Cow;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::path::Path;
 
-use poco_data::{Episode, EpisodeWriter, WriterOptions};
-
-/// A directory under the system temp dir, removed when dropped.
-pub struct TempDir(pub PathBuf);
-
-impl TempDir {
-    pub fn new(label: &str) -> Self {
-        static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir =
-            std::env::temp_dir().join(format!("poco-data-{label}-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-
-    pub fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use poco_data::{DataError, Episode, EpisodeWriter, Location, WriterOptions};
 
 pub fn write_episodes(path: &Path, episodes: &[Episode], options: WriterOptions) {
     let mut writer = EpisodeWriter::create_with_options(path, options).unwrap();
@@ -40,11 +14,45 @@ pub fn write_episodes(path: &Path, episodes: &[Episode], options: WriterOptions)
     writer.finish().unwrap();
 }
 
+/// Writes a pose file holding `synthetic_pose_sequence(0, 2)`.
+pub fn write_pose_sequence(path: &Path) {
+    let mut writer = poco_data::PoseSequenceWriter::create(path).unwrap();
+    writer
+        .write_sequence(&poco_data::testing::synthetic_pose_sequence(0, 2))
+        .unwrap();
+    writer.finish().unwrap();
+}
+
 /// Bit-exact equality: `Debug` prints every f32 in its shortest round-trip form and tells `-0.0`
 /// from `0.0`, which `PartialEq` does not.
 pub fn assert_bit_identical<T: std::fmt::Debug>(a: &T, b: &T) {
     let (a, b) = (format!("{a:?}"), format!("{b:?}"));
     assert!(a == b, "values differ:\n{a}\n---\n{b}");
+}
+
+/// Asserts that `err` is [`DataError::Invalid`] on `channel` at `location`, its reason
+/// containing `needle` and its message naming the channel.
+pub fn expect_invalid(err: DataError, channel: &str, location: Location, needle: &str) {
+    let text = err.to_string();
+    assert!(text.contains(channel), "{text}");
+    match err {
+        DataError::Invalid {
+            channel: c,
+            location: l,
+            reason,
+            ..
+        } => {
+            assert_eq!(c, channel, "{text}");
+            assert_eq!(l, location, "{text}");
+            assert!(reason.contains(needle), "{text}");
+        }
+        other => panic!("expected Invalid on {channel}, got: {other}"),
+    }
+}
+
+/// The location of step `step` of episode `episode`.
+pub fn step(episode: usize, step: usize) -> Location {
+    Location::Step { episode, step }
 }
 
 /// What to do with one message when rewriting a file.

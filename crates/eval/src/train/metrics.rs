@@ -4,11 +4,10 @@
 use std::io::Write;
 use std::path::Path;
 
-use plotters::style::{BLUE, RED};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result};
-use crate::plot::{Series, line_chart_png};
+use crate::plot::loss_curve_png;
 use crate::policy::write_atomic;
 
 /// The metrics file of a run.
@@ -116,27 +115,8 @@ pub(crate) fn plot(run_dir: &Path, history: &[EpochMetrics], name: &str) -> Resu
         .iter()
         .filter_map(|m| m.val_loss.map(|l| (m.epoch as f64, f64::from(l))))
         .collect();
-    let tmp = run_dir.join(format!("loss.tmp-{}.png", std::process::id()));
-    line_chart_png(
-        &tmp,
-        &format!("{name}: training loss"),
-        "epoch",
-        "loss",
-        &[
-            Series {
-                label: "train",
-                points: &train,
-                color: BLUE,
-            },
-            Series {
-                label: "validation",
-                points: &val,
-                color: RED,
-            },
-        ],
-    )?;
-    let path = run_dir.join(PLOT_FILE);
-    std::fs::rename(&tmp, &path).map_err(|e| EvalError::io(&path, "rename into place", e))
+    let title = format!("{name}: training loss");
+    loss_curve_png(&run_dir.join(PLOT_FILE), &title, &train, Some(&val))
 }
 
 /// Writes `summary.json`.

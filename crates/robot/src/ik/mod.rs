@@ -116,6 +116,46 @@ impl IkChain {
     }
 }
 
+/// The range checks both solvers' settings share, in this order: every `positive` value
+/// positive and finite, the two error clamps (position, rotation) positive (infinity turns
+/// clamping off), the error damping non-negative and finite.
+pub(crate) fn check_shared_settings(
+    positive: &[(&'static str, f64)],
+    error_clamp_position: f64,
+    error_clamp_rotation: f64,
+    error_damping: f64,
+) -> Result<(), IkError> {
+    for &(field, value) in positive {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(IkError::InvalidSettings {
+                field,
+                value,
+                reason: "must be positive and finite",
+            });
+        }
+    }
+    for (field, value) in [
+        ("error_clamp_position", error_clamp_position),
+        ("error_clamp_rotation", error_clamp_rotation),
+    ] {
+        if value.is_nan() || value <= 0.0 {
+            return Err(IkError::InvalidSettings {
+                field,
+                value,
+                reason: "must be positive (infinity turns clamping off)",
+            });
+        }
+    }
+    if !(error_damping.is_finite() && error_damping >= 0.0) {
+        return Err(IkError::InvalidSettings {
+            field: "error_damping",
+            value: error_damping,
+            reason: "must be non-negative and finite",
+        });
+    }
+    Ok(())
+}
+
 /// Checks that a pose contains only finite numbers.
 pub(crate) fn check_target(target: &Isometry3<f64>) -> Result<(), IkError> {
     let finite = target.translation.vector.iter().all(|v| v.is_finite())

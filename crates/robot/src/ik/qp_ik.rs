@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector, Isometry3, Vector6};
 
 use super::step::{StepMethod, StepWeights, solve_step, weighted_error};
-use super::{IkChain, IkSolution, check_seed, check_target, pose_error};
+use super::{IkChain, IkSolution, check_seed, check_shared_settings, check_target, pose_error};
 use crate::IkSolver;
 use crate::error::IkError;
 use crate::model::LinkId;
@@ -90,34 +90,12 @@ impl QpIkSettings {
             ("max_step", self.max_step),
             ("damping", self.damping),
         ];
-        for (field, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(IkError::InvalidSettings {
-                    field,
-                    value,
-                    reason: "must be positive and finite",
-                });
-            }
-        }
-        for (field, value) in [
-            ("error_clamp_position", self.error_clamp_position),
-            ("error_clamp_rotation", self.error_clamp_rotation),
-        ] {
-            if value.is_nan() || value <= 0.0 {
-                return Err(IkError::InvalidSettings {
-                    field,
-                    value,
-                    reason: "must be positive (infinity turns clamping off)",
-                });
-            }
-        }
-        if !(self.error_damping.is_finite() && self.error_damping >= 0.0) {
-            return Err(IkError::InvalidSettings {
-                field: "error_damping",
-                value: self.error_damping,
-                reason: "must be non-negative and finite",
-            });
-        }
+        check_shared_settings(
+            &positive,
+            self.error_clamp_position,
+            self.error_clamp_rotation,
+            self.error_damping,
+        )?;
         for (field, value) in [
             ("max_iterations", self.max_iterations),
             ("stall_iterations", self.stall_iterations),
@@ -341,7 +319,8 @@ impl QpIk {
         let mut best_weighted = f64::INFINITY;
         let mut since_progress = 0;
         let mut last_unconstrained = None;
-        for _ in 0..s.max_iterations {
+        // `max_iterations` steps, each after a convergence check, and a last check after them.
+        for iteration in 0..=s.max_iterations {
             let pose = chain.evaluate(robot, &q, &mut jac);
             let e = pose_error(&pose, target);
             let (position_error, rotation_error) =
@@ -355,6 +334,15 @@ impl QpIk {
                 }));
             }
             let weighted = weighted_error(&weights, &e);
+            if iteration == s.max_iterations {
+                return Ok(Err(Attempt {
+                    q,
+                    position_error,
+                    rotation_error,
+                    weighted,
+                    unconstrained: last_unconstrained,
+                }));
+            }
             if weighted < 0.99 * best_weighted {
                 best_weighted = weighted;
                 since_progress = 0;
@@ -393,25 +381,7 @@ impl QpIk {
             }
             last_unconstrained = Some(step.unconstrained);
         }
-        let pose = chain.evaluate(robot, &q, &mut jac);
-        let e = pose_error(&pose, target);
-        let (position_error, rotation_error) =
-            (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm());
-        if position_error <= s.position_tolerance && rotation_error <= s.rotation_tolerance {
-            return Ok(Ok(IkSolution {
-                q,
-                position_error,
-                rotation_error,
-                iterations: stats.iterations,
-            }));
-        }
-        Ok(Err(Attempt {
-            q,
-            position_error,
-            rotation_error,
-            weighted: weighted_error(&weights, &e),
-            unconstrained: last_unconstrained,
-        }))
+        unreachable!("the loop returns at its last iteration")
     }
 }
 

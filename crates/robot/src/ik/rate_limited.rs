@@ -4,7 +4,7 @@ use nalgebra::{DMatrix, DVector, Isometry3};
 
 use super::qp_ik::clamp_error;
 use super::step::{StepWeights, solve_step};
-use super::{IkChain, check_seed, check_target, pose_error};
+use super::{IkChain, check_seed, check_shared_settings, check_target, pose_error};
 use crate::error::IkError;
 use crate::model::LinkId;
 use crate::robot::Robot;
@@ -54,39 +54,18 @@ impl Default for RateLimitedIkSettings {
 impl RateLimitedIkSettings {
     /// Checks every field's range.
     pub fn validate(&self) -> Result<(), IkError> {
-        for (field, value) in [
+        let positive = [
             ("position_weight", self.position_weight),
             ("rotation_weight", self.rotation_weight),
             ("damping", self.damping),
             ("default_velocity", self.default_velocity),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(IkError::InvalidSettings {
-                    field,
-                    value,
-                    reason: "must be positive and finite",
-                });
-            }
-        }
-        for (field, value) in [
-            ("error_clamp_position", self.error_clamp_position),
-            ("error_clamp_rotation", self.error_clamp_rotation),
-        ] {
-            if value.is_nan() || value <= 0.0 {
-                return Err(IkError::InvalidSettings {
-                    field,
-                    value,
-                    reason: "must be positive (infinity turns clamping off)",
-                });
-            }
-        }
-        if !(self.error_damping.is_finite() && self.error_damping >= 0.0) {
-            return Err(IkError::InvalidSettings {
-                field: "error_damping",
-                value: self.error_damping,
-                reason: "must be non-negative and finite",
-            });
-        }
+        ];
+        check_shared_settings(
+            &positive,
+            self.error_clamp_position,
+            self.error_clamp_rotation,
+            self.error_damping,
+        )?;
         if !(self.velocity_scale > 0.0 && self.velocity_scale <= 1.0) {
             return Err(IkError::InvalidSettings {
                 field: "velocity_scale",

@@ -241,6 +241,19 @@ fn parallel_chunks(g: &Geom, o: usize, chunks: usize) -> bool {
 /// Multiply-adds from which a convolution is spread over threads.
 const PAR_WORK: usize = 1 << 21;
 
+/// Runs `run(chunk index, chunk)` on the `step`-long chunks of `out`, over threads when `par`.
+fn for_each_chunk(out: &mut [f32], step: usize, par: bool, run: impl Fn(usize, &mut [f32]) + Sync) {
+    if par {
+        out.par_chunks_mut(step)
+            .enumerate()
+            .for_each(|(ci, c)| run(ci, c));
+    } else {
+        out.chunks_mut(step)
+            .enumerate()
+            .for_each(|(ci, c)| run(ci, c));
+    }
+}
+
 /// Forward convolution: `y [b, o, ho·wo] = w [o, k] ⋆ x` (+ bias), chunk by chunk.
 fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
     let (k, hw) = (g.k(), g.hw_out());
@@ -281,16 +294,7 @@ fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> V
             scatter_channel_major(&t, nb, o, hw, bias, ychunk);
         }
     };
-    let step = (per * o * hw).max(1);
-    if par {
-        y.par_chunks_mut(step)
-            .enumerate()
-            .for_each(|(ci, c)| run(ci, c));
-    } else {
-        y.chunks_mut(step)
-            .enumerate()
-            .for_each(|(ci, c)| run(ci, c));
-    }
+    for_each_chunk(&mut y, (per * o * hw).max(1), par, run);
     y
 }
 
@@ -337,16 +341,7 @@ fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
         );
         col2im_add(&dcol, g, nb, dxchunk);
     };
-    let step = (per * img).max(1);
-    if par {
-        dx.par_chunks_mut(step)
-            .enumerate()
-            .for_each(|(ci, c)| run(ci, c));
-    } else {
-        dx.chunks_mut(step)
-            .enumerate()
-            .for_each(|(ci, c)| run(ci, c));
-    }
+    for_each_chunk(&mut dx, (per * img).max(1), par, run);
     dx
 }
 

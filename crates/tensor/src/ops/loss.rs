@@ -22,85 +22,72 @@ fn check_same(op: &'static str, a: &Tensor, b: &Tensor) -> Result<()> {
     Ok(())
 }
 
+/// `mean(term(p − t))` over matching elements of `pred` and `target`, the op `op`; its gradient
+/// with respect to the prediction is `grad(scale·g/n, p − t)` per element, and the negation of
+/// that with respect to the target.
+fn mean_loss(
+    pred: &Tensor,
+    target: &Tensor,
+    op: &'static str,
+    term: fn(f32) -> f64,
+    scale: f32,
+    grad: fn(f32, f32) -> f32,
+) -> Result<Tensor> {
+    check_same(op, pred, target)?;
+    let n = pred.numel();
+    let acc: f64 = pred
+        .data()
+        .iter()
+        .zip(target.data())
+        .map(|(&p, &t)| term(p - t))
+        .sum();
+    let v = (acc / n as f64) as f32;
+    if !tracking(&[pred, target]) {
+        return Ok(Tensor::scalar(v));
+    }
+    Ok(Tensor::from_op(
+        vec![v],
+        Shape::scalar(),
+        op,
+        vec![pred.clone(), target.clone()],
+        Box::new(move |g, ins, needs| {
+            let s = scale * g[0] / n as f32;
+            let d: Vec<f32> = ins[0]
+                .data()
+                .iter()
+                .zip(ins[1].data())
+                .map(|(&p, &t)| grad(s, p - t))
+                .collect();
+            let gt = needs[1].then(|| d.iter().map(|v| -v).collect());
+            Ok(vec![needs[0].then_some(d), gt])
+        }),
+    ))
+}
+
 impl Tensor {
     /// Mean squared error `mean((self − target)²)` (PyTorch `mse_loss`, reduction "mean").
     /// Shapes must match exactly (no silent broadcasting).
     pub fn mse_loss(&self, target: &Tensor) -> Result<Tensor> {
-        check_same("mse_loss", self, target)?;
-        let n = self.numel();
-        let acc: f64 = self
-            .data()
-            .iter()
-            .zip(target.data())
-            .map(|(&p, &t)| {
-                let d = (p - t) as f64;
-                d * d
-            })
-            .sum();
-        let v = (acc / n as f64) as f32;
-        if !tracking(&[self, target]) {
-            return Ok(Tensor::scalar(v));
-        }
-        Ok(Tensor::from_op(
-            vec![v],
-            Shape::scalar(),
-            "mse_loss",
-            vec![self.clone(), target.clone()],
-            Box::new(move |g, ins, needs| {
-                let s = 2.0 * g[0] / n as f32;
-                let d: Vec<f32> = ins[0]
-                    .data()
-                    .iter()
-                    .zip(ins[1].data())
-                    .map(|(&p, &t)| s * (p - t))
-                    .collect();
-                let gt = needs[1].then(|| d.iter().map(|v| -v).collect());
-                Ok(vec![needs[0].then_some(d), gt])
-            }),
-        ))
+        let square = |e: f32| {
+            let d = e as f64;
+            d * d
+        };
+        mean_loss(self, target, "mse_loss", square, 2.0, |s, e| s * e)
     }
 
     /// Mean absolute error `mean(|self − target|)` (PyTorch `l1_loss`); the gradient at a
     /// zero difference is 0.
     pub fn l1_loss(&self, target: &Tensor) -> Result<Tensor> {
-        check_same("l1_loss", self, target)?;
-        let n = self.numel();
-        let acc: f64 = self
-            .data()
-            .iter()
-            .zip(target.data())
-            .map(|(&p, &t)| (p - t).abs() as f64)
-            .sum();
-        let v = (acc / n as f64) as f32;
-        if !tracking(&[self, target]) {
-            return Ok(Tensor::scalar(v));
-        }
-        Ok(Tensor::from_op(
-            vec![v],
-            Shape::scalar(),
-            "l1_loss",
-            vec![self.clone(), target.clone()],
-            Box::new(move |g, ins, needs| {
-                let s = g[0] / n as f32;
-                let d: Vec<f32> = ins[0]
-                    .data()
-                    .iter()
-                    .zip(ins[1].data())
-                    .map(|(&p, &t)| {
-                        let e = p - t;
-                        if e > 0.0 {
-                            s
-                        } else if e < 0.0 {
-                            -s
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect();
-                let gt = needs[1].then(|| d.iter().map(|v| -v).collect());
-                Ok(vec![needs[0].then_some(d), gt])
-            }),
-        ))
+        let sign = |s: f32, e: f32| {
+            if e > 0.0 {
+                s
+            } else if e < 0.0 {
+                -s
+            } else {
+                0.0
+            }
+        };
+        mean_loss(self, target, "l1_loss", |e| e.abs() as f64, 1.0, sign)
     }
 
     /// Inverted dropout: zeroes each element with probability `p` and scales the rest by

@@ -1,13 +1,6 @@
 use super::*;
 use crate::nn::{BatchNorm2d, Linear, Mode, ModuleT};
 use crate::{ParamStore, load_tensors, save_tensors};
-use std::path::PathBuf;
-
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("poco-tensor-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn model(seed: u64) -> (ParamStore, Linear, BatchNorm2d) {
     let store = ParamStore::new(seed);
@@ -19,7 +12,8 @@ fn model(seed: u64) -> (ParamStore, Linear, BatchNorm2d) {
 
 #[test]
 fn checkpoint_round_trip_restores_every_tensor_bit_exactly() {
-    let dir = tmp_dir("roundtrip");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("model.safetensors");
     let (a, _, bn) = model(1);
     bn.forward_t(&randn(&[4, 2, 3, 3], 1, 1.0), Mode::Train)
@@ -49,18 +43,18 @@ fn checkpoint_round_trip_restores_every_tensor_bit_exactly() {
         "{header}"
     );
     // No temporary file is left behind.
-    let left: Vec<_> = std::fs::read_dir(&dir)
+    let left: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
         .filter_map(|e| e.ok())
         .map(|e| e.file_name())
         .collect();
     assert_eq!(left.len(), 1, "{left:?}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn sub_model_saves_and_loads_under_a_prefix() {
-    let dir = tmp_dir("prefix");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("head.safetensors");
     let (a, _, _) = model(1);
     a.save_under(&path, "head").unwrap();
@@ -84,12 +78,12 @@ fn sub_model_saves_and_loads_under_a_prefix() {
             .detached()
             .bit_eq(&Tensor::zeros(&[2]).unwrap())
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn truncated_corrupt_and_mismatched_checkpoints_give_named_errors() {
-    let dir = tmp_dir("bad");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("model.safetensors");
     let (a, _, _) = model(1);
     a.save(&path).unwrap();
@@ -156,13 +150,13 @@ fn truncated_corrupt_and_mismatched_checkpoints_give_named_errors() {
     assert!(e.contains("absent.safetensors"), "{e}");
     // Failed loads changed nothing.
     assert!(b.get("head.fc.weight").unwrap().detached().bit_eq(&before));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn optimiser_and_ema_state_survive_a_file_round_trip() {
     use crate::optim::{AdamW, AdamWConfig, Ema, EmaConfig};
-    let dir = tmp_dir("optstate");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let (store, fc, _) = model(4);
     let mut opt = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
     let mut ema = Ema::new(&store, EmaConfig::default()).unwrap();
@@ -193,7 +187,6 @@ fn optimiser_and_ema_state_survive_a_file_round_trip() {
         assert_eq!(na, nb);
         assert!(ta.bit_eq(tb), "{na}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A safetensors file with `header` (JSON) and `data` bytes, written as is.
@@ -204,29 +197,34 @@ fn raw_file(path: &std::path::Path, header: &str, data: &[u8]) {
     std::fs::write(path, bytes).unwrap();
 }
 
+/// Writes [`raw_file`] and returns the error that loading it gives.
+fn raw_file_error(path: &std::path::Path, header: &str, data: &[u8]) -> String {
+    raw_file(path, header, data);
+    load_tensors(path).unwrap_err().to_string()
+}
+
 #[test]
 fn declared_sizes_are_checked_against_the_file_before_any_data_is_read() {
-    let dir = tmp_dir("declared");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     // A header claiming 2^30 floats (4 GiB) over 16 bytes of data: refused from the header.
     let huge = dir.join("huge.safetensors");
-    raw_file(
+    let e = raw_file_error(
         &huge,
         r#"{"w":{"dtype":"F32","shape":[1073741824],"data_offsets":[0,4294967296]}}"#,
         &[0u8; 16],
     );
-    let e = load_tensors(&huge).unwrap_err().to_string();
     assert!(
         e.contains("huge.safetensors") && e.contains("4294967296 data bytes, the file holds 16"),
         "{e}"
     );
     // A shape whose size disagrees with its offsets, and one whose element count overflows.
     let lying = dir.join("lying.safetensors");
-    raw_file(
+    let e = raw_file_error(
         &lying,
         r#"{"w":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}}"#,
         &[0u8; 8],
     );
-    let e = load_tensors(&lying).unwrap_err().to_string();
     assert!(e.contains("tensor `w` of shape [3]"), "{e}");
     raw_file(
         &lying,
@@ -236,12 +234,11 @@ fn declared_sizes_are_checked_against_the_file_before_any_data_is_read() {
     assert!(load_tensors(&lying).is_err());
     // A gap between tensors, and a header longer than the file.
     let gap = dir.join("gap.safetensors");
-    raw_file(
+    let e = raw_file_error(
         &gap,
         r#"{"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"b":{"dtype":"F32","shape":[1],"data_offsets":[8,12]}}"#,
         &[0u8; 12],
     );
-    let e = load_tensors(&gap).unwrap_err().to_string();
     assert!(e.contains("tensor `b` starts at byte 8"), "{e}");
     let mut short = (1_000_000u64).to_le_bytes().to_vec();
     short.extend_from_slice(b"{}");
@@ -253,12 +250,11 @@ fn declared_sizes_are_checked_against_the_file_before_any_data_is_read() {
     );
     // An element type poco does not read is refused by name, before its data.
     let half = dir.join("half.safetensors");
-    raw_file(
+    let e = raw_file_error(
         &half,
         r#"{"h":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}}"#,
         &[0u8; 4],
     );
-    let e = load_tensors(&half).unwrap_err().to_string();
     assert!(e.contains("tensor `h` has dtype F16"), "{e}");
     // A well-formed file loads, metadata and all.
     let ok = dir.join("ok.safetensors");
@@ -273,12 +269,12 @@ fn declared_sizes_are_checked_against_the_file_before_any_data_is_read() {
     assert_eq!(t.len(), 2);
     assert_eq!((t[0].0.as_str(), t[0].1.to_vec()), ("a", vec![1.5]));
     assert_eq!((t[1].0.as_str(), t[1].1.to_vec()), ("n", vec![-7.0]));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn a_sparse_file_claiming_gigabytes_is_refused_by_shape_without_reading_it() {
-    let dir = tmp_dir("sparse");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("model.safetensors");
     let (a, _, _) = model(1);
     // `head.fc.weight` declared as [2, 300_000_000] (2.4 GB) in a sparse file of that length.
@@ -306,7 +302,6 @@ fn a_sparse_file_claiming_gigabytes_is_refused_by_shape_without_reading_it() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("1 declared"), "{e}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -183,15 +183,7 @@ fn large_conv2d_matches_direct_summation_and_is_reproducible() {
     let xg = x.with_grad();
     let wg = w.with_grad();
     let run = || {
-        let g = xg
-            .conv2d(&wg, None, 2, 1)
-            .unwrap()
-            .square()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
+        let g = crate::testing::sum_of_squares_gradients(&xg.conv2d(&wg, None, 2, 1).unwrap());
         (g.wrt(&xg).unwrap().clone(), g.wrt(&wg).unwrap().clone())
     };
     let (a1, b1) = run();

@@ -193,28 +193,37 @@ fn fill_model(store: &ParamStore) {
     }
 }
 
+/// The two ResNet-18 variants of the fixtures, by tag.
+const RESNET_NORMS: [(&str, ResNetNorm); 2] = [
+    ("bn", ResNetNorm::BatchNorm),
+    (
+        "gn",
+        ResNetNorm::GroupNorm {
+            channels_per_group: 4,
+        },
+    ),
+];
+
+/// The fixtures' ResNet-18 (width 8, five classes) with `norm`, filled by [`fill_model`].
+fn filled_resnet18(norm: ResNetNorm) -> (ParamStore, ResNet18) {
+    let store = ParamStore::new(0);
+    let cfg = ResNetConfig {
+        base_width: 8,
+        norm,
+        num_classes: Some(5),
+        ..Default::default()
+    };
+    let net = ResNet18::new(&store.root(), cfg).unwrap();
+    fill_model(&store);
+    (store, net)
+}
+
 #[test]
 fn resnet18_matches_pytorch_with_batch_norm_and_group_norm() {
     let fx = fixtures("models.safetensors");
     let x = formula("input", &[2, 3, 32, 32], 1.0);
-    for (tag, norm) in [
-        ("bn", ResNetNorm::BatchNorm),
-        (
-            "gn",
-            ResNetNorm::GroupNorm {
-                channels_per_group: 4,
-            },
-        ),
-    ] {
-        let store = ParamStore::new(0);
-        let cfg = ResNetConfig {
-            base_width: 8,
-            norm,
-            num_classes: Some(5),
-            ..Default::default()
-        };
-        let net = ResNet18::new(&store.root(), cfg).unwrap();
-        fill_model(&store);
+    for (tag, norm) in RESNET_NORMS {
+        let (store, net) = filled_resnet18(norm);
         close(
             &format!("resnet18 {tag} eval"),
             &net.forward_t(&x, Mode::Eval).unwrap(),
@@ -247,24 +256,8 @@ fn resnet18_training_gradients_match_pytorch() {
     let fx = fixtures("models.safetensors");
     let x = formula("grad_input", &[2, 3, 64, 64], 1.0);
     let r = formula("grad_r", &[2, 5], 1.0);
-    for (tag, norm) in [
-        ("bn", ResNetNorm::BatchNorm),
-        (
-            "gn",
-            ResNetNorm::GroupNorm {
-                channels_per_group: 4,
-            },
-        ),
-    ] {
-        let store = ParamStore::new(0);
-        let cfg = ResNetConfig {
-            base_width: 8,
-            norm,
-            num_classes: Some(5),
-            ..Default::default()
-        };
-        let net = ResNet18::new(&store.root(), cfg).unwrap();
-        fill_model(&store);
+    for (tag, norm) in RESNET_NORMS {
+        let (store, net) = filled_resnet18(norm);
         let g = net
             .forward_t(&x, Mode::Train)
             .unwrap()

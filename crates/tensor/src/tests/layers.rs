@@ -2,24 +2,21 @@ use super::*;
 use crate::nn::*;
 use crate::{Init, ParamKind, ParamStore, no_grad};
 
+/// A biased convolution with `stride` and `padding`.
+fn strided(stride: usize, padding: usize) -> ConvConfig {
+    ConvConfig {
+        stride,
+        padding,
+        bias: true,
+    }
+}
+
 #[test]
 fn layer_parameter_names_follow_pytorch_state_dicts() {
     let store = ParamStore::new(0);
     let vb = store.root();
     Conv1d::new(&vb.pp("c1"), 2, 3, 5, ConvConfig::default()).unwrap();
-    ConvTranspose1d::new(
-        &vb.pp("up"),
-        3,
-        2,
-        4,
-        ConvConfig {
-            stride: 2,
-            padding: 1,
-            bias: true,
-        },
-        0,
-    )
-    .unwrap();
+    ConvTranspose1d::new(&vb.pp("up"), 3, 2, 4, strided(2, 1), 0).unwrap();
     LayerNorm::new(&vb.pp("ln"), 4).unwrap();
     GroupNorm::new(&vb.pp("gn"), 2, 4).unwrap();
     BatchNorm2d::new(&vb.pp("bn"), 4).unwrap();
@@ -55,19 +52,7 @@ fn default_initialisation_bounds_match_pytorch() {
     let vb = store.root();
     let fc = Linear::new(&vb.pp("fc"), 64, 300).unwrap();
     let conv = Conv1d::new(&vb.pp("conv"), 8, 300, 5, ConvConfig::default()).unwrap();
-    let up = ConvTranspose1d::new(
-        &vb.pp("up"),
-        16,
-        300,
-        4,
-        ConvConfig {
-            stride: 2,
-            padding: 1,
-            bias: true,
-        },
-        0,
-    )
-    .unwrap();
+    let up = ConvTranspose1d::new(&vb.pp("up"), 16, 300, 4, strided(2, 1), 0).unwrap();
     // Linear/Conv: U(±1/√fan_in) for weight and bias; ConvTranspose: fan_in = Cout·K = 1200.
     for (p, fan_in) in [
         (fc.weight(), 64.0f32),
@@ -197,43 +182,9 @@ fn batch_norm_layer_gradients_match_finite_differences_in_both_modes() {
 fn conv_layers_gradients_match_finite_differences() {
     let store = ParamStore::new(6);
     let vb = store.root();
-    let c1 = Conv1d::new(
-        &vb.pp("c1"),
-        3,
-        4,
-        3,
-        ConvConfig {
-            stride: 1,
-            padding: 1,
-            bias: true,
-        },
-    )
-    .unwrap();
-    let up = ConvTranspose1d::new(
-        &vb.pp("up"),
-        4,
-        2,
-        4,
-        ConvConfig {
-            stride: 2,
-            padding: 1,
-            bias: true,
-        },
-        0,
-    )
-    .unwrap();
-    let c2 = Conv2d::new(
-        &vb.pp("c2"),
-        2,
-        3,
-        3,
-        ConvConfig {
-            stride: 2,
-            padding: 1,
-            bias: true,
-        },
-    )
-    .unwrap();
+    let c1 = Conv1d::new(&vb.pp("c1"), 3, 4, 3, strided(1, 1)).unwrap();
+    let up = ConvTranspose1d::new(&vb.pp("up"), 4, 2, 4, strided(2, 1), 0).unwrap();
+    let c2 = Conv2d::new(&vb.pp("c2"), 2, 3, 3, strided(2, 1)).unwrap();
     let gn = GroupNorm::new(&vb.pp("gn"), 2, 4).unwrap();
     let ln = LayerNorm::new(&vb.pp("ln"), 4).unwrap();
     store

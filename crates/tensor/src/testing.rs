@@ -1,12 +1,30 @@
-#![allow(dead_code)] // each test binary uses a different subset of these helpers
-//! Loads a PyTorch fixture written by `bench/torch_encoders.py` into a `ParamStore`.
+//! Test support shared by poco's crates, behind the `testing` feature: loading the PyTorch
+//! fixtures (safetensors files written by the `bench/torch_*.py` scripts) into a
+//! [`ParamStore`], comparing against them, and a finite-difference gradient check that copes
+//! with the kinks of ReLU and max-pooling.
+//!
+//! Other crates' tests use it through a dev-dependency:
+//!
+//! ```toml
+//! [dev-dependencies]
+//! poco-tensor = { workspace = true, features = ["testing"] }
+//! ```
+//!
+//! Every function here panics on a failed check, with a message naming what failed.
 
 use std::collections::BTreeMap;
 
-use poco_tensor::{ParamStore, Tensor};
+use crate::autograd::{Gradients, no_grad};
+use crate::gradcheck::{projected_backward, projection};
+use crate::param::{Param, ParamStore};
+use crate::tensor::Tensor;
 
-/// Every tensor of a safetensors file, by name: (shape, values).
-pub fn read_fixture(bytes: &[u8]) -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
+/// Every tensor of a fixture file, by name: (shape, values). Names starting with `fixture.`
+/// are inputs, outputs and gradients; the others are the model's parameters.
+pub type Fixture = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
+
+/// Every tensor of a safetensors file, by name (each must be `f32`).
+pub fn read_fixture(bytes: &[u8]) -> Fixture {
     let st = safetensors::SafeTensors::deserialize(bytes).expect("fixture is valid safetensors");
     st.tensors()
         .into_iter()
@@ -24,7 +42,7 @@ pub fn read_fixture(bytes: &[u8]) -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
 
 /// Copies every fixture weight into the store's parameter of the same name, checking that
 /// the two name sets are identical (so the Rust names are exactly PyTorch's) and shapes agree.
-pub fn load_into(store: &ParamStore, fixture: &BTreeMap<String, (Vec<usize>, Vec<f32>)>) {
+pub fn load_into(store: &ParamStore, fixture: &Fixture) {
     let weights: Vec<&String> = fixture
         .keys()
         .filter(|k| !k.starts_with("fixture."))
@@ -45,20 +63,23 @@ pub fn load_into(store: &ParamStore, fixture: &BTreeMap<String, (Vec<usize>, Vec
     }
 }
 
-/// A fixture tensor as a `Tensor`.
-pub fn tensor(fixture: &BTreeMap<String, (Vec<usize>, Vec<f32>)>, name: &str) -> Tensor {
+/// A fixture tensor as a [`Tensor`].
+pub fn tensor(fixture: &Fixture, name: &str) -> Tensor {
     let (shape, values) = &fixture[name];
     Tensor::from_vec(values.clone(), shape).expect("consistent fixture")
+}
+
+/// Asserts that `a` and `b` have the same shape and differ by less than `tol` everywhere.
+pub fn assert_close(a: &Tensor, b: &Tensor, tol: f32, what: &str) {
+    assert_eq!(a.dims(), b.dims(), "{what}");
+    let d = a.max_abs_diff(b).expect("same shape");
+    assert!(d < tol, "{what}: max |diff| {d}");
 }
 
 /// Backpropagates `L = Σ output·direction` (the fixture's direction) and checks every
 /// parameter's gradient against PyTorch's autograd (`fixture.grad.<name>`), relative to the
 /// largest gradient of that parameter.
-pub fn assert_gradients_match(
-    store: &ParamStore,
-    fixture: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
-    output: &Tensor,
-) {
+pub fn assert_gradients_match(store: &ParamStore, fixture: &Fixture, output: &Tensor) {
     let direction = tensor(fixture, "fixture.direction");
     let grads = output
         .mul(&direction)
@@ -80,6 +101,46 @@ pub fn assert_gradients_match(
     }
 }
 
+/// Loads the fixture `bytes` into `store` (which must hold exactly the fixture's parameters),
+/// runs `forward` on it and checks the output against `fixture.output` (to `tol`, see
+/// [`assert_close`]) and the gradients against PyTorch's (see [`assert_gradients_match`]).
+pub fn assert_matches_fixture(
+    store: &ParamStore,
+    bytes: &[u8],
+    tol: f32,
+    what: &str,
+    forward: impl FnOnce(&Fixture) -> Tensor,
+) {
+    let fixture = read_fixture(bytes);
+    load_into(store, &fixture);
+    let output = forward(&fixture);
+    assert_close(&output, &tensor(&fixture, "fixture.output"), tol, what);
+    assert_gradients_match(store, &fixture, &output);
+}
+
+/// The gradients of `L = Σ output²`, a loss that reaches every output element.
+pub fn sum_of_squares_gradients(output: &Tensor) -> Gradients {
+    output
+        .square()
+        .and_then(|t| t.sum_all())
+        .and_then(|l| l.backward())
+        .expect("backward")
+}
+
+/// Asserts that every parameter has a gradient in `grads` and that it is not all zeros.
+pub fn assert_every_gradient_nonzero(grads: &Gradients, params: &[Param]) {
+    for p in params {
+        let g = grads
+            .get(p)
+            .unwrap_or_else(|| panic!("no gradient for {}", p.name()));
+        assert!(
+            g.data().iter().any(|v| *v != 0.0),
+            "zero gradient for {}",
+            p.name()
+        );
+    }
+}
+
 /// Finite-difference check of parameter gradients for networks with ReLU and max-pool kinks.
 ///
 /// `L = Σ f()·r` for a fixed random `r`. Each parameter element is compared with three
@@ -88,35 +149,20 @@ pub fn assert_gradients_match(
 /// ±h all three agree with the gradient; where one does, the central difference mixes the two
 /// slopes but the one-sided difference from the kink-free side still equals the slope at `x`,
 /// which is what backpropagation returns. An element passes when the analytic value is within
-/// `atol + rtol·|numeric|` of the central value or, failing that, of a one-sided value.
-/// Returns `(central, one_sided)`: how many elements passed each way (the caller bounds the
-/// second); a wrong gradient matches none of the three and panics.
+/// `atol + rtol·|numeric|` of the central value or, failing that, of a one-sided value; a wrong
+/// gradient matches none of the three and panics. So that the kinks cannot excuse much, it
+/// also panics unless more than twice as many elements passed by the central difference as by
+/// a one-sided one. Returns `(central, one_sided)`: how many elements passed each way.
 pub fn check_gradients_away_from_kinks(
     f: impl Fn() -> Tensor,
-    params: &[poco_tensor::Param],
+    params: &[Param],
     h: f32,
     atol: f64,
     rtol: f64,
 ) -> (usize, usize) {
-    let y = f();
-    let mut rng = poco_tensor::Rng::new(99);
-    let r: Vec<f32> = (0..y.numel())
-        .map(|_| rng.uniform_range(-1.0, 1.0))
-        .collect();
-    let rt = Tensor::from_vec(r.clone(), y.dims()).expect("shape");
-    let grads = y
-        .mul(&rt)
-        .and_then(|t| t.sum_all())
-        .and_then(|l| l.backward())
-        .expect("backward");
-    let project = |y: &Tensor| -> f64 {
-        y.data()
-            .iter()
-            .zip(&r)
-            .map(|(&a, &b)| a as f64 * b as f64)
-            .sum()
-    };
-    let l0 = poco_tensor::no_grad(|| project(&f()));
+    let (r, grads) = projected_backward(&f(), 99).expect("backward");
+    let project = |y: &Tensor| projection(y, &r);
+    let l0 = no_grad(|| project(&f()));
     let (mut central, mut one_sided) = (0, 0);
     for p in params {
         let analytic = grads
@@ -133,7 +179,7 @@ pub fn check_gradients_away_from_kinks(
                 v[i] = x + step;
                 let real = (v[i] as f64) - (x as f64);
                 p.set_data(v).expect("size");
-                let out = poco_tensor::no_grad(|| project(&f()));
+                let out = no_grad(|| project(&f()));
                 p.set(&base).expect("restore");
                 (out, real)
             };
@@ -160,5 +206,10 @@ pub fn check_gradients_away_from_kinks(
             }
         }
     }
+    // Most elements must be checked by the central difference, away from any kink.
+    assert!(
+        one_sided * 2 < central,
+        "{one_sided} one-sided vs {central} central"
+    );
     (central, one_sided)
 }
