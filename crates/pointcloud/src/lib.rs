@@ -33,6 +33,7 @@ mod crop;
 mod depth;
 mod encoder;
 mod error;
+mod fps;
 mod normalize;
 mod sampling;
 

@@ -80,37 +80,7 @@ pub fn farthest_point_indices(
             });
         }
     };
-    // Squared distance to the chosen set; −1 marks a chosen point so it is never picked again.
-    let mut min_dist = vec![f32::INFINITY; len];
-    let mut chosen = Vec::with_capacity(n);
-    let mut current = first;
-    for _ in 0..n {
-        chosen.push(current);
-        min_dist[current] = -1.0;
-        let c = points[current];
-        let mut best = usize::MAX;
-        let mut best_dist = f32::NEG_INFINITY;
-        for (i, (p, d)) in points.iter().zip(min_dist.iter_mut()).enumerate() {
-            if *d >= 0.0 {
-                let dx = p[0] - c[0];
-                let dy = p[1] - c[1];
-                let dz = p[2] - c[2];
-                let dist = dx * dx + dy * dy + dz * dz;
-                if dist < *d {
-                    *d = dist;
-                }
-                if *d > best_dist {
-                    best_dist = *d;
-                    best = i;
-                }
-            }
-        }
-        if best == usize::MAX {
-            break;
-        }
-        current = best;
-    }
-    Ok(chosen)
+    Ok(crate::fps::indices(points, n, first))
 }
 
 /// Farthest point sampling to exactly `n` points, zero-padding (and reporting it) when the

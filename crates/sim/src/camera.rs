@@ -8,7 +8,7 @@
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use poco_data::RgbImage;
 use poco_pointcloud::{
-    Aabb, DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics, PointCloud, crop,
+    Aabb, DepthImage, DepthKind, FpsStart, PinholeCamera, PinholeIntrinsics, PointCloud, crop,
 };
 use rapier3d::prelude::{QueryFilter, Ray};
 
@@ -253,7 +253,8 @@ pub fn point_cloud(
     let cloud = pinhole(config, pose)?.backproject(&depth)?;
     let inside = crop(&cloud, workspace)?;
     inside.validate()?;
-    let indices = crate::fps::farthest_point_indices(&inside.points, n);
+    let take = n.min(inside.points.len());
+    let indices = poco_pointcloud::farthest_point_indices(&inside.points, take, FpsStart::First)?;
     let mut points: Vec<[f32; 3]> = indices.iter().map(|&i| inside.points[i]).collect();
     pad_by_repeating(&mut points, n);
     Ok(PointCloud::from_points(points))

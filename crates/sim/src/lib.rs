@@ -40,7 +40,6 @@ pub mod camera;
 pub mod env;
 pub mod error;
 pub mod expert;
-pub mod fps;
 pub mod hand;
 pub mod math;
 pub mod pose_data;

@@ -222,14 +222,10 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
         full.len()
     );
     assert_eq!(cloud.len(), 256);
-    // poco-sim's vectorised sampling picks exactly poco-pointcloud's points.
+    // The camera's cloud is poco-pointcloud's farthest point sample of the cropped points.
     let reference =
         poco_pointcloud::farthest_point_sample(&inside, 256, poco_pointcloud::FpsStart::First)
             .unwrap();
-    assert_eq!(
-        poco_sim::fps::farthest_point_indices(&inside.points, 256),
-        reference.indices
-    );
     assert_eq!(cloud.points, reference.cloud.points);
     let ws = *env.workspace();
     assert!(

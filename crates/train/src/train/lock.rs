@@ -51,7 +51,20 @@ impl RunLock {
             .truncate(false)
             .open(path)
             .map_err(|e| EvalError::io(path, "open", e))?;
-        match file.try_lock() {
+        // A holder that lets go is seen within half a second: the lock lives on the open file
+        // description, which a child process being spawned by another thread of this process
+        // shares for the instant between its fork and its exec (Rust opens files close-on-exec,
+        // so the exec'd program never holds it). A real second poco process holds it for its
+        // whole run and is refused after the wait.
+        let mut outcome = file.try_lock();
+        for _ in 0..50 {
+            if !matches!(outcome, Err(TryLockError::WouldBlock)) {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            outcome = file.try_lock();
+        }
+        match outcome {
             Ok(()) => {
                 let pid = std::process::id().to_string();
                 file.set_len(0)

@@ -1,23 +1,24 @@
-//! Farthest point sampling laid out for the simulator's per-step point clouds.
+//! The farthest-point-sampling kernel behind [`crate::farthest_point_indices`] (poco's one FPS:
+//! the data pipeline's and the simulator's per-step clouds).
 //!
-//! [`farthest_point_indices`] returns exactly the indices of
-//! [`poco_pointcloud::farthest_point_indices`] with [`FpsStart::First`](poco_pointcloud::FpsStart)
-//! (same arithmetic, same lowest-index tie-break; a test checks equality on random and rendered
-//! clouds) but keeps the coordinates and running distances in separate arrays and runs each
-//! round as one branch-free pass that updates the distances and tracks, per lane, the maximum
-//! and the first index reaching it — a loop the compiler vectorises (AVX2 when the CPU has it,
-//! chosen at run time). Measured 4–6× faster than the point-by-point loop on the cropped
-//! 64 × 64 and 128 × 128 depth clouds (`cargo bench -p poco-sim --bench sim -- fps`,
-//! docs/benchmarks.md "poco-sim"); before, sampling was over half of a control step.
+//! It gives exactly the indices of the point-by-point loop (same arithmetic, same lowest-index
+//! tie-break; the tests below check equality against that loop on random clouds and on ties)
+//! but keeps the coordinates and running distances in separate arrays and runs each round as
+//! one branch-free pass that updates the distances and tracks, per lane, the maximum and the
+//! first index reaching it — a loop the compiler vectorises (AVX2 when the CPU has it, chosen
+//! at run time). Measured 4–6× faster than the point-by-point loop on the cropped 64 × 64 and
+//! 128 × 128 depth clouds (`cargo bench -p poco-sim --bench sim -- fps`, docs/benchmarks.md
+//! "poco-sim"); before, sampling was over half of a control step.
 
 /// Lanes of the update pass: two AVX2 registers (four SSE2 ones), so the loop keeps several
 /// independent maxima in flight.
 const LANES: usize = 16;
 
-/// Indices of `n` points chosen by farthest point sampling, starting at point 0: repeatedly
-/// take the point whose squared distance to the chosen set is largest, ties to the lowest
-/// index. `n` is clamped to the number of points; the caller checks the points are finite.
-pub fn farthest_point_indices(points: &[[f32; 3]], n: usize) -> Vec<usize> {
+/// Indices of `n` points chosen by farthest point sampling, starting at point `first`:
+/// repeatedly take the point whose squared distance to the chosen set is largest, ties to the
+/// lowest index. `n` is clamped to the number of points; the caller checks the points are
+/// finite and `first` is in range.
+pub(crate) fn indices(points: &[[f32; 3]], n: usize, first: usize) -> Vec<usize> {
     let len = points.len();
     let n = n.min(len);
     let mut chosen = Vec::with_capacity(n);
@@ -38,7 +39,7 @@ pub fn farthest_point_indices(points: &[[f32; 3]], n: usize) -> Vec<usize> {
     for d in &mut min_dist[len..] {
         *d = -1.0;
     }
-    let mut current = 0usize;
+    let mut current = first;
     for _ in 0..n {
         chosen.push(current);
         // A chosen point keeps −1: every real distance is ≥ 0, so the minimum below leaves it.
@@ -129,33 +130,59 @@ fn update_round_kernel(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SimRng;
-    use poco_pointcloud::FpsStart;
 
-    fn reference(points: &[[f32; 3]], n: usize) -> Vec<usize> {
-        poco_pointcloud::farthest_point_indices(points, n.min(points.len()), FpsStart::First)
-            .unwrap()
+    /// The point-by-point loop the kernel must reproduce exactly.
+    fn reference(points: &[[f32; 3]], n: usize, first: usize) -> Vec<usize> {
+        let mut min_dist = vec![f32::INFINITY; points.len()];
+        let mut chosen = Vec::new();
+        let mut current = first;
+        for _ in 0..n.min(points.len()) {
+            chosen.push(current);
+            min_dist[current] = -1.0;
+            let c = points[current];
+            let (mut best, mut best_dist) = (usize::MAX, f32::NEG_INFINITY);
+            for (i, (p, d)) in points.iter().zip(min_dist.iter_mut()).enumerate() {
+                if *d >= 0.0 {
+                    let (dx, dy, dz) = (p[0] - c[0], p[1] - c[1], p[2] - c[2]);
+                    let dist = dx * dx + dy * dy + dz * dz;
+                    if dist < *d {
+                        *d = dist;
+                    }
+                    if *d > best_dist {
+                        best_dist = *d;
+                        best = i;
+                    }
+                }
+            }
+            if best == usize::MAX {
+                break;
+            }
+            current = best;
+        }
+        chosen
     }
 
     #[test]
-    fn fps_indices_equal_poco_pointcloud_on_random_clouds() {
-        let mut rng = SimRng::new(3);
+    fn fps_indices_equal_the_point_by_point_loop_on_random_clouds() {
+        let mut rng = poco_tensor::Rng::new(3);
         for len in [1usize, 2, 7, 8, 9, 63, 500, 2049] {
             let points: Vec<[f32; 3]> = (0..len)
                 .map(|_| [rng.uniform(), rng.uniform() * 0.5, rng.uniform() * 0.1])
                 .collect();
             for n in [1usize, 5, 64, 512] {
-                assert_eq!(
-                    farthest_point_indices(&points, n),
-                    reference(&points, n),
-                    "len {len}, n {n}"
-                );
+                for first in [0, len / 2, len - 1] {
+                    assert_eq!(
+                        indices(&points, n, first),
+                        reference(&points, n, first),
+                        "len {len}, n {n}, first {first}"
+                    );
+                }
             }
         }
     }
 
     #[test]
-    fn fps_ties_and_duplicates_match_poco_pointcloud() {
+    fn fps_ties_and_duplicates_match_the_point_by_point_loop() {
         // A grid with many equal distances and every point duplicated.
         let mut points = Vec::new();
         for i in 0..6 {
@@ -166,8 +193,8 @@ mod tests {
             }
         }
         for n in [10usize, 36, 72, 100] {
-            let fast = farthest_point_indices(&points, n);
-            assert_eq!(fast, reference(&points, n), "n {n}");
+            let fast = indices(&points, n, 0);
+            assert_eq!(fast, reference(&points, n, 0), "n {n}");
             let mut unique = fast.clone();
             unique.sort_unstable();
             unique.dedup();
