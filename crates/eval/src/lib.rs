@@ -9,7 +9,7 @@
 //!   latency, per-episode rows, JSON and Markdown reports;
 //! - [`ablate`]: an ablation grid from one TOML file (collection, pose estimators, trainings,
 //!   evaluations per checkpoint), resumable, with its table and [`charts`];
-//! - [`bench`]: inference latency per action chunk; [`demo`]: the whole loop in minutes.
+//! - [`bench`](mod@bench): inference latency per action chunk; [`demo`]: the whole loop in minutes.
 //!
 //! It composes the crates below it: poco-policy (the policy), poco-train (collection and
 //! training). Their modules are re-exported here under the names poco-eval always gave them

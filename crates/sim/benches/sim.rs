@@ -88,7 +88,16 @@ fn bench_fps(c: &mut Criterion) {
         let points = inside.points.clone();
         let n = 512.min(points.len());
         group.bench_function(format!("{size}x{size}/poco_sim"), |b| {
-            b.iter(|| black_box(poco_pointcloud::farthest_point_indices(&points, n.min(points.len()), poco_pointcloud::FpsStart::First).unwrap()))
+            b.iter(|| {
+                black_box(
+                    poco_pointcloud::farthest_point_indices(
+                        &points,
+                        n.min(points.len()),
+                        poco_pointcloud::FpsStart::First,
+                    )
+                    .unwrap(),
+                )
+            })
         });
         group.bench_function(format!("{size}x{size}/poco_pointcloud"), |b| {
             b.iter(|| black_box(farthest_point_indices(&points, n, FpsStart::First)))

@@ -240,7 +240,7 @@ pub fn pad_by_repeating(points: &mut Vec<[f32; 3]>, n: usize) {
 }
 
 /// Depth render → back-projection → crop to `workspace` → farthest point sampling to `n`
-/// points ([`crate::fps`], identical to poco-pointcloud's), padded by repeating points when
+/// points ([`poco_pointcloud::farthest_point_indices`]), padded by repeating points when
 /// fewer remain ([`pad_by_repeating`]).
 pub fn point_cloud(
     scene: &Scene,

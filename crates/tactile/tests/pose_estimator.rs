@@ -288,8 +288,7 @@ fn pose_checkpoint_round_trips_and_loads_frozen_into_the_dual_branch_encoder() {
             },
             Mode::Eval,
         )
-        .err()
-        .expect("no pose inputs");
+        .expect_err("no pose inputs");
     assert!(e.to_string().contains("pose inputs"), "{e}");
     // Frozen means unchanged by a policy step as well as by evaluation.
     assert!(
