@@ -15,8 +15,9 @@ pub enum Finger {
     Right,
 }
 
-/// Geometry and resolution of one visuotactile sensor.
-#[derive(Clone, Debug, PartialEq)]
+/// Geometry and resolution of one visuotactile sensor (serialised as-is into data files'
+/// metadata and run directories).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SensorSpec {
     /// Width of the gel area seen by the camera, millimetres (along image `u`).
     pub gel_width_mm: f32,
@@ -30,6 +31,13 @@ pub struct SensorSpec {
     pub marker_rows: usize,
     /// Marker columns (along `u`).
     pub marker_cols: usize,
+}
+
+impl SensorSpec {
+    /// Markers per finger (`marker_rows · marker_cols`).
+    pub fn markers(&self) -> usize {
+        self.marker_rows * self.marker_cols
+    }
 }
 
 /// A tactile image `[3, height, width]`, channel-major, values in `[0, 1]`.

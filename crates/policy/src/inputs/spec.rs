@@ -30,7 +30,7 @@ pub struct InputSpec {
     /// RGB image size.
     pub camera_size: usize,
     /// The fingertip sensors' geometry (gel size normalises marker positions).
-    pub sensor: SensorSpecDef,
+    pub sensor: SensorSpec,
     /// Whether the privileged state follows the robot state (the state oracle).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub privileged: bool,
@@ -79,55 +79,6 @@ pub fn privileged_vector(obs: &Observation) -> Result<Vec<f32>> {
     Ok(v)
 }
 
-/// [`SensorSpec`] in a serialisable form (stored in run directories).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SensorSpecDef {
-    /// Gel width, mm.
-    pub gel_width_mm: f32,
-    /// Gel height, mm.
-    pub gel_height_mm: f32,
-    /// Image width, px.
-    pub image_width: usize,
-    /// Image height, px.
-    pub image_height: usize,
-    /// Marker rows.
-    pub marker_rows: usize,
-    /// Marker columns.
-    pub marker_cols: usize,
-}
-
-impl From<&SensorSpec> for SensorSpecDef {
-    fn from(s: &SensorSpec) -> Self {
-        Self {
-            gel_width_mm: s.gel_width_mm,
-            gel_height_mm: s.gel_height_mm,
-            image_width: s.image_width,
-            image_height: s.image_height,
-            marker_rows: s.marker_rows,
-            marker_cols: s.marker_cols,
-        }
-    }
-}
-
-impl SensorSpecDef {
-    /// Back to poco-tactile's type.
-    pub fn to_spec(&self) -> SensorSpec {
-        SensorSpec {
-            gel_width_mm: self.gel_width_mm,
-            gel_height_mm: self.gel_height_mm,
-            image_width: self.image_width,
-            image_height: self.image_height,
-            marker_rows: self.marker_rows,
-            marker_cols: self.marker_cols,
-        }
-    }
-
-    /// Markers per finger.
-    pub fn markers(&self) -> usize {
-        self.marker_rows * self.marker_cols
-    }
-}
-
 impl InputSpec {
     /// What `config` reads, for sensors described by `sensor` (from the data file): derived
     /// from the capabilities of its point-cloud and tactile encoders (a config that does not
@@ -146,7 +97,7 @@ impl InputSpec {
                 Vec::new()
             },
             camera_size: config.image.image_size,
-            sensor: SensorSpecDef::from(sensor),
+            sensor: sensor.clone(),
             privileged: config.state.privileged,
         }
     }
@@ -245,7 +196,7 @@ impl StepInputs {
         }
         let mut markers = Vec::new();
         if spec.markers {
-            let sensor = spec.sensor.to_spec();
+            let sensor = &spec.sensor;
             for (name, reading) in [("left", &obs.tactile.left), ("right", &obs.tactile.right)] {
                 if reading.markers.rows * reading.markers.cols != spec.sensor.markers() {
                     return Err(bad(format!(
@@ -256,7 +207,7 @@ impl StepInputs {
                         spec.sensor.marker_cols
                     )));
                 }
-                markers.extend(marker_features(&reading.markers, &sensor)?);
+                markers.extend(marker_features(&reading.markers, sensor)?);
             }
         }
         let mut tactile = Vec::new();

@@ -30,7 +30,7 @@ pub use poco_policy::inputs::windows;
 pub use poco_policy::inputs::{AffineNormalizer, Normalizer, RANGE_EPS};
 pub use poco_policy::inputs::{Batch, ObsBatch, StepView};
 pub use poco_policy::inputs::{
-    InputSpec, PRIVILEGED_DIM, SensorSpecDef, StepInputs, privileged_vector, quantize_unit,
+    InputSpec, PRIVILEGED_DIM, StepInputs, privileged_vector, quantize_unit,
 };
 pub use poco_policy::inputs::{Window, episode_windows, split_episodes};
 
