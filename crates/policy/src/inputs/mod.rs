@@ -15,7 +15,7 @@ pub mod windows;
 pub use batch::{Batch, ObsBatch, StepView};
 pub use normalizer::{AffineNormalizer, Normalizer, RANGE_EPS};
 pub use spec::{
-    InputSpec, PRIVILEGED_DIM, StepInputs, privileged_min_range, privileged_vector,
-    quantize_unit,
+    InputSpec, PRIVILEGED_DIM, StepInputs, privileged_min_range, privileged_vector, quantize_unit,
+    snap_unit,
 };
 pub use windows::{Window, episode_windows, split_episodes};

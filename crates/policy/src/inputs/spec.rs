@@ -153,6 +153,14 @@ pub fn quantize_unit(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
+/// A value in [0, 1] snapped to the 8-bit grid, as a float: exactly
+/// `f32::from(quantize_unit(v)) / 255.0` (the rounded value is an integer in 0 ..= 255, which
+/// f32 holds exactly), without the byte in between — what inference feeds the pose front end,
+/// so it sees the numbers training did.
+pub fn snap_unit(v: f32) -> f32 {
+    (v.clamp(0.0, 1.0) * 255.0).round() / 255.0
+}
+
 impl StepInputs {
     /// Extracts what `spec` needs from `obs`, checking every size and value.
     pub fn extract(obs: &Observation, spec: &InputSpec) -> Result<Self> {
@@ -273,6 +281,23 @@ fn push_chw(out: &mut Vec<u8>, image: &RgbImage, size: usize, name: &str) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn snapping_equals_quantising_then_decoding_for_every_input() {
+        let mut v = -0.5f32;
+        while v < 1.5 {
+            assert_eq!(
+                snap_unit(v).to_bits(),
+                (f32::from(quantize_unit(v)) / 255.0).to_bits(),
+                "{v}"
+            );
+            v += 1.0 / 4093.0;
+        }
+        for q in 0..=255u8 {
+            let x = f32::from(q) / 255.0;
+            assert_eq!(snap_unit(x), x, "grid values are fixed points");
+        }
+    }
 
     #[test]
     fn quantisation_matches_the_rgb8_encoding() {

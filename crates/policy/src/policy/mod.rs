@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{HeadNetworks, PolicyConfig};
 use crate::error::{EvalError, Result};
-use crate::inputs::{Batch, InputSpec, Normalizer, ObsBatch, StepInputs, StepView};
+use crate::inputs::{Batch, InputSpec, Normalizer, ObsBatch, StepInputs, StepView, snap_unit};
 use poco_tactile::PoseFrontEnd;
 
 pub use checkpoint::{
@@ -361,14 +361,16 @@ impl Policy {
         let front_end = self.config.needs_pose_front_end();
         let pose_inputs = match &self.pose {
             Some(front) if front_end => {
-                // The front end reads the images as the data set stores them: on the 8-bit
-                // grid (`StepInputs` quantises them, so training and inference see the same
-                // numbers), as floats.
-                let tactile: Vec<f32> = extracted
-                    .iter()
-                    .flat_map(|s| s.tactile.iter().map(|&q| f32::from(q) / 255.0))
-                    .collect();
-                front.pose_inputs(&tactile, extracted.len())?
+                // The front end reads the observation's images (their sizes checked by
+                // `StepInputs::extract` above) on the 8-bit grid the data set stores them on,
+                // so training and inference see the same numbers — as floats, no bytes between.
+                let mut tactile = Vec::with_capacity(recent.len() * self.spec.tactile_len());
+                for o in recent {
+                    for reading in [&o.tactile.left, &o.tactile.right] {
+                        tactile.extend(reading.image.data.iter().map(|&v| snap_unit(v)));
+                    }
+                }
+                front.pose_inputs(&tactile, recent.len())?
             }
             _ => Vec::new(),
         };
