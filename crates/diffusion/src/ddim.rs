@@ -19,9 +19,8 @@ use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
 use crate::generator::ActionGenerator;
 use crate::noise_schedule::{NoiseSchedule, check_same_len};
-use crate::sampler::{Scheduler, SchedulerStep, sample_with};
+use crate::sampler::{Sampler, Scheduler, SchedulerStep};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
-use crate::trace::SamplingTrace;
 
 /// Which noise estimate ε̂ the DDIM step uses with a sample-predicting (DP3-style) denoiser.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -206,15 +205,8 @@ impl ActionGenerator for Ddim {
         )
     }
 
-    fn sample_traced(
-        &self,
-        denoiser: &dyn Denoiser,
-        condition: &Tensor,
-        steps: usize,
-        rng: &mut Rng,
-        trace: Option<&mut SamplingTrace>,
-    ) -> Result<Tensor> {
-        sample_with(self, denoiser, condition, steps, rng, trace)
+    fn sampler(&self) -> &dyn Sampler {
+        self
     }
 }
 

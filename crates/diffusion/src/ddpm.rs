@@ -20,9 +20,8 @@ use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
 use crate::generator::ActionGenerator;
 use crate::noise_schedule::{NoiseSchedule, check_same_len};
-use crate::sampler::{Scheduler, SchedulerStep, sample_with};
+use crate::sampler::{Sampler, Scheduler, SchedulerStep};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
-use crate::trace::SamplingTrace;
 
 /// Configuration of the DDPM generator. Defaults: Diffusion Policy's objective; a sub-grid, if
 /// fewer than T steps are asked for, spaced as diffusers 0.11.1 spaces it.
@@ -154,15 +153,8 @@ impl ActionGenerator for Ddpm {
         Some(self.config.objective.num_train_steps)
     }
 
-    fn sample_traced(
-        &self,
-        denoiser: &dyn Denoiser,
-        condition: &Tensor,
-        steps: usize,
-        rng: &mut Rng,
-        trace: Option<&mut SamplingTrace>,
-    ) -> Result<Tensor> {
-        sample_with(self, denoiser, condition, steps, rng, trace)
+    fn sampler(&self) -> &dyn Sampler {
+        self
     }
 }
 

@@ -17,8 +17,7 @@ use crate::generator::{
     ActionGenerator, check_actions, check_condition, check_denoiser_fits, normal_noise,
 };
 use crate::noise_schedule::check_same_len;
-use crate::sampler::{Scheduler, SchedulerStep, sample_with};
-use crate::trace::SamplingTrace;
+use crate::sampler::{Sampler, Scheduler, SchedulerStep};
 
 /// Configuration of the flow-matching generator.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -172,15 +171,8 @@ impl ActionGenerator for FlowMatching {
         Ok(output.mse_loss(&Tensor::from_vec(velocities, &dims)?)?)
     }
 
-    fn sample_traced(
-        &self,
-        denoiser: &dyn Denoiser,
-        condition: &Tensor,
-        steps: usize,
-        rng: &mut Rng,
-        trace: Option<&mut SamplingTrace>,
-    ) -> Result<Tensor> {
-        sample_with(self, denoiser, condition, steps, rng, trace)
+    fn sampler(&self) -> &dyn Sampler {
+        self
     }
 }
 

@@ -42,10 +42,14 @@ pub trait ActionGenerator: Send + Sync {
         rng: &mut Rng,
     ) -> Result<Tensor>;
 
+    /// The sampler. A generator that steps with a [`crate::Scheduler`] (every built-in one)
+    /// returns `self`: the blanket [`crate::Sampler`] impl runs it through the one sampling
+    /// loop, [`crate::sample_with`].
+    fn sampler(&self) -> &dyn crate::Sampler;
+
     /// Samples one chunk per row of `condition` (`[B, C]`) with `steps` denoiser calls,
     /// recording every intermediate state into `trace` when given. Returns `[B, H, Da]`
-    /// (no gradients). The built-in generators implement it as [`crate::sample_with`] with
-    /// their [`crate::Scheduler`]; so can any other.
+    /// (no gradients). Default: [`ActionGenerator::sampler`]'s [`crate::Sampler::draw`].
     fn sample_traced(
         &self,
         denoiser: &dyn Denoiser,
@@ -53,7 +57,9 @@ pub trait ActionGenerator: Send + Sync {
         steps: usize,
         rng: &mut Rng,
         trace: Option<&mut SamplingTrace>,
-    ) -> Result<Tensor>;
+    ) -> Result<Tensor> {
+        self.sampler().draw(denoiser, condition, steps, rng, trace)
+    }
 
     /// [`ActionGenerator::sample_traced`] without a trace.
     fn sample(

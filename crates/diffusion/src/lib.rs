@@ -114,6 +114,6 @@ pub use mlp_denoiser::{MlpDenoiser, MlpDenoiserConfig};
 pub use noise_schedule::{BetaSchedule, NoiseSchedule, SQUAREDCOS_MAX_BETA};
 pub use reference_guided::{ReferenceGuided, ReferenceGuidedConfig, ReferenceObjective};
 pub use reference_schedule::{CoefficientShape, ReferenceSchedule, ReferenceScheduleConfig};
-pub use sampler::{Scheduler, SchedulerStep, sample_with};
+pub use sampler::{Sampler, Scheduler, SchedulerStep, sample_with};
 pub use timesteps::{TimestepSpacing, ddim_timesteps, reference_timesteps};
 pub use trace::SamplingTrace;

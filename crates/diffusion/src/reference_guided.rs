@@ -30,9 +30,8 @@ use crate::generator::{
 };
 use crate::noise_schedule::check_same_len;
 use crate::reference_schedule::{ReferenceSchedule, ReferenceScheduleConfig};
-use crate::sampler::{Scheduler, SchedulerStep, sample_with};
+use crate::sampler::{Sampler, Scheduler, SchedulerStep};
 use crate::timesteps::reference_timesteps;
-use crate::trace::SamplingTrace;
 
 /// What the reference-guided denoiser predicts (RDDM's `objective`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -352,15 +351,8 @@ impl ActionGenerator for ReferenceGuided {
     /// Starts from `A_T = β̄_T ε` and applies [`reference_step`] on
     /// [`reference_timesteps`]`(T, steps)`, ending with the clean step to t = 0 (see the
     /// [`Scheduler`] impl). The trace records the heads' disagreement δ at every step.
-    fn sample_traced(
-        &self,
-        denoiser: &dyn Denoiser,
-        condition: &Tensor,
-        steps: usize,
-        rng: &mut Rng,
-        trace: Option<&mut SamplingTrace>,
-    ) -> Result<Tensor> {
-        sample_with(self, denoiser, condition, steps, rng, trace)
+    fn sampler(&self) -> &dyn Sampler {
+        self
     }
 }
 

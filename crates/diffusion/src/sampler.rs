@@ -70,7 +70,7 @@ impl From<ReferenceStepOutput> for SchedulerStep {
 /// ```
 /// use poco_diffusion::{
 ///     ActionGenerator, ChunkShape, Denoiser, MlpDenoiser, MlpDenoiserConfig, Result,
-///     SamplingTrace, Scheduler, SchedulerStep, sample_with,
+///     Sampler, SamplingTrace, Scheduler, SchedulerStep,
 /// };
 /// use poco_tensor::{ParamStore, Rng, Tensor};
 ///
@@ -99,10 +99,8 @@ impl From<ReferenceStepOutput> for SchedulerStep {
 ///     fn default_steps(&self) -> usize { 1 }
 ///     fn training_loss(&self, _: &dyn Denoiser, actions: &Tensor, _: &Tensor, _: &mut Rng)
 ///         -> Result<Tensor> { Ok(actions.sum_all()?) }
-///     fn sample_traced(&self, denoiser: &dyn Denoiser, condition: &Tensor, steps: usize,
-///                      rng: &mut Rng, trace: Option<&mut SamplingTrace>) -> Result<Tensor> {
-///         sample_with(self, denoiser, condition, steps, rng, trace)
-///     }
+///     // Sampled by the one loop, `sample_with`, through the blanket `Sampler` impl.
+///     fn sampler(&self) -> &dyn Sampler { self }
 /// }
 ///
 /// let generator = OneShot(ChunkShape::new(4, 2)?);
@@ -162,6 +160,36 @@ pub trait Scheduler: ActionGenerator {
         model_output: &[f32],
         noise: Option<&[f32]>,
     ) -> Result<SchedulerStep>;
+}
+
+/// A generator's sampler, object-safe: what [`ActionGenerator::sampler`] returns and
+/// [`ActionGenerator::sample_traced`] calls. Every [`Scheduler`] is one (through
+/// [`sample_with`]), so a generator that steps with a scheduler returns `self`; a sampler that
+/// does not fit the one-call-per-step loop implements this trait itself.
+pub trait Sampler: Send + Sync {
+    /// Samples one chunk per row of `condition` with `steps` denoiser calls (see
+    /// [`ActionGenerator::sample_traced`]).
+    fn draw(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+        trace: Option<&mut SamplingTrace>,
+    ) -> Result<Tensor>;
+}
+
+impl<S: Scheduler> Sampler for S {
+    fn draw(
+        &self,
+        denoiser: &dyn Denoiser,
+        condition: &Tensor,
+        steps: usize,
+        rng: &mut Rng,
+        trace: Option<&mut SamplingTrace>,
+    ) -> Result<Tensor> {
+        sample_with(self, denoiser, condition, steps, rng, trace)
+    }
 }
 
 /// Samples one chunk per row of `condition` (`[B, C]`) with `steps` denoiser calls, stepping
@@ -312,15 +340,8 @@ mod tests {
         ) -> Result<Tensor> {
             Ok(actions.sum_all()?)
         }
-        fn sample_traced(
-            &self,
-            denoiser: &dyn Denoiser,
-            condition: &Tensor,
-            steps: usize,
-            rng: &mut Rng,
-            trace: Option<&mut SamplingTrace>,
-        ) -> Result<Tensor> {
-            sample_with(self, denoiser, condition, steps, rng, trace)
+        fn sampler(&self) -> &dyn Sampler {
+            self
         }
     }
 

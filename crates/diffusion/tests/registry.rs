@@ -5,8 +5,8 @@
 use poco_diffusion::{
     ActionGenerator, BUILT_IN_GENERATORS, ChunkShape, DdimConfig, DdpmConfig, Denoiser,
     DiffusionError, FlowMatchingConfig, GeneratorConfig, MlpDenoiser, MlpDenoiserConfig,
-    ReferenceGuidedConfig, ReferenceObjective, Result, SamplingTrace, Scheduler, SchedulerStep,
-    register_generator, registered_generators, sample_with,
+    ReferenceGuidedConfig, ReferenceObjective, Result, Sampler, SamplingTrace, Scheduler,
+    SchedulerStep, register_generator, registered_generators,
 };
 use poco_tensor::{ParamStore, Rng, Tensor};
 
@@ -81,15 +81,8 @@ impl ActionGenerator for Damped {
             .forward(&noise, &times, condition)?
             .mse_loss(actions)?)
     }
-    fn sample_traced(
-        &self,
-        denoiser: &dyn Denoiser,
-        condition: &Tensor,
-        steps: usize,
-        rng: &mut Rng,
-        trace: Option<&mut SamplingTrace>,
-    ) -> Result<Tensor> {
-        sample_with(self, denoiser, condition, steps, rng, trace)
+    fn sampler(&self) -> &dyn Sampler {
+        self
     }
 }
 

@@ -22,8 +22,8 @@ use std::sync::Arc;
 
 use poco_diffusion::flow_matching::{euler_step, flow_times};
 use poco_diffusion::{
-    ActionGenerator, ChunkShape, Denoiser, FlowMatching, FlowMatchingConfig, SamplingTrace,
-    Scheduler, SchedulerStep, register_generator, sample_with,
+    ActionGenerator, ChunkShape, Denoiser, FlowMatching, FlowMatchingConfig, Sampler, Scheduler,
+    SchedulerStep, register_generator,
 };
 use poco_eval::collect::{CollectOptions, SensorSizes, collect};
 use poco_eval::evaluate::{EvalOptions, evaluate};
@@ -180,15 +180,8 @@ impl ActionGenerator for FlowPower {
         self.flow.training_loss(denoiser, actions, condition, rng)
     }
 
-    fn sample_traced(
-        &self,
-        denoiser: &dyn Denoiser,
-        condition: &Tensor,
-        steps: usize,
-        rng: &mut Rng,
-        trace: Option<&mut SamplingTrace>,
-    ) -> poco_diffusion::Result<Tensor> {
-        sample_with(self, denoiser, condition, steps, rng, trace)
+    fn sampler(&self) -> &dyn Sampler {
+        self
     }
 }
 

@@ -138,15 +138,17 @@ fn no_params(kind: &str, params: &toml::Table) -> Result<()> {
     }
 }
 
-struct ContactAttentionFactory;
+/// A built-in fusion: its check and its constructor (built-ins take no parameters).
+struct BuiltIn {
+    kind: &'static str,
+    check: fn(&FusionInputs) -> Result<()>,
+    build: fn(&FusionInputs, &VarBuilder) -> Result<Box<dyn Fusion>>,
+}
 
-impl FusionFactory for ContactAttentionFactory {
+impl FusionFactory for BuiltIn {
     fn check(&self, inputs: &FusionInputs, params: &toml::Table) -> Result<()> {
-        no_params("contact_attention", params)?;
-        inputs.require_point_cloud()?;
-        inputs.require_pose()?;
-        inputs.require_contact("contact_attention")?;
-        inputs.require_equal_dims()
+        no_params(self.kind, params)?;
+        (self.check)(inputs)
     }
 
     fn build(
@@ -155,55 +157,46 @@ impl FusionFactory for ContactAttentionFactory {
         _: &toml::Table,
         vb: &VarBuilder,
     ) -> Result<Box<dyn Fusion>> {
-        Ok(Box::new(ContactAttention::new(vb, inputs.tactile_dim)?))
+        (self.build)(inputs, vb)
     }
 }
 
-struct ConcatFactory;
-
-impl FusionFactory for ConcatFactory {
-    fn check(&self, inputs: &FusionInputs, params: &toml::Table) -> Result<()> {
-        no_params("concat", params)?;
-        inputs.require_point_cloud()?;
-        inputs.require_pose()?;
-        inputs.require_equal_dims()
-    }
-
-    fn build(
-        &self,
-        inputs: &FusionInputs,
-        _: &toml::Table,
-        _: &VarBuilder,
-    ) -> Result<Box<dyn Fusion>> {
-        Ok(Box::new(ConcatFusion::without_attention(
-            inputs.tactile_dim,
-        )?))
-    }
+fn check_contact_attention(inputs: &FusionInputs) -> Result<()> {
+    inputs.require_point_cloud()?;
+    inputs.require_pose()?;
+    inputs.require_contact("contact_attention")?;
+    inputs.require_equal_dims()
 }
 
-struct ConcatContactFactory;
+fn build_contact_attention(inputs: &FusionInputs, vb: &VarBuilder) -> Result<Box<dyn Fusion>> {
+    Ok(Box::new(ContactAttention::new(vb, inputs.tactile_dim)?))
+}
 
-impl FusionFactory for ConcatContactFactory {
-    fn check(&self, inputs: &FusionInputs, params: &toml::Table) -> Result<()> {
-        no_params("concat_contact", params)?;
-        inputs.require_point_cloud()?;
-        inputs.require_contact("concat_contact")?;
-        inputs.require_equal_dims()
-    }
+fn check_concat(inputs: &FusionInputs) -> Result<()> {
+    inputs.require_point_cloud()?;
+    inputs.require_pose()?;
+    inputs.require_equal_dims()
+}
 
-    fn build(
-        &self,
-        inputs: &FusionInputs,
-        _: &toml::Table,
-        _: &VarBuilder,
-    ) -> Result<Box<dyn Fusion>> {
-        let mut parts = vec![FeatureKind::PointCloud];
-        if inputs.pose {
-            parts.push(FeatureKind::Pose);
-        }
-        parts.push(FeatureKind::Contact);
-        Ok(Box::new(ConcatFusion::new(parts, inputs.tactile_dim)?))
+fn build_concat(inputs: &FusionInputs, _: &VarBuilder) -> Result<Box<dyn Fusion>> {
+    Ok(Box::new(ConcatFusion::without_attention(
+        inputs.tactile_dim,
+    )?))
+}
+
+fn check_concat_contact(inputs: &FusionInputs) -> Result<()> {
+    inputs.require_point_cloud()?;
+    inputs.require_contact("concat_contact")?;
+    inputs.require_equal_dims()
+}
+
+fn build_concat_contact(inputs: &FusionInputs, _: &VarBuilder) -> Result<Box<dyn Fusion>> {
+    let mut parts = vec![FeatureKind::PointCloud];
+    if inputs.pose {
+        parts.push(FeatureKind::Pose);
     }
+    parts.push(FeatureKind::Contact);
+    Ok(Box::new(ConcatFusion::new(parts, inputs.tactile_dim)?))
 }
 
 /// The `none` fusion: the vision feature alone, unchanged (DP3's `F_pc`; the DP baseline's
@@ -238,51 +231,57 @@ impl Fusion for VisionOnly {
     }
 }
 
-struct NoneFactory;
-
-impl FusionFactory for NoneFactory {
-    fn check(&self, inputs: &FusionInputs, params: &toml::Table) -> Result<()> {
-        no_params("none", params)?;
-        if inputs.pose || inputs.contact {
-            let touch: Vec<String> = fusions()
-                .names()
-                .into_iter()
-                .filter(|n| n != "none")
-                .collect();
-            return Err(FusionError::Unfit {
-                key: "fusion.kind",
-                message: format!(
-                    "\"none\" keeps only the vision feature but tactile.encoder = \"{}\"; \
-                     allowed with touch: {}",
-                    inputs.tactile_encoder,
-                    touch.join(", ")
-                ),
-            });
-        }
-        Ok(())
+fn check_none(inputs: &FusionInputs) -> Result<()> {
+    if inputs.pose || inputs.contact {
+        let touch: Vec<String> = fusions()
+            .names()
+            .into_iter()
+            .filter(|n| n != "none")
+            .collect();
+        return Err(FusionError::Unfit {
+            key: "fusion.kind",
+            message: format!(
+                "\"none\" keeps only the vision feature but tactile.encoder = \"{}\"; \
+                 allowed with touch: {}",
+                inputs.tactile_encoder,
+                touch.join(", ")
+            ),
+        });
     }
+    Ok(())
+}
 
-    fn build(
-        &self,
-        inputs: &FusionInputs,
-        _: &toml::Table,
-        _: &VarBuilder,
-    ) -> Result<Box<dyn Fusion>> {
-        Ok(Box::new(VisionOnly::new(inputs.vision_dim)))
-    }
+fn build_none(inputs: &FusionInputs, _: &VarBuilder) -> Result<Box<dyn Fusion>> {
+    Ok(Box::new(VisionOnly::new(inputs.vision_dim)))
 }
 
 static FUSIONS: LazyLock<Registry<dyn FusionFactory>> = LazyLock::new(|| {
     let registry: Registry<dyn FusionFactory> = Registry::new("fusion");
-    let built_in: [(&str, Arc<dyn FusionFactory>); 4] = [
-        ("contact_attention", Arc::new(ContactAttentionFactory)),
-        ("concat", Arc::new(ConcatFactory)),
-        ("concat_contact", Arc::new(ConcatContactFactory)),
-        ("none", Arc::new(NoneFactory)),
+    let built_in = [
+        BuiltIn {
+            kind: "contact_attention",
+            check: check_contact_attention,
+            build: build_contact_attention,
+        },
+        BuiltIn {
+            kind: "concat",
+            check: check_concat,
+            build: build_concat,
+        },
+        BuiltIn {
+            kind: "concat_contact",
+            check: check_concat_contact,
+            build: build_concat_contact,
+        },
+        BuiltIn {
+            kind: "none",
+            check: check_none,
+            build: build_none,
+        },
     ];
-    for (name, factory) in built_in {
+    for factory in built_in {
         // The built-in names are distinct and valid.
-        let _ = registry.register(name, factory);
+        let _ = registry.register(factory.kind, Arc::new(factory));
     }
     registry
 });

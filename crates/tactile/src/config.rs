@@ -42,6 +42,43 @@ pub struct TactileCapabilities {
 }
 
 impl TactileCapabilities {
+    /// PoCoDP3's dual-branch encoder: markers and the pose front end's `[T̂; c]` → `F_pose`,
+    /// `F_contact`.
+    pub const DUAL_BRANCH: Self = Self {
+        markers: true,
+        images: false,
+        pose_front_end: true,
+        pose_feature: true,
+        contact_feature: true,
+    };
+
+    /// "w/o PoseEst": markers and the images (its own ResNet-18) → `F_pose`, `F_contact`.
+    pub const WO_POSE_EST: Self = Self {
+        markers: true,
+        images: true,
+        pose_front_end: false,
+        pose_feature: true,
+        contact_feature: true,
+    };
+
+    /// The marker branch only → `F_contact`.
+    pub const CONTACT_ONLY: Self = Self {
+        markers: true,
+        images: false,
+        pose_front_end: false,
+        pose_feature: false,
+        contact_feature: true,
+    };
+
+    /// No touch: reads and gives nothing.
+    pub const NONE: Self = Self {
+        markers: false,
+        images: false,
+        pose_front_end: false,
+        pose_feature: false,
+        contact_feature: false,
+    };
+
     /// Whether the tactile images are read at all (by the encoder or by the front end).
     pub fn reads_images(&self) -> bool {
         self.images || self.pose_front_end
@@ -88,94 +125,82 @@ fn unfit(key: &str, message: impl Into<String>) -> TactileError {
     }
 }
 
-struct DualBranchFactory;
+/// A built-in encoder: fixed capabilities and its constructor (built-ins take no parameters).
+struct BuiltIn {
+    name: &'static str,
+    capabilities: TactileCapabilities,
+    build: fn(&TactileConfig, &VarBuilder) -> Result<Box<dyn TactileEncoder>>,
+}
 
-impl TactileEncoderFactory for DualBranchFactory {
+impl TactileEncoderFactory for BuiltIn {
     fn capabilities(&self, _: &TactileConfig) -> TactileCapabilities {
-        TactileCapabilities {
-            markers: true,
-            images: false,
-            pose_front_end: true,
-            pose_feature: true,
-            contact_feature: true,
-        }
+        self.capabilities
     }
 
     fn build(&self, config: &TactileConfig, vb: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
-        Ok(Box::new(DualBranchEncoder::new(
-            vb,
-            config.feature_dim,
-            config.marker_widths.clone(),
-        )?))
+        (self.build)(config, vb)
     }
 }
 
-struct WoPoseEstFactory;
-
-impl TactileEncoderFactory for WoPoseEstFactory {
-    fn capabilities(&self, _: &TactileConfig) -> TactileCapabilities {
-        TactileCapabilities {
-            markers: true,
-            images: true,
-            pose_front_end: false,
-            pose_feature: true,
-            contact_feature: true,
-        }
-    }
-
-    fn build(&self, config: &TactileConfig, vb: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
-        Ok(Box::new(ImageFeatureEncoder::new(
-            vb,
-            config.feature_dim,
-            config.marker_widths.clone(),
-            config.image_encoder(),
-        )?))
-    }
+fn build_dual_branch(config: &TactileConfig, vb: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
+    let widths = config.marker_widths.clone();
+    Ok(Box::new(DualBranchEncoder::new(
+        vb,
+        config.feature_dim,
+        widths,
+    )?))
 }
 
-struct ContactOnlyFactory;
-
-impl TactileEncoderFactory for ContactOnlyFactory {
-    fn capabilities(&self, _: &TactileConfig) -> TactileCapabilities {
-        TactileCapabilities {
-            markers: true,
-            contact_feature: true,
-            ..TactileCapabilities::default()
-        }
-    }
-
-    fn build(&self, config: &TactileConfig, vb: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
-        Ok(Box::new(ContactOnlyEncoder::new(
-            vb,
-            config.feature_dim,
-            config.marker_widths.clone(),
-        )?))
-    }
+fn build_wo_pose_est(config: &TactileConfig, vb: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
+    let (dim, widths) = (config.feature_dim, config.marker_widths.clone());
+    Ok(Box::new(ImageFeatureEncoder::new(
+        vb,
+        dim,
+        widths,
+        config.image_encoder(),
+    )?))
 }
 
-struct NoneFactory;
+fn build_contact_only(config: &TactileConfig, vb: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
+    let widths = config.marker_widths.clone();
+    Ok(Box::new(ContactOnlyEncoder::new(
+        vb,
+        config.feature_dim,
+        widths,
+    )?))
+}
 
-impl TactileEncoderFactory for NoneFactory {
-    fn capabilities(&self, _: &TactileConfig) -> TactileCapabilities {
-        TactileCapabilities::default()
-    }
-
-    fn build(&self, config: &TactileConfig, _: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
-        Ok(Box::new(NoTactileEncoder::new(config.feature_dim)))
-    }
+fn build_none(config: &TactileConfig, _: &VarBuilder) -> Result<Box<dyn TactileEncoder>> {
+    Ok(Box::new(NoTactileEncoder::new(config.feature_dim)))
 }
 
 static ENCODERS: LazyLock<Registry<dyn TactileEncoderFactory>> = LazyLock::new(|| {
     let registry: Registry<dyn TactileEncoderFactory> = Registry::new("tactile encoder");
-    let built_in: [(&str, Arc<dyn TactileEncoderFactory>); 4] = [
-        ("dual_branch", Arc::new(DualBranchFactory)),
-        ("wo_pose_est", Arc::new(WoPoseEstFactory)),
-        ("contact_only", Arc::new(ContactOnlyFactory)),
-        ("none", Arc::new(NoneFactory)),
+    let built_in = [
+        BuiltIn {
+            name: "dual_branch",
+            capabilities: TactileCapabilities::DUAL_BRANCH,
+            build: build_dual_branch,
+        },
+        BuiltIn {
+            name: "wo_pose_est",
+            capabilities: TactileCapabilities::WO_POSE_EST,
+            build: build_wo_pose_est,
+        },
+        BuiltIn {
+            name: "contact_only",
+            capabilities: TactileCapabilities::CONTACT_ONLY,
+            build: build_contact_only,
+        },
+        BuiltIn {
+            name: "none",
+            capabilities: TactileCapabilities::NONE,
+            build: build_none,
+        },
     ];
-    for (name, factory) in built_in {
+    for factory in built_in {
         // The built-in names are distinct and valid.
-        let _ = registry.register(name, factory);
+        let _ = registry.register(factory.name, Arc::new(factory));
     }
     registry
 });

@@ -116,13 +116,7 @@ impl TactileEncoder for DualBranchEncoder {
     }
 
     fn capabilities(&self) -> TactileCapabilities {
-        TactileCapabilities {
-            markers: true,
-            images: false,
-            pose_front_end: true,
-            pose_feature: true,
-            contact_feature: true,
-        }
+        TactileCapabilities::DUAL_BRANCH
     }
 }
 
@@ -183,13 +177,7 @@ impl TactileEncoder for ImageFeatureEncoder {
     }
 
     fn capabilities(&self) -> TactileCapabilities {
-        TactileCapabilities {
-            markers: true,
-            images: true,
-            pose_front_end: false,
-            pose_feature: true,
-            contact_feature: true,
-        }
+        TactileCapabilities::WO_POSE_EST
     }
 }
 
@@ -227,11 +215,7 @@ impl TactileEncoder for ContactOnlyEncoder {
     }
 
     fn capabilities(&self) -> TactileCapabilities {
-        TactileCapabilities {
-            markers: true,
-            contact_feature: true,
-            ..TactileCapabilities::default()
-        }
+        TactileCapabilities::CONTACT_ONLY
     }
 }
 
@@ -264,6 +248,6 @@ impl TactileEncoder for NoTactileEncoder {
     }
 
     fn capabilities(&self) -> TactileCapabilities {
-        TactileCapabilities::default()
+        TactileCapabilities::NONE
     }
 }
