@@ -34,6 +34,9 @@ fn input_error(what: &'static str, reason: impl Into<String>) -> TactileError {
 /// File of the calibrated contact gate inside a pose directory.
 pub const GATE_FILE: &str = "contact_gate.safetensors";
 
+/// Frames per estimator batch.
+const CHUNK: usize = 64;
+
 /// Values per observation of the pose input: `T̂` (6, label units, not yet masked) and `c`.
 pub const POSE_INPUT_DIM: usize = 7;
 
@@ -114,12 +117,34 @@ impl PoseFrontEnd {
         &self.gate
     }
 
+    /// Fails unless `len` (of `unit`) holds `frames` frames of two `s × s` RGB images.
+    fn check_frames(&self, len: usize, frames: usize, unit: &str) -> Result<()> {
+        let s = self.image_size;
+        if len == frames * 2 * 3 * s * s {
+            return Ok(());
+        }
+        Err(input_error(
+            "tactile images",
+            format!("{len} {unit} for {frames} frames of two {s}×{s} images"),
+        ))
+    }
+
     /// `[T̂; c]` for `frames` observations whose 8-bit tactile images `[2, 3, s, s]` (left,
     /// right) are concatenated in `tactile` (how the data set stores them): `frames · 7`
     /// values. The same numbers as [`PoseFrontEnd::pose_inputs`] on the images `q / 255`.
+    /// Decodes one estimator batch (64 frames) at a time, so a whole episode is never
+    /// held as floats.
     pub fn pose_inputs_u8(&self, tactile: &[u8], frames: usize) -> Result<Vec<f32>> {
-        let unit: Vec<f32> = tactile.iter().map(|&q| f32::from(q) / 255.0).collect();
-        self.pose_inputs(&unit, frames)
+        let per_frame = 2 * 3 * self.image_size * self.image_size;
+        if tactile.len() != frames * per_frame {
+            return self.pose_inputs(&[], frames); // the size error, named as for floats
+        }
+        let mut out = Vec::with_capacity(frames * POSE_INPUT_DIM);
+        for chunk in tactile.chunks(CHUNK * per_frame) {
+            let unit: Vec<f32> = chunk.iter().map(|&q| f32::from(q) / 255.0).collect();
+            out.extend(self.pose_inputs(&unit, chunk.len() / per_frame)?);
+        }
+        Ok(out)
     }
 
     /// `[T̂; c]` for `frames` observations whose tactile images `[2, 3, s, s]` (left, right,
@@ -127,19 +152,10 @@ impl PoseFrontEnd {
     /// estimator's label units (not yet masked by `c`), `c = 1` when both fingers' SSIM gates
     /// report contact (eq. 4).
     pub fn pose_inputs(&self, tactile: &[f32], frames: usize) -> Result<Vec<f32>> {
+        self.check_frames(tactile.len(), frames, "values")?;
         let s = self.image_size;
         let per_finger = 3 * s * s;
-        if tactile.len() != frames * 2 * per_finger {
-            return Err(input_error(
-                "tactile images",
-                format!(
-                    "{} values for {frames} frames of two {s}×{s} images",
-                    tactile.len()
-                ),
-            ));
-        }
         let mut out = Vec::with_capacity(frames * POSE_INPUT_DIM);
-        const CHUNK: usize = 64;
         for first in (0..frames).step_by(CHUNK) {
             let n = CHUNK.min(frames - first);
             let mut left = Vec::with_capacity(n * per_finger);

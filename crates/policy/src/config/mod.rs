@@ -137,20 +137,6 @@ impl PolicyConfig {
         validate::validate(self)
     }
 
-    /// What the tactile encoder reads and gives (its registry entry's capabilities); an error
-    /// naming `tactile.encoder` when it is not registered.
-    pub fn tactile_capabilities(&self) -> Result<poco_tactile::TactileCapabilities> {
-        self.tactile.capabilities().map_err(validate::config_error)
-    }
-
-    /// What the point-cloud encoder reads and gives; an error naming `point_cloud.encoder`
-    /// when it is not registered.
-    pub fn point_cloud_capabilities(&self) -> Result<poco_pointcloud::PointCloudCapabilities> {
-        self.point_cloud
-            .capabilities()
-            .map_err(validate::config_error)
-    }
-
     /// Whether the policy runs the frozen pose front end (the trained estimator and the
     /// contact gate: `poco train-pose`), as its tactile encoder's capabilities say.
     pub fn needs_pose_front_end(&self) -> bool {
