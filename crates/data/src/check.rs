@@ -2,14 +2,14 @@
 //! shapes against the metadata, finite values, increasing times. Both sides run the same code,
 //! so a file the writer accepts is a file the reader accepts.
 
-use poco_pointcloud::PointCloud;
-use poco_tactile::{MarkerField, SensorSpec, TactileFrame, TactileImage};
+use poco_types::PointCloud;
+use poco_types::{MarkerField, SensorSpec, TactileFrame, TactileImage};
 
 use crate::episode::{
     CameraResolution, Episode, EpisodeMeta, PoseSequence, PoseSequenceMeta, SensorSettings,
 };
-use crate::record::{Observation, RgbImage};
 use crate::topics;
+use poco_types::{Observation, RgbImage};
 
 /// A problem found by a check, before the file name is attached.
 #[derive(Clone, Debug, PartialEq)]

@@ -3,9 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use poco_tactile::{SensorSpec, TactileFrame};
-
-use crate::record::Step;
+use poco_types::{PoseSample, SensorSpec, Step};
 
 /// Width and height of an RGB camera, pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -80,20 +78,6 @@ impl Episode {
             finger_contact: s.observation.privileged.finger_contact,
         })
     }
-}
-
-/// One labelled tactile sample for the in-hand pose estimator (paper Sec. III-A-2).
-#[derive(Clone, Debug, PartialEq)]
-pub struct PoseSample {
-    /// Simulated time, seconds since the sequence began.
-    pub time_s: f64,
-    /// Both fingertip sensors' readings.
-    pub tactile: TactileFrame,
-    /// Label: pose of the held object in the gripper frame, `[translation (m); quaternion log
-    /// map (rad)]` as [`crate::Privileged::in_hand_pose`] (the paper's `T`, eq. 3).
-    pub in_hand_pose: [f32; 6],
-    /// Label: whether each finger pad (left, right) touches the object.
-    pub finger_contact: [bool; 2],
 }
 
 /// Metadata of one pose sequence.

@@ -85,7 +85,7 @@ impl FileSummary {
 
 fn tactile_shapes(
     topic: &str,
-    spec: &poco_tactile::SensorSpec,
+    spec: &poco_types::SensorSpec,
     encoding: TactileImageEncoding,
 ) -> Option<String> {
     Some(match topic {

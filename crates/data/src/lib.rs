@@ -50,7 +50,6 @@ mod error;
 mod inspect;
 mod lengths;
 mod reader;
-mod record;
 mod schemas;
 mod sink;
 mod source;
@@ -60,14 +59,16 @@ pub mod topics;
 mod writer;
 
 pub use episode::{
-    CameraResolution, Episode, EpisodeMeta, PoseSample, PoseSequence, PoseSequenceMeta,
-    SensorSettings,
+    CameraResolution, Episode, EpisodeMeta, PoseSequence, PoseSequenceMeta, SensorSettings,
 };
 pub use error::{DataError, Location, Result};
 pub use inspect::{ChannelSummary, EpisodeSummary, FileSummary, inspect};
 pub use reader::{EpisodeReader, FileInfo, PoseSequenceReader};
-pub use record::{
-    ACTION_DIM, Action, ObjectPose, Observation, Privileged, RgbImage, RobotState, STATE_DIM, Step,
+// The records live in poco-types (the simulator produces them without depending on the file
+// format); re-exported so `poco_data::Observation` names the same type.
+pub use poco_types::{
+    ACTION_DIM, Action, ObjectPose, Observation, PoseSample, Privileged, RgbImage, RobotState,
+    STATE_DIM, Step,
 };
 pub use writer::{
     EpisodeWriter, PoseSequenceWriter, TactileImageEncoding, WriteReport, WriterOptions,

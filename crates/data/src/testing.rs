@@ -6,14 +6,14 @@
 
 use std::collections::BTreeMap;
 
-use poco_pointcloud::PointCloud;
-use poco_tactile::{MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
+use poco_types::{
+    Action, MarkerField, ObjectPose, Observation, PointCloud, PoseSample, Privileged, RgbImage,
+    RobotState, SensorSpec, Step, TactileFrame, TactileImage, TactileReading,
+};
 
 use crate::episode::{
-    CameraResolution, Episode, EpisodeMeta, PoseSample, PoseSequence, PoseSequenceMeta,
-    SensorSettings,
+    CameraResolution, Episode, EpisodeMeta, PoseSequence, PoseSequenceMeta, SensorSettings,
 };
-use crate::record::{Action, ObjectPose, Observation, Privileged, RgbImage, RobotState, Step};
 
 /// Sizes of synthetic data. [`Default`] is tiny (fast tests); [`SyntheticSpec::paper`] has the
 /// paper's sizes (512 points, 84×84 tactile images and cameras, 11×11 markers).

@@ -139,6 +139,40 @@ impl Timeline {
         })
     }
 
+    /// Fixes the file's sensor settings from its first unit (an episode or a pose sequence),
+    /// opening the channels `channels` lists for them, or checks a later unit's `settings`
+    /// against them; `mismatch(got, first)` words the error, reported on `topic`.
+    fn admit<S: PartialEq + Clone>(
+        &mut self,
+        fixed: &mut Option<S>,
+        settings: &S,
+        topic: &'static str,
+        mismatch: impl FnOnce(&S, &S) -> String,
+        channels: impl FnOnce(&S) -> Vec<&'static str>,
+    ) -> Result<()> {
+        match fixed {
+            Some(first) if first != settings => {
+                Err(self.invalid(Issue::new(topic, None, mismatch(settings, first))))
+            }
+            Some(_) => Ok(()),
+            None => {
+                for topic in channels(settings) {
+                    self.sink.add_channel(topic)?;
+                }
+                *fixed = Some(settings.clone());
+                Ok(())
+            }
+        }
+    }
+
+    /// Writes the summary, syncs, and renames the file into place.
+    fn finish(self) -> Result<WriteReport> {
+        let count = self.count;
+        let path = self.sink.path().to_path_buf();
+        let bytes = self.sink.finish()?;
+        Ok(WriteReport { path, count, bytes })
+    }
+
     fn invalid(&self, issue: Issue) -> DataError {
         DataError::Invalid {
             file: self.sink.path().to_path_buf(),
@@ -196,7 +230,7 @@ impl Timeline {
 
     fn write_tactile_frame(
         &mut self,
-        frame: &poco_tactile::TactileFrame,
+        frame: &poco_types::TactileFrame,
         time: Time,
         log_time: u64,
         step: usize,
@@ -286,20 +320,14 @@ impl EpisodeWriter {
             episode.steps.iter().map(|s| s.observation.time_s),
             topics::ROBOT_STATE,
         )?;
-        match &self.sensors {
-            Some(first) if *first != episode.meta.sensors => {
-                return Err(t.invalid(Issue::new(
-                    topics::EPISODE_BEGIN,
-                    None,
-                    format!(
-                        "sensor settings {:?} differ from the file's first episode {:?}",
-                        episode.meta.sensors, first
-                    ),
-                )));
-            }
-            Some(_) => {}
-            None => {
-                let s = &episode.meta.sensors;
+        t.admit(
+            &mut self.sensors,
+            &episode.meta.sensors,
+            topics::EPISODE_BEGIN,
+            |got, first| {
+                format!("sensor settings {got:?} differ from the file's first episode {first:?}")
+            },
+            |s| {
                 let mut channels = vec![topics::EPISODE_BEGIN, topics::EPISODE_END];
                 channels.extend([topics::ROBOT_STATE, topics::ACTION, topics::POINTS]);
                 if s.rgb_front.is_some() {
@@ -315,12 +343,9 @@ impl EpisodeWriter {
                     topics::TACTILE_RIGHT_MARKERS,
                     topics::PRIVILEGED,
                 ]);
-                for topic in channels {
-                    t.sink.add_channel(topic)?;
-                }
-                self.sensors = Some(s.clone());
-            }
-        }
+                channels
+            },
+        )?;
         t.guarded(|t| {
             let e = t.count;
             let start = t.next_start_ns;
@@ -368,10 +393,7 @@ impl EpisodeWriter {
 
     /// Writes the summary, syncs, and renames the file into place.
     pub fn finish(self) -> Result<WriteReport> {
-        let count = self.timeline.count;
-        let path = self.timeline.sink.path().to_path_buf();
-        let bytes = self.timeline.sink.finish()?;
-        Ok(WriteReport { path, count, bytes })
+        self.timeline.finish()
     }
 }
 
@@ -379,10 +401,10 @@ impl EpisodeWriter {
 /// episode files plus `/pose/label`, with `/sequence/begin` and `/sequence/end` boundaries.
 ///
 /// Same guarantees as [`EpisodeWriter`]: atomic, checked, deterministic; all sequences of a file
-/// share one tactile [`poco_tactile::SensorSpec`].
+/// share one tactile [`poco_types::SensorSpec`].
 pub struct PoseSequenceWriter {
     timeline: Timeline,
-    tactile: Option<poco_tactile::SensorSpec>,
+    tactile: Option<poco_types::SensorSpec>,
 }
 
 impl PoseSequenceWriter {
@@ -417,20 +439,17 @@ impl PoseSequenceWriter {
             sequence.samples.iter().map(|s| s.time_s),
             topics::POSE_LABEL,
         )?;
-        match &self.tactile {
-            Some(first) if *first != sequence.meta.tactile => {
-                return Err(t.invalid(Issue::new(
-                    topics::SEQUENCE_BEGIN,
-                    None,
-                    format!(
-                        "tactile sensor spec {:?} differs from the file's first sequence {:?}",
-                        sequence.meta.tactile, first
-                    ),
-                )));
-            }
-            Some(_) => {}
-            None => {
-                for topic in [
+        t.admit(
+            &mut self.tactile,
+            &sequence.meta.tactile,
+            topics::SEQUENCE_BEGIN,
+            |got, first| {
+                format!(
+                    "tactile sensor spec {got:?} differs from the file's first sequence {first:?}"
+                )
+            },
+            |_| {
+                vec![
                     topics::SEQUENCE_BEGIN,
                     topics::SEQUENCE_END,
                     topics::POSE_LABEL,
@@ -438,12 +457,9 @@ impl PoseSequenceWriter {
                     topics::TACTILE_LEFT_MARKERS,
                     topics::TACTILE_RIGHT_IMAGE,
                     topics::TACTILE_RIGHT_MARKERS,
-                ] {
-                    t.sink.add_channel(topic)?;
-                }
-                self.tactile = Some(sequence.meta.tactile.clone());
-            }
-        }
+                ]
+            },
+        )?;
         t.guarded(|t| {
             let e = t.count;
             let start = t.next_start_ns;
@@ -481,9 +497,6 @@ impl PoseSequenceWriter {
 
     /// Writes the summary, syncs, and renames the file into place.
     pub fn finish(self) -> Result<WriteReport> {
-        let count = self.timeline.count;
-        let path = self.timeline.sink.path().to_path_buf();
-        let bytes = self.timeline.sink.finish()?;
-        Ok(WriteReport { path, count, bytes })
+        self.timeline.finish()
     }
 }

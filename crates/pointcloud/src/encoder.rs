@@ -4,8 +4,8 @@
 use poco_tensor::nn::{LayerNorm, Linear, Module};
 use poco_tensor::{Tensor, VarBuilder};
 
-use crate::cloud::PointCloud;
 use crate::error::{PointCloudError, Result};
+use poco_types::{CloudError, PointCloud};
 
 /// Encodes a batch of point clouds into one feature vector each (`F_pc` of the paper).
 pub trait PointCloudEncoder: Send + Sync {
@@ -260,7 +260,7 @@ pub fn clouds_to_tensor(clouds: &[&PointCloud], colors: bool) -> Result<Tensor> 
     let mut data = Vec::with_capacity(clouds.len() * n * c);
     for (i, cloud) in clouds.iter().enumerate() {
         if cloud.len() != n {
-            return Err(PointCloudError::LengthMismatch {
+            return Err(CloudError::LengthMismatch {
                 what: if i == 0 {
                     "cloud 0"
                 } else {
@@ -268,7 +268,8 @@ pub fn clouds_to_tensor(clouds: &[&PointCloud], colors: bool) -> Result<Tensor> 
                 },
                 expected: n,
                 got: cloud.len(),
-            });
+            }
+            .into());
         }
         cloud.validate()?;
         if colors {

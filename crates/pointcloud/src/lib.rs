@@ -1,9 +1,10 @@
 //! # poco-pointcloud
 //!
-//! Point clouds for 3D policies (PoCoDP3 paper, Sec. III-A; docs/tasks.md, "Point clouds"): cropping to a
-//! workspace box, farthest point sampling, seeded random downsampling, zero-padding that is
-//! reported, depth-image back-projection through a pinhole camera, per-axis normalisation, and
-//! the DP3 point-cloud encoder [`PointNetEncoder`] (XYZ and XYZRGB, DP3's parameter names)
+//! Point clouds for 3D policies (PoCoDP3 paper, Sec. III-A; docs/tasks.md, "Point clouds"):
+//! the geometry of poco-types re-exported (cropping to a workspace box, farthest point
+//! sampling, seeded random downsampling, zero-padding that is reported, depth-image
+//! back-projection through a pinhole camera), per-axis normalisation, and the DP3 point-cloud
+//! encoder [`PointNetEncoder`] (XYZ and XYZRGB, DP3's parameter names)
 //! behind the [`PointCloudEncoder`] trait, with DP3's [`StateMlp`].
 //!
 //! The camera pipeline of poco's simulator is: depth image → [`PinholeCamera::backproject`] →
@@ -27,28 +28,24 @@
 //! ```
 #![deny(missing_docs)]
 
-mod cloud;
 mod config;
-mod crop;
-mod depth;
 mod encoder;
 mod error;
-mod fps;
 mod normalize;
-mod sampling;
 
-pub use cloud::PointCloud;
 pub use config::{
     PointCloudCapabilities, PointCloudConfig, PointCloudEncoderFactory, point_cloud_encoders,
     register_point_cloud_encoder,
 };
-pub use crop::{Aabb, crop};
-pub use depth::{DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics};
 pub use encoder::{
     PointCloudEncoder, PointNetConfig, PointNetEncoder, PointNetVariant, StateMlp, clouds_to_tensor,
 };
 pub use error::{PointCloudError, Result};
 pub use normalize::{AxisNormalizer, RANGE_EPS};
-pub use sampling::{
-    FpsStart, Sampled, farthest_point_indices, farthest_point_sample, pad_with_zeros, random_sample,
+// The point cloud and its geometry live in poco-types (the simulator and the data files use
+// them without the encoders); re-exported so `poco_pointcloud::PointCloud` names the same type.
+pub use poco_types::{
+    Aabb, CloudError, DepthImage, DepthKind, FpsStart, PinholeCamera, PinholeIntrinsics,
+    PointCloud, Sampled, crop, farthest_point_indices, farthest_point_sample, pad_with_zeros,
+    random_sample,
 };

@@ -2,8 +2,8 @@
 //! `LinearNormalizer` in `limits` mode does for `point_cloud` (one scale per x/y/z over all
 //! points of all training clouds).
 
-use crate::cloud::PointCloud;
 use crate::error::{PointCloudError, Result};
+use poco_types::PointCloud;
 
 /// Axes whose range is below this are only shifted, not scaled (DP's `range_eps`).
 pub const RANGE_EPS: f32 = 1e-4;

@@ -10,11 +10,11 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use poco_data::Action;
-use poco_pointcloud::{FpsStart, crop, farthest_point_indices};
 use poco_sim::camera::{pinhole, render_depth};
 use poco_sim::math::rotation_to_6d;
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+use poco_types::Action;
+use poco_types::{FpsStart, crop, farthest_point_indices};
 
 /// An environment with the plug grasped and lifted (the expert run to its carry phase), and
 /// the action that holds the TCP where it is.
@@ -90,10 +90,10 @@ fn bench_fps(c: &mut Criterion) {
         group.bench_function(format!("{size}x{size}/poco_sim"), |b| {
             b.iter(|| {
                 black_box(
-                    poco_pointcloud::farthest_point_indices(
+                    poco_types::farthest_point_indices(
                         &points,
                         n.min(points.len()),
-                        poco_pointcloud::FpsStart::First,
+                        poco_types::FpsStart::First,
                     )
                     .unwrap(),
                 )

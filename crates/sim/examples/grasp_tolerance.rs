@@ -8,9 +8,9 @@
 //! cargo run --release -p poco-sim --example grasp_tolerance -- [SEEDS]
 //! ```
 
-use poco_data::Action;
 use poco_sim::math::{Pose, Vec3};
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+use poco_types::Action;
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 

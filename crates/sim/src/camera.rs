@@ -6,8 +6,8 @@
 //! [`PinholeCamera`] expects.
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use poco_data::RgbImage;
-use poco_pointcloud::{
+use poco_types::RgbImage;
+use poco_types::{
     Aabb, DepthImage, DepthKind, FpsStart, PinholeCamera, PinholeIntrinsics, PointCloud, crop,
 };
 use rapier3d::prelude::{QueryFilter, Ray};
@@ -240,7 +240,7 @@ pub fn pad_by_repeating(points: &mut Vec<[f32; 3]>, n: usize) {
 }
 
 /// Depth render → back-projection → crop to `workspace` → farthest point sampling to `n`
-/// points ([`poco_pointcloud::farthest_point_indices`]), padded by repeating points when
+/// points ([`poco_types::farthest_point_indices`]), padded by repeating points when
 /// fewer remain ([`pad_by_repeating`]).
 pub fn point_cloud(
     scene: &Scene,
@@ -254,7 +254,7 @@ pub fn point_cloud(
     let inside = crop(&cloud, workspace)?;
     inside.validate()?;
     let take = n.min(inside.points.len());
-    let indices = poco_pointcloud::farthest_point_indices(&inside.points, take, FpsStart::First)?;
+    let indices = poco_types::farthest_point_indices(&inside.points, take, FpsStart::First)?;
     let mut points: Vec<[f32; 3]> = indices.iter().map(|&i| inside.points[i]).collect();
     pad_by_repeating(&mut points, n);
     Ok(PointCloud::from_points(points))

@@ -1,8 +1,8 @@
 //! The simulated environment: one task in one physics scene, stepped at the control rate.
 
-use poco_data::{Action, ObjectPose, Observation, Privileged, RobotState};
-use poco_pointcloud::Aabb;
-use poco_tactile::TactileFrame;
+use poco_types::Aabb;
+use poco_types::TactileFrame;
+use poco_types::{Action, ObjectPose, Observation, Privileged, RobotState};
 
 use crate::arm::{Arm, ArmConfig, ArmModel, ArmTracking, lerp_joints};
 use crate::camera::{CameraConfig, point_cloud, render_rgb};
@@ -258,7 +258,7 @@ impl SimEnv {
     }
 
     /// The no-contact reference images (left, right), noise-free.
-    pub fn reference_images(&self) -> Option<[poco_tactile::TactileImage; 2]> {
+    pub fn reference_images(&self) -> Option<[poco_types::TactileImage; 2]> {
         self.episode.as_ref().map(|e| {
             [
                 e.sensors[0].reference_image().clone(),

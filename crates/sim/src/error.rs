@@ -36,7 +36,7 @@ pub enum SimError {
     Arm(String),
     /// A point-cloud operation failed.
     #[error("point cloud: {0}")]
-    PointCloud(#[from] poco_pointcloud::PointCloudError),
+    PointCloud(#[from] poco_types::CloudError),
     /// Writing an image failed.
     #[error("image output `{path}`: {reason}")]
     Image {

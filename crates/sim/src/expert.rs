@@ -16,7 +16,7 @@
 //! one step below the object's *measured* height (not a clock). With an internal trajectory
 //! clock the same observation could be followed by different actions, and a state oracle
 //! trained on such demonstrations failed most episodes at the re-plans (docs/tasks.md).
-use poco_data::{Action, Observation};
+use poco_types::{Action, Observation};
 
 use crate::Expert;
 use crate::math::{Pose, Vec3, pose_from_vector, rotation_angle, rotation_from_6d, rotation_to_6d};

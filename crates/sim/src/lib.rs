@@ -53,7 +53,7 @@ pub use error::{Result, SimError};
 pub use expert::{ActionNoise, InHandKnowledge, ScriptedExpert};
 pub use tasks::{TASK_NAMES, Task, task_by_name};
 
-use poco_data::{Action, Observation};
+use poco_types::{Action, Observation};
 
 /// What one control step reports besides the observation.
 #[derive(Clone, Debug, PartialEq)]

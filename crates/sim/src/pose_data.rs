@@ -5,7 +5,7 @@
 //! The MCAP writing and the `collect-pose` command are a later issue; this module yields the
 //! sequences.
 
-use poco_data::Action;
+use poco_types::Action;
 
 use crate::env::SimEnv;
 use crate::error::Result;
@@ -15,7 +15,7 @@ use crate::{Env, Expert, InHandKnowledge, ScriptedExpert};
 
 /// One labelled sample: the type poco-data stores (the object pose in the TCP frame is zero
 /// without a grasp).
-pub use poco_data::PoseSample;
+pub use poco_types::PoseSample;
 
 /// Settings of the collection.
 #[derive(Clone, Debug, PartialEq)]

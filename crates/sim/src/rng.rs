@@ -2,20 +2,20 @@
 //!
 //! Every random choice of an episode (object poses, grasp offsets, sensor noise) is drawn from
 //! one [`SimRng`] seeded by the episode seed, in a fixed order, so the same seed gives a
-//! bit-identical episode. The bits come from `poco_tensor::Rng` (xoshiro256**), the workspace's
+//! bit-identical episode. The bits come from `poco_types::Rng` (xoshiro256**), the workspace's
 //! one seeded generator; this wrapper adds the draws the simulator needs.
 
 /// The simulator's seeded random source.
 #[derive(Clone, Debug)]
 pub struct SimRng {
-    inner: poco_tensor::Rng,
+    inner: poco_types::Rng,
 }
 
 impl SimRng {
     /// A generator whose whole stream is fixed by `seed`.
     pub fn new(seed: u64) -> Self {
         Self {
-            inner: poco_tensor::Rng::new(seed),
+            inner: poco_types::Rng::new(seed),
         }
     }
 
@@ -23,7 +23,7 @@ impl SimRng {
     /// that adding draws to one consumer (e.g. sensor noise) does not shift another's.
     pub fn fork(&mut self, label: u64) -> Self {
         Self {
-            inner: poco_tensor::Rng::with_stream(self.next_u64(), label),
+            inner: poco_types::Rng::with_stream(self.next_u64(), label),
         }
     }
 

@@ -25,7 +25,7 @@
 //! fingertip). Each sensor's camera looks from behind its gel toward the object, so the two
 //! images are mirror images of each other for a symmetric grasp.
 
-use poco_tactile::{MarkerField, SensorSpec, TactileImage, TactileReading};
+use poco_types::{MarkerField, SensorSpec, TactileImage, TactileReading};
 use rapier3d::prelude::{QueryFilter, Ray, RigidBodyHandle};
 
 use crate::error::{Result, invalid};

@@ -1,11 +1,11 @@
 //! The UR5 in the scene: the palm follows the arm's forward kinematics, joint motion respects
 //! the velocity limits, an unreachable target is held and reported, the cameras see the arm.
 
-use poco_data::Action;
 use poco_sim::arm::ArmConfig;
 use poco_sim::math::{Pose, Vec3, rotation_to_6d, tcp_down};
 use poco_sim::world::{Role, role_of};
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+use poco_types::Action;
 use rapier3d::prelude::{QueryFilter, Ray};
 
 fn action_at(pose: &Pose, gripper: f32) -> Action {

@@ -1,11 +1,11 @@
 //! Flows of poco-sim: experts, success checks, sensors, determinism.
 
-use poco_data::Observation;
 use poco_sim::camera::CameraConfig;
 use poco_sim::math::{Pose, Quat, Vec3};
 use poco_sim::tasks::{NutSquare, PlugInsert, WrenchHang};
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 use poco_tactile::{ContactCalibration, ContactGate, TactileFrame};
+use poco_types::Observation;
 
 /// The default (CPU) configuration: every PoCoDP3 sensor on, no RGB.
 fn fast_config() -> EnvConfig {
@@ -214,7 +214,7 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
         .unwrap()
         .backproject(&depth)
         .unwrap();
-    let inside = poco_pointcloud::crop(&full, env.workspace()).unwrap();
+    let inside = poco_types::crop(&full, env.workspace()).unwrap();
     assert!(
         inside.len() > 256,
         "only {} of {} points in the crop box",
@@ -224,8 +224,7 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
     assert_eq!(cloud.len(), 256);
     // The camera's cloud is poco-pointcloud's farthest point sample of the cropped points.
     let reference =
-        poco_pointcloud::farthest_point_sample(&inside, 256, poco_pointcloud::FpsStart::First)
-            .unwrap();
+        poco_types::farthest_point_sample(&inside, 256, poco_types::FpsStart::First).unwrap();
     assert_eq!(cloud.points, reference.cloud.points);
     let ws = *env.workspace();
     assert!(
@@ -352,7 +351,7 @@ fn markers_move_when_pressed_and_more_under_external_force() {
     assert!(held > 0.05, "pressing dilates the marker field: {held} mm");
     // Hold still and push the plug sideways with 6 N: the gel shears, markers move further.
     let hold = env.gripper().unwrap().tcp_pose(env.scene().unwrap());
-    let still = poco_data::Action {
+    let still = poco_types::Action {
         ee_position: [hold.translation.x, hold.translation.y, hold.translation.z],
         ee_rotation_6d: poco_sim::math::rotation_to_6d(hold.rotation),
         gripper: 1.0,

@@ -11,8 +11,8 @@
 //! calibration frame reads "no contact" and sensor noise alone stays above the threshold.
 
 use crate::error::{Result, TactileError};
-use crate::frame::{Finger, TactileFrame, TactileImage};
 use crate::ssim::{GreyImage, Ssim};
+use poco_types::{Finger, TactileFrame, TactileImage};
 
 /// How thresholds are calibrated from no-contact frames.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -211,7 +211,7 @@ fn finger_name(finger: Finger) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::frame::{MarkerField, TactileReading};
+    use poco_types::{MarkerField, TactileReading};
 
     /// Deterministic uniform noise in [−0.5, 0.5).
     struct Lcg(u64);

@@ -59,14 +59,10 @@ pub enum TactileError {
         /// Why.
         reason: String,
     },
-    /// A 6-D rotation cannot be orthonormalised (a zero or parallel column).
-    #[error("degenerate 6-D rotation {values:?}: {reason}")]
-    DegenerateRotation {
-        /// The six values, as f64.
-        values: [f64; 6],
-        /// Which column failed.
-        reason: &'static str,
-    },
+    /// A rotation or pose vector cannot be decoded (a degenerate 6-D rotation, a non-finite
+    /// value).
+    #[error(transparent)]
+    Rotation(#[from] poco_types::RotationError),
     /// Contact calibration was given no no-contact frames.
     #[error("contact calibration for the {finger} finger needs at least one no-contact frame")]
     NoCalibrationFrames {

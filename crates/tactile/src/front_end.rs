@@ -14,8 +14,8 @@ use poco_tensor::{ParamStore, Tensor, load_tensors, save_tensors};
 
 use crate::contact::{ContactCalibration, ContactGate, FingerGate};
 use crate::error::{Result, TactileError};
-use crate::frame::{Finger, TactileFrame, TactileImage};
 use crate::pose_estimator::PoseEstimator;
+use poco_types::{Finger, TactileFrame, TactileImage};
 
 fn checkpoint_error(path: &Path, reason: impl Into<String>) -> TactileError {
     TactileError::Checkpoint {

@@ -170,7 +170,7 @@ impl TactileImageEncoder {
 
 /// Stacks tactile images of one size into `[B, 3, H, W]` (their channel-major layout is already
 /// the tensor's), checking sizes and values.
-pub fn images_to_tensor(images: &[&crate::frame::TactileImage]) -> Result<Tensor> {
+pub fn images_to_tensor(images: &[&poco_types::TactileImage]) -> Result<Tensor> {
     let Some(first) = images.first() else {
         return Err(TactileError::InvalidParameter {
             what: "tactile image batch",
@@ -205,7 +205,7 @@ pub fn images_to_tensor(images: &[&crate::frame::TactileImage]) -> Result<Tensor
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::frame::TactileImage;
+    use poco_types::TactileImage;
 
     #[test]
     fn images_stack_channel_major_and_mismatches_are_named() {

@@ -44,7 +44,6 @@ mod config;
 mod contact;
 mod encoder;
 mod error;
-mod frame;
 mod front_end;
 mod gated;
 mod image_encoder;
@@ -52,7 +51,6 @@ mod markers;
 mod pose_branch;
 mod pose_estimator;
 mod pose_training;
-mod rotation;
 mod ssim;
 
 pub use config::{
@@ -65,7 +63,8 @@ pub use encoder::{
     TactileFeatures, TactileInput,
 };
 pub use error::{Result, TactileError};
-pub use frame::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};
+// The observation types and the rotation maps live in poco-types (the simulator and the data
+// files use them without the learning code); re-exported so either path names the same item.
 pub use front_end::{
     GATE_FILE, POSE_INPUT_DIM, PoseFrontEnd, calibrate_gate, load_gate, save_gate,
 };
@@ -74,14 +73,17 @@ pub use image_encoder::{
     BackboneNorm, TactileImageEncoder, TactileImageEncoderConfig, images_to_tensor,
 };
 pub use markers::{ContactBranch, MARKER_CHANNELS, marker_features, markers_to_tensor};
+pub use poco_types::rotation::{
+    SwingTwist, from_rotation_vector, pose_from_vector, pose_to_vector, pose_to_vector_f32,
+    pose_without_twist, quat_exp, quat_from_6d, quat_log, quat_to_6d, rotation_angle,
+    rotation_from_6d, rotation_to_6d, rotation_vector, swing_twist,
+};
+pub use poco_types::{
+    Finger, MarkerField, RotationError, SensorSpec, TactileFrame, TactileImage, TactileReading,
+};
 pub use pose_branch::PoseBranch;
 pub use pose_estimator::{
     CONFIG_FILE, PoseBatch, PoseEstimator, PoseEstimatorConfig, PoseLabelScale, WEIGHTS_FILE,
 };
 pub use pose_training::{PoseErrors, PoseTrainer, evaluate_pose, pose_error};
-pub use rotation::{
-    SwingTwist, from_rotation_vector, pose_from_vector, pose_to_vector, pose_to_vector_f32,
-    pose_without_twist, quat_exp, quat_from_6d, quat_log, quat_to_6d, rotation_from_6d,
-    rotation_to_6d, rotation_vector, swing_twist,
-};
 pub use ssim::{GreyImage, LUMA_BT601, Ssim, SsimConfig, ssim};

@@ -6,7 +6,7 @@ use poco_tensor::nn::{Linear, Module};
 use poco_tensor::{Tensor, VarBuilder};
 
 use crate::error::{Result, TactileError};
-use crate::frame::{MarkerField, SensorSpec};
+use poco_types::{MarkerField, SensorSpec};
 
 /// Values per marker fed to the encoder: `(u_ref, v_ref, u_cur, v_cur)`.
 pub const MARKER_CHANNELS: usize = 4;

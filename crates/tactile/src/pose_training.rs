@@ -6,7 +6,7 @@ use poco_tensor::optim::{AdamW, AdamWConfig};
 
 use crate::error::{Result, TactileError};
 use crate::pose_estimator::{PoseBatch, PoseEstimator};
-use crate::rotation::quat_exp;
+use poco_types::rotation::quat_exp;
 
 /// Trains a [`PoseEstimator`] with AdamW on the masked, scaled MSE of
 /// [`PoseEstimator::loss`].

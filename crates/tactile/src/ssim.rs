@@ -18,7 +18,7 @@
 //! (`Y = 0.299 R + 0.587 G + 0.114 B`, see [`LUMA_BT601`]).
 
 use crate::error::{Result, TactileError};
-use crate::frame::TactileImage;
+use poco_types::TactileImage;
 
 /// ITU-R BT.601 luma weights for `(R, G, B)`.
 pub const LUMA_BT601: [f32; 3] = [0.299, 0.587, 0.114];

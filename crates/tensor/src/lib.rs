@@ -100,7 +100,7 @@ mod error;
 mod gemm;
 mod ops;
 mod param;
-mod rng;
+use poco_types::rng;
 mod shape;
 mod tensor;
 
@@ -120,7 +120,7 @@ pub use checkpoint::{
 pub use error::{Result, TensorError};
 pub use ops::norm::BatchNormOutput;
 pub use param::{Init, Param, ParamKind, ParamStore, VarBuilder};
-pub use rng::Rng;
+pub use poco_types::Rng;
 pub use shape::{MAX_RANK, Shape};
 pub use tensor::Tensor;
 

@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use poco_tactile::SensorSpec;
+use poco_types::SensorSpec;
 
 use super::Time;
 use crate::episode::{CameraResolution, EpisodeMeta, PoseSequenceMeta, SensorSettings};

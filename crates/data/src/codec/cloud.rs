@@ -4,7 +4,7 @@ use base64::Engine;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use serde::{Deserialize, Serialize};
 
-use poco_pointcloud::PointCloud;
+use poco_types::PointCloud;
 
 use super::{PerStep, Time, decode_base64, f32_bytes, f32_values, triples};
 

@@ -4,11 +4,11 @@ use base64::Engine;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use serde::{Deserialize, Serialize};
 
-use poco_tactile::TactileImage;
+use poco_types::TactileImage;
 
 use super::{PerStep, Time, decode_base64, f32_values};
-use crate::record::RgbImage;
 use crate::writer::TactileImageEncoding;
+use poco_types::RgbImage;
 
 #[derive(Serialize, Deserialize)]
 pub(crate) struct RawImageMsg {

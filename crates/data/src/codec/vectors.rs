@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{PerStep, Time, narrow, widen};
-use crate::record::{Action, ObjectPose, Privileged, RobotState};
+use poco_types::{Action, ObjectPose, Privileged, RobotState};
 
 #[derive(Serialize, Deserialize)]
 pub(crate) struct RobotStateMsg {

@@ -3,17 +3,18 @@
 
 use serde::de::DeserializeOwned;
 
-use poco_pointcloud::PointCloud;
-use poco_tactile::{MarkerField, TactileFrame, TactileImage, TactileReading};
+use poco_types::PointCloud;
+use poco_types::{MarkerField, TactileFrame, TactileImage, TactileReading};
 
 use crate::check::{
     Issue, check_episode, check_episode_meta, check_pose_meta, check_pose_sequence,
 };
 use crate::codec::{self, PerStep};
-use crate::episode::{Episode, EpisodeMeta, PoseSample, PoseSequence, PoseSequenceMeta};
-use crate::record::{Action, Observation, Privileged, RgbImage, RobotState, Step};
+use crate::episode::{Episode, EpisodeMeta, PoseSequence, PoseSequenceMeta};
 use crate::writer::TactileImageEncoding;
 use crate::{FileKind, topics};
+use poco_types::PoseSample;
+use poco_types::{Action, Observation, Privileged, RgbImage, RobotState, Step};
 
 /// One decoded per-step message.
 pub(super) enum Part {

@@ -15,6 +15,14 @@ fn unit_normalizer(point_channels: usize) -> Normalizer {
 }
 
 /// A policy for `config` on the sane sensor, with an untrained pose estimator when needed.
+/// The first two observations of `episode`: a history for a policy with `n_obs_steps = 2`.
+fn first_observations(episode: &poco_data::Episode) -> Vec<Observation> {
+    episode.steps[..2]
+        .iter()
+        .map(|s| s.observation.clone())
+        .collect()
+}
+
 fn build(config: &PolicyConfig, dir: &TempDir) -> Policy {
     build_with(config, dir, None).unwrap()
 }
@@ -60,11 +68,7 @@ fn relative_policy_needs_a_chunk_normaliser_and_places_its_chunk_at_the_current_
     let n = 16 * ACTION_DIM;
     let unit = AffineNormalizer::from_limits(vec![-1.0; n], vec![1.0; n]);
     let mut policy = build_with(&config, &dir, Some(unit)).unwrap();
-    let episode = sane_episode(3, 4, 8);
-    let history: Vec<Observation> = episode.steps[..2]
-        .iter()
-        .map(|s| s.observation.clone())
-        .collect();
+    let history = first_observations(&sane_episode(3, 4, 8));
     let p = policy.predict(&history, None, &mut Rng::new(1)).unwrap();
     // The same weights predicting absolute actions sample the same raw chunk (the unit maps
     // are identities); the relative policy's actions are that chunk placed at the newest TCP.
@@ -279,11 +283,7 @@ fn same_seed_builds_bit_identical_policies() {
 fn prediction_executes_steps_to_minus_one_onwards() {
     let dir = TempDir::new("policy-predict");
     let mut policy = build(&tiny_config(""), &dir);
-    let episode = sane_episode(3, 4, 8);
-    let history: Vec<Observation> = episode.steps[..2]
-        .iter()
-        .map(|s| s.observation.clone())
-        .collect();
+    let history = first_observations(&sane_episode(3, 4, 8));
     let p = policy.predict(&history, None, &mut Rng::new(1)).unwrap();
     assert_eq!(p.chunk.len(), 16);
     assert_eq!(p.executed.len(), 8);
@@ -329,11 +329,7 @@ fn packed_inference_unet_matches_the_trainable_one() {
         "[denoiser]\ndown_dims = [16, 32]\nkernel_size = 3\nstep_embed_dim = 16\nnetworks = \"two\"\n",
     ] {
         let mut policy = build(&tiny_config(extra), &dir);
-        let episode = sane_episode(5, 4, 8);
-        let history: Vec<Observation> = episode.steps[..2]
-            .iter()
-            .map(|s| s.observation.clone())
-            .collect();
+        let history = first_observations(&sane_episode(5, 4, 8));
         let obs = policy.observation_batch(&history).unwrap();
         let cond = no_grad(|| policy.encoder().encode(&obs, Mode::Eval))
             .unwrap()

@@ -164,7 +164,7 @@ mod tests {
 
     #[test]
     fn fps_indices_equal_the_point_by_point_loop_on_random_clouds() {
-        let mut rng = poco_tensor::Rng::new(3);
+        let mut rng = crate::rng::Rng::new(3);
         for len in [1usize, 2, 7, 8, 9, 63, 500, 2049] {
             let points: Vec<[f32; 3]> = (0..len)
                 .map(|_| [rng.uniform(), rng.uniform() * 0.5, rng.uniform() * 0.1])

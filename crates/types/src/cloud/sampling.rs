@@ -1,10 +1,12 @@
 //! Downsampling a cloud to a fixed number of points: farthest point sampling, seeded random
 //! sampling, and zero-padding when there are too few points (reported, never silent).
 
-use poco_tensor::Rng;
+use crate::rng::Rng;
 
-use crate::cloud::PointCloud;
-use crate::error::{PointCloudError, Result};
+use super::PointCloud;
+use crate::error::CloudError;
+
+type Result<T> = std::result::Result<T, CloudError>;
 
 /// A cloud brought to exactly the requested number of points.
 #[derive(Clone, Debug, PartialEq)]
@@ -41,7 +43,7 @@ pub enum FpsStart {
 /// Fails when `n > N`, `start` is out of range, or a point is not finite.
 ///
 /// ```
-/// use poco_pointcloud::{farthest_point_indices, FpsStart};
+/// use poco_types::{farthest_point_indices, FpsStart};
 /// let pts = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [1.0, 0.0, 0.0]];
 /// assert_eq!(farthest_point_indices(&pts, 2, FpsStart::First).unwrap(), vec![0, 2]);
 /// ```
@@ -52,7 +54,7 @@ pub fn farthest_point_indices(
 ) -> Result<Vec<usize>> {
     let len = points.len();
     if n > len {
-        return Err(PointCloudError::InvalidParameter {
+        return Err(CloudError::InvalidParameter {
             what: "FPS sample count",
             reason: format!(
                 "asked for {n} points from a cloud of {len}; use farthest_point_sample to pad"
@@ -63,7 +65,7 @@ pub fn farthest_point_indices(
         return Ok(Vec::new());
     }
     if let Some(index) = points.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
-        return Err(PointCloudError::NonFinite {
+        return Err(CloudError::NonFinite {
             what: "point",
             index,
             value: points[index],
@@ -73,21 +75,21 @@ pub fn farthest_point_indices(
         FpsStart::First => 0,
         FpsStart::Index(i) if i < len => i,
         FpsStart::Index(i) => {
-            return Err(PointCloudError::IndexOutOfRange {
+            return Err(CloudError::IndexOutOfRange {
                 what: "FPS start",
                 index: i,
                 len,
             });
         }
     };
-    Ok(crate::fps::indices(points, n, first))
+    Ok(super::fps::indices(points, n, first))
 }
 
 /// Farthest point sampling to exactly `n` points, zero-padding (and reporting it) when the
 /// cloud has fewer. See [`farthest_point_indices`] for the algorithm.
 ///
 /// ```
-/// use poco_pointcloud::{farthest_point_sample, FpsStart, PointCloud};
+/// use poco_types::{farthest_point_sample, FpsStart, PointCloud};
 /// let cloud = PointCloud::from_points(vec![[1.0, 2.0, 3.0]]);
 /// let s = farthest_point_sample(&cloud, 3, FpsStart::First).unwrap();
 /// assert_eq!(s.padded, 2);
@@ -120,7 +122,7 @@ pub fn random_sample(cloud: &PointCloud, n: usize, rng: &mut Rng) -> Result<Samp
 pub fn pad_with_zeros(cloud: &PointCloud, n: usize) -> Result<Sampled> {
     cloud.check_lengths()?;
     if cloud.len() > n {
-        return Err(PointCloudError::InvalidParameter {
+        return Err(CloudError::InvalidParameter {
             what: "padding target",
             reason: format!("the cloud has {} points, more than {n}", cloud.len()),
         });
@@ -237,15 +239,15 @@ mod tests {
         let pts = vec![[0.0f32; 3], [f32::NAN, 0.0, 0.0]];
         assert!(matches!(
             farthest_point_indices(&pts, 3, FpsStart::First),
-            Err(PointCloudError::InvalidParameter { .. })
+            Err(CloudError::InvalidParameter { .. })
         ));
         assert!(matches!(
             farthest_point_indices(&pts, 2, FpsStart::First),
-            Err(PointCloudError::NonFinite { index: 1, .. })
+            Err(CloudError::NonFinite { index: 1, .. })
         ));
         assert!(matches!(
             farthest_point_indices(&pts[..1], 1, FpsStart::Index(4)),
-            Err(PointCloudError::IndexOutOfRange { .. })
+            Err(CloudError::IndexOutOfRange { .. })
         ));
     }
 

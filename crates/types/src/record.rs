@@ -5,8 +5,8 @@
 //! Rotations in states and actions use the continuous 6-D representation (the first two columns
 //! of the rotation matrix, column-major: `[r00, r10, r20, r01, r11, r21]`), see docs/methods.md §5.
 
-use poco_pointcloud::PointCloud;
-use poco_tactile::TactileFrame;
+use crate::cloud::PointCloud;
+use crate::tactile::TactileFrame;
 
 /// Size of the action vector: target position (3), target rotation 6-D (6), gripper command (1).
 pub const ACTION_DIM: usize = 10;
@@ -136,4 +136,18 @@ pub struct Step {
     pub observation: Observation,
     /// The action taken after it.
     pub action: Action,
+}
+
+/// One labelled tactile sample for the in-hand pose estimator (paper Sec. III-A-2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseSample {
+    /// Simulated time, seconds since the sequence began.
+    pub time_s: f64,
+    /// Both fingertip sensors' readings.
+    pub tactile: TactileFrame,
+    /// Label: pose of the held object in the gripper frame, `[translation (m); quaternion log
+    /// map (rad)]` as [`Privileged::in_hand_pose`] (the paper's `T`, eq. 3).
+    pub in_hand_pose: [f32; 6],
+    /// Label: whether each finger pad (left, right) touches the object.
+    pub finger_contact: [bool; 2],
 }

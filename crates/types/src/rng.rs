@@ -10,7 +10,7 @@
 /// shuffling, simulation randomisation), so a run is reproduced exactly from its seeds.
 ///
 /// ```
-/// use poco_tensor::Rng;
+/// use poco_types::Rng;
 /// let mut a = Rng::new(7);
 /// let mut b = Rng::new(7);
 /// assert_eq!(a.next_u64(), b.next_u64());

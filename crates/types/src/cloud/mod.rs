@@ -1,6 +1,14 @@
-//! The point-cloud type shared by the simulator, the data files and the encoders.
+//! The point-cloud type shared by the simulator, the data files and the encoders, and its
+//! geometry: depth back-projection, cropping and sampling.
 
-use crate::error::{PointCloudError, Result};
+pub(crate) mod crop;
+pub(crate) mod depth;
+mod fps;
+pub(crate) mod sampling;
+
+use crate::error::CloudError;
+
+type Result<T> = std::result::Result<T, CloudError>;
 
 /// A point cloud: `N` points in metres, in whatever frame the producer states (poco's cameras
 /// produce clouds in the robot's `base_link` frame), optionally with an RGB colour per point.
@@ -24,7 +32,7 @@ impl PointCloud {
     /// A cloud of XYZ points with one RGB colour each.
     ///
     /// ```
-    /// use poco_pointcloud::PointCloud;
+    /// use poco_types::PointCloud;
     /// let cloud = PointCloud::with_colors(vec![[0.0; 3]], vec![[1.0, 0.0, 0.0]]).unwrap();
     /// assert_eq!(cloud.len(), 1);
     /// assert!(PointCloud::with_colors(vec![[0.0; 3]], vec![]).is_err());
@@ -58,7 +66,7 @@ impl PointCloud {
         if let Some(colors) = &self.colors
             && colors.len() != self.points.len()
         {
-            return Err(PointCloudError::LengthMismatch {
+            return Err(CloudError::LengthMismatch {
                 what: "colors",
                 expected: self.points.len(),
                 got: colors.len(),
@@ -75,7 +83,7 @@ impl PointCloud {
             .iter()
             .position(|p| !p.iter().all(|x| x.is_finite()))
         {
-            return Err(PointCloudError::NonFinite {
+            return Err(CloudError::NonFinite {
                 what: "point",
                 index,
                 value: self.points[index],
@@ -84,7 +92,7 @@ impl PointCloud {
         if let Some(colors) = &self.colors
             && let Some(index) = colors.iter().position(|c| !c.iter().all(|x| x.is_finite()))
         {
-            return Err(PointCloudError::NonFinite {
+            return Err(CloudError::NonFinite {
                 what: "colour",
                 index,
                 value: colors[index],
@@ -97,7 +105,7 @@ impl PointCloud {
     pub fn select(&self, indices: &[usize]) -> Result<Self> {
         self.check_lengths()?;
         if let Some(&index) = indices.iter().find(|&&i| i >= self.points.len()) {
-            return Err(PointCloudError::IndexOutOfRange {
+            return Err(CloudError::IndexOutOfRange {
                 what: "selection",
                 index,
                 len: self.points.len(),

@@ -8,8 +8,10 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use crate::cloud::PointCloud;
-use crate::error::{PointCloudError, Result};
+use super::PointCloud;
+use crate::error::CloudError;
+
+type Result<T> = std::result::Result<T, CloudError>;
 
 /// Pinhole intrinsics in pixels.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -31,7 +33,7 @@ impl PinholeIntrinsics {
     /// (`cx = (width − 1)/2`, `cy = (height − 1)/2` under the pixel-centre convention).
     pub fn from_fov(width: usize, height: usize, fov_y: f64) -> Result<Self> {
         if width == 0 || height == 0 || !(fov_y > 0.0 && fov_y < std::f64::consts::PI) {
-            return Err(PointCloudError::InvalidParameter {
+            return Err(CloudError::InvalidParameter {
                 what: "camera",
                 reason: format!(
                     "need a non-empty image and 0 < fov_y < π, got {width}×{height}, fov_y {fov_y}"
@@ -57,7 +59,7 @@ impl PinholeIntrinsics {
         if ok {
             Ok(())
         } else {
-            Err(PointCloudError::InvalidParameter {
+            Err(CloudError::InvalidParameter {
                 what: "pinhole intrinsics",
                 reason: format!("need finite values and fx, fy > 0, got {self:?}"),
             })
@@ -123,7 +125,7 @@ impl PinholeCamera {
     ///
     /// ```
     /// use nalgebra::Isometry3;
-    /// use poco_pointcloud::{DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics};
+    /// use poco_types::{DepthImage, DepthKind, PinholeCamera, PinholeIntrinsics};
     /// let cam = PinholeCamera {
     ///     intrinsics: PinholeIntrinsics { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0 },
     ///     camera_to_base: Isometry3::identity(),
@@ -146,7 +148,7 @@ impl PinholeCamera {
     ) -> Result<PointCloud> {
         let n = depth.width * depth.height;
         if rgb.len() != n {
-            return Err(PointCloudError::ImageShape {
+            return Err(CloudError::ImageShape {
                 what: "colour image",
                 width: depth.width,
                 height: depth.height,
@@ -163,7 +165,7 @@ impl PinholeCamera {
         self.intrinsics.validate()?;
         let n = depth.width * depth.height;
         if depth.depth.len() != n {
-            return Err(PointCloudError::ImageShape {
+            return Err(CloudError::ImageShape {
                 what: "depth image",
                 width: depth.width,
                 height: depth.height,
@@ -302,7 +304,7 @@ mod tests {
         };
         assert!(matches!(
             cam.backproject(&bad),
-            Err(PointCloudError::ImageShape { .. })
+            Err(CloudError::ImageShape { .. })
         ));
         let bad_k = PinholeCamera {
             intrinsics: PinholeIntrinsics {

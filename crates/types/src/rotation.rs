@@ -1,4 +1,6 @@
-//! Rotation maps for poses, states and actions (PoCoDP3 eq. 3; docs/methods.md §5).
+//! poco's one set of rotation maps, for poses, states and actions (PoCoDP3 eq. 3;
+//! docs/methods.md §5): the simulator (through its glam adapters in `poco_sim::math`), the
+//! data pipeline and the pose estimator all compute them here.
 //!
 //! - [`quat_log`] / [`quat_exp`]: the quaternion logarithm of eq. 3, the **half-angle** vector
 //!   `log q = (θ/2) · v/‖v‖` of `q = (q0, v) = (cos θ/2, sin θ/2 · axis)`. Note that nalgebra's
@@ -8,6 +10,7 @@
 //!   two columns of the rotation matrix, Gram–Schmidt back), used for actions and robot state.
 //! - [`pose_to_vector`] / [`pose_from_vector`]: the 6-D pose `[t; log q]` the pose estimator
 //!   regresses (eq. 2's `T̂_obj ∈ ℝ⁶`).
+//! - [`rotation_angle`]: the angle of a rotation, from `atan2` as well.
 //! - [`swing_twist`]: removes a rotation about an object axis that touch cannot observe (a
 //!   cylinder spun about its axis) by keeping only the swing.
 //!
@@ -18,10 +21,47 @@ use nalgebra::{
     Isometry3, Quaternion, RealField, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
 };
 
-use crate::error::{Result, TactileError};
+use crate::error::RotationError;
+
+type Result<T> = std::result::Result<T, RotationError>;
 
 fn to_f64<T: RealField + Copy>(x: T) -> f64 {
     nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN)
+}
+
+fn constant<T: RealField + Copy>(x: f64) -> T {
+    nalgebra::convert::<f64, T>(x)
+}
+
+// The arithmetic below is written out component by component, in the order (and with the
+// multiplications by reciprocals, the divisions and the groupings) of the glam routines the
+// simulator computed these maps with before they lived here, so the f32 results are those bits
+// exactly (the simulator's tests compare against glam on random rotations).
+
+/// `a · b`, left to right.
+fn dot3<T: RealField + Copy>(a: &Vector3<T>, b: &Vector3<T>) -> T {
+    (a.x * b.x) + (a.y * b.y) + (a.z * b.z)
+}
+
+/// `‖v‖ = √(v · v)`.
+fn length3<T: RealField + Copy>(v: &Vector3<T>) -> T {
+    dot3(v, v).sqrt()
+}
+
+/// `v / ‖v‖` as `v · (1 / ‖v‖)`, or `None` when that reciprocal is not finite and positive
+/// (a zero, tiny, huge or non-finite vector).
+fn try_normalize<T: RealField + Copy>(v: &Vector3<T>) -> Option<Vector3<T>> {
+    let rcp = T::one() / length3(v);
+    (rcp.is_finite() && rcp > T::zero()).then(|| v * rcp)
+}
+
+/// `a × b`.
+fn cross<T: RealField + Copy>(a: &Vector3<T>, b: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        a.y * b.z - b.y * a.z,
+        a.z * b.x - b.z * a.x,
+        a.x * b.y - b.x * a.y,
+    )
 }
 
 /// The quaternion log map of eq. 3: `log q = ac*(q0) · v/‖v‖`, zero when `v = 0`.
@@ -34,7 +74,7 @@ fn to_f64<T: RealField + Copy>(x: T) -> f64 {
 ///
 /// ```
 /// use nalgebra::{UnitQuaternion, Vector3};
-/// use poco_tactile::quat_log;
+/// use poco_types::rotation::quat_log;
 /// let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
 /// let l = quat_log(&q);
 /// assert!((l - Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_4)).norm() < 1e-15);
@@ -45,7 +85,7 @@ pub fn quat_log<T: RealField + Copy>(q: &UnitQuaternion<T>) -> Vector3<T> {
         w = -w;
         v = -v;
     }
-    let n = v.norm();
+    let n = length3(&v);
     if n == T::zero() {
         return Vector3::zeros();
     }
@@ -54,25 +94,41 @@ pub fn quat_log<T: RealField + Copy>(q: &UnitQuaternion<T>) -> Vector3<T> {
 
 /// The inverse of [`quat_log`]: `exp(l) = (cos ‖l‖, sin ‖l‖ · l/‖l‖)`, for any `l` (a vector
 /// longer than π/2 wraps around; `quat_log` of the result then returns the short
-/// representative).
+/// representative). The axis is `l / ‖l‖` and the angle `2‖l‖`, halved again for the sine
+/// and cosine, as an axis–angle constructor computes them; the result is not renormalised.
 pub fn quat_exp<T: RealField + Copy>(l: &Vector3<T>) -> UnitQuaternion<T> {
-    let phi = l.norm();
-    if phi == T::zero() {
+    let half_angle = length3(l);
+    if half_angle == T::zero() {
         return UnitQuaternion::identity();
     }
-    let v = l * (phi.sin() / phi);
-    UnitQuaternion::from_quaternion(Quaternion::new(phi.cos(), v.x, v.y, v.z))
+    let axis = l / half_angle;
+    let angle = constant::<T>(2.0) * half_angle;
+    let half = angle * constant::<T>(0.5);
+    let (s, c) = (half.sin(), half.cos());
+    let v = axis * s;
+    UnitQuaternion::new_unchecked(Quaternion::new(c, v.x, v.y, v.z))
 }
 
 /// The rotation vector `θ · axis` (full angle, `θ ∈ [0, π]`), i.e. `2 · log q`; equal to
 /// nalgebra's `scaled_axis()`.
 pub fn rotation_vector<T: RealField + Copy>(q: &UnitQuaternion<T>) -> Vector3<T> {
-    quat_log(q) * nalgebra::convert::<f64, T>(2.0)
+    quat_log(q) * constant::<T>(2.0)
 }
 
 /// The rotation of rotation vector `r` (full angle): `exp(r / 2)`.
 pub fn from_rotation_vector<T: RealField + Copy>(r: &Vector3<T>) -> UnitQuaternion<T> {
-    quat_exp(&(r * nalgebra::convert::<f64, T>(0.5)))
+    quat_exp(&(r * constant::<T>(0.5)))
+}
+
+/// The angle of a rotation, `θ = 2 · atan2(‖v‖, |q0|) ∈ [0, π]` (the norm of the rotation
+/// vector, accurate near zero).
+pub fn rotation_angle<T: RealField + Copy>(q: &UnitQuaternion<T>) -> T {
+    let (mut w, mut v) = (q.w, q.imag());
+    if w < T::zero() {
+        w = -w;
+        v = -v;
+    }
+    constant::<T>(2.0) * length3(&v).atan2(w)
 }
 
 /// The continuous 6-D representation (Zhou et al., 2019) of a rotation: its matrix's first two
@@ -90,50 +146,123 @@ pub fn rotation_to_6d<T: RealField + Copy>(r: &Rotation3<T>) -> [T; 6] {
     ]
 }
 
-/// [`rotation_to_6d`] of a quaternion.
+/// [`rotation_to_6d`] of a quaternion: the first two columns of its rotation matrix,
+/// `[1 − 2(y² + z²), 2(xy + wz), 2(xz − wy), 2(xy − wz), 1 − 2(x² + z²), 2(yz + wx)]`.
 pub fn quat_to_6d<T: RealField + Copy>(q: &UnitQuaternion<T>) -> [T; 6] {
-    rotation_to_6d(&q.to_rotation_matrix())
+    let (x, y, z, w) = (q.i, q.j, q.k, q.w);
+    let (x2, y2, z2) = (x + x, y + y, z + z);
+    let (xx, xy, xz) = (x * x2, x * y2, x * z2);
+    let (yy, yz, zz) = (y * y2, y * z2, z * z2);
+    let (wx, wy, wz) = (w * x2, w * y2, w * z2);
+    let one = T::one();
+    [
+        one - (yy + zz),
+        xy + wz,
+        xz - wy,
+        xy - wz,
+        one - (xx + zz),
+        yz + wx,
+    ]
 }
 
 /// The rotation nearest in the Gram–Schmidt sense to a 6-D vector (e.g. a network output):
 /// `b1 = a1/‖a1‖`, `b2 = (a2 − (b1·a2) b1)/‖·‖`, `b3 = b1 × b2`, columns `[b1 b2 b3]`.
 ///
-/// Fails when a value is not finite, `a1` is zero, or `a2` is (numerically) parallel to `a1`.
+/// Fails when a value is not finite or a column cannot be normalised (`a1` zero, or `a2`
+/// parallel to `a1` so that nothing is left of it; `1/‖·‖` not finite and positive).
 pub fn rotation_from_6d<T: RealField + Copy>(d: &[T; 6]) -> Result<Rotation3<T>> {
-    let values = d.map(to_f64);
-    if values.iter().any(|v| !v.is_finite()) {
-        return Err(TactileError::DegenerateRotation {
-            values,
-            reason: "a value is not finite",
-        });
-    }
-    let a1 = Vector3::new(d[0], d[1], d[2]);
-    let a2 = Vector3::new(d[3], d[4], d[5]);
-    let tiny = T::default_epsilon().sqrt();
-    let n1 = a1.norm();
-    if n1 == T::zero() {
-        return Err(TactileError::DegenerateRotation {
-            values,
-            reason: "the first column is zero",
-        });
-    }
-    let b1 = a1 / n1;
-    let u2 = a2 - b1 * b1.dot(&a2);
-    let n2 = u2.norm();
-    if n2 <= tiny * a2.norm() || n2 == T::zero() {
-        return Err(TactileError::DegenerateRotation {
-            values,
-            reason: "the second column is zero or parallel to the first",
-        });
-    }
-    let b2 = u2 / n2;
-    let b3 = b1.cross(&b2);
+    let [b1, b2, b3] = orthonormal_basis(d)?;
     Ok(Rotation3::from_basis_unchecked(&[b1, b2, b3]))
 }
 
-/// [`rotation_from_6d`] as a quaternion.
+/// The Gram–Schmidt columns of [`rotation_from_6d`].
+fn orthonormal_basis<T: RealField + Copy>(d: &[T; 6]) -> Result<[Vector3<T>; 3]> {
+    let degenerate = |reason| RotationError::DegenerateRotation {
+        values: d.map(to_f64),
+        reason,
+    };
+    if d.iter().any(|v| !v.is_finite()) {
+        return Err(degenerate("a value is not finite"));
+    }
+    let a1 = Vector3::new(d[0], d[1], d[2]);
+    let a2 = Vector3::new(d[3], d[4], d[5]);
+    let b1 = try_normalize(&a1).ok_or_else(|| degenerate("the first column is zero"))?;
+    let b2 = try_normalize(&(a2 - b1 * dot3(&b1, &a2)))
+        .ok_or_else(|| degenerate("the second column is zero or parallel to the first"))?;
+    let b3 = cross(&b1, &b2);
+    Ok([b1, b2, b3])
+}
+
+/// [`rotation_from_6d`] as a unit quaternion (from the orthonormal columns by the branch on the
+/// largest of `x², y², z², w²`, then normalised).
 pub fn quat_from_6d<T: RealField + Copy>(d: &[T; 6]) -> Result<UnitQuaternion<T>> {
-    Ok(UnitQuaternion::from_rotation_matrix(&rotation_from_6d(d)?))
+    let [c0, c1, c2] = orthonormal_basis(d)?;
+    Ok(normalize4(quat_from_columns(&c0, &c1, &c2)))
+}
+
+/// The quaternion `(x, y, z, w)` of a rotation matrix given by its columns, branching on the
+/// largest of `x², y², z², w²` for accuracy.
+fn quat_from_columns<T: RealField + Copy>(
+    c0: &Vector3<T>,
+    c1: &Vector3<T>,
+    c2: &Vector3<T>,
+) -> [T; 4] {
+    // `mij` is column i, row j.
+    let (m00, m01, m02) = (c0.x, c0.y, c0.z);
+    let (m10, m11, m12) = (c1.x, c1.y, c1.z);
+    let (m20, m21, m22) = (c2.x, c2.y, c2.z);
+    let (zero, one, half) = (T::zero(), T::one(), constant::<T>(0.5));
+    if m22 <= zero {
+        let dif10 = m11 - m00;
+        let omm22 = one - m22;
+        if dif10 <= zero {
+            let four_xsq = omm22 - dif10;
+            let inv = half / four_xsq.sqrt();
+            [
+                four_xsq * inv,
+                (m01 + m10) * inv,
+                (m02 + m20) * inv,
+                (m12 - m21) * inv,
+            ]
+        } else {
+            let four_ysq = omm22 + dif10;
+            let inv = half / four_ysq.sqrt();
+            [
+                (m01 + m10) * inv,
+                four_ysq * inv,
+                (m12 + m21) * inv,
+                (m20 - m02) * inv,
+            ]
+        }
+    } else {
+        let sum10 = m11 + m00;
+        let opm22 = one + m22;
+        if sum10 <= zero {
+            let four_zsq = opm22 - sum10;
+            let inv = half / four_zsq.sqrt();
+            [
+                (m02 + m20) * inv,
+                (m12 + m21) * inv,
+                four_zsq * inv,
+                (m01 - m10) * inv,
+            ]
+        } else {
+            let four_wsq = opm22 + sum10;
+            let inv = half / four_wsq.sqrt();
+            [
+                (m12 - m21) * inv,
+                (m20 - m02) * inv,
+                (m01 - m10) * inv,
+                four_wsq * inv,
+            ]
+        }
+    }
+}
+
+/// `q / ‖q‖` for `q = (x, y, z, w)`, the squared norm summed as `(x² + z²) + (y² + w²)`.
+fn normalize4<T: RealField + Copy>([x, y, z, w]: [T; 4]) -> UnitQuaternion<T> {
+    let n = ((x * x + z * z) + (y * y + w * w)).sqrt();
+    UnitQuaternion::new_unchecked(Quaternion::new(w / n, x / n, y / n, z / n))
 }
 
 /// The 6-D pose vector `[t; log q]` of an isometry (eq. 2's `T̂_obj`, translation in the
@@ -141,7 +270,7 @@ pub fn quat_from_6d<T: RealField + Copy>(d: &[T; 6]) -> Result<UnitQuaternion<T>
 ///
 /// ```
 /// use nalgebra::{Isometry3, Vector3};
-/// use poco_tactile::{pose_from_vector, pose_to_vector};
+/// use poco_types::rotation::{pose_from_vector, pose_to_vector};
 /// let pose = Isometry3::new(Vector3::new(0.01, 0.0, -0.02), Vector3::new(0.0, 0.3_f64, 0.0));
 /// let v = pose_to_vector(&pose);
 /// assert!((v[4] - 0.15).abs() < 1e-15); // half of the 0.3 rad rotation
@@ -157,7 +286,7 @@ pub fn pose_to_vector<T: RealField + Copy>(pose: &Isometry3<T>) -> [T; 6] {
 /// The isometry of a 6-D pose vector `[t; log q]`; fails when a value is not finite.
 pub fn pose_from_vector<T: RealField + Copy>(v: &[T; 6]) -> Result<Isometry3<T>> {
     if let Some(index) = v.iter().position(|x| !x.is_finite()) {
-        return Err(TactileError::NonFinite {
+        return Err(RotationError::NonFinite {
             what: "pose vector",
             index,
         });
@@ -383,7 +512,7 @@ mod tests {
         assert!((f[5] - std::f32::consts::FRAC_PI_4).abs() < 1e-7);
         assert!(matches!(
             pose_from_vector(&[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]),
-            Err(TactileError::NonFinite { index: 1, .. })
+            Err(RotationError::NonFinite { index: 1, .. })
         ));
     }
 

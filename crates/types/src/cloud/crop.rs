@@ -1,7 +1,9 @@
 //! Axis-aligned cropping of a cloud to a workspace box.
 
-use crate::cloud::PointCloud;
-use crate::error::{PointCloudError, Result};
+use super::PointCloud;
+use crate::error::CloudError;
+
+type Result<T> = std::result::Result<T, CloudError>;
 
 /// An axis-aligned box `[min, max]` (metres, in the cloud's frame), bounds inclusive.
 ///
@@ -29,7 +31,7 @@ impl Aabb {
         for axis in 0..3 {
             let (lo, hi) = (self.min[axis], self.max[axis]);
             if !lo.is_finite() || !hi.is_finite() || lo > hi {
-                return Err(PointCloudError::InvalidParameter {
+                return Err(CloudError::InvalidParameter {
                     what: "crop box",
                     reason: format!(
                         "axis {axis}: min {lo} and max {hi} must be finite with min ≤ max"
@@ -51,7 +53,7 @@ impl Aabb {
 /// Points with a NaN coordinate are dropped, so cropping also cleans a back-projected cloud.
 ///
 /// ```
-/// use poco_pointcloud::{crop, Aabb, PointCloud};
+/// use poco_types::{crop, Aabb, PointCloud};
 /// let cloud = PointCloud::from_points(vec![[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]);
 /// let inside = crop(&cloud, &Aabb::new([-1.0; 3], [1.0; 3]).unwrap()).unwrap();
 /// assert_eq!(inside.points, vec![[0.0, 0.0, 0.0]]);
