@@ -9,7 +9,12 @@
 
 use std::time::Instant;
 
-use poco_diffusion::unet::{NamedWeights, PackedUnet, UnetConfig};
+use poco_diffusion::unet::PackedUnet;
+
+#[path = "../benches/support/unet_inputs.rs"]
+mod unet_inputs;
+
+use unet_inputs::{HORIZON, synthetic_weights, timing_config, timing_inputs};
 
 fn arg(name: &str, default: &str) -> String {
     let args: Vec<String> = std::env::args().collect();
@@ -37,35 +42,9 @@ fn cpu_seconds() -> f64 {
     (ticks(11) + ticks(12)) / 100.0
 }
 
-fn weights(config: &UnetConfig) -> NamedWeights {
-    let mut state = 0x2545_F491_4F6C_DD1Du64;
-    let mut map = std::collections::BTreeMap::new();
-    for spec in config.parameter_specs() {
-        let n: usize = spec.shape.iter().product();
-        let fan_in: usize = spec.shape.iter().skip(1).product::<usize>().max(1);
-        let bound = 1.0 / (fan_in as f32).sqrt();
-        let values = if spec.name.contains(".block.1.") {
-            vec![
-                if spec.name.ends_with("weight") {
-                    1.0
-                } else {
-                    0.0
-                };
-                n
-            ]
-        } else {
-            (0..n)
-                .map(|_| {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    ((state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0) * bound
-                })
-                .collect()
-        };
-        map.insert(spec.name, (spec.shape, values));
-    }
-    NamedWeights(map)
+/// The product of all but the first dimension, at least 1 (1 for a 1-D parameter).
+fn fan_in(shape: &[usize]) -> usize {
+    shape.iter().skip(1).product::<usize>().max(1)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -76,34 +55,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let batch: usize = arg("--batch", "1").parse()?;
     let repeat: usize = arg("--repeat", "20").parse()?;
     let threads: usize = arg("--threads", "2").parse()?;
-    let horizon = 16;
-    let config = UnetConfig {
-        action_dim: 10,
-        global_cond_dim: 256,
-        down_dims: dims.clone(),
-        ..UnetConfig::default()
-    };
-    let unet = PackedUnet::new(&config, &weights(&config))?;
-    let sample: Vec<f32> = (0..batch * horizon * 10)
-        .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
-        .collect();
-    let times = vec![50.0f32; batch];
-    let cond: Vec<f32> = (0..batch * 256)
-        .map(|i| ((i * 13 % 29) as f32 / 14.0) - 1.0)
-        .collect();
+    let config = timing_config(dims.clone());
+    let unet = PackedUnet::new(&config, &synthetic_weights(&config, fan_in))?;
+    let (sample, times, cond) = timing_inputs(batch);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()?;
     let (wall, cpu) = pool.install(
         || -> Result<(Vec<f64>, f64), poco_diffusion::DiffusionError> {
             for _ in 0..3 {
-                unet.forward(&sample, batch, horizon, &times, &cond)?;
+                unet.forward(&sample, batch, HORIZON, &times, &cond)?;
             }
             let mut wall = Vec::with_capacity(repeat);
             let cpu_start = cpu_seconds();
             for _ in 0..repeat {
                 let start = Instant::now();
-                std::hint::black_box(unet.forward(&sample, batch, horizon, &times, &cond)?);
+                std::hint::black_box(unet.forward(&sample, batch, HORIZON, &times, &cond)?);
                 wall.push(start.elapsed().as_secs_f64());
             }
             Ok((wall, (cpu_seconds() - cpu_start) / repeat as f64))

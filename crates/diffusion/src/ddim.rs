@@ -7,19 +7,15 @@
 //! `A_p = √ᾱ_p Â_0 + √(1 − ᾱ_p − σ²) ε̂ + σ z`,
 //! `σ = η √((1 − ᾱ_p)/(1 − ᾱ_t)) √(1 − ᾱ_t/ᾱ_p)` (eq. 16).
 
-use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::chunk::{ChunkShape, StepOutput};
 use crate::ddpm::{step_origin, with_clean_end};
-use crate::ddpm_objective::{
-    DiffusionConfig, Prediction, clean_and_noise, clip_unit, diffusion_training_loss,
-};
-use crate::denoiser::Denoiser;
+use crate::ddpm_objective::{DiffusionConfig, Prediction, clean_and_noise, clip_unit};
 use crate::error::{DiffusionError, Result};
-use crate::generator::ActionGenerator;
-use crate::noise_schedule::{NoiseSchedule, check_same_len};
-use crate::sampler::{Sampler, Scheduler, SchedulerStep};
+use crate::generator::impl_diffusion_generator;
+use crate::noise_schedule::{NoiseSchedule, add_scaled_noise};
+use crate::sampler::{Scheduler, SchedulerStep};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
 
 /// Which noise estimate ε̂ the DDIM step uses with a sample-predicting (DP3-style) denoiser.
@@ -119,11 +115,7 @@ pub fn ddim_step(
     if sigma > 0.0
         && let Some(z) = noise
     {
-        check_same_len("ddim_step", sample.len(), z.len())?;
-        let sigma = sigma as f32;
-        for (n, &z) in next.iter_mut().zip(z) {
-            *n += sigma * z;
-        }
+        add_scaled_noise("ddim_step", &mut next, sigma as f32, z)?;
     }
     Ok(StepOutput {
         next,
@@ -166,49 +158,7 @@ impl Ddim {
     }
 }
 
-impl ActionGenerator for Ddim {
-    fn name(&self) -> &'static str {
-        "ddim"
-    }
-
-    fn chunk(&self) -> ChunkShape {
-        self.chunk
-    }
-
-    fn denoiser_output_dim(&self) -> usize {
-        self.chunk.action_dim
-    }
-
-    fn default_steps(&self) -> usize {
-        Self::DEFAULT_STEPS
-    }
-
-    fn max_steps(&self) -> Option<usize> {
-        Some(self.config.objective.num_train_steps)
-    }
-
-    fn training_loss(
-        &self,
-        denoiser: &dyn Denoiser,
-        actions: &Tensor,
-        condition: &Tensor,
-        rng: &mut Rng,
-    ) -> Result<Tensor> {
-        diffusion_training_loss(
-            self,
-            &self.schedule,
-            self.config.objective.prediction,
-            denoiser,
-            actions,
-            condition,
-            rng,
-        )
-    }
-
-    fn sampler(&self) -> &dyn Sampler {
-        self
-    }
-}
+impl_diffusion_generator!(Ddim, "ddim", |_: &Ddim| Ddim::DEFAULT_STEPS);
 
 /// DDIM sampling from `A ~ N(0, I)` on [`ddim_grid`] with [`ddim_step`] (eq. 12), fresh noise
 /// on every step but the last when η > 0. Grid points are training steps, `None` the clean
@@ -253,7 +203,7 @@ impl Scheduler for Ddim {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_support::{max_abs_diff, oracle_epsilon, standard_normal};
+    use crate::test_support::{max_abs_diff, oracle_output, standard_normal};
 
     fn config(prediction: Prediction, eta: f64, spacing: TimestepSpacing) -> DdimConfig {
         DdimConfig {
@@ -301,10 +251,7 @@ mod tests {
                             .add_noise(&clean, &eps, grid[0], &mut state)
                             .unwrap();
                         for (k, &t) in grid.iter().enumerate() {
-                            let output = match prediction {
-                                Prediction::Epsilon => oracle_epsilon(&schedule, t, &state, &clean),
-                                Prediction::Sample => clean.to_vec(),
-                            };
+                            let output = oracle_output(&schedule, prediction, t, &state, &clean);
                             let z = standard_normal(&mut seed, clean.len());
                             let prev = grid.get(k + 1).copied();
                             state = ddim_step(&schedule, &c, t, prev, &state, &output, Some(&z))

@@ -11,16 +11,14 @@
 //! On the full grid this is DDPM's Algorithm 2 exactly; on a sub-grid (diffusers 0.11.1 skips
 //! steps the same way) it is the posterior of the sub-sampled chain.
 
-use poco_tensor::{Rng, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::chunk::{ChunkShape, StepOutput};
-use crate::ddpm_objective::{DiffusionConfig, clean_and_noise, clip_unit, diffusion_training_loss};
-use crate::denoiser::Denoiser;
+use crate::ddpm_objective::{DiffusionConfig, clean_and_noise, clip_unit};
 use crate::error::{DiffusionError, Result};
-use crate::generator::ActionGenerator;
-use crate::noise_schedule::{NoiseSchedule, check_same_len};
-use crate::sampler::{Sampler, Scheduler, SchedulerStep};
+use crate::generator::impl_diffusion_generator;
+use crate::noise_schedule::{NoiseSchedule, add_scaled_noise};
+use crate::sampler::{Scheduler, SchedulerStep};
 use crate::timesteps::{TimestepSpacing, ddim_timesteps};
 
 /// Configuration of the DDPM generator. Defaults: Diffusion Policy's objective; a sub-grid, if
@@ -65,12 +63,8 @@ pub fn ddpm_step(
         .map(|(&x0, &x)| clean_coef * x0 + sample_coef * x)
         .collect();
     if let (Some(_), Some(z)) = (prev, noise) {
-        check_same_len("ddpm_step", sample.len(), z.len())?;
         let variance = ((1.0 - alpha_bar_prev) / (1.0 - alpha_bar) * beta).max(1e-20);
-        let std = variance.sqrt() as f32;
-        for (n, &z) in next.iter_mut().zip(z) {
-            *n += std * z;
-        }
+        add_scaled_noise("ddpm_step", &mut next, variance.sqrt() as f32, z)?;
     }
     Ok(StepOutput {
         next,
@@ -114,49 +108,9 @@ impl Ddpm {
     }
 }
 
-impl ActionGenerator for Ddpm {
-    fn name(&self) -> &'static str {
-        "ddpm"
-    }
-
-    fn chunk(&self) -> ChunkShape {
-        self.chunk
-    }
-
-    fn denoiser_output_dim(&self) -> usize {
-        self.chunk.action_dim
-    }
-
-    fn default_steps(&self) -> usize {
-        self.config.objective.num_train_steps
-    }
-
-    fn training_loss(
-        &self,
-        denoiser: &dyn Denoiser,
-        actions: &Tensor,
-        condition: &Tensor,
-        rng: &mut Rng,
-    ) -> Result<Tensor> {
-        diffusion_training_loss(
-            self,
-            &self.schedule,
-            self.config.objective.prediction,
-            denoiser,
-            actions,
-            condition,
-            rng,
-        )
-    }
-
-    fn max_steps(&self) -> Option<usize> {
-        Some(self.config.objective.num_train_steps)
-    }
-
-    fn sampler(&self) -> &dyn Sampler {
-        self
-    }
-}
+impl_diffusion_generator!(Ddpm, "ddpm", |ddpm: &Ddpm| {
+    ddpm.config.objective.num_train_steps
+});
 
 /// Ancestral sampling from `A ~ N(0, I)` on [`ddpm_timesteps`] with [`ddpm_step`], fresh noise
 /// on every step but the last. Grid points are training steps, `None` the clean sample after
@@ -215,7 +169,7 @@ pub(crate) fn step_origin(what: &'static str, from: Option<usize>) -> Result<usi
 mod tests {
     use super::*;
     use crate::ddpm_objective::{Prediction, training_pair};
-    use crate::test_support::{max_abs_diff, oracle_epsilon, standard_normal};
+    use crate::test_support::{max_abs_diff, oracle_output, standard_normal};
 
     #[test]
     fn posterior_mean_matches_the_closed_form_on_the_full_grid() {
@@ -306,10 +260,7 @@ mod tests {
                 state = noisy;
                 for (k, &t) in grid.iter().enumerate() {
                     let prev = grid.get(k + 1).copied();
-                    let output = match prediction {
-                        Prediction::Epsilon => oracle_epsilon(&schedule, t, &state, &clean),
-                        Prediction::Sample => clean.to_vec(),
-                    };
+                    let output = oracle_output(&schedule, prediction, t, &state, &clean);
                     let z = standard_normal(&mut seed, clean.len());
                     let out = ddpm_step(
                         &schedule,

@@ -10,9 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::denoiser::Denoiser;
 use crate::error::Result;
-use crate::generator::{
-    ActionGenerator, check_actions, check_condition, check_denoiser_fits, normal_noise,
-};
+use crate::generator::{ActionGenerator, check_training_inputs, normal_noise};
 use crate::noise_schedule::{BetaSchedule, NoiseSchedule, check_same_len};
 
 /// What the denoiser is trained to output.
@@ -163,10 +161,8 @@ pub(crate) fn diffusion_training_loss(
     condition: &Tensor,
     rng: &mut Rng,
 ) -> Result<Tensor> {
-    check_denoiser_fits(generator, denoiser)?;
-    let batch = check_condition(generator.name(), denoiser, condition)?;
+    let batch = check_training_inputs(generator, denoiser, actions, condition)?;
     let chunk = generator.chunk();
-    check_actions(generator.name(), chunk, actions, batch)?;
     let n = chunk.len();
     let mut noisy = vec![0.0f32; batch * n];
     let mut target = Vec::with_capacity(batch * n);

@@ -13,9 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::chunk::{ChunkShape, StepOutput};
 use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
-use crate::generator::{
-    ActionGenerator, check_actions, check_condition, check_denoiser_fits, normal_noise,
-};
+use crate::generator::{ActionGenerator, check_training_inputs, normal_noise};
 use crate::noise_schedule::check_same_len;
 use crate::sampler::{Sampler, Scheduler, SchedulerStep};
 
@@ -134,10 +132,6 @@ impl ActionGenerator for FlowMatching {
         self.chunk
     }
 
-    fn denoiser_output_dim(&self) -> usize {
-        self.chunk.action_dim
-    }
-
     fn default_steps(&self) -> usize {
         Self::DEFAULT_STEPS
     }
@@ -151,9 +145,7 @@ impl ActionGenerator for FlowMatching {
         condition: &Tensor,
         rng: &mut Rng,
     ) -> Result<Tensor> {
-        check_denoiser_fits(self, denoiser)?;
-        let batch = check_condition(self.name(), denoiser, condition)?;
-        check_actions(self.name(), self.chunk, actions, batch)?;
+        let batch = check_training_inputs(self, denoiser, actions, condition)?;
         let n = self.chunk.len();
         let mut points = Vec::with_capacity(batch * n);
         let mut velocities = Vec::with_capacity(batch * n);

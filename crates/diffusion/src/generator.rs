@@ -18,7 +18,10 @@ pub trait ActionGenerator: Send + Sync {
     fn chunk(&self) -> ChunkShape;
 
     /// The output channels per step the denoiser must have (Da, or 2·Da for two heads).
-    fn denoiser_output_dim(&self) -> usize;
+    /// Default: the chunk's action dimension Da (one head).
+    fn denoiser_output_dim(&self) -> usize {
+        self.chunk().action_dim
+    }
 
     /// The step count the paper uses with this generator (100 DDPM, 15 DDIM, 5 reference-guided,
     /// 5 flow matching).
@@ -73,11 +76,60 @@ pub trait ActionGenerator: Send + Sync {
     }
 }
 
+/// Implements [`ActionGenerator`] for a generator trained with DDPM's objective
+/// ([`crate::ddpm_objective::diffusion_training_loss`]) and sampled by its own
+/// [`crate::Scheduler`] impl, as [`crate::Ddpm`] and [`crate::Ddim`] are: a struct with the
+/// fields `chunk` ([`ChunkShape`]), `schedule` ([`crate::NoiseSchedule`]) and
+/// `config.objective` ([`crate::DiffusionConfig`]). It takes the generator's name and its
+/// default step count as a function of the generator; the generator samples with at most T
+/// (the objective's training steps) steps, and its denoiser has Da outputs.
+macro_rules! impl_diffusion_generator {
+    ($generator:ty, $name:literal, $default_steps:expr) => {
+        impl $crate::generator::ActionGenerator for $generator {
+            fn name(&self) -> &'static str {
+                $name
+            }
+
+            fn chunk(&self) -> $crate::chunk::ChunkShape {
+                self.chunk
+            }
+
+            fn default_steps(&self) -> usize {
+                ($default_steps)(self)
+            }
+
+            fn max_steps(&self) -> Option<usize> {
+                Some(self.config.objective.num_train_steps)
+            }
+
+            fn training_loss(
+                &self,
+                denoiser: &dyn $crate::denoiser::Denoiser,
+                actions: &::poco_tensor::Tensor,
+                condition: &::poco_tensor::Tensor,
+                rng: &mut ::poco_tensor::Rng,
+            ) -> $crate::error::Result<::poco_tensor::Tensor> {
+                $crate::ddpm_objective::diffusion_training_loss(
+                    self,
+                    &self.schedule,
+                    self.config.objective.prediction,
+                    denoiser,
+                    actions,
+                    condition,
+                    rng,
+                )
+            }
+
+            fn sampler(&self) -> &dyn $crate::sampler::Sampler {
+                self
+            }
+        }
+    };
+}
+pub(crate) use impl_diffusion_generator;
+
 /// Fails unless `denoiser` takes and produces what `generator` needs.
-pub(crate) fn check_denoiser_fits(
-    generator: &dyn ActionGenerator,
-    denoiser: &dyn Denoiser,
-) -> Result<()> {
+fn check_denoiser_fits(generator: &dyn ActionGenerator, denoiser: &dyn Denoiser) -> Result<()> {
     let chunk = generator.chunk();
     if denoiser.action_dim() != chunk.action_dim
         || denoiser.output_dim() != generator.denoiser_output_dim()
@@ -99,16 +151,19 @@ pub(crate) fn check_denoiser_fits(
     denoiser.check_horizon(chunk.horizon)
 }
 
-/// Checks a condition batch `[B, C]` for `denoiser`; returns B.
-pub(crate) fn check_condition(
-    op: &'static str,
+/// Checks the inputs of a sampling run: `denoiser` must fit `generator`
+/// ([`check_denoiser_fits`]) and `condition` must be a finite batch `[B ≥ 1, C]` for the
+/// denoiser; returns B.
+pub(crate) fn check_sampling_inputs(
+    generator: &dyn ActionGenerator,
     denoiser: &dyn Denoiser,
     condition: &Tensor,
 ) -> Result<usize> {
+    check_denoiser_fits(generator, denoiser)?;
     let dims = condition.dims();
     if dims.len() != 2 || dims[1] != denoiser.condition_dim() || dims[0] == 0 {
         return Err(DiffusionError::Shape {
-            op,
+            op: generator.name(),
             expected: format!("condition [B ≥ 1, {}]", denoiser.condition_dim()),
             got: format!("{dims:?}"),
         });
@@ -117,21 +172,26 @@ pub(crate) fn check_condition(
     Ok(dims[0])
 }
 
-/// Checks clean training chunks `[B, H, Da]` against the generator and the condition's batch.
-pub(crate) fn check_actions(
-    op: &'static str,
-    chunk: ChunkShape,
+/// Checks the inputs of [`ActionGenerator::training_loss`]: those of a sampling run
+/// ([`check_sampling_inputs`]), then the clean chunks `actions`, which must be finite and
+/// `[B, H, Da]` for the generator's chunk shape and the condition's batch; returns B.
+pub(crate) fn check_training_inputs(
+    generator: &dyn ActionGenerator,
+    denoiser: &dyn Denoiser,
     actions: &Tensor,
-    batch: usize,
-) -> Result<()> {
-    if actions.dims() != chunk.dims(batch) {
+    condition: &Tensor,
+) -> Result<usize> {
+    let batch = check_sampling_inputs(generator, denoiser, condition)?;
+    let expected = generator.chunk().dims(batch);
+    if actions.dims() != expected {
         return Err(DiffusionError::Shape {
-            op,
-            expected: format!("actions {:?}", chunk.dims(batch)),
+            op: generator.name(),
+            expected: format!("actions {expected:?}"),
             got: format!("{:?}", actions.dims()),
         });
     }
-    check_finite("actions", actions.data())
+    check_finite("actions", actions.data())?;
+    Ok(batch)
 }
 
 /// `n` standard-normal numbers.

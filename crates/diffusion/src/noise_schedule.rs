@@ -186,6 +186,22 @@ pub(crate) fn check_same_len(op: &'static str, expected: usize, got: usize) -> R
     }
 }
 
+/// Adds `scale · z` to every entry of `state`: the `σ z` term of a stochastic reverse step
+/// (DDPM's posterior noise, DDIM's eq. 12, the reference-guided step's η variant). Fails unless
+/// `noise` holds one standard normal per entry.
+pub(crate) fn add_scaled_noise(
+    op: &'static str,
+    state: &mut [f32],
+    scale: f32,
+    noise: &[f32],
+) -> Result<()> {
+    check_same_len(op, state.len(), noise.len())?;
+    for (n, &z) in state.iter_mut().zip(noise) {
+        *n += scale * z;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -25,10 +25,9 @@ use crate::chunk::ChunkShape;
 use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
 use crate::generator::{
-    ActionGenerator, check_actions, check_condition, check_denoiser_fits, normal_noise,
-    weighted_channel_mse,
+    ActionGenerator, check_training_inputs, normal_noise, weighted_channel_mse,
 };
-use crate::noise_schedule::check_same_len;
+use crate::noise_schedule::{add_scaled_noise, check_same_len};
 use crate::reference_schedule::{ReferenceSchedule, ReferenceScheduleConfig};
 use crate::sampler::{Sampler, Scheduler, SchedulerStep};
 use crate::timesteps::reference_timesteps;
@@ -189,11 +188,7 @@ pub fn reference_step(
     if sigma > 0.0
         && let Some(z) = noise
     {
-        check_same_len("reference_step", sample.len(), z.len())?;
-        let sigma = sigma as f32;
-        for (n, &z) in next.iter_mut().zip(z) {
-            *n += sigma * z;
-        }
+        add_scaled_noise("reference_step", &mut next, sigma as f32, z)?;
     }
     Ok(ReferenceStepOutput {
         next,
@@ -301,9 +296,7 @@ impl ActionGenerator for ReferenceGuided {
         condition: &Tensor,
         rng: &mut Rng,
     ) -> Result<Tensor> {
-        check_denoiser_fits(self, denoiser)?;
-        let batch = check_condition(self.name(), denoiser, condition)?;
-        check_actions(self.name(), self.chunk, actions, batch)?;
+        let batch = check_training_inputs(self, denoiser, actions, condition)?;
         let n = self.chunk.len();
         let da = self.chunk.action_dim;
         let mut noisy = vec![0.0f32; batch * n];

@@ -14,7 +14,7 @@ use poco_tensor::{Rng, Tensor};
 use crate::chunk::StepOutput;
 use crate::denoiser::Denoiser;
 use crate::error::{DiffusionError, Result};
-use crate::generator::{ActionGenerator, check_condition, check_denoiser_fits, normal_noise};
+use crate::generator::{ActionGenerator, check_sampling_inputs, normal_noise};
 use crate::reference_guided::ReferenceStepOutput;
 use crate::trace::SamplingTrace;
 
@@ -95,7 +95,6 @@ impl From<ReferenceStepOutput> for SchedulerStep {
 /// impl ActionGenerator for OneShot {
 ///     fn name(&self) -> &'static str { "one_shot" }
 ///     fn chunk(&self) -> ChunkShape { self.0 }
-///     fn denoiser_output_dim(&self) -> usize { self.0.action_dim }
 ///     fn default_steps(&self) -> usize { 1 }
 ///     fn training_loss(&self, _: &dyn Denoiser, actions: &Tensor, _: &Tensor, _: &mut Rng)
 ///         -> Result<Tensor> { Ok(actions.sum_all()?) }
@@ -208,8 +207,7 @@ pub fn sample_with<S: Scheduler>(
     rng: &mut Rng,
     trace: Option<&mut SamplingTrace>,
 ) -> Result<Tensor> {
-    check_denoiser_fits(scheduler, denoiser)?;
-    let batch = check_condition(scheduler.name(), denoiser, condition)?;
+    let batch = check_sampling_inputs(scheduler, denoiser, condition)?;
     let grid = scheduler.timesteps(steps)?;
     if grid.len() != steps + 1 {
         return Err(DiffusionError::InvalidSampling {
@@ -324,9 +322,6 @@ mod tests {
         }
         fn chunk(&self) -> ChunkShape {
             self.chunk
-        }
-        fn denoiser_output_dim(&self) -> usize {
-            self.chunk.action_dim
         }
         fn default_steps(&self) -> usize {
             3

@@ -1,5 +1,6 @@
 //! Helpers shared by this crate's unit tests.
 
+use crate::ddpm_objective::Prediction;
 use crate::noise_schedule::NoiseSchedule;
 
 /// SplitMix64: a tiny deterministic source of bits for tests that must not depend on any RNG
@@ -23,14 +24,19 @@ pub(crate) fn standard_normal(state: &mut u64, n: usize) -> Vec<f32> {
         .collect()
 }
 
-/// The noise that explains `state` at DDPM step `t` given the true clean chunk:
-/// `ε = (A_t − √ᾱ_t A_0)/√(1 − ᾱ_t)`, computed in f64.
-pub(crate) fn oracle_epsilon(
+/// What an oracle denoiser that knows the clean chunk outputs at `state`, DDPM step `t`: for
+/// [`Prediction::Epsilon`] the noise that explains the state,
+/// `ε = (A_t − √ᾱ_t A_0)/√(1 − ᾱ_t)` (computed in f64), for [`Prediction::Sample`] A_0 itself.
+pub(crate) fn oracle_output(
     schedule: &NoiseSchedule,
+    prediction: Prediction,
     t: usize,
     state: &[f32],
     clean: &[f32],
 ) -> Vec<f32> {
+    if prediction == Prediction::Sample {
+        return clean.to_vec();
+    }
     let a = schedule.alpha_cumprod(t);
     state
         .iter()

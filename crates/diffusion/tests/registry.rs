@@ -59,9 +59,6 @@ impl ActionGenerator for Damped {
     fn chunk(&self) -> ChunkShape {
         self.chunk
     }
-    fn denoiser_output_dim(&self) -> usize {
-        self.chunk.action_dim
-    }
     fn default_steps(&self) -> usize {
         4
     }

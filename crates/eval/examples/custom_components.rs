@@ -162,10 +162,6 @@ impl ActionGenerator for FlowPower {
         self.flow.chunk()
     }
 
-    fn denoiser_output_dim(&self) -> usize {
-        self.flow.denoiser_output_dim()
-    }
-
     fn default_steps(&self) -> usize {
         5
     }

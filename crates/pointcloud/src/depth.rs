@@ -203,6 +203,42 @@ mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
 
+    /// A camera with intrinsics `k` at `translation`, turned by the Euler angles `euler`.
+    fn camera(k: PinholeIntrinsics, translation: [f64; 3], euler: [f64; 3]) -> PinholeCamera {
+        PinholeCamera {
+            intrinsics: k,
+            camera_to_base: Isometry3::from_parts(
+                Translation3::new(translation[0], translation[1], translation[2]),
+                UnitQuaternion::from_euler_angles(euler[0], euler[1], euler[2]),
+            ),
+        }
+    }
+
+    /// A `width × height` image of `background` but for `value` at pixel `(u, v)`.
+    fn one_pixel(
+        (width, height): (usize, usize),
+        background: f32,
+        (u, v): (usize, usize),
+        value: f32,
+        kind: DepthKind,
+    ) -> DepthImage {
+        let mut depth = vec![background; width * height];
+        depth[v * width + u] = value;
+        DepthImage {
+            width,
+            height,
+            depth,
+            kind,
+        }
+    }
+
+    /// Fails unless `p` lies within 1e-6 of `expected` on every axis.
+    fn assert_near(p: [f32; 3], expected: Point3<f64>) {
+        assert!((p[0] as f64 - expected.x).abs() < 1e-6);
+        assert!((p[1] as f64 - expected.y).abs() < 1e-6);
+        assert!((p[2] as f64 - expected.z).abs() < 1e-6);
+    }
+
     #[test]
     fn backprojection_inverts_projection_with_extrinsic() {
         let k = PinholeIntrinsics {
@@ -211,14 +247,7 @@ mod tests {
             cx: 31.5,
             cy: 23.5,
         };
-        let pose = Isometry3::from_parts(
-            Translation3::new(0.4, -0.2, 0.9),
-            UnitQuaternion::from_euler_angles(2.5, 0.1, -0.7),
-        );
-        let cam = PinholeCamera {
-            intrinsics: k,
-            camera_to_base: pose,
-        };
+        let cam = camera(k, [0.4, -0.2, 0.9], [2.5, 0.1, -0.7]);
         // A base-frame point projected by hand into pixel (u, v) with depth z must come back.
         let (u, v, z) = (10usize, 7usize, 1.25f64);
         let cam_pt = Point3::new(
@@ -226,49 +255,22 @@ mod tests {
             (v as f64 - k.cy) / k.fy * z,
             z,
         );
-        let expected = pose.transform_point(&cam_pt);
-        let mut depth = vec![0.0f32; 64 * 48];
-        depth[v * 64 + u] = z as f32;
-        let img = DepthImage {
-            width: 64,
-            height: 48,
-            depth,
-            kind: DepthKind::ZDepth,
-        };
+        let expected = cam.camera_to_base.transform_point(&cam_pt);
+        let img = one_pixel((64, 48), 0.0, (u, v), z as f32, DepthKind::ZDepth);
         let cloud = cam.backproject(&img).unwrap();
         assert_eq!(cloud.len(), 1);
-        let p = cloud.points[0];
-        assert!((p[0] as f64 - expected.x).abs() < 1e-6);
-        assert!((p[1] as f64 - expected.y).abs() < 1e-6);
-        assert!((p[2] as f64 - expected.z).abs() < 1e-6);
+        assert_near(cloud.points[0], expected);
     }
 
     #[test]
     fn ray_distance_depth_lands_on_the_cast_ray() {
         let k = PinholeIntrinsics::from_fov(32, 24, 1.0).unwrap();
-        let pose = Isometry3::from_parts(
-            Translation3::new(0.1, 0.2, 0.3),
-            UnitQuaternion::from_euler_angles(0.3, -0.4, 1.1),
-        );
-        let cam = PinholeCamera {
-            intrinsics: k,
-            camera_to_base: pose,
-        };
+        let cam = camera(k, [0.1, 0.2, 0.3], [0.3, -0.4, 1.1]);
         let (u, v, r) = (3usize, 20usize, 0.8f64);
         let (o, d) = cam.ray_in_base(u as f64, v as f64);
         let hit = o + d * r;
-        let mut depth = vec![f32::NAN; 32 * 24];
-        depth[v * 32 + u] = r as f32;
-        let img = DepthImage {
-            width: 32,
-            height: 24,
-            depth,
-            kind: DepthKind::RayDistance,
-        };
-        let p = cam.backproject(&img).unwrap().points[0];
-        assert!((p[0] as f64 - hit.x).abs() < 1e-6);
-        assert!((p[1] as f64 - hit.y).abs() < 1e-6);
-        assert!((p[2] as f64 - hit.z).abs() < 1e-6);
+        let img = one_pixel((32, 24), f32::NAN, (u, v), r as f32, DepthKind::RayDistance);
+        assert_near(cam.backproject(&img).unwrap().points[0], hit);
     }
 
     #[test]

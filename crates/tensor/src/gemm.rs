@@ -280,44 +280,48 @@ fn dot_rows(x: &[f32], small: &[f32], nq: usize, k: usize, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
-            let mut q = 0;
-            while q < nq {
-                let rows = &small[q * k..];
-                // SAFETY: AVX-512F is available (checked above); the slices hold k values
-                // per row for min(4, nq − q) rows (checked at entry).
-                unsafe {
-                    match nq - q {
-                        1 => simd::dot_block_avx512::<1>(x, rows, k, &mut out[q..]),
-                        2 => simd::dot_block_avx512::<2>(x, rows, k, &mut out[q..]),
-                        3 => simd::dot_block_avx512::<3>(x, rows, k, &mut out[q..]),
-                        _ => simd::dot_block_avx512::<4>(x, rows, k, &mut out[q..]),
-                    }
-                }
-                q += 4;
-            }
+            // SAFETY: AVX-512F is available (checked just above); bounds checked at entry.
+            unsafe { dot_row_blocks(x, small, nq, k, out, &simd::AVX512_BLOCKS) };
             return;
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            let mut q = 0;
-            while q < nq {
-                let rows = &small[q * k..];
-                // SAFETY: AVX2 and FMA are available (checked above); bounds as above.
-                unsafe {
-                    match nq - q {
-                        1 => simd::dot_block_avx2::<1>(x, rows, k, &mut out[q..]),
-                        2 => simd::dot_block_avx2::<2>(x, rows, k, &mut out[q..]),
-                        3 => simd::dot_block_avx2::<3>(x, rows, k, &mut out[q..]),
-                        _ => simd::dot_block_avx2::<4>(x, rows, k, &mut out[q..]),
-                    }
-                }
-                q += 4;
-            }
+            // SAFETY: AVX2 and FMA are available (checked just above); bounds as above.
+            unsafe { dot_row_blocks(x, small, nq, k, out, &simd::AVX2_BLOCKS) };
             return;
         }
     }
     for q in 0..nq {
         out[q] = dot_scalar(x, &small[q * k..(q + 1) * k], k);
+    }
+}
+
+/// One vector path's dot-product kernels for a block of one, two, three and four rows.
+#[cfg(target_arch = "x86_64")]
+type DotBlocks = [unsafe fn(&[f32], &[f32], usize, &mut [f32]); 4];
+
+/// [`dot_rows`] on one vector path: blocks of four rows (the last one possibly shorter), each
+/// with the kernel of `blocks` for its row count.
+///
+/// # Safety
+/// The CPU must support the instructions `blocks` is built for; `x` must hold k values, `small`
+/// nq·k and `out` nq.
+#[cfg(target_arch = "x86_64")]
+unsafe fn dot_row_blocks(
+    x: &[f32],
+    small: &[f32],
+    nq: usize,
+    k: usize,
+    out: &mut [f32],
+    blocks: &DotBlocks,
+) {
+    let mut q = 0;
+    while q < nq {
+        let rows = &small[q * k..];
+        // SAFETY: the caller vouches for the CPU; the slices hold k values per row for
+        // min(4, nq − q) rows.
+        unsafe { blocks[(nq - q).min(4) - 1](x, rows, k, &mut out[q..]) };
+        q += 4;
     }
 }
 
@@ -373,6 +377,24 @@ fn dot_scalar(x: &[f32], y: &[f32], k: usize) -> f32 {
 mod simd {
     //! The dot-product kernels of [`super::dot_rows`] with explicit AVX-512 / AVX2 intrinsics.
     use std::arch::x86_64::*;
+
+    use super::DotBlocks;
+
+    /// [`dot_block_avx512`] for one to four rows.
+    pub(super) const AVX512_BLOCKS: DotBlocks = [
+        dot_block_avx512::<1>,
+        dot_block_avx512::<2>,
+        dot_block_avx512::<3>,
+        dot_block_avx512::<4>,
+    ];
+
+    /// [`dot_block_avx2`] for one to four rows.
+    pub(super) const AVX2_BLOCKS: DotBlocks = [
+        dot_block_avx2::<1>,
+        dot_block_avx2::<2>,
+        dot_block_avx2::<3>,
+        dot_block_avx2::<4>,
+    ];
 
     /// R dot products of `x[..k]` with rows `rows[r·k..(r + 1)·k]`.
     ///

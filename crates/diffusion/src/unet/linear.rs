@@ -170,6 +170,20 @@ fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, ou
 
 dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block);
 
+/// [`linear_rows`] with a bias into a fresh, densely packed `[rows, m]` buffer.
+pub(crate) fn dense_rows(
+    x: &[f32],
+    rows: usize,
+    k: usize,
+    w: &[f32],
+    m: usize,
+    bias: &[f32],
+) -> Vec<f32> {
+    let mut out = vec![0.0; rows * m];
+    linear_rows(x, rows, k, w, m, Some(bias), &mut out, m);
+    out
+}
+
 /// `out[r·ldo + o] = Σ_i x[r·k + i] · w[o·k + i] + bias[o]` for `r < rows`, `o < m`: a Linear
 /// layer (or an im2col convolution) on `rows` input rows of width `k`, weights `[m, k]`
 /// row-major, written with output row stride `ldo ≥ m`.

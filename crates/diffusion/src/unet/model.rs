@@ -1,7 +1,7 @@
 //! [`ConditionalUnet1D`]: the trainable U-Net, on poco-tensor's autodiff ops.
 
 use poco_tensor::nn::{Conv1d, ConvConfig, ConvTranspose1d, GroupNorm, Linear, Module};
-use poco_tensor::{Param, ParamStore, Tensor, VarBuilder, no_grad};
+use poco_tensor::{Param, ParamStore, Tensor, VarBuilder};
 
 use crate::denoiser::{Denoiser, check_denoiser_inputs};
 use crate::error::{DiffusionError, Result};
@@ -352,21 +352,6 @@ impl Denoiser for ConditionalUnet1D {
         }
         let x = self.final_conv.forward(&self.final_block.forward(&x)?)?;
         Ok(x.permute(&[0, 2, 1])?)
-    }
-
-    fn predict(
-        &self,
-        noisy: &[f32],
-        batch: usize,
-        horizon: usize,
-        times: &[f32],
-        condition: &[f32],
-    ) -> Result<Vec<f32>> {
-        no_grad(|| {
-            let x = Tensor::from_slice(noisy, &[batch, horizon, self.config.action_dim])?;
-            let c = Tensor::from_slice(condition, &[batch, self.config.global_cond_dim])?;
-            Ok(self.forward(&x, times, &c)?.to_vec())
-        })
     }
 }
 

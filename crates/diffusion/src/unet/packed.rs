@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use crate::error::{DiffusionError, Result, check_finite};
 use crate::unet::config::{FilmMode, UnetConfig};
 use crate::unet::kernels::{im2col, sinusoidal_embedding};
-use crate::unet::linear::linear_rows;
+use crate::unet::linear::{dense_rows, linear_rows};
 use crate::unet::norm::{FilmView, group_norm_mish_film};
 use crate::unet::simd::mish_in_place;
 
@@ -106,18 +106,7 @@ impl Dense {
     }
 
     fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
-        let mut out = vec![0.0; rows * self.outputs];
-        linear_rows(
-            x,
-            rows,
-            self.inputs,
-            &self.weight,
-            self.outputs,
-            Some(&self.bias),
-            &mut out,
-            self.outputs,
-        );
-        out
+        dense_rows(x, rows, self.inputs, &self.weight, self.outputs, &self.bias)
     }
 }
 
@@ -175,16 +164,13 @@ impl Conv {
         col: &mut Vec<f32>,
     ) -> (Vec<f32>, usize) {
         if self.kernel == 1 && self.stride == 1 {
-            let mut out = vec![0.0; batch * len * self.outputs];
-            linear_rows(
+            let out = dense_rows(
                 x,
                 batch * len,
                 self.inputs,
                 &self.weight,
                 self.outputs,
-                Some(&self.bias),
-                &mut out,
-                self.outputs,
+                &self.bias,
             );
             return (out, len);
         }
@@ -198,16 +184,13 @@ impl Conv {
             self.pad,
             col,
         );
-        let mut out = vec![0.0; batch * out_len * self.outputs];
-        linear_rows(
+        let out = dense_rows(
             col,
             batch * out_len,
             self.kernel * self.inputs,
             &self.weight,
             self.outputs,
-            Some(&self.bias),
-            &mut out,
-            self.outputs,
+            &self.bias,
         );
         (out, out_len)
     }

@@ -1,6 +1,5 @@
 //! Pooling: max-pool2d and global average pooling.
 
-use crate::autograd::tracking;
 use crate::error::{Result, arg_err, shape_err};
 use crate::shape::Shape;
 use crate::tensor::Tensor;
@@ -82,25 +81,12 @@ impl Tensor {
                 .for_each(|(p, (v, ix))| pool_plane(p, v, ix));
         }
         let out_shape = Shape::from_known(&[b, c, ho, wo]);
-        if !tracking(&[self]) {
-            return Ok(Tensor::from_parts(vals, out_shape));
-        }
-        let numel = self.numel();
-        Ok(Tensor::from_op(
-            vals,
-            out_shape,
-            op,
-            vec![self.clone()],
-            Box::new(move |g, _, _| {
-                let mut gx = vec![0.0f32; numel];
-                for p in 0..b * c {
-                    for q in 0..pout {
-                        gx[p * pin + idx[p * pout + q] as usize] += g[p * pout + q];
-                    }
-                }
-                Ok(vec![Some(gx)])
-            }),
-        ))
+        Ok(self.picked(op, vals, out_shape, || {
+            (0..b * c)
+                .flat_map(|p| (0..pout).map(move |q| (p, q)))
+                .map(|(p, q)| p * pin + idx[p * pout + q] as usize)
+                .collect()
+        }))
     }
 
     /// Global average pooling `[B, C, H, W] → [B, C]` (mean over H and W).

@@ -230,25 +230,43 @@ impl Tensor {
         } else {
             self.shape.without(axis)
         };
+        Ok(self.picked("max", vals, out_shape, || {
+            (0..outer)
+                .flat_map(|o| (0..inner).map(move |i| (o, i)))
+                .map(|(o, i)| (o * n + idx[o * inner + i]) * inner + i)
+                .collect()
+        }))
+    }
+
+    /// The result of an op `name` that picks its output `vals` (shape `shape`) from `self`'s
+    /// elements (a max, a max pool): when gradients are tracked, `sources()` gives the flat
+    /// index in `self` of every output element, and each output gradient is added back there,
+    /// in output order.
+    pub(crate) fn picked(
+        &self,
+        name: &'static str,
+        vals: Vec<f32>,
+        shape: Shape,
+        sources: impl FnOnce() -> Vec<usize>,
+    ) -> Tensor {
         if !tracking(&[self]) {
-            return Ok(Tensor::from_parts(vals, out_shape));
+            return Tensor::from_parts(vals, shape);
         }
         let numel = self.numel();
-        Ok(Tensor::from_op(
+        let sources = sources();
+        Tensor::from_op(
             vals,
-            out_shape,
-            "max",
+            shape,
+            name,
             vec![self.clone()],
             Box::new(move |g, _, _| {
                 let mut gx = vec![0.0f32; numel];
-                for o in 0..outer {
-                    for i in 0..inner {
-                        gx[(o * n + idx[o * inner + i]) * inner + i] += g[o * inner + i];
-                    }
+                for (&src, &gv) in sources.iter().zip(g) {
+                    gx[src] += gv;
                 }
                 Ok(vec![Some(gx)])
             }),
-        ))
+        )
     }
 
     /// The smallest value along `axis` (gradient to the first minimal element).

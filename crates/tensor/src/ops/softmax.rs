@@ -57,12 +57,36 @@ fn log_softmax_line(x: &[f32], y: &mut [f32]) {
     }
 }
 
+/// Where one line along the middle axis of an `[outer, n, inner]` buffer lies: element `j` of
+/// the line is at `start + j · stride`.
+#[derive(Clone, Copy)]
+struct Line {
+    start: usize,
+    stride: usize,
+    len: usize,
+}
+
+impl Line {
+    /// The flat indices of the line's elements, in order.
+    fn indices(self) -> impl Iterator<Item = usize> {
+        (0..self.len).map(move |j| self.start + j * self.stride)
+    }
+}
+
 impl Tensor {
-    /// Softmax along `axis`: exp(xᵢ − max) / Σⱼ exp(xⱼ − max).
-    pub fn softmax(&self, axis: usize) -> Result<Tensor> {
-        check_axis("softmax", &self.shape, axis)?;
+    /// `line` applied to every line of `self` along `axis`, recorded as the op `name`. The
+    /// gradient is computed line by line as well: `backward(g, y, gx, line)` writes the input
+    /// gradient `gx` on `line` from the upstream gradient `g` and the saved output `y`.
+    fn line_op(
+        &self,
+        name: &'static str,
+        axis: usize,
+        line: fn(&[f32], &mut [f32]),
+        backward: fn(&[f32], &[f32], &mut [f32], Line),
+    ) -> Result<Tensor> {
+        check_axis(name, &self.shape, axis)?;
         let dims = self.shape.split_at_axis(axis);
-        let y = for_each_line(self.data(), dims, softmax_line);
+        let y = for_each_line(self.data(), dims, line);
         if !tracking(&[self]) {
             return Ok(Tensor::from_parts(y, self.shape));
         }
@@ -70,20 +94,19 @@ impl Tensor {
         Ok(Tensor::from_op(
             y,
             self.shape,
-            "softmax",
+            name,
             vec![self.clone()],
             Box::new(move |g, _, _| {
-                // dx = y ⊙ (g − Σ g⊙y) per line.
                 let (outer, n, inner) = dims;
                 let mut gx = vec![0.0f32; g.len()];
                 for o in 0..outer {
                     for i in 0..inner {
-                        let idx = |j: usize| (o * n + j) * inner + i;
-                        let dot: f64 = (0..n).map(|j| (g[idx(j)] * saved[idx(j)]) as f64).sum();
-                        let dot = dot as f32;
-                        for j in 0..n {
-                            gx[idx(j)] = saved[idx(j)] * (g[idx(j)] - dot);
-                        }
+                        let line = Line {
+                            start: o * n * inner + i,
+                            stride: inner,
+                            len: n,
+                        };
+                        backward(g, &saved, &mut gx, line);
                     }
                 }
                 Ok(vec![Some(gx)])
@@ -91,36 +114,27 @@ impl Tensor {
         ))
     }
 
+    /// Softmax along `axis`: exp(xᵢ − max) / Σⱼ exp(xⱼ − max).
+    pub fn softmax(&self, axis: usize) -> Result<Tensor> {
+        self.line_op("softmax", axis, softmax_line, |g, y, gx, line| {
+            // dx = y ⊙ (g − Σ g⊙y) per line.
+            let dot: f64 = line.indices().map(|k| (g[k] * y[k]) as f64).sum();
+            let dot = dot as f32;
+            for k in line.indices() {
+                gx[k] = y[k] * (g[k] - dot);
+            }
+        })
+    }
+
     /// Log-softmax along `axis`: xᵢ − log Σⱼ exp(xⱼ), computed stably.
     pub fn log_softmax(&self, axis: usize) -> Result<Tensor> {
-        check_axis("log_softmax", &self.shape, axis)?;
-        let dims = self.shape.split_at_axis(axis);
-        let y = for_each_line(self.data(), dims, log_softmax_line);
-        if !tracking(&[self]) {
-            return Ok(Tensor::from_parts(y, self.shape));
-        }
-        let saved = Arc::new(y.clone());
-        Ok(Tensor::from_op(
-            y,
-            self.shape,
-            "log_softmax",
-            vec![self.clone()],
-            Box::new(move |g, _, _| {
-                // dx = g − softmax ⊙ Σ g per line.
-                let (outer, n, inner) = dims;
-                let mut gx = vec![0.0f32; g.len()];
-                for o in 0..outer {
-                    for i in 0..inner {
-                        let idx = |j: usize| (o * n + j) * inner + i;
-                        let s: f64 = (0..n).map(|j| g[idx(j)] as f64).sum();
-                        let s = s as f32;
-                        for j in 0..n {
-                            gx[idx(j)] = g[idx(j)] - saved[idx(j)].exp() * s;
-                        }
-                    }
-                }
-                Ok(vec![Some(gx)])
-            }),
-        ))
+        self.line_op("log_softmax", axis, log_softmax_line, |g, y, gx, line| {
+            // dx = g − softmax ⊙ Σ g per line.
+            let s: f64 = line.indices().map(|k| g[k] as f64).sum();
+            let s = s as f32;
+            for k in line.indices() {
+                gx[k] = g[k] - y[k].exp() * s;
+            }
+        })
     }
 }

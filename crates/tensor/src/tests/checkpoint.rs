@@ -162,12 +162,7 @@ fn optimiser_and_ema_state_survive_a_file_round_trip() {
     let mut ema = Ema::new(&store, EmaConfig::default()).unwrap();
     let x = randn(&[5, 3], 1, 1.0);
     for _ in 0..3 {
-        let loss = crate::nn::Module::forward(&fc, &x)
-            .unwrap()
-            .square()
-            .unwrap()
-            .mean_all()
-            .unwrap();
+        let loss = mean_square(&crate::nn::Module::forward(&fc, &x).unwrap());
         opt.step(&loss.backward().unwrap()).unwrap();
         ema.step().unwrap();
     }
@@ -207,39 +202,51 @@ fn raw_file_error(path: &std::path::Path, header: &str, data: &[u8]) -> String {
 fn declared_sizes_are_checked_against_the_file_before_any_data_is_read() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    // A header claiming 2^30 floats (4 GiB) over 16 bytes of data: refused from the header.
-    let huge = dir.join("huge.safetensors");
-    let e = raw_file_error(
-        &huge,
-        r#"{"w":{"dtype":"F32","shape":[1073741824],"data_offsets":[0,4294967296]}}"#,
-        &[0u8; 16],
-    );
-    assert!(
-        e.contains("huge.safetensors") && e.contains("4294967296 data bytes, the file holds 16"),
-        "{e}"
-    );
-    // A shape whose size disagrees with its offsets, and one whose element count overflows.
+    // Refused, each with a message naming the problem: a header claiming 2^30 floats (4 GiB)
+    // over 16 bytes of data (from the header), a shape whose size disagrees with its offsets, a
+    // gap between tensors, and an element type poco does not read (by name, before its data).
+    let refused: [(&str, &str, usize, &[&str]); 4] = [
+        (
+            "huge.safetensors",
+            r#"{"w":{"dtype":"F32","shape":[1073741824],"data_offsets":[0,4294967296]}}"#,
+            16,
+            &[
+                "huge.safetensors",
+                "4294967296 data bytes, the file holds 16",
+            ],
+        ),
+        (
+            "lying.safetensors",
+            r#"{"w":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}}"#,
+            8,
+            &["tensor `w` of shape [3]"],
+        ),
+        (
+            "gap.safetensors",
+            r#"{"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"b":{"dtype":"F32","shape":[1],"data_offsets":[8,12]}}"#,
+            12,
+            &["tensor `b` starts at byte 8"],
+        ),
+        (
+            "half.safetensors",
+            r#"{"h":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}}"#,
+            4,
+            &["tensor `h` has dtype F16"],
+        ),
+    ];
+    for (name, header, data_len, expected) in refused {
+        let e = raw_file_error(&dir.join(name), header, &vec![0u8; data_len]);
+        assert!(expected.iter().all(|part| e.contains(part)), "{e}");
+    }
+    // A shape whose element count overflows, and a header longer than the file.
     let lying = dir.join("lying.safetensors");
-    let e = raw_file_error(
-        &lying,
-        r#"{"w":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}}"#,
-        &[0u8; 8],
-    );
-    assert!(e.contains("tensor `w` of shape [3]"), "{e}");
     raw_file(
         &lying,
         r#"{"w":{"dtype":"F32","shape":[4294967296,4294967296,4294967296],"data_offsets":[0,8]}}"#,
         &[0u8; 8],
     );
     assert!(load_tensors(&lying).is_err());
-    // A gap between tensors, and a header longer than the file.
     let gap = dir.join("gap.safetensors");
-    let e = raw_file_error(
-        &gap,
-        r#"{"a":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"b":{"dtype":"F32","shape":[1],"data_offsets":[8,12]}}"#,
-        &[0u8; 12],
-    );
-    assert!(e.contains("tensor `b` starts at byte 8"), "{e}");
     let mut short = (1_000_000u64).to_le_bytes().to_vec();
     short.extend_from_slice(b"{}");
     std::fs::write(&gap, short).unwrap();
@@ -248,14 +255,6 @@ fn declared_sizes_are_checked_against_the_file_before_any_data_is_read() {
         e.contains("a header of 1000000 bytes in a file of 10 bytes"),
         "{e}"
     );
-    // An element type poco does not read is refused by name, before its data.
-    let half = dir.join("half.safetensors");
-    let e = raw_file_error(
-        &half,
-        r#"{"h":{"dtype":"F16","shape":[2],"data_offsets":[0,4]}}"#,
-        &[0u8; 4],
-    );
-    assert!(e.contains("tensor `h` has dtype F16"), "{e}");
     // A well-formed file loads, metadata and all.
     let ok = dir.join("ok.safetensors");
     let mut data = 1.5f32.to_le_bytes().to_vec();
@@ -310,12 +309,7 @@ fn non_finite_optimiser_or_ema_state_is_refused_by_name() {
     let (store, fc, _) = model(5);
     let mut opt = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
     let mut ema = Ema::new(&store, EmaConfig::default()).unwrap();
-    let loss = crate::nn::Module::forward(&fc, &randn(&[4, 3], 2, 1.0))
-        .unwrap()
-        .square()
-        .unwrap()
-        .mean_all()
-        .unwrap();
+    let loss = mean_square(&crate::nn::Module::forward(&fc, &randn(&[4, 3], 2, 1.0)).unwrap());
     opt.step(&loss.backward().unwrap()).unwrap();
     ema.step().unwrap();
     let poison = |tensors: Vec<(String, Tensor)>, victim: &str| -> Vec<(String, Tensor)> {

@@ -340,13 +340,7 @@ fn resnet18_gradients_reach_every_parameter() {
     )
     .unwrap();
     let x = randn(&[2, 3, 32, 32], 3, 1.0);
-    let loss = net
-        .forward_t(&x, Mode::Train)
-        .unwrap()
-        .square()
-        .unwrap()
-        .mean_all()
-        .unwrap();
+    let loss = mean_square(&net.forward_t(&x, Mode::Train).unwrap());
     let g = loss.backward().unwrap();
     for p in store.trainable() {
         let gp = g

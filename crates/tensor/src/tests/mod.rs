@@ -30,6 +30,11 @@ pub(crate) fn randn(shape: &[usize], seed: u64, s: f32) -> Tensor {
         .unwrap()
 }
 
+/// The mean of the squares of `x`'s elements: the loss the training tests minimise.
+pub(crate) fn mean_square(x: &Tensor) -> Tensor {
+    x.square().unwrap().mean_all().unwrap()
+}
+
 /// Random values with |x| ≥ 0.1, so that finite differences with step ≤ 0.01 never cross a
 /// kink at 0 (relu, abs, …).
 pub(crate) fn away_from_zero(shape: &[usize], seed: u64) -> Tensor {

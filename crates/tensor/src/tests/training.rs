@@ -147,15 +147,8 @@ fn training_is_bit_identical_for_the_same_seed() {
         let x = Tensor::randn(&[3, 2, 6], &mut Rng::new(1)).unwrap();
         let mut opt = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
         for _ in 0..5 {
-            let loss = g
-                .forward(&c.forward(&x).unwrap())
-                .unwrap()
-                .mish()
-                .unwrap()
-                .square()
-                .unwrap()
-                .mean_all()
-                .unwrap();
+            let h = g.forward(&c.forward(&x).unwrap()).unwrap();
+            let loss = mean_square(&h.mish().unwrap());
             opt.step(&loss.backward().unwrap()).unwrap();
         }
         store
