@@ -1,8 +1,9 @@
 //! [`GeneratorConfig`]: a generator as a config file names it, and the registry through which
 //! generators defined outside this crate join the four built-in ones.
 
-use std::collections::BTreeMap;
-use std::sync::{Arc, PoisonError, RwLock};
+use std::sync::Arc;
+
+use poco_tensor::registry::Registry;
 
 use serde::de::{Error as _, Unexpected};
 use serde::ser::SerializeMap;
@@ -82,7 +83,7 @@ pub type GeneratorFactory =
     dyn Fn(&toml::Table, ChunkShape) -> Result<Box<dyn ActionGenerator>> + Send + Sync;
 
 /// The registered generators by kind (process-wide).
-static REGISTRY: RwLock<BTreeMap<String, Arc<GeneratorFactory>>> = RwLock::new(BTreeMap::new());
+static REGISTRY: Registry<GeneratorFactory> = Registry::new("generator kind");
 
 /// Makes `kind` a generator configs can name: from now on a config table with this `kind`
 /// parses into [`GeneratorConfig::Registered`], and [`GeneratorConfig::build`] calls `factory`
@@ -90,8 +91,9 @@ static REGISTRY: RwLock<BTreeMap<String, Arc<GeneratorFactory>>> = RwLock::new(B
 /// kind again replaces its factory.
 ///
 /// Register before parsing the configs that use the kind (a config naming an unregistered kind
-/// fails to parse). Fails for an empty kind and for the built-in kinds
-/// ([`BUILT_IN_GENERATORS`]), which cannot be replaced.
+/// fails to parse). Fails for an empty kind, for the built-in kinds ([`BUILT_IN_GENERATORS`]),
+/// which cannot be replaced, and for a kind that is not `snake_case`-like (`[a-z0-9_-]`, as
+/// every registry of poco's components asks).
 ///
 /// ```
 /// use poco_diffusion::{
@@ -132,28 +134,22 @@ where
         });
     }
     REGISTRY
-        .write()
-        .unwrap_or_else(PoisonError::into_inner)
-        .insert(kind.to_string(), Arc::new(factory));
-    Ok(())
+        .replace(kind, Arc::new(factory))
+        .map_err(|reason| DiffusionError::InvalidConfig {
+            what: "register_generator",
+            reason,
+        })
 }
 
 /// The kinds registered with [`register_generator`], sorted.
 pub fn registered_generators() -> Vec<String> {
-    REGISTRY
-        .read()
-        .unwrap_or_else(PoisonError::into_inner)
-        .keys()
-        .cloned()
-        .collect()
+    let mut kinds = REGISTRY.names();
+    kinds.sort();
+    kinds
 }
 
 fn factory(kind: &str) -> Option<Arc<GeneratorFactory>> {
-    REGISTRY
-        .read()
-        .unwrap_or_else(PoisonError::into_inner)
-        .get(kind)
-        .cloned()
+    REGISTRY.get(kind)
 }
 
 /// The chunk a registered generator is built for when only its step counts are asked for.

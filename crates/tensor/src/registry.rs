@@ -54,16 +54,7 @@ impl<T: ?Sized + Send + Sync> Registry<T> {
     /// Adds `factory` under `name`. Refused (with a message naming it) when the name is empty,
     /// not `snake_case`-like (`[a-z0-9_-]`), or already taken.
     pub fn register(&self, name: &str, factory: Arc<T>) -> Result<(), String> {
-        let valid = !name.is_empty()
-            && name
-                .bytes()
-                .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-');
-        if !valid {
-            return Err(format!(
-                "{} name `{name}`: use lower-case letters, digits, `_` or `-`",
-                self.what
-            ));
-        }
+        self.check_name(name)?;
         let mut entries = self.entries.write().unwrap_or_else(|e| e.into_inner());
         if entries.iter().any(|(n, _)| n == name) {
             return Err(format!(
@@ -73,6 +64,33 @@ impl<T: ?Sized + Send + Sync> Registry<T> {
         }
         entries.push((name.to_string(), factory));
         Ok(())
+    }
+
+    /// Adds `factory` under `name`, replacing (in place) the factory registered under that
+    /// name before, if any. Refused for a name [`Registry::register`] refuses.
+    pub fn replace(&self, name: &str, factory: Arc<T>) -> Result<(), String> {
+        self.check_name(name)?;
+        let mut entries = self.entries.write().unwrap_or_else(|e| e.into_inner());
+        match entries.iter_mut().find(|(n, _)| n == name) {
+            Some((_, f)) => *f = factory,
+            None => entries.push((name.to_string(), factory)),
+        }
+        Ok(())
+    }
+
+    fn check_name(&self, name: &str) -> Result<(), String> {
+        let valid = !name.is_empty()
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-');
+        if valid {
+            Ok(())
+        } else {
+            Err(format!(
+                "{} name `{name}`: use lower-case letters, digits, `_` or `-`",
+                self.what
+            ))
+        }
     }
 
     /// The factory registered as `name`.
@@ -130,5 +148,15 @@ mod tests {
         let e = r.register("a", Arc::from("again")).unwrap_err();
         assert!(e.contains("already registered"), "{e}");
         assert_eq!(r.unknown("z"), "unknown thing `z`; allowed: b, a");
+        // `replace` swaps the factory in place (the order stays) and checks names the same way.
+        r.replace("b", Arc::from("B2")).unwrap();
+        r.replace("c", Arc::from("C")).unwrap();
+        assert_eq!(r.names(), ["b", "a", "c"]);
+        assert_eq!(&*r.get("b").unwrap(), "B2");
+        assert!(
+            r.replace("Upper", Arc::from("x"))
+                .unwrap_err()
+                .contains("thing name")
+        );
     }
 }
