@@ -72,6 +72,7 @@ fn a_fusion_and_a_sampler_registered_outside_poco_train_a_policy_named_by_config
         progress: ProgressMode::Silent,
         interrupt: None,
         shards: Some(1),
+        inject_nonfinite_loss: Vec::new(),
     })
     .unwrap();
     assert!(

@@ -93,6 +93,7 @@ fn train_options(
         progress: poco_eval::progress::ProgressMode::Silent,
         interrupt: None,
         shards: None,
+        inject_nonfinite_loss: Vec::new(),
     }
 }
 
@@ -516,6 +517,7 @@ fn interruption_mid_epoch_then_resume_gives_the_weights_of_a_straight_run() {
             resume,
             interrupt,
             shards: Some(shards),
+            inject_nonfinite_loss: Vec::new(),
             ..train_options(Some(config.clone()), &data, out)
         };
         let straight = dir.path().join(format!("straight-{shards}"));
@@ -1085,4 +1087,104 @@ fn a_full_disk_fails_the_save_clearly_and_leaves_the_previous_checkpoint_intact(
     // The newest complete checkpoint is the one before, byte for byte, and still loads.
     assert!(checkpoint_files(&run) == before);
     poco_eval::Policy::load(&run).unwrap();
+}
+
+#[test]
+fn non_finite_batches_are_skipped_and_counted_up_to_the_limit() {
+    use poco_eval::train::{TrainOptions, TrainOutcome, train};
+
+    let (dir, data, config) = tiny_dp3_setup("e2e-skip");
+    let with_limit = |limit: u64| {
+        let mut c = config.clone();
+        c.training.skip_nonfinite_batches = limit;
+        c
+    };
+    // Two poisoned steps, two skips allowed: the run finishes every planned step and counts
+    // both skips in the summary, the metrics and the checkpoint state.
+    let run = dir.path().join("skip2");
+    let summary = train(&TrainOptions {
+        inject_nonfinite_loss: vec![1, 3],
+        ..train_options(Some(with_limit(2)), &data, &run)
+    })
+    .unwrap();
+    assert_eq!(summary.outcome, TrainOutcome::Finished);
+    assert_eq!(summary.steps[0], summary.steps[1]);
+    assert_eq!(summary.skipped_batches, 2);
+    let metrics = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
+    let per_epoch: u64 = metrics
+        .lines()
+        .map(|l| {
+            let row: serde_json::Value = serde_json::from_str(l).unwrap();
+            row.get("skipped_batches")
+                .map_or(0, |v| v.as_u64().unwrap())
+        })
+        .sum();
+    assert_eq!(per_epoch, 2);
+    let latest = std::fs::read_to_string(run.join("checkpoints/latest")).unwrap();
+    let state: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            run.join("checkpoints")
+                .join(latest.trim())
+                .join("state.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(state["skipped_batches"], 2);
+
+    // The same poisoned steps with one skip allowed: the second one stops the run, naming the
+    // step and the limit; with the default (no skips) the first one does.
+    for (limit, step) in [(1, 3), (0, 1)] {
+        let run = dir.path().join(format!("skip-limit-{limit}"));
+        let e = train(&TrainOptions {
+            inject_nonfinite_loss: vec![1, 3],
+            ..train_options(Some(with_limit(limit)), &data, &run)
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains(&format!("step {step}: loss is NaN")), "{e}");
+        assert_eq!(
+            e.contains("after skipping 1 batches, the limit of training.skip_nonfinite_batches"),
+            limit == 1,
+            "{e}"
+        );
+    }
+
+    // A skipped batch applies nothing: with every step poisoned (and skipped), neither the
+    // weights nor their moving average move — the EMA still equals the weights it started
+    // from, bit for bit (any update would separate the two).
+    let planned = summary.steps[1];
+    let skipped = dir.path().join("skip-all");
+    let all = train(&TrainOptions {
+        inject_nonfinite_loss: (0..planned).collect(),
+        ..train_options(Some(with_limit(planned)), &data, &skipped)
+    })
+    .unwrap();
+    assert_eq!(all.skipped_batches, planned);
+    assert_eq!(all.final_train_loss, None);
+    // The tensors the two files share (the EMA keeps the trainable parameters), by name.
+    let differing = |run: &Path| {
+        let latest = std::fs::read_to_string(run.join("checkpoints/latest")).unwrap();
+        let dir = run.join("checkpoints").join(latest.trim());
+        let weights = poco_tensor::load_tensors(dir.join("weights.safetensors")).unwrap();
+        let ema = poco_tensor::load_tensors(dir.join("ema.safetensors")).unwrap();
+        let mut shared = 0;
+        let mut differ = Vec::new();
+        for (name, w) in &weights {
+            if let Some((_, e)) = ema.iter().find(|(n, _)| n == name) {
+                shared += 1;
+                if !w.bit_eq(e) {
+                    differ.push(name.clone());
+                }
+            }
+        }
+        assert!(shared > 0, "no tensor of {} in both files", dir.display());
+        differ
+    };
+    let moved = differing(&skipped);
+    assert!(moved.is_empty(), "weights and EMA differ in {moved:?}");
+    assert!(
+        !differing(&run).is_empty(),
+        "a run that updates moves its EMA apart"
+    );
 }

@@ -74,6 +74,7 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
             Some("second interrupt: exiting without a new checkpoint"),
         )?),
         shards: args.shards.map(|n| n as usize),
+        inject_nonfinite_loss: Vec::new(),
     };
     let summary =
         train(&options).with_context(|| format!("poco train --out {}", args.out.display()))?;

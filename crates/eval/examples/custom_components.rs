@@ -287,6 +287,7 @@ fn main() -> Result<()> {
         progress: ProgressMode::Auto,
         interrupt: None,
         shards: None,
+        inject_nonfinite_loss: Vec::new(),
     })?;
     println!("trained: {summary:?}");
     let mut options = EvalOptions::new(&run, 2);

@@ -307,6 +307,7 @@ fn train_policy(
         progress: options.progress,
         interrupt: options.interrupt.clone(),
         shards: None,
+        inject_nonfinite_loss: Vec::new(),
     })?;
     if summary.outcome == TrainOutcome::Interrupted {
         return Ok(None);

@@ -57,6 +57,7 @@ pub fn untrained_run(config: &PolicyConfig, dir: &Path) -> Result<PathBuf> {
                 elapsed_s: 0.0,
                 train_loss: None,
                 val_loss: None,
+                skipped_batches: 0,
             },
         },
     )?;

@@ -378,6 +378,7 @@ impl Grid<'_> {
                     progress: self.options.progress,
                     interrupt: self.options.interrupt.clone(),
                     shards: None,
+                    inject_nonfinite_loss: Vec::new(),
                 })?;
                 if summary.outcome == TrainOutcome::Interrupted {
                     return Ok(record);

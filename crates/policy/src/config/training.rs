@@ -71,10 +71,22 @@ pub struct TrainingConfig {
     /// choice stored with the checkpoint's normaliser, so not part of the fingerprint.
     #[serde(skip_serializing_if = "is_zero")]
     pub rotation_min_range: f32,
+    /// How many batches with a non-finite loss or gradient training may skip before it stops
+    /// as diverged (default 0: stop at the first). A skipped batch changes nothing — no
+    /// optimiser or EMA update — but counts as a step (the schedule and the batch order go on);
+    /// each skip is printed with the batch's episodes and counted in metrics.jsonl,
+    /// summary.json and the checkpoint's state (docs/reliability.md). Weights that are no
+    /// longer finite are never skipped past: they stop the run at once.
+    #[serde(skip_serializing_if = "is_zero_count")]
+    pub skip_nonfinite_batches: u64,
 }
 
 fn is_zero(v: &f32) -> bool {
     *v == 0.0
+}
+
+fn is_zero_count(v: &u64) -> bool {
+    *v == 0
 }
 
 impl Default for TrainingConfig {
@@ -100,6 +112,7 @@ impl Default for TrainingConfig {
             val_every: 10,
             split_seed: 42,
             rotation_min_range: 0.0,
+            skip_nonfinite_batches: 0,
         }
     }
 }

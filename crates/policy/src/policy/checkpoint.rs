@@ -147,6 +147,14 @@ pub struct CheckpointState {
     pub train_loss: Option<f32>,
     /// The last validation loss.
     pub val_loss: Option<f32>,
+    /// Batches skipped so far for a non-finite loss or gradient
+    /// (`training.skip_nonfinite_batches`); absent from the file while zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub skipped_batches: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 /// Which weights [`Policy::load_with`] takes.

@@ -36,6 +36,14 @@ pub struct EpochMetrics {
     pub elapsed_s: f64,
     /// Training windows per second during the epoch.
     pub samples_per_s: f64,
+    /// Batches of the epoch skipped for a non-finite loss or gradient
+    /// (`training.skip_nonfinite_batches`); absent while zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub skipped_batches: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 /// Starts an empty metrics file.

@@ -67,6 +67,9 @@ pub struct TrainOptions {
     /// current pool, i.e. `RAYON_NUM_THREADS` or the machine's cores). Results are
     /// bit-reproducible for a given shard count; one shard is the unsharded step.
     pub shards: Option<usize>,
+    /// Fault injection, for testing what a divergence does: the loss of these global steps is
+    /// taken as NaN (the batch is computed as usual first). Empty in normal use.
+    pub inject_nonfinite_loss: Vec<u64>,
 }
 
 impl TrainOptions {
@@ -129,10 +132,18 @@ pub struct TrainSummary {
     pub wall_s: f64,
     /// Total training wall time over all invocations, seconds.
     pub total_train_s: f64,
+    /// Batches skipped for a non-finite loss or gradient over all invocations
+    /// (`training.skip_nonfinite_batches`); absent while zero.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub skipped_batches: u64,
     /// Parameter counts.
     pub parameters: ParameterCounts,
     /// The newest checkpoint.
     pub checkpoint: PathBuf,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 /// Trains (or resumes) a policy. Errors come before any work where they can: config, data,
@@ -265,6 +276,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
             elapsed_s: 0.0,
             train_loss: None,
             val_loss: None,
+            skipped_batches: 0,
         }
     };
     let mut history = if resume {
@@ -322,6 +334,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         let epoch_started = Instant::now();
         let mut loss_sum = 0.0f64;
         let mut loss_count = 0usize;
+        let mut epoch_skipped = 0u64;
         for (bi, chunk) in order
             .chunks(t.batch_size)
             .enumerate()
@@ -344,13 +357,47 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
                 }
                 Err(e) => return Err(e),
             };
+            let value = if options.inject_nonfinite_loss.contains(&state.step) {
+                f32::NAN
+            } else {
+                value
+            };
             if !value.is_finite() || !grads.all_finite() {
-                return Err(EvalError::Diverged {
-                    epoch,
-                    step: state.step,
-                    loss: value,
-                    batch: describe_batch(&dataset, &windows),
-                });
+                let batch = describe_batch(&dataset, &windows);
+                if state.skipped_batches >= t.skip_nonfinite_batches {
+                    return Err(EvalError::Diverged {
+                        epoch,
+                        step: state.step,
+                        loss: value,
+                        batch: if t.skip_nonfinite_batches > 0 {
+                            format!(
+                                "{batch} (after skipping {} batches, the limit of \
+                                 training.skip_nonfinite_batches)",
+                                state.skipped_batches
+                            )
+                        } else {
+                            batch
+                        },
+                    });
+                }
+                // Skip: no update, but the step and the batch order go on.
+                state.skipped_batches += 1;
+                epoch_skipped += 1;
+                progress.println(&format!(
+                    "skipped the batch at epoch {epoch}, step {}: {} on the batch from {batch} \
+                     ({} of {} skips used)",
+                    state.step,
+                    if value.is_finite() {
+                        format!("a gradient is not finite (loss {value})")
+                    } else {
+                        format!("loss is {value}")
+                    },
+                    state.skipped_batches,
+                    t.skip_nonfinite_batches
+                ));
+                state.step += 1;
+                state.batch_in_epoch = bi + 1;
+                continue;
             }
             if let Some(clip) = t.grad_clip {
                 grads.clip_global_norm(clip)?;
@@ -428,6 +475,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
             } else {
                 0.0
             },
+            skipped_batches: epoch_skipped,
         };
         metrics::append(out, &line)?;
         history.push(line);
@@ -479,6 +527,7 @@ pub fn train(options: &TrainOptions) -> Result<TrainSummary> {
         },
         wall_s,
         total_train_s: state.elapsed_s,
+        skipped_batches: state.skipped_batches,
         parameters: policy.parameter_counts(),
         checkpoint: latest_checkpoint(out)?,
     };
