@@ -3,6 +3,7 @@
 //! A thin dispatcher: each subcommand lives in its own `cli_*.rs` module.
 
 mod cli_ablate;
+mod cli_analyze;
 mod cli_bench;
 mod cli_data;
 mod cli_demo;
@@ -79,6 +80,8 @@ enum Command {
     Eval(cli_eval::EvalArgs),
     /// Train and evaluate a grid of variants × tasks × seeds (Table I); resumable.
     Ablate(cli_ablate::AblateArgs),
+    /// How trained policies denoise (Figs. 7b, 7c, 8): directionality, few-step paths, diversity.
+    Analyze(cli_analyze::AnalyzeArgs),
     /// Batch-1 inference latency per configuration and sampler steps (no simulator).
     Bench(cli_bench::BenchArgs),
     /// The whole loop in minutes on embedded defaults: collect, train, evaluate, compare.
@@ -101,6 +104,7 @@ fn main() -> ExitCode {
         Command::TrainPose(args) => cli_train::run_train_pose(args),
         Command::Eval(args) => cli_eval::run(args).map(|()| ExitCode::SUCCESS),
         Command::Ablate(args) => cli_ablate::run(args),
+        Command::Analyze(args) => cli_analyze::run(args).map(|()| ExitCode::SUCCESS),
         Command::Bench(args) => cli_bench::run(args).map(|()| ExitCode::SUCCESS),
         Command::Demo(args) => cli_demo::run(args),
         Command::Render(args) => cli_sim::run(args).map(|()| ExitCode::SUCCESS),

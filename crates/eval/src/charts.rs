@@ -1,6 +1,7 @@
 //! PNG charts of evaluation results (plotters, text in the bundled DejaVu Sans registered by
 //! [`crate::plot::register_font`]): grouped bars of success rates with confidence whiskers
-//! (`poco ablate`, Table I), and success against sampling steps (Fig. 7a).
+//! (`poco ablate`, Table I), success against sampling steps (Fig. 7a), and the linear line and
+//! point charts of `poco analyze` (Figs. 7b, 7c, 8).
 
 use std::path::Path;
 
@@ -172,6 +173,85 @@ pub fn steps_chart_png(path: &Path, title: &str, series: &[StepSeries<'_>]) -> R
     Ok(())
 }
 
+/// One named series of [`lines_png`]: points joined by a line (`joined`) or drawn as dots.
+pub struct PointSeries<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Points; non-finite ones are left out.
+    pub points: Vec<(f64, f64)>,
+    /// Join the points with a line (else dots only).
+    pub joined: bool,
+}
+
+/// The range of `values` with a margin, never empty.
+fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    lo - pad..hi + pad
+}
+
+/// Line or point series on linear axes that fit the data, one colour each, into a PNG
+/// (`poco analyze`).
+pub fn lines_png(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[PointSeries<'_>],
+) -> Result<()> {
+    register_font()?;
+    let fail = plot_error(path);
+    let finite = |s: &PointSeries<'_>| -> Vec<(f64, f64)> {
+        s.points
+            .iter()
+            .copied()
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect()
+    };
+    let all: Vec<(f64, f64)> = series.iter().flat_map(finite).collect();
+    let xr = padded_range(all.iter().map(|p| p.0));
+    let yr = padded_range(all.iter().map(|p| p.1));
+    let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
+    let mut chart = titled(&root, title)
+        .build_cartesian_2d(xr, yr)
+        .map_err(|e| fail(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| fail(e.to_string()))?;
+    for (si, s) in series.iter().enumerate() {
+        let color = PALETTE[si % PALETTE.len()];
+        let points = finite(s);
+        if s.joined {
+            draw_marked_line(&mut chart, &points, s.label, color, 3).map_err(&fail)?;
+        } else {
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .map(|&p| Circle::new(p, 3, color.mix(0.6).filled())),
+                )
+                .map_err(|e| fail(e.to_string()))?
+                .label(s.label)
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        }
+    }
+    draw_legend(&mut chart, Some(SeriesLabelPosition::UpperRight), 0.85).map_err(&fail)?;
+    root.present().map_err(|e| fail(e.to_string()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -203,6 +283,32 @@ mod tests {
                 BarSeries {
                     label: "DP3",
                     bars: vec![bar(0.4), None],
+                },
+            ],
+        )
+        .unwrap();
+        assert!(is_png(&path));
+    }
+
+    #[test]
+    fn line_and_point_chart_is_a_png() {
+        let dir = crate::testing::TempDir::new("lines");
+        let path = dir.path().join("lines.png");
+        lines_png(
+            &path,
+            "paths",
+            "x (m)",
+            "y (m)",
+            &[
+                PointSeries {
+                    label: "joined",
+                    points: vec![(0.0, -0.5), (1.0, 0.25), (2.0, f64::NAN)],
+                    joined: true,
+                },
+                PointSeries {
+                    label: "dots",
+                    points: vec![(0.5, 0.0), (1.5, 0.1)],
+                    joined: false,
                 },
             ],
         )

@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 pub mod ablate;
+pub mod analyze;
 pub mod bench;
 pub mod charts;
 pub mod demo;
