@@ -1,5 +1,6 @@
 //! The `poco` binary starts and describes itself.
 
+use std::path::PathBuf;
 use std::process::Command;
 
 fn poco() -> Command {
@@ -171,4 +172,140 @@ fn an_unknown_timestep_spacing_is_refused_with_the_choices() {
         stderr.contains("sideways") && stderr.contains("leading") && stderr.contains("trailing"),
         "{stderr}"
     );
+}
+
+/// The frames of a GIF file: its image descriptors, counted by walking the block structure.
+fn gif_frames(bytes: &[u8]) -> usize {
+    assert_eq!(&bytes[..6], b"GIF89a");
+    let flags = bytes[10];
+    let mut i = 13;
+    if flags & 0x80 != 0 {
+        i += 3 << ((flags & 7) + 1);
+    }
+    let skip_sub_blocks = |mut i: usize| {
+        while bytes[i] != 0 {
+            i += bytes[i] as usize + 1;
+        }
+        i + 1
+    };
+    let mut frames = 0;
+    loop {
+        match bytes[i] {
+            0x21 => i = skip_sub_blocks(i + 2),
+            0x2c => {
+                frames += 1;
+                let local = bytes[i + 9];
+                i += 10;
+                if local & 0x80 != 0 {
+                    i += 3 << ((local & 7) + 1);
+                }
+                i = skip_sub_blocks(i + 1);
+            }
+            0x3b => return frames,
+            other => panic!("unexpected GIF block {other:#x} at {i}"),
+        }
+    }
+}
+
+#[test]
+fn render_episode_writes_the_evaluated_rollout_as_a_gif() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    let run = models.join("dp3-plug-insert");
+    // The policy's episode: the same steps and outcome as `poco eval` gives this seed.
+    let out = dir.join("policy.gif");
+    let render = poco()
+        .args([
+            "render",
+            "--episode",
+            "--seed",
+            "100003",
+            "--every",
+            "40",
+            "--run",
+        ])
+        .arg(&run)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(render.status.success(), "{render:?}");
+    let said = String::from_utf8_lossy(&render.stdout).to_string();
+    let eval = poco()
+        .args([
+            "eval",
+            "--episodes",
+            "1",
+            "--workers",
+            "1",
+            "--seed",
+            "100003",
+            "--json",
+            "--run",
+        ])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(eval.status.success(), "{eval:?}");
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let episode = &report["per_episode"][0];
+    let steps = episode["steps"].as_u64().unwrap() as usize;
+    let verdict = if episode["success"].as_bool().unwrap() {
+        "success"
+    } else {
+        "failure"
+    };
+    assert!(
+        said.contains(&format!("{verdict} after {steps} steps")),
+        "{said}"
+    );
+    // A frame after the reset, every 40th step and the last.
+    let expected = 1 + steps / 40 + usize::from(!steps.is_multiple_of(40));
+    assert!(
+        said.contains(&format!("({expected} frames of 1104×830 px)")),
+        "{said}"
+    );
+    assert_eq!(gif_frames(&std::fs::read(&out).unwrap()), expected);
+    // The expert's episode without a run; only the animation is left in the folder.
+    let out = dir.join("expert.gif");
+    let render = poco()
+        .args([
+            "render",
+            "--episode",
+            "--task",
+            "plug-insert",
+            "--seed",
+            "2",
+            "--every",
+            "25",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(render.status.success(), "{render:?}");
+    assert!(String::from_utf8_lossy(&render.stdout).contains("expert: measured — success"));
+    let mut names: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["expert.gif", "policy.gif"]);
+    // A GIF is asked for by name, and --run needs --episode.
+    let wrong = poco()
+        .args(["render", "--episode", "--task", "plug-insert", "--out"])
+        .arg(dir.join("x.png"))
+        .output()
+        .unwrap();
+    assert!(!wrong.status.success());
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("must end in .gif with --episode"));
+    let wrong = poco()
+        .args(["render", "--task", "plug-insert", "--run"])
+        .arg(&run)
+        .arg("--out")
+        .arg(dir.join("x.png"))
+        .output()
+        .unwrap();
+    assert!(!wrong.status.success());
 }

@@ -8,6 +8,12 @@
 //! `--step` control steps; sensor sizes do not change the physics, so the picture shows the same
 //! episode `poco collect` records for that seed. The PNG is written to a temporary file beside
 //! `--out` and renamed, so an interrupted run leaves no half-written picture.
+//!
+//! With `--episode` the whole episode becomes an animated GIF, one frame per control step
+//! (`--every N`: every N-th): driven by the scripted expert, or with `--run DIR` by that run's
+//! policy exactly as `poco eval` runs the seed (its sensor settings, its noise stream, the
+//! receding horizon), with the chunk the policy last predicted drawn over the point cloud
+//! (magenta; the executed part filled).
 
 use std::path::{Path, PathBuf};
 
@@ -20,12 +26,13 @@ use poco_sim::math::{pose_from_vector, rotation_angle, rotation_from_6d};
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv, StepInfo};
 use poco_tactile::TactileReading;
 
-/// Render one frame of a simulated episode to a PNG.
+/// Render one frame of a simulated episode to a PNG, or a whole episode to a GIF.
 #[derive(Args, Debug)]
 pub struct RenderArgs {
-    /// Task name (`plug-insert`, `wrench-hang`, `nut-square`).
+    /// Task name (`plug-insert`, `wrench-hang`, `nut-square`; with `--run`, default: the
+    /// run's task).
     #[arg(long)]
-    task: String,
+    task: Option<String>,
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -37,9 +44,19 @@ pub struct RenderArgs {
     /// (ignores the grasp offset).
     #[arg(long, default_value = "measured")]
     expert: String,
-    /// Output PNG file.
+    /// Output file: a PNG, or with `--episode` a GIF.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
+    /// Render the whole episode as an animated GIF instead of one step.
+    #[arg(long)]
+    episode: bool,
+    /// With `--episode`: the run (or shipped model) whose policy acts instead of the expert,
+    /// as `poco eval` runs this seed.
+    #[arg(long, value_name = "DIR", requires = "episode")]
+    run: Option<PathBuf>,
+    /// With `--episode`: draw every N-th control step (the first and last always).
+    #[arg(long, default_value_t = 1, value_parser = crate::at_least_one, requires = "episode")]
+    every: usize,
 }
 
 /// Width and height of the picture, pixels.
@@ -57,8 +74,13 @@ pub fn run(args: RenderArgs) -> Result<()> {
         "nominal" => InHandKnowledge::Nominal,
         other => bail!("unknown --expert `{other}`; use `measured` or `nominal`"),
     };
-    if args.out.extension().and_then(|e| e.to_str()) != Some("png") {
-        bail!("--out {} must end in .png", args.out.display());
+    let ext = if args.episode { "gif" } else { "png" };
+    if args.out.extension().and_then(|e| e.to_str()) != Some(ext) {
+        bail!(
+            "--out {} must end in .{ext}{}",
+            args.out.display(),
+            if args.episode { " with --episode" } else { "" }
+        );
     }
     // Checked before any simulation (the drawing library's own message is an I/O debug dump).
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty())
@@ -70,14 +92,21 @@ pub fn run(args: RenderArgs) -> Result<()> {
             dir.display()
         );
     }
+    if args.episode {
+        return run_episode_gif(&args, knowledge);
+    }
+    let task = args
+        .task
+        .clone()
+        .ok_or_else(|| anyhow!("--task is required (plug-insert, wrench-hang, nut-square)"))?;
     let config = EnvConfig {
         max_steps: None,
         ..EnvConfig::paper()
     };
-    let mut env = SimEnv::new(&args.task, config)?;
+    let mut env = SimEnv::new(&task, config)?;
     let mut obs = env
         .reset(args.seed)
-        .with_context(|| format!("resetting {} with seed {}", args.task, args.seed))?;
+        .with_context(|| format!("resetting {task} with seed {}", args.seed))?;
     let plan = env
         .layout()
         .ok_or_else(|| anyhow!("no layout after reset"))?
@@ -97,22 +126,146 @@ pub fn run(args: RenderArgs) -> Result<()> {
             break;
         }
     }
-    let text = state_text(&env, &obs, last_info.as_ref(), &args, expert.phase_name());
+    let agent = format!("expert: {} ({})", args.expert, expert.phase_name());
+    let text = state_text(&env, &obs, last_info.as_ref(), &task, args.seed, &agent);
     let temporary = temporary_path(&args.out);
-    draw(&temporary, &env, &obs, &text)
-        .with_context(|| format!("drawing {}", args.out.display()))?;
+    let drawn = (|| {
+        let root = BitMapBackend::new(&temporary, FRAME_SIZE).into_drawing_area();
+        draw(&root, &env, &obs, &text, None)?;
+        root.present().map_err(|e| anyhow!("{e}"))
+    })();
+    drawn.with_context(|| format!("drawing {}", args.out.display()))?;
     std::fs::rename(&temporary, &args.out).with_context(|| {
         let _ = std::fs::remove_file(&temporary);
         format!("moving the picture to {}", args.out.display())
     })?;
     println!(
-        "wrote {} ({}×{} px): {} seed {} at step {}",
+        "wrote {} ({}×{} px): {task} seed {} at step {}",
         args.out.display(),
         FRAME_SIZE.0,
         FRAME_SIZE.1,
-        args.task,
         args.seed,
         last_info.as_ref().map_or(0, |i| i.step)
+    );
+    Ok(())
+}
+
+/// Frame delay of the GIF: the control period (10 Hz), in GIF's 10 ms units via plotters' ms.
+const FRAME_DELAY_MS: u32 = 100;
+
+/// `poco render --episode`: the whole episode as a GIF (see the module docs).
+fn run_episode_gif(args: &RenderArgs, knowledge: InHandKnowledge) -> Result<()> {
+    use poco_eval::rollout::{Agent, ExpertAgent, PolicyAgent, run_episode_observed};
+    let (mut agent, mut config, task, who): (Box<dyn Agent>, EnvConfig, String, String) =
+        match &args.run {
+            Some(run) => {
+                let policy = poco_eval::Policy::load(run)
+                    .with_context(|| format!("loading the policy of {}", run.display()))?;
+                let task = args.task.clone().unwrap_or(policy.config().task.clone());
+                let config = policy.env_config();
+                let who = format!("policy: {}", policy.config().name);
+                (Box::new(PolicyAgent::new(policy, None)), config, task, who)
+            }
+            None => {
+                let task = args.task.clone().ok_or_else(|| {
+                    anyhow!(
+                        "--task is required without --run (plug-insert, wrench-hang, nut-square)"
+                    )
+                })?;
+                let config = EnvConfig {
+                    max_steps: None,
+                    ..EnvConfig::paper()
+                };
+                (
+                    Box::new(ExpertAgent::new(knowledge)),
+                    config,
+                    task,
+                    format!("expert: {}", args.expert),
+                )
+            }
+        };
+    // The RGB views are drawn even where the policy reads none; cameras change no physics, so
+    // the episode stays the one `poco eval` runs.
+    let paper = EnvConfig::paper();
+    config.rgb_front = config.rgb_front.or(paper.rgb_front);
+    config.rgb_wrist = config.rgb_wrist.or(paper.rgb_wrist);
+    let mut env = SimEnv::new(&task, config)?;
+    let temporary = temporary_path(&args.out);
+    let root = BitMapBackend::gif(&temporary, FRAME_SIZE, FRAME_DELAY_MS)
+        .map_err(|e| anyhow!("{}: {e}", args.out.display()))?
+        .into_drawing_area();
+    let mut frames = 0usize;
+    let mut chunk: Option<Vec<poco_data::Action>> = None;
+    let mut executed_from = 0usize;
+    // A chunk's executed actions start at its index To − 1 (the newest observation's step).
+    let to = agent.obs_steps();
+    let outcome = run_episode_observed(&mut env, agent.as_mut(), args.seed, &mut |view| {
+        let step = view.info.map_or(0, |i| i.step);
+        if let Some(plan) = view.plan
+            && let Some(c) = &plan.chunk
+            && chunk.as_ref() != Some(c)
+        {
+            chunk = Some(c.clone());
+            executed_from = step;
+        }
+        let done = view.info.is_some_and(|i| i.done);
+        if step.is_multiple_of(args.every) || done {
+            let text = state_text(
+                view.env,
+                view.observation,
+                view.info,
+                &task,
+                args.seed,
+                &who,
+            );
+            let overlay = chunk
+                .as_deref()
+                .map(|c| (c, to - 1 + step + 1 - executed_from.min(step + 1)));
+            draw(&root, view.env, view.observation, &text, overlay).map_err(|e| {
+                poco_eval::EvalError::Input {
+                    what: "frame",
+                    message: e.to_string(),
+                }
+            })?;
+            root.present().map_err(|e| poco_eval::EvalError::Input {
+                what: "frame",
+                message: e.to_string(),
+            })?;
+            frames += 1;
+        }
+        Ok(())
+    });
+    let outcome = match outcome {
+        Ok(o) => o,
+        Err(e) => {
+            drop(root);
+            let _ = std::fs::remove_file(&temporary);
+            return Err(e).with_context(|| format!("rendering {} seed {}", task, args.seed));
+        }
+    };
+    drop(root);
+    std::fs::rename(&temporary, &args.out).with_context(|| {
+        let _ = std::fs::remove_file(&temporary);
+        format!("moving the animation to {}", args.out.display())
+    })?;
+    println!(
+        "wrote {} ({} frames of {}×{} px): {task} seed {}, {} — {} after {} steps{}",
+        args.out.display(),
+        frames,
+        FRAME_SIZE.0,
+        FRAME_SIZE.1,
+        args.seed,
+        who,
+        if outcome.success {
+            "success"
+        } else {
+            "failure"
+        },
+        outcome.steps,
+        outcome
+            .fault
+            .as_ref()
+            .map_or(String::new(), |f| format!(" ({f})"))
     );
     Ok(())
 }
@@ -123,7 +276,8 @@ fn temporary_path(out: &Path) -> PathBuf {
         .and_then(|s| s.to_str())
         .unwrap_or("frame")
         .to_string();
-    out.with_file_name(format!(".{stem}.tmp-{}.png", std::process::id()))
+    let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("png");
+    out.with_file_name(format!(".{stem}.tmp-{}.{ext}", std::process::id()))
 }
 
 /// The lines of the state panel.
@@ -131,21 +285,14 @@ fn state_text(
     env: &SimEnv,
     obs: &Observation,
     info: Option<&StepInfo>,
-    args: &RenderArgs,
-    phase: &str,
+    task: &str,
+    seed: u64,
+    agent: &str,
 ) -> Vec<String> {
     let s = &obs.state;
     let mut lines = vec![
-        format!(
-            "{}  seed {}  step {}",
-            args.task,
-            args.seed,
-            info.map_or(0, |i| i.step)
-        ),
-        format!(
-            "t = {:.1} s   expert: {} ({})",
-            obs.time_s, args.expert, phase
-        ),
+        format!("{task}  seed {seed}  step {}", info.map_or(0, |i| i.step)),
+        format!("t = {:.1} s   {agent}", obs.time_s),
         format!(
             "TCP  {:+.3} {:+.3} {:+.3} m",
             s.ee_position[0], s.ee_position[1], s.ee_position[2]
@@ -223,9 +370,16 @@ fn yes_no(b: bool) -> &'static str {
     if b { "yes" } else { "no" }
 }
 
-fn draw(path: &Path, env: &SimEnv, obs: &Observation, text: &[String]) -> Result<()> {
+/// Draws one frame on `root` (not presented). `chunk`: a predicted chunk and how many of its
+/// first actions to draw filled (those already past), over the point cloud.
+fn draw(
+    root: &Area<'_>,
+    env: &SimEnv,
+    obs: &Observation,
+    text: &[String],
+    chunk: Option<(&[poco_data::Action], usize)>,
+) -> Result<()> {
     poco_eval::plot::register_font()?;
-    let root = BitMapBackend::new(path, FRAME_SIZE).into_drawing_area();
     let fail = |e: &dyn std::fmt::Display| anyhow!("{e}");
     root.fill(&RGBColor(246, 246, 244)).map_err(|e| fail(&e))?;
     let col = |i: i32| MARGIN + i * (PANEL + MARGIN);
@@ -237,16 +391,16 @@ fn draw(path: &Path, env: &SimEnv, obs: &Observation, text: &[String]) -> Result
     };
     // Row 1: the two RGB views and the projected point cloud.
     if let Some(img) = &obs.rgb_front {
-        draw_rgb(&root, img, col(0), row(0))?;
+        draw_rgb(root, img, col(0), row(0))?;
     }
-    label(&root, "front RGB", col(0), row(0))?;
+    label(root, "front RGB", col(0), row(0))?;
     if let Some(img) = &obs.rgb_wrist {
-        draw_rgb(&root, img, col(1), row(0))?;
+        draw_rgb(root, img, col(1), row(0))?;
     }
-    label(&root, "wrist RGB", col(1), row(0))?;
-    draw_cloud(&root, env, obs, col(2), row(0))?;
+    label(root, "wrist RGB", col(1), row(0))?;
+    draw_cloud(root, env, obs, col(2), row(0), chunk)?;
     label(
-        &root,
+        root,
         &format!(
             "point cloud ({} pts, front, colour = height)",
             obs.point_cloud.len()
@@ -257,21 +411,21 @@ fn draw(path: &Path, env: &SimEnv, obs: &Observation, text: &[String]) -> Result
     // Row 2: the tactile images with marker arrows, and the state.
     let gel = &env.config().tactile;
     let gel_mm = [gel.gel_width_mm, gel.gel_height_mm];
-    draw_tactile(&root, &obs.tactile.left, gel_mm, col(0), row(1))?;
+    draw_tactile(root, &obs.tactile.left, gel_mm, col(0), row(1))?;
     label(
-        &root,
+        root,
         &format!("left tactile (markers ×{ARROW_GAIN})"),
         col(0),
         row(1),
     )?;
-    draw_tactile(&root, &obs.tactile.right, gel_mm, col(1), row(1))?;
+    draw_tactile(root, &obs.tactile.right, gel_mm, col(1), row(1))?;
     label(
-        &root,
+        root,
         &format!("right tactile (markers ×{ARROW_GAIN})"),
         col(1),
         row(1),
     )?;
-    label(&root, "state", col(2), row(1))?;
+    label(root, "state", col(2), row(1))?;
     let body = ("sans-serif", 14).into_font().color(&BLACK);
     for (i, line) in text.iter().enumerate() {
         root.draw(&Text::new(
@@ -281,7 +435,6 @@ fn draw(path: &Path, env: &SimEnv, obs: &Observation, text: &[String]) -> Result
         ))
         .map_err(|e| fail(&e))?;
     }
-    root.present().map_err(|e| fail(&e))?;
     Ok(())
 }
 
@@ -392,7 +545,14 @@ fn draw_tactile(
     Ok(())
 }
 
-fn draw_cloud(area: &Area<'_>, env: &SimEnv, obs: &Observation, x0: i32, y0: i32) -> Result<()> {
+fn draw_cloud(
+    area: &Area<'_>,
+    env: &SimEnv,
+    obs: &Observation,
+    x0: i32,
+    y0: i32,
+    chunk: Option<(&[poco_data::Action], usize)>,
+) -> Result<()> {
     area.draw(&Rectangle::new(
         [(x0, y0), (x0 + PANEL, y0 + PANEL)],
         RGBColor(28, 30, 36).filled(),
@@ -429,6 +589,37 @@ fn draw_cloud(area: &Area<'_>, env: &SimEnv, obs: &Observation, x0: i32, y0: i32
     for (_, u, v, color) in pts {
         area.draw(&Circle::new((u, v), 3, color.filled()))
             .map_err(|e| anyhow!("{e}"))?;
+    }
+    // The predicted chunk's TCP targets, joined in order; those up to the one just executed
+    // filled.
+    if let Some((actions, executed)) = chunk {
+        let project = |p: [f32; 3]| {
+            let c = to_cam * poco_sim::math::Vec3::from(p);
+            (c.z > 1e-3).then(|| {
+                (
+                    x0 + (k.fx * (c.x / c.z) as f64 + k.cx).round() as i32,
+                    y0 + (k.fy * (c.y / c.z) as f64 + k.cy).round() as i32,
+                )
+            })
+        };
+        let inside = |&(u, v): &(i32, i32)| u >= x0 && u < x0 + PANEL && v >= y0 && v < y0 + PANEL;
+        let path: Vec<(i32, i32)> = actions
+            .iter()
+            .filter_map(|a| project(a.ee_position))
+            .filter(inside)
+            .collect();
+        let magenta = RGBColor(230, 40, 200);
+        area.draw(&PathElement::new(path.clone(), magenta.stroke_width(2)))
+            .map_err(|e| anyhow!("{e}"))?;
+        for (i, &p) in path.iter().enumerate() {
+            let style = if i < executed {
+                magenta.filled()
+            } else {
+                magenta.stroke_width(1)
+            };
+            area.draw(&Circle::new(p, 4, style))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
     }
     Ok(())
 }

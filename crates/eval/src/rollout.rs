@@ -31,7 +31,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use poco_data::{Action, Observation};
-use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
+use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv, StepInfo};
 use poco_tensor::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -51,6 +51,9 @@ pub struct Plan {
     pub timing: Option<PredictionTiming>,
     /// Contact-attention weights `[α_pc, α_pose]` of the newest observation step.
     pub attention: Option<[f32; 2]>,
+    /// The whole predicted chunk the actions come from (policies; `None` for the expert), for
+    /// pictures of what the policy intended.
+    pub chunk: Option<Vec<Action>>,
 }
 
 /// Something that acts in a rollout: plans actions from the last observations.
@@ -207,6 +210,7 @@ impl Agent for PolicyAgent {
             actions,
             timing: Some(prediction.timing),
             attention: prediction.attention.and_then(|a| a.last().copied()),
+            chunk: Some(prediction.chunk),
         })
     }
 }
@@ -249,6 +253,7 @@ impl Agent for ExpertAgent {
             actions: vec![expert.act(obs)],
             timing: None,
             attention: None,
+            chunk: None,
         })
     }
 }
@@ -298,9 +303,40 @@ pub fn is_episode_fault(e: &poco_sim::SimError) -> bool {
 /// Runs one episode from `seed` with `agent` until success or the step limit. A fault
 /// ([`is_episode_fault`]) ends it as a failure with the reason in [`EpisodeOutcome::fault`].
 pub fn run_episode(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result<EpisodeOutcome> {
+    run_episode_observed(env, agent, seed, &mut |_| Ok(()))
+}
+
+/// What [`run_episode_observed`] shows its observer after the reset and after every control
+/// step.
+pub struct EpisodeView<'a> {
+    /// The environment (after the step).
+    pub env: &'a SimEnv,
+    /// The newest observation.
+    pub observation: &'a Observation,
+    /// The step's report (`None` right after the reset).
+    pub info: Option<&'a StepInfo>,
+    /// The plan the executed action came from (`None` right after the reset).
+    pub plan: Option<&'a Plan>,
+}
+
+/// [`run_episode`], calling `observe` with the state after the reset and after every control
+/// step (for pictures and traces; it changes nothing of the episode). An error from `observe`
+/// ends the episode with that error.
+pub fn run_episode_observed(
+    env: &mut SimEnv,
+    agent: &mut dyn Agent,
+    seed: u64,
+    observe: &mut dyn FnMut(EpisodeView<'_>) -> Result<()>,
+) -> Result<EpisodeOutcome> {
     let started = Instant::now();
     let first = env.reset(seed)?;
     agent.begin_episode(env, seed)?;
+    observe(EpisodeView {
+        env,
+        observation: &first,
+        info: None,
+        plan: None,
+    })?;
     let mut history = ObservationHistory::new(agent.obs_steps());
     history.push(first);
     let mut outcome = EpisodeOutcome {
@@ -342,6 +378,12 @@ pub fn run_episode(env: &mut SimEnv, agent: &mut dyn Agent, seed: u64) -> Result
                 Err(e) => return Err(e.into()),
             };
             outcome.steps += 1;
+            observe(EpisodeView {
+                env,
+                observation: &observation,
+                info: Some(&info),
+                plan: Some(&plan),
+            })?;
             history.push(observation);
             if info.done {
                 outcome.success = info.success;
