@@ -424,48 +424,44 @@ fn write_outputs(report: &AnalyzeReport, out: &Path) -> Result<()> {
     // Fig. 7b: the x axis is the fraction of the sampling done, so runs with other step counts
     // share it.
     let frac = |k: usize, steps: usize| k as f64 / steps.max(1) as f64;
-    let mut series = Vec::new();
-    for (r, l) in report.runs.iter().zip(&labels) {
-        series.push(PointSeries {
-            label: l,
-            points: r
-                .directionality
-                .iter()
-                .map(|d| (frac(d.state, r.steps), f64::from(d.distance_to_final)))
-                .collect(),
-            joined: true,
-        });
-    }
+    let per_run = |joined: bool, points: &dyn Fn(&RunAnalysis) -> Vec<(f64, f64)>| {
+        report
+            .runs
+            .iter()
+            .zip(&labels)
+            .map(|(r, l)| PointSeries {
+                label: l,
+                points: points(r),
+                joined,
+            })
+            .collect::<Vec<_>>()
+    };
     lines_png(
         &out.join("directionality.png"),
         "distance of each intermediate chunk to the final one",
         "fraction of the sampling steps",
         "‖A_k − A_final‖ (normalised)",
-        &series,
-    )?;
-    let series: Vec<PointSeries<'_>> = report
-        .runs
-        .iter()
-        .zip(&labels)
-        .map(|(r, l)| PointSeries {
-            label: l,
-            points: r
-                .directionality
+        &per_run(true, &|r| {
+            r.directionality
                 .iter()
-                .filter_map(|d| {
-                    d.cosine_to_final
-                        .map(|c| (frac(d.state, r.steps), f64::from(c)))
-                })
-                .collect(),
-            joined: true,
-        })
-        .collect();
+                .map(|d| (frac(d.state, r.steps), f64::from(d.distance_to_final)))
+                .collect()
+        }),
+    )?;
     lines_png(
         &out.join("cosines.png"),
         "cosine between each update and the direction to the final chunk",
         "fraction of the sampling steps (step start)",
         "cosine",
-        &series,
+        &per_run(true, &|r| {
+            r.directionality
+                .iter()
+                .filter_map(|d| {
+                    d.cosine_to_final
+                        .map(|c| (frac(d.state, r.steps), f64::from(c)))
+                })
+                .collect()
+        }),
     )?;
     let path_labels: Vec<String> = report
         .runs
@@ -503,22 +499,12 @@ fn write_outputs(report: &AnalyzeReport, out: &Path) -> Result<()> {
         "y (m)",
         &series,
     )?;
-    let series: Vec<PointSeries<'_>> = report
-        .runs
-        .iter()
-        .zip(&labels)
-        .map(|(r, l)| PointSeries {
-            label: l,
-            points: xy_points(&r.diversity.end_points),
-            joined: false,
-        })
-        .collect();
     lines_png(
         &out.join("diversity.png"),
         "end points of chunks drawn for one observation",
         "x (m)",
         "y (m)",
-        &series,
+        &per_run(false, &|r| xy_points(&r.diversity.end_points)),
     )
 }
 
