@@ -196,8 +196,8 @@ fn run_episode_gif(args: &RenderArgs, knowledge: InHandKnowledge) -> Result<()> 
         .into_drawing_area();
     let mut frames = 0usize;
     let mut chunk: Option<Vec<poco_data::Action>> = None;
+    // The step after which the current chunk's first action was executed.
     let mut executed_from = 0usize;
-    // A chunk's executed actions start at its index To − 1 (the newest observation's step).
     let to = agent.obs_steps();
     let outcome = run_episode_observed(&mut env, agent.as_mut(), args.seed, &mut |view| {
         let step = view.info.map_or(0, |i| i.step);
@@ -218,16 +218,13 @@ fn run_episode_gif(args: &RenderArgs, knowledge: InHandKnowledge) -> Result<()> 
                 args.seed,
                 &who,
             );
-            let overlay = chunk
-                .as_deref()
-                .map(|c| (c, to - 1 + step + 1 - executed_from.min(step + 1)));
-            draw(&root, view.env, view.observation, &text, overlay).map_err(|e| {
-                poco_eval::EvalError::Input {
-                    what: "frame",
-                    message: e.to_string(),
-                }
-            })?;
-            root.present().map_err(|e| poco_eval::EvalError::Input {
+            // Filled: the chunk's actions up to the one just executed (index To − 1 onwards).
+            let overlay = chunk.as_deref().map(|c| (c, to + step - executed_from));
+            let frame = || -> Result<()> {
+                draw(&root, view.env, view.observation, &text, overlay)?;
+                root.present().map_err(|e| anyhow!("{e}"))
+            };
+            frame().map_err(|e| poco_eval::EvalError::Input {
                 what: "frame",
                 message: e.to_string(),
             })?;

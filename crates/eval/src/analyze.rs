@@ -26,7 +26,7 @@
 use std::path::{Path, PathBuf};
 
 use poco_data::{ACTION_DIM, Episode, EpisodeReader, Observation};
-use poco_diffusion::SamplingTrace;
+use poco_diffusion::{DiversityStats, SamplingTrace};
 use poco_tensor::nn::Mode;
 use poco_tensor::{Rng, Tensor, no_grad};
 use serde::Serialize;
@@ -240,14 +240,16 @@ fn window(
     obs_steps: usize,
     horizon: usize,
 ) -> (Vec<Observation>, Vec<f32>) {
-    let start = t as isize - (obs_steps as isize - 1);
+    let w = inputs::Window {
+        episode: 0,
+        start: t as isize - (obs_steps as isize - 1),
+    };
     let len = episode.steps.len();
-    let at = |k: usize| (start + k as isize).clamp(0, len as isize - 1) as usize;
     let history = (0..obs_steps)
-        .map(|k| episode.steps[at(k)].observation.clone())
+        .map(|k| episode.steps[w.step(k, len)].observation.clone())
         .collect();
     let demo = (0..horizon)
-        .flat_map(|k| episode.steps[at(k)].action.to_vector())
+        .flat_map(|k| episode.steps[w.step(k, len)].action.to_vector())
         .collect();
     (history, demo)
 }
@@ -255,10 +257,7 @@ fn window(
 /// A chunk of the policy's sampler space as absolute actions.
 fn to_absolute(policy: &Policy, normalized: &[f32], newest: &Observation) -> Result<Vec<f32>> {
     let mut values = normalized.to_vec();
-    policy.normalizer().action.unnormalize_in_place(&mut values);
-    if policy.config().action.is_relative() {
-        inputs::relative::to_absolute(&mut values, &newest.state.to_vector())?;
-    }
+    policy.chunk_to_absolute(&mut values, newest)?;
     Ok(values)
 }
 
@@ -285,23 +284,6 @@ fn distance(a: &[f32], b: &[f32]) -> f64 {
         .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
         .sum::<f64>()
         .sqrt()
-}
-
-/// The mean over all pairs of `items` of their distance.
-pub fn mean_pairwise_distance(items: &[&[f32]]) -> f64 {
-    let mut total = 0.0;
-    let mut pairs = 0usize;
-    for i in 0..items.len() {
-        for j in i + 1..items.len() {
-            total += distance(items[i], items[j]);
-            pairs += 1;
-        }
-    }
-    if pairs == 0 {
-        0.0
-    } else {
-        total / pairs as f64
-    }
 }
 
 fn analyze_run(
@@ -389,18 +371,18 @@ fn analyze_run(
             .generator()
             .sample(policy.denoiser(), &repeated, steps, &mut rng)
     })?;
-    let chunks: Vec<&[f32]> = drawn.data().chunks_exact(chunk_len).collect();
-    let mut ends = Vec::with_capacity(chunks.len());
-    for c in &chunks {
+    let mut ends = Vec::with_capacity(3 * options.samples);
+    for c in drawn.data().chunks_exact(chunk_len) {
         let absolute = to_absolute(policy, c, &newest)?;
-        ends.push(absolute[chunk_len - ACTION_DIM..chunk_len - ACTION_DIM + 3].to_vec());
+        ends.extend_from_slice(&absolute[chunk_len - ACTION_DIM..chunk_len - ACTION_DIM + 3]);
     }
-    let end_refs: Vec<&[f32]> = ends.iter().map(Vec::as_slice).collect();
+    let spread = DiversityStats::from_samples(drawn.data(), chunk_len)?;
     let diversity = Diversity {
-        samples: chunks.len(),
-        mean_pairwise_chunk_distance: mean_pairwise_distance(&chunks) as f32,
-        mean_pairwise_end_distance_m: mean_pairwise_distance(&end_refs) as f32,
-        end_points: ends.iter().map(|p| [p[0], p[1]]).collect(),
+        samples: spread.count,
+        mean_pairwise_chunk_distance: spread.mean_pairwise_distance,
+        mean_pairwise_end_distance_m: DiversityStats::from_samples(&ends, 3)?
+            .mean_pairwise_distance,
+        end_points: ends.chunks_exact(3).map(|p| [p[0], p[1]]).collect(),
     };
     Ok(RunAnalysis {
         run: run.to_path_buf(),
@@ -587,12 +569,12 @@ mod tests {
 
     #[test]
     fn mean_pairwise_distance_of_a_hand_worked_set() {
-        // The corners (0,0), (3,0), (0,4): distances 3, 4, 5 → mean 4.
-        let a = [0.0f32, 0.0];
-        let b = [3.0f32, 0.0];
-        let c = [0.0f32, 4.0];
-        assert!((mean_pairwise_distance(&[&a, &b, &c]) - 4.0).abs() < 1e-12);
-        assert_eq!(mean_pairwise_distance(&[&a]), 0.0);
+        // The corners (0,0), (3,0), (0,4): distances 3, 4, 5 → mean 4 (the end-point spread).
+        let corners = [0.0f32, 0.0, 3.0, 0.0, 0.0, 4.0];
+        let stats = DiversityStats::from_samples(&corners, 2).unwrap();
+        assert!((stats.mean_pairwise_distance - 4.0).abs() < 1e-6);
+        let one = DiversityStats::from_samples(&corners[..2], 2).unwrap();
+        assert_eq!(one.mean_pairwise_distance, 0.0);
     }
 
     #[test]

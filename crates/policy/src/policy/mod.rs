@@ -396,6 +396,17 @@ impl Policy {
         ObsBatch::build(&views, 1, to, &self.spec, &self.normalizer, front_end)
     }
 
+    /// A sampled chunk (`[H · ACTION_DIM]`, the sampler's normalised space) as absolute actions,
+    /// in place: unnormalised, and for relative configs placed at the TCP of `newest` (the
+    /// newest observation it was sampled for).
+    pub fn chunk_to_absolute(&self, values: &mut [f32], newest: &Observation) -> Result<()> {
+        self.normalizer.action.unnormalize_in_place(values);
+        if self.config.action.is_relative() {
+            crate::inputs::relative::to_absolute(values, &newest.state.to_vector())?;
+        }
+        Ok(())
+    }
+
     /// One action chunk for the observation history (oldest first; see
     /// [`Policy::observation_batch`]), sampled with `steps` denoiser calls (default: the
     /// config's). Uses the packed inference U-Net.
@@ -429,14 +440,11 @@ impl Policy {
             .sample(packed, &encoded.condition, steps, rng)?;
         let denoise_s = start.elapsed().as_secs_f64();
         let mut values = sample.to_vec();
-        self.normalizer.action.unnormalize_in_place(&mut values);
-        if self.config.action.is_relative() {
-            let newest = history.last().ok_or_else(|| EvalError::Input {
-                what: "observation history",
-                message: "no observation".into(),
-            })?;
-            crate::inputs::relative::to_absolute(&mut values, &newest.state.to_vector())?;
-        }
+        let newest = history.last().ok_or_else(|| EvalError::Input {
+            what: "observation history",
+            message: "no observation".into(),
+        })?;
+        self.chunk_to_absolute(&mut values, newest)?;
         let chunk: Vec<Action> = values
             .chunks_exact(ACTION_DIM)
             .map(|a| {
