@@ -15,7 +15,7 @@ use poco_eval::progress::ProgressMode;
 /// Record scripted-expert demonstrations in simulation.
 #[derive(Args, Debug)]
 pub struct CollectArgs {
-    /// Task: plug-insert, wrench-hang or nut-square.
+    /// Task: plug-insert, wrench-hang, nut-square, threading or toothbrush-insert.
     #[arg(long)]
     task: String,
     /// Successful episodes to record (failed ones are dropped and counted).
@@ -193,7 +193,8 @@ pub fn run_collect(args: CollectArgs) -> Result<()> {
 /// Record the pose estimator's data set (grasps, shaking, re-grasps).
 #[derive(Args, Debug)]
 pub struct CollectPoseArgs {
-    /// Task (and so object): plug-insert, wrench-hang or nut-square.
+    /// Task (and so object): plug-insert, wrench-hang, nut-square, threading or
+    /// toothbrush-insert.
     #[arg(long)]
     task: String,
     /// Sequences (grasps) to record.

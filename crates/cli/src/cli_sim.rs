@@ -29,8 +29,8 @@ use poco_tactile::TactileReading;
 /// Render one frame of a simulated episode to a PNG, or a whole episode to a GIF.
 #[derive(Args, Debug)]
 pub struct RenderArgs {
-    /// Task name (`plug-insert`, `wrench-hang`, `nut-square`; with `--run`, default: the
-    /// run's task).
+    /// Task name (`plug-insert`, `wrench-hang`, `nut-square`, `threading`,
+    /// `toothbrush-insert`; with `--run`, default: the run's task).
     #[arg(long)]
     task: Option<String>,
     /// Episode seed.
@@ -98,7 +98,7 @@ pub fn run(args: RenderArgs) -> Result<()> {
     let task = args
         .task
         .clone()
-        .ok_or_else(|| anyhow!("--task is required (plug-insert, wrench-hang, nut-square)"))?;
+        .ok_or_else(|| anyhow!("--task is required ({})", poco_sim::TASK_NAMES.join(", ")))?;
     let config = EnvConfig {
         max_steps: None,
         ..EnvConfig::paper()
@@ -169,7 +169,8 @@ fn run_episode_gif(args: &RenderArgs, knowledge: InHandKnowledge) -> Result<()> 
             None => {
                 let task = args.task.clone().ok_or_else(|| {
                     anyhow!(
-                        "--task is required without --run (plug-insert, wrench-hang, nut-square)"
+                        "--task is required without --run ({})",
+                        poco_sim::TASK_NAMES.join(", ")
                     )
                 })?;
                 let config = EnvConfig {

@@ -3,7 +3,8 @@
 //! One state machine serves every task (its [`ExpertPlan`] says where to grasp and where the
 //! object must go): reach above the grasp, descend, close, lift, carry the object above its goal,
 //! lower it into the contact phase at the plan's speed (pushing `overshoot` past the goal), then
-//! release and retract when the task asks for it. While carrying and inserting, the TCP target is
+//! release and retract when the task asks for it. The contact phase moves along the plan's
+//! insertion axis (downwards for inserting, hanging and placing; horizontally for threading). While carrying and inserting, the TCP target is
 //! the goal composed with the inverse of the **in-hand pose** — measured every step from the
 //! privileged state, or, for [`InHandKnowledge::Nominal`], the in-hand pose a grasp without offset
 //! would give. The second variant is the baseline that shows touch matters: it must fail where
@@ -131,10 +132,19 @@ impl ScriptedExpert {
         (cmd, err < 0.003 && aerr < 0.03)
     }
 
-    /// Height of the held object above the plan's goal, from the privileged state.
+    /// `p` moved `d` back from the goal's side along the insertion axis (`d` above it for a
+    /// vertical insertion): `p − d·axis`. For the vertical axis `−Z` this is exactly
+    /// `p + (0, 0, d)`: the zero components add signed zeros.
+    fn before(p: &Pose, axis: Vec3, d: f32) -> Pose {
+        Pose::from_parts(p.translation - axis * d, p.rotation)
+    }
+
+    /// How far the held object still is from the plan's goal along the insertion axis (its
+    /// height above the goal for a vertical insertion), from the privileged state.
     fn object_height_above_goal(&self, obs: &Observation) -> Option<f32> {
         let p = obs.privileged.object_poses.first()?;
-        Some(p.position[2] - self.plan.goal.translation.z)
+        let d = Vec3::from(p.position) - self.plan.goal.translation;
+        Some(d.dot(-self.plan.insert_axis))
     }
 
     fn in_hand_pose(&mut self, obs: &Observation) -> Pose {
@@ -206,7 +216,7 @@ impl Expert for ScriptedExpert {
                 (cmd, 1.0)
             }
             Phase::Carry => {
-                let pre_goal = Self::up(&plan.goal, plan.approach_height);
+                let pre_goal = Self::before(&plan.goal, plan.insert_axis, plan.approach_height);
                 let goal = self.tcp_for_object(obs, &pre_goal);
                 let (cmd, done) = self.approach(&current, &goal, self.speed);
                 if done || self.ticks_in_phase > 80 {
@@ -221,7 +231,7 @@ impl Expert for ScriptedExpert {
                     .object_height_above_goal(obs)
                     .unwrap_or(plan.approach_height);
                 let depth = (height - plan.insert_speed * 0.1).max(-plan.overshoot);
-                let object_goal = Self::up(&plan.goal, depth);
+                let object_goal = Self::before(&plan.goal, plan.insert_axis, depth);
                 let goal = self.tcp_for_object(obs, &object_goal);
                 let (cmd, _) = self.approach(&current, &goal, 0.2);
                 let at_bottom = height <= plan.insert_speed * 0.1;

@@ -12,7 +12,8 @@
 //!
 //! Traits: [`Env`] (`reset(seed)`, `step(action)`), [`Expert`] (scripted demonstrators on
 //! privileged state) and [`Task`] (layout, randomisation, exact success check), with a registry
-//! by name ([`task_by_name`], [`TASK_NAMES`]: `plug-insert`, `wrench-hang`, `nut-square`).
+//! by name ([`task_by_name`], [`TASK_NAMES`]: `plug-insert`, `wrench-hang`, `nut-square`,
+//! `threading`, `toothbrush-insert`).
 //! [`pose_data`] collects the pose-estimator data of paper Sec. IV-A.
 //!
 //! ```

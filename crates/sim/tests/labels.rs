@@ -10,11 +10,21 @@ use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 
 /// Each task's grasp-offset ranges as its `setup` draws them: (along ±, depth [lo, hi], tilt ± rad).
 fn offset_range(task: &str) -> (f32, (f32, f32), f32) {
-    match task {
-        "plug-insert" => (0.003, (-0.0025, 0.0025), 10f32.to_radians()),
-        "wrench-hang" => (0.007, (-0.001, 0.002), 8f32.to_radians()),
-        "nut-square" => (0.006, (-0.0015, 0.0025), 8f32.to_radians()),
-        other => panic!("no range for {other}"),
+    let r = task_by_name(task).unwrap().grasp_offset_range();
+    (r.along, r.depth, r.tilt)
+}
+
+#[test]
+fn offset_ranges_are_the_documented_ones() {
+    // docs/tasks.md's table, per task: along ±, depth [lo, hi], tilt ± (degrees).
+    for (task, along, depth, tilt) in [
+        ("plug-insert", 0.003, (-0.0025, 0.0025), 10.0f32),
+        ("wrench-hang", 0.007, (-0.001, 0.002), 8.0),
+        ("nut-square", 0.006, (-0.0015, 0.0025), 8.0),
+        ("threading", 0.003, (-0.0025, 0.0025), 10.0),
+        ("toothbrush-insert", 0.003, (-0.0025, 0.0025), 10.0),
+    ] {
+        assert_eq!(offset_range(task), (along, depth, tilt.to_radians()), "{task}");
     }
 }
 
@@ -124,11 +134,15 @@ fn simulated_labels_match_the_drawn_offset() {
     // Run the expert until it carries the object; the privileged label then equals the inverse
     // of the grasp offset it drew, up to the grasp's compliance and slip: the compliant
     // attachment sags under the object's weight, most for the wrench (80 g on a 134 mm handle;
-    // measured 3.1 mm / 2.4° on these seeds, the plug 0.13 mm / 0.11°, the nut 0.8 mm / 0.7°).
+    // measured 3.1 mm / 2.4° on these seeds, the plug 0.13 mm / 0.11°, the nut 0.8 mm / 0.7°,
+    // the toothbrush 1.4 mm / 1.1°). The light needle (30 g) is pushed 2.5 mm along the closing
+    // axis by the first pad before the second touches (3.2 mm / 0.3° in all).
     for (task, max_dt, max_dr) in [
         ("plug-insert", 0.0005, 0.5f32),
         ("nut-square", 0.0015, 1.5),
         ("wrench-hang", 0.004, 3.5),
+        ("threading", 0.004, 0.5),
+        ("toothbrush-insert", 0.002, 1.5),
     ] {
         for seed in [3, 4] {
             let mut env = SimEnv::new(task, EnvConfig::default()).unwrap();

@@ -2,7 +2,7 @@
 
 use poco_sim::camera::CameraConfig;
 use poco_sim::math::{Pose, Quat, Vec3};
-use poco_sim::tasks::{NutSquare, PlugInsert, WrenchHang};
+use poco_sim::tasks::{NutSquare, PlugInsert, Threading, ToothbrushInsert, WrenchHang};
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 use poco_tactile::{ContactCalibration, ContactGate, TactileFrame};
 use poco_types::Observation;
@@ -17,12 +17,23 @@ fn run_expert(
     task: &str,
     seed: u64,
     config: EnvConfig,
+    inspect: impl FnMut(&SimEnv, &Observation, &ScriptedExpert),
+) -> bool {
+    run_expert_knowing(task, seed, config, InHandKnowledge::Measured, inspect)
+}
+
+/// Runs the expert with the given knowledge of the in-hand pose.
+fn run_expert_knowing(
+    task: &str,
+    seed: u64,
+    config: EnvConfig,
+    knowledge: InHandKnowledge,
     mut inspect: impl FnMut(&SimEnv, &Observation, &ScriptedExpert),
 ) -> bool {
     let mut env = SimEnv::new(task, config).unwrap();
     let mut obs = env.reset(seed).unwrap();
     let plan = env.layout().unwrap().plan.clone();
-    let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+    let mut expert = ScriptedExpert::new(plan, knowledge);
     loop {
         let action = expert.act(&obs);
         let (o, info) = env.step(&action).unwrap();
@@ -43,6 +54,23 @@ fn experts_succeed_on_fixed_seeds() {
                 "{task} seed {seed} failed"
             );
         }
+    }
+}
+
+/// Touch matters in every task: on seed 1 (grasp tilts of 5–10°, docs/tasks.md) the expert
+/// that knows the in-hand pose succeeds and the same expert assuming the nominal grasp fails.
+#[test]
+fn nominal_experts_fail_where_the_grasp_offset_matters() {
+    for task in poco_sim::TASK_NAMES {
+        let nominal = |_: &SimEnv, _: &Observation, _: &ScriptedExpert| {};
+        assert!(
+            run_expert_knowing(task, 1, fast_config(), InHandKnowledge::Measured, nominal),
+            "{task}: the measured-pose expert failed on seed 1"
+        );
+        assert!(
+            !run_expert_knowing(task, 1, fast_config(), InHandKnowledge::Nominal, nominal),
+            "{task}: the nominal-pose expert succeeded on seed 1"
+        );
     }
 }
 
@@ -196,6 +224,70 @@ fn wrench_success_check_rejects_near_misses() {
 }
 
 #[test]
+fn threading_success_check_rejects_near_misses() {
+    use poco_sim::tasks::threading::{NEEDLE_HALF, NEEDLE_LENGTH, RING_HALF};
+    let ring = Threading::ring_pose();
+    // The needle along the ring's axis with its tip `depth` past the plane, shifted by (dy, dz)
+    // across it and pitched by `pitch` about the ring's y axis.
+    let at = |depth: f32, dy: f32, dz: f32, pitch: f32| {
+        ring * Pose::from_parts(Vec3::new(depth, dy, dz), Quat::from_rotation_y(pitch))
+            * Pose::from_translation(-Vec3::new(NEEDLE_LENGTH, 0.0, NEEDLE_HALF))
+    };
+    assert!(Threading::threaded(&ring, &at(0.025, 0.0, 0.0, 0.0)));
+    assert!(Threading::threaded(&ring, &at(0.012, 0.004, -0.003, 0.0)));
+    assert!(Threading::threaded(&ring, &at(0.020, 0.0, 0.0, 5f32.to_radians())));
+    // The tip short of the plane or only 5 mm past it.
+    assert!(!Threading::threaded(&ring, &at(-0.003, 0.0, 0.0, 0.0)));
+    assert!(!Threading::threaded(&ring, &at(0.005, 0.0, 0.0, 0.0)));
+    // Past the plane but beside, above or below the ring.
+    assert!(!Threading::threaded(&ring, &at(0.020, RING_HALF + 0.008, 0.0, 0.0)));
+    assert!(!Threading::threaded(&ring, &at(0.020, 0.0, RING_HALF + 0.006, 0.0)));
+    assert!(!Threading::threaded(&ring, &at(0.020, 0.0, -RING_HALF - 0.006, 0.0)));
+    // The tip 12 mm past the plane and 6 mm below the opening, the needle pitched down toward
+    // it: at 20° its axis crosses the plane 13.6 mm below the centre (rejected), at 45° 6 mm
+    // below (inside: the check is on the crossing point, not the tip).
+    let low = -RING_HALF - 0.006;
+    assert!(!Threading::threaded(&ring, &at(0.012, 0.0, low, 20f32.to_radians())));
+    assert!(Threading::threaded(&ring, &at(0.012, 0.0, low, 45f32.to_radians())));
+    // Pushed all the way through (the base past the plane too).
+    assert!(!Threading::threaded(&ring, &at(NEEDLE_LENGTH + 0.005, 0.0, 0.0, 0.0)));
+}
+
+#[test]
+fn toothbrush_success_check_rejects_near_misses() {
+    use poco_sim::tasks::toothbrush_insert::{HOLDER_FLOOR, HOLDER_TOP};
+    let holder = Pose::from_parts(Vec3::new(0.47, 0.08, 0.0), Quat::from_rotation_z(0.2));
+    let at = |x: f32, y: f32, z: f32, tilt: f32| {
+        holder * Pose::from_parts(Vec3::new(x, y, z), Quat::from_rotation_x(tilt))
+    };
+    assert!(ToothbrushInsert::inserted(&holder, &at(0.0, 0.0, HOLDER_FLOOR, 0.0), false));
+    assert!(ToothbrushInsert::inserted(
+        &holder,
+        &at(0.001, -0.002, HOLDER_FLOOR + 0.010, 4f32.to_radians()),
+        false
+    ));
+    // Still held; on the rim; only 20 mm in; 4 mm off the slot's axis; tilted 12°; head down.
+    assert!(!ToothbrushInsert::inserted(&holder, &at(0.0, 0.0, HOLDER_FLOOR, 0.0), true));
+    assert!(!ToothbrushInsert::inserted(&holder, &at(0.0, 0.0, HOLDER_TOP, 0.0), false));
+    assert!(!ToothbrushInsert::inserted(
+        &holder,
+        &at(0.0, 0.0, HOLDER_TOP - 0.020, 0.0),
+        false
+    ));
+    assert!(!ToothbrushInsert::inserted(&holder, &at(0.004, 0.0, HOLDER_FLOOR, 0.0), false));
+    assert!(!ToothbrushInsert::inserted(
+        &holder,
+        &at(0.0, 0.0, HOLDER_FLOOR, 12f32.to_radians()),
+        false
+    ));
+    assert!(!ToothbrushInsert::inserted(
+        &holder,
+        &at(0.0, 0.0, HOLDER_FLOOR, std::f32::consts::PI),
+        false
+    ));
+}
+
+#[test]
 fn point_cloud_lies_in_the_crop_box_with_np_points() {
     // The paper's 128 × 128 depth camera leaves more than 256 points above the table (363 on
     // this seed; the default 64 × 64 one about 90, which the cloud then repeats).
@@ -242,8 +334,9 @@ fn point_cloud_lies_in_the_crop_box_with_np_points() {
 fn objects_get_points_at_the_first_step() {
     // The default (CPU) sensors, 256 points as the CPU configs read: with the table cropped,
     // each task's grasped object and goal fixture get a share of the cloud (measured minima
-    // over seeds 0–3: plug 30 / socket 154, wrench 32 / hook 191, nut 44 / peg 154; with the
-    // table kept the plug got 2–3 and the socket 9–10).
+    // over seeds 0–3: plug 30 / socket 154, wrench 32 / hook 191, nut 44 / peg 154; means:
+    // needle 81 / stand 124, toothbrush 66 / holder 101; with the table kept the plug got 2–3
+    // and the socket 9–10).
     let config = EnvConfig {
         num_points: 256,
         ..fast_config()
@@ -252,6 +345,8 @@ fn objects_get_points_at_the_first_step() {
         ("plug-insert", 20, 100),
         ("wrench-hang", 20, 100),
         ("nut-square", 20, 100),
+        ("threading", 20, 60),
+        ("toothbrush-insert", 20, 60),
     ] {
         let mut env = SimEnv::new(task, config.clone()).unwrap();
         for seed in 0..4 {

@@ -8,10 +8,14 @@
 
 pub mod nut_square;
 pub mod plug_insert;
+pub mod threading;
+pub mod toothbrush_insert;
 pub mod wrench_hang;
 
 pub use nut_square::NutSquare;
 pub use plug_insert::PlugInsert;
+pub use threading::Threading;
+pub use toothbrush_insert::ToothbrushInsert;
 pub use wrench_hang::WrenchHang;
 
 use rapier3d::prelude::RigidBodyHandle;
@@ -31,6 +35,25 @@ pub struct GraspOffset {
     pub depth: f32,
     /// Tilt about the closing axis (TCP `y`), radians.
     pub tilt: f32,
+}
+
+/// The range a task draws its [`GraspOffset`] from: uniform in `±along`, `[depth.0, depth.1]`
+/// and `±tilt`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OffsetRange {
+    /// Half range of the shift along TCP `x`, metres.
+    pub along: f32,
+    /// Range of the shift along TCP `z`, metres (`lo`, `hi`).
+    pub depth: (f32, f32),
+    /// Half range of the tilt about the closing axis, radians.
+    pub tilt: f32,
+}
+
+impl OffsetRange {
+    /// Draws an offset (along, then depth, then tilt from `rng`).
+    pub fn sample(&self, rng: &mut SimRng) -> GraspOffset {
+        GraspOffset::sample(rng, self.along, self.depth, self.tilt)
+    }
 }
 
 impl GraspOffset {
@@ -62,9 +85,13 @@ pub struct ExpertPlan {
     pub nominal_in_hand: Pose,
     /// Goal pose of the grasped object (its body frame), world.
     pub goal: Pose,
-    /// Height of the pre-goal pose above the goal, metres.
+    /// Direction the object moves in the contact phase, world, unit length: `−Z` for the tasks
+    /// that insert, hang or place from above, horizontal for `threading`.
+    pub insert_axis: Vec3,
+    /// Distance of the pre-goal pose before the goal along [`insert_axis`](Self::insert_axis)
+    /// (its height above the goal for a vertical insertion), metres.
     pub approach_height: f32,
-    /// How far past the goal (downwards) the expert pushes, metres.
+    /// How far past the goal (along the insertion axis) the expert pushes, metres.
     pub overshoot: f32,
     /// Speed of the final contact motion, m/s.
     pub insert_speed: f32,
@@ -114,6 +141,8 @@ pub trait Task: Send + Sync {
     fn workspace(&self) -> ([f32; 3], [f32; 3]) {
         ([0.30, -0.25, TABLE_CLEARANCE], [0.68, 0.25, 0.30])
     }
+    /// The range [`setup`](Self::setup) draws the grasp offset from.
+    fn grasp_offset_range(&self) -> OffsetRange;
     /// Places fixtures and objects, draws the grasp offset; `rng` is the episode's.
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout>;
     /// Whether the episode is solved now (exact check).
@@ -124,7 +153,13 @@ pub trait Task: Send + Sync {
 pub const TABLE_CLEARANCE: f32 = 0.004;
 
 /// Names of the registered tasks.
-pub const TASK_NAMES: [&str; 3] = ["plug-insert", "wrench-hang", "nut-square"];
+pub const TASK_NAMES: [&str; 5] = [
+    "plug-insert",
+    "wrench-hang",
+    "nut-square",
+    "threading",
+    "toothbrush-insert",
+];
 
 /// The task of that name.
 pub fn task_by_name(name: &str) -> Result<Box<dyn Task>> {
@@ -132,6 +167,8 @@ pub fn task_by_name(name: &str) -> Result<Box<dyn Task>> {
         "plug-insert" => Ok(Box::new(PlugInsert)),
         "wrench-hang" => Ok(Box::new(WrenchHang)),
         "nut-square" => Ok(Box::new(NutSquare)),
+        "threading" => Ok(Box::new(Threading)),
+        "toothbrush-insert" => Ok(Box::new(ToothbrushInsert)),
         _ => Err(SimError::UnknownTask {
             name: name.to_string(),
             known: TASK_NAMES.join(", "),

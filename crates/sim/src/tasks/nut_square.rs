@@ -14,7 +14,7 @@
 //! the plate, within 15° of level, and no finger touching it. Step limit 250 (25 s).
 
 use super::{
-    ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, fingers_touch, tilt_of,
+    ExpertPlan, Layout, OffsetRange, NamedBody, Task, add_table, body_pose, fingers_touch, tilt_of,
 };
 use crate::error::Result;
 use crate::hand::Gripper;
@@ -104,6 +104,14 @@ impl Task for NutSquare {
         250
     }
 
+    fn grasp_offset_range(&self) -> OffsetRange {
+        OffsetRange {
+            along: 0.006,
+            depth: (-0.0015, 0.0025),
+            tilt: 8f32.to_radians(),
+        }
+    }
+
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout> {
         add_table(scene);
         let nut_pose = Pose::from_parts(
@@ -114,7 +122,7 @@ impl Task for NutSquare {
             Vec3::new(rng.range(0.44, 0.52), rng.range(0.06, 0.14), 0.0),
             yaw(rng.symmetric(30f32.to_radians())),
         );
-        let offset = GraspOffset::sample(rng, 0.006, (-0.0015, 0.0025), 8f32.to_radians());
+        let offset = self.grasp_offset_range().sample(rng);
         let nut = scene.add_object(
             nut_pose,
             &Self::nut_parts(),
@@ -153,6 +161,7 @@ impl Task for NutSquare {
                 grasp_tcp,
                 nominal_in_hand: nominal.inverse(),
                 goal,
+                insert_axis: -Vec3::Z,
                 approach_height: PEG_TOP - PLATE_TOP - 0.020 + 0.012,
                 overshoot: 0.0,
                 insert_speed: 0.03,

@@ -21,7 +21,7 @@
 //! Success: the prong's bottom centre within 2 mm of the hole axis, at least 15 mm below the
 //! socket top, and the plug within 6° of vertical. Step limit 200 (20 s).
 
-use super::{ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, tilt_of};
+use super::{ExpertPlan, Layout, OffsetRange, NamedBody, Task, add_table, body_pose, tilt_of};
 use crate::error::Result;
 use crate::hand::Gripper;
 use crate::math::{Pose, Quat, Vec3, tcp_down, yaw};
@@ -116,6 +116,14 @@ impl Task for PlugInsert {
         200
     }
 
+    fn grasp_offset_range(&self) -> OffsetRange {
+        OffsetRange {
+            along: 0.003,
+            depth: (-0.0025, 0.0025),
+            tilt: 10f32.to_radians(),
+        }
+    }
+
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout> {
         add_table(scene);
         let plug_pose = Pose::from_parts(
@@ -127,7 +135,7 @@ impl Task for PlugInsert {
             yaw(rng.symmetric(PLUG_YAW_DEG.to_radians())),
         );
         let socket_pose = Pose::from_parts(Vec3::new(SOCKET_XY[0], SOCKET_XY[1], 0.0), yaw(0.0));
-        let offset = GraspOffset::sample(rng, 0.003, (-0.0025, 0.0025), 10f32.to_radians());
+        let offset = self.grasp_offset_range().sample(rng);
         let plug = scene.add_object(
             plug_pose,
             &Self::plug_parts(),
@@ -166,6 +174,7 @@ impl Task for PlugInsert {
                 grasp_tcp,
                 nominal_in_hand: nominal.inverse(),
                 goal,
+                insert_axis: -Vec3::Z,
                 approach_height: 0.045,
                 overshoot: 0.003,
                 insert_speed: 0.02,

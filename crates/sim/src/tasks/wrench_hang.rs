@@ -17,7 +17,7 @@
 //! table, no finger touches it, and it moves slower than 3 cm/s. Step limit 250 (25 s).
 
 use super::{
-    ExpertPlan, GraspOffset, Layout, NamedBody, Task, add_table, body_pose, fingers_touch,
+    ExpertPlan, Layout, OffsetRange, NamedBody, Task, add_table, body_pose, fingers_touch,
 };
 use crate::error::Result;
 use crate::hand::Gripper;
@@ -159,6 +159,14 @@ impl Task for WrenchHang {
         ([0.30, -0.25, super::TABLE_CLEARANCE], [0.70, 0.25, 0.32])
     }
 
+    fn grasp_offset_range(&self) -> OffsetRange {
+        OffsetRange {
+            along: 0.007,
+            depth: (-0.001, 0.002),
+            tilt: 8f32.to_radians(),
+        }
+    }
+
     fn setup(&self, scene: &mut Scene, rng: &mut SimRng) -> Result<Layout> {
         add_table(scene);
         let wrench_pose = Pose::from_parts(
@@ -167,7 +175,7 @@ impl Task for WrenchHang {
         );
         let hook_pose =
             Pose::from_translation(Vec3::new(rng.range(0.50, 0.56), rng.range(0.08, 0.14), 0.0));
-        let offset = GraspOffset::sample(rng, 0.007, (-0.001, 0.002), 8f32.to_radians());
+        let offset = self.grasp_offset_range().sample(rng);
         let wrench = scene.add_object(
             wrench_pose,
             &Self::wrench_parts(),
@@ -202,6 +210,7 @@ impl Task for WrenchHang {
                 grasp_tcp,
                 nominal_in_hand: nominal.inverse(),
                 goal,
+                insert_axis: -Vec3::Z,
                 approach_height: TIP_HEIGHT + 0.012,
                 overshoot: 0.0,
                 insert_speed: 0.03,
