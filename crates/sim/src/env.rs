@@ -18,6 +18,7 @@ use crate::tactile::{TactileConfig, TactileSample, TactileSensor};
 use crate::tasks::{ExpertPlan, Layout, Task, task_by_name};
 use crate::world::{PhysicsConfig, Scene};
 use crate::{Env, StepInfo};
+use rapier3d::prelude::RigidBodyHandle;
 
 /// The most points a rendered cloud may have (`EnvConfig::num_points`, `poco collect --points`).
 pub const MAX_POINTS: usize = 100_000;
@@ -348,14 +349,30 @@ fn privileged_state(
             })
         })
         .collect();
-    let finger_contact = [
-        tactile[0].wrench.object == Some(layout.target) && tactile[0].wrench.normal_force > 0.1,
-        tactile[1].wrench.object == Some(layout.target) && tactile[1].wrench.normal_force > 0.1,
-    ];
+    // The stage whose object a pad presses (the layout's target for one-stage tasks); the
+    // contact flags and the label are that object's, relative to that stage's nominal grasp.
+    let presses = |k: usize, body: RigidBodyHandle| {
+        tactile[k].wrench.object == Some(body) && tactile[k].wrench.normal_force > 0.1
+    };
+    let stage_object = |i: usize, stage: &ExpertPlan| {
+        if i == 0 {
+            Some(layout.target)
+        } else {
+            layout.bodies.get(stage.object).map(|b| b.body)
+        }
+    };
+    let (plan, object) = layout
+        .plan
+        .stages()
+        .enumerate()
+        .filter_map(|(i, stage)| stage_object(i, stage).map(|b| (stage, b)))
+        .find(|&(_, b)| presses(0, b) || presses(1, b))
+        .unwrap_or((&layout.plan, layout.target));
+    let finger_contact = [presses(0, object), presses(1, object)];
     let in_hand_pose = if finger_contact[0] && finger_contact[1] {
         let tcp = gripper.tcp_pose(scene);
-        let obj = crate::tasks::body_pose(scene, layout.target);
-        pose_to_vector(&in_hand_label(&(tcp.inverse() * obj), &layout.plan))
+        let obj = crate::tasks::body_pose(scene, object);
+        pose_to_vector(&in_hand_label(&(tcp.inverse() * obj), plan))
     } else {
         [0.0; 6]
     };

@@ -141,10 +141,41 @@ impl ScriptedExpert {
 
     /// How far the held object still is from the plan's goal along the insertion axis (its
     /// height above the goal for a vertical insertion), from the privileged state.
-    fn object_height_above_goal(&self, obs: &Observation) -> Option<f32> {
-        let p = obs.privileged.object_poses.first()?;
-        let d = Vec3::from(p.position) - self.plan.goal.translation;
+    fn object_height_above_goal(&self, obs: &Observation, goal: &Pose) -> Option<f32> {
+        let p = obs.privileged.object_poses.get(self.plan.object)?;
+        let d = Vec3::from(p.position) - goal.translation;
         Some(d.dot(-self.plan.insert_axis))
+    }
+
+    /// The plan's goal in the world: as planned, or on the body it is relative to, where that
+    /// body is now (privileged).
+    fn goal_now(&self, obs: &Observation) -> Pose {
+        let Some(i) = self.plan.goal_on else {
+            return self.plan.goal;
+        };
+        match obs.privileged.object_poses.get(i) {
+            Some(b) => {
+                let [x, y, z, w] = b.orientation;
+                let body = Pose::from_parts(
+                    Vec3::from(b.position),
+                    crate::math::Quat::from_xyzw(x, y, z, w).normalize(),
+                );
+                body * self.plan.goal
+            }
+            None => self.plan.goal,
+        }
+    }
+
+    /// Begins the next stage of the plan, if there is one; `false` if this was the last.
+    fn next_stage(&mut self) -> bool {
+        let Some(next) = self.plan.then.take() else {
+            return false;
+        };
+        self.plan = *next;
+        self.in_hand = None;
+        self.last_opening = None;
+        self.next(Phase::Reach);
+        true
     }
 
     fn in_hand_pose(&mut self, obs: &Observation) -> Pose {
@@ -176,6 +207,7 @@ impl Expert for ScriptedExpert {
         let current = Pose::from_parts(Vec3::from(s.ee_position), rot);
         self.ticks_in_phase += 1;
         let plan = self.plan.clone();
+        let goal_now = self.goal_now(obs);
         let pre_grasp = Self::up(&plan.grasp_tcp, 0.06);
         let (cmd, grip) = match self.phase {
             Phase::Reach => {
@@ -216,7 +248,7 @@ impl Expert for ScriptedExpert {
                 (cmd, 1.0)
             }
             Phase::Carry => {
-                let pre_goal = Self::before(&plan.goal, plan.insert_axis, plan.approach_height);
+                let pre_goal = Self::before(&goal_now, plan.insert_axis, plan.approach_height);
                 let goal = self.tcp_for_object(obs, &pre_goal);
                 let (cmd, done) = self.approach(&current, &goal, self.speed);
                 if done || self.ticks_in_phase > 80 {
@@ -228,10 +260,10 @@ impl Expert for ScriptedExpert {
                 // One step below where the object is now, down to `overshoot` past the goal: a
                 // blocked object is pushed gently, a free one descends at the plan's speed.
                 let height = self
-                    .object_height_above_goal(obs)
+                    .object_height_above_goal(obs, &goal_now)
                     .unwrap_or(plan.approach_height);
                 let depth = (height - plan.insert_speed * 0.1).max(-plan.overshoot);
-                let object_goal = Self::before(&plan.goal, plan.insert_axis, depth);
+                let object_goal = Self::before(&goal_now, plan.insert_axis, depth);
                 let goal = self.tcp_for_object(obs, &object_goal);
                 let (cmd, _) = self.approach(&current, &goal, 0.2);
                 let at_bottom = height <= plan.insert_speed * 0.1;
@@ -258,12 +290,12 @@ impl Expert for ScriptedExpert {
                     Vec3::new(
                         goal.translation.x,
                         goal.translation.y,
-                        (plan.goal.translation.z + 0.12).max(goal.translation.z),
+                        (goal_now.translation.z + 0.12).max(goal.translation.z),
                     ),
                     goal.rotation,
                 );
                 let (cmd, done) = self.approach(&current, &goal, 0.08);
-                if done {
+                if done && !self.next_stage() {
                     self.next(Phase::Hold);
                 }
                 (cmd, 0.0)

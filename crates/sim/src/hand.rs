@@ -291,8 +291,18 @@ impl Gripper {
     }
 
     /// Sets the gripper command in `[0, 1]` (0 open, 1 closed with the full grip force).
+    ///
+    /// A command that starts a new close (from below ½ to ½ or more) drops the squeeze latch:
+    /// opening from a grasp winds the latch up to just inside the fully open fingers (the ramp
+    /// restarts from where the blocked fingers' target had wound down to), and a latch kept
+    /// from there stopped the next close 3 mm inside the stroke — every re-grasp after a
+    /// release missed (found with `tool-hang`'s second grasp).
     pub fn set_command(&mut self, command: f32) {
-        self.command = command.clamp(0.0, 1.0);
+        let command = command.clamp(0.0, 1.0);
+        if command >= 0.5 && self.command < 0.5 {
+            self.latched = None;
+        }
+        self.command = command;
     }
 
     /// The current command.

@@ -21,10 +21,15 @@ fn offset_ranges_are_the_documented_ones() {
         ("plug-insert", 0.003, (-0.0025, 0.0025), 10.0f32),
         ("wrench-hang", 0.007, (-0.001, 0.002), 8.0),
         ("nut-square", 0.006, (-0.0015, 0.0025), 8.0),
+        ("tool-hang", 0.003, (-0.0025, 0.0025), 10.0),
         ("threading", 0.003, (-0.0025, 0.0025), 10.0),
         ("toothbrush-insert", 0.003, (-0.0025, 0.0025), 10.0),
     ] {
-        assert_eq!(offset_range(task), (along, depth, tilt.to_radians()), "{task}");
+        assert_eq!(
+            offset_range(task),
+            (along, depth, tilt.to_radians()),
+            "{task}"
+        );
     }
 }
 
@@ -136,11 +141,13 @@ fn simulated_labels_match_the_drawn_offset() {
     // attachment sags under the object's weight, most for the wrench (80 g on a 134 mm handle;
     // measured 3.1 mm / 2.4° on these seeds, the plug 0.13 mm / 0.11°, the nut 0.8 mm / 0.7°,
     // the toothbrush 1.4 mm / 1.1°). The light needle (30 g) is pushed 2.5 mm along the closing
-    // axis by the first pad before the second touches (3.2 mm / 0.3° in all).
+    // axis by the first pad before the second touches (3.2 mm / 0.3° in all). tool-hang's
+    // frame leans in its rack before the grasp (4.8 mm / 4.7° on these seeds).
     for (task, max_dt, max_dr) in [
         ("plug-insert", 0.0005, 0.5f32),
         ("nut-square", 0.0015, 1.5),
         ("wrench-hang", 0.004, 3.5),
+        ("tool-hang", 0.006, 6.0),
         ("threading", 0.004, 0.5),
         ("toothbrush-insert", 0.002, 1.5),
     ] {

@@ -2,7 +2,7 @@
 
 use poco_sim::camera::CameraConfig;
 use poco_sim::math::{Pose, Quat, Vec3};
-use poco_sim::tasks::{NutSquare, PlugInsert, Threading, ToothbrushInsert, WrenchHang};
+use poco_sim::tasks::{NutSquare, PlugInsert, Threading, ToolHang, ToothbrushInsert, WrenchHang};
 use poco_sim::{Env, EnvConfig, Expert, InHandKnowledge, ScriptedExpert, SimEnv};
 use poco_tactile::{ContactCalibration, ContactGate, TactileFrame};
 use poco_types::Observation;
@@ -235,22 +235,43 @@ fn threading_success_check_rejects_near_misses() {
     };
     assert!(Threading::threaded(&ring, &at(0.025, 0.0, 0.0, 0.0)));
     assert!(Threading::threaded(&ring, &at(0.012, 0.004, -0.003, 0.0)));
-    assert!(Threading::threaded(&ring, &at(0.020, 0.0, 0.0, 5f32.to_radians())));
+    assert!(Threading::threaded(
+        &ring,
+        &at(0.020, 0.0, 0.0, 5f32.to_radians())
+    ));
     // The tip short of the plane or only 5 mm past it.
     assert!(!Threading::threaded(&ring, &at(-0.003, 0.0, 0.0, 0.0)));
     assert!(!Threading::threaded(&ring, &at(0.005, 0.0, 0.0, 0.0)));
     // Past the plane but beside, above or below the ring.
-    assert!(!Threading::threaded(&ring, &at(0.020, RING_HALF + 0.008, 0.0, 0.0)));
-    assert!(!Threading::threaded(&ring, &at(0.020, 0.0, RING_HALF + 0.006, 0.0)));
-    assert!(!Threading::threaded(&ring, &at(0.020, 0.0, -RING_HALF - 0.006, 0.0)));
+    assert!(!Threading::threaded(
+        &ring,
+        &at(0.020, RING_HALF + 0.008, 0.0, 0.0)
+    ));
+    assert!(!Threading::threaded(
+        &ring,
+        &at(0.020, 0.0, RING_HALF + 0.006, 0.0)
+    ));
+    assert!(!Threading::threaded(
+        &ring,
+        &at(0.020, 0.0, -RING_HALF - 0.006, 0.0)
+    ));
     // The tip 12 mm past the plane and 6 mm below the opening, the needle pitched down toward
     // it: at 20° its axis crosses the plane 13.6 mm below the centre (rejected), at 45° 6 mm
     // below (inside: the check is on the crossing point, not the tip).
     let low = -RING_HALF - 0.006;
-    assert!(!Threading::threaded(&ring, &at(0.012, 0.0, low, 20f32.to_radians())));
-    assert!(Threading::threaded(&ring, &at(0.012, 0.0, low, 45f32.to_radians())));
+    assert!(!Threading::threaded(
+        &ring,
+        &at(0.012, 0.0, low, 20f32.to_radians())
+    ));
+    assert!(Threading::threaded(
+        &ring,
+        &at(0.012, 0.0, low, 45f32.to_radians())
+    ));
     // Pushed all the way through (the base past the plane too).
-    assert!(!Threading::threaded(&ring, &at(NEEDLE_LENGTH + 0.005, 0.0, 0.0, 0.0)));
+    assert!(!Threading::threaded(
+        &ring,
+        &at(NEEDLE_LENGTH + 0.005, 0.0, 0.0, 0.0)
+    ));
 }
 
 #[test]
@@ -260,21 +281,37 @@ fn toothbrush_success_check_rejects_near_misses() {
     let at = |x: f32, y: f32, z: f32, tilt: f32| {
         holder * Pose::from_parts(Vec3::new(x, y, z), Quat::from_rotation_x(tilt))
     };
-    assert!(ToothbrushInsert::inserted(&holder, &at(0.0, 0.0, HOLDER_FLOOR, 0.0), false));
+    assert!(ToothbrushInsert::inserted(
+        &holder,
+        &at(0.0, 0.0, HOLDER_FLOOR, 0.0),
+        false
+    ));
     assert!(ToothbrushInsert::inserted(
         &holder,
         &at(0.001, -0.002, HOLDER_FLOOR + 0.010, 4f32.to_radians()),
         false
     ));
     // Still held; on the rim; only 20 mm in; 4 mm off the slot's axis; tilted 12°; head down.
-    assert!(!ToothbrushInsert::inserted(&holder, &at(0.0, 0.0, HOLDER_FLOOR, 0.0), true));
-    assert!(!ToothbrushInsert::inserted(&holder, &at(0.0, 0.0, HOLDER_TOP, 0.0), false));
+    assert!(!ToothbrushInsert::inserted(
+        &holder,
+        &at(0.0, 0.0, HOLDER_FLOOR, 0.0),
+        true
+    ));
+    assert!(!ToothbrushInsert::inserted(
+        &holder,
+        &at(0.0, 0.0, HOLDER_TOP, 0.0),
+        false
+    ));
     assert!(!ToothbrushInsert::inserted(
         &holder,
         &at(0.0, 0.0, HOLDER_TOP - 0.020, 0.0),
         false
     ));
-    assert!(!ToothbrushInsert::inserted(&holder, &at(0.004, 0.0, HOLDER_FLOOR, 0.0), false));
+    assert!(!ToothbrushInsert::inserted(
+        &holder,
+        &at(0.004, 0.0, HOLDER_FLOOR, 0.0),
+        false
+    ));
     assert!(!ToothbrushInsert::inserted(
         &holder,
         &at(0.0, 0.0, HOLDER_FLOOR, 12f32.to_radians()),
@@ -285,6 +322,105 @@ fn toothbrush_success_check_rejects_near_misses() {
         &at(0.0, 0.0, HOLDER_FLOOR, std::f32::consts::PI),
         false
     ));
+}
+
+#[test]
+fn tool_hang_success_check_rejects_near_misses() {
+    use poco_sim::tasks::tool_hang::{HOLE_RADIUS, MOUNT_DEPTH, POST_HEIGHT, STAND_TOP};
+    let stand = Pose::from_translation(Vec3::new(0.50, 0.06, 0.0));
+    let seat = |dx: f32, dz: f32, tilt: f32| {
+        stand
+            * Pose::from_parts(
+                Vec3::new(dx, 0.0, STAND_TOP - MOUNT_DEPTH + dz),
+                Quat::from_rotation_x(tilt),
+            )
+    };
+    let frame = seat(0.0, 0.0, 0.0);
+    let (tip, _) = ToolHang::tip_axis();
+    // Hanging from the arm next to the tip: ring plane vertical across the arm, the hole's top
+    // flat on the arm's top face, so its centre one hole radius below it.
+    let hanging = |frame: &Pose, dy: f32| {
+        // Ring axis (wrench z) along the arm (frame y), handle (wrench x) hanging down; the
+        // wrench's origin is 3 mm before the ring's mid-plane.
+        *frame
+            * Pose::from_parts(
+                Vec3::new(0.0, tip.y - 0.012 - 0.003 + dy, POST_HEIGHT - HOLE_RADIUS),
+                Quat::from_rotation_y(std::f32::consts::FRAC_PI_2)
+                    * Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2),
+            )
+    };
+    assert!(ToolHang::seated(&stand, &frame));
+    assert!(ToolHang::hung(&stand, &frame, &hanging(&frame, 0.0), false));
+    // The same with the frame leaning 4° in its hole.
+    let leaning = seat(0.0005, 0.0, 4f32.to_radians());
+    assert!(ToolHang::hung(
+        &stand,
+        &leaning,
+        &hanging(&leaning, 0.0),
+        false
+    ));
+    // Frame not seated: 15 mm up in the hole (only 15 mm in), 4 mm off the hole's axis, tilted
+    // 12°, or lying on the table beside the stand.
+    for bad in [
+        seat(0.0, 0.015, 0.0),
+        seat(0.004, 0.0, 0.0),
+        seat(0.0, 0.0, 12f32.to_radians()),
+        Pose::from_parts(
+            Vec3::new(0.45, -0.1, 0.004),
+            Quat::from_rotation_x(std::f32::consts::FRAC_PI_2),
+        ),
+    ] {
+        assert!(!ToolHang::seated(&stand, &bad));
+        assert!(!ToolHang::hung(&stand, &bad, &hanging(&bad, 0.0), false));
+    }
+    // Still held; lying flat with its hole around the tip but resting on the tip's end (centre
+    // above the arm); released 30 mm beside the arm's end; on the table.
+    assert!(!ToolHang::hung(&stand, &frame, &hanging(&frame, 0.0), true));
+    let on_tip = frame * Pose::from_translation(Vec3::new(0.0, tip.y, POST_HEIGHT + 0.012));
+    assert!(!ToolHang::hung(&stand, &frame, &on_tip, false));
+    let beside = frame * Pose::from_translation(Vec3::new(0.0, tip.y + 0.030, POST_HEIGHT - 0.02));
+    assert!(!ToolHang::hung(&stand, &frame, &beside, false));
+    let on_table = Pose::from_translation(Vec3::new(0.55, -0.15, 0.0));
+    assert!(!ToolHang::hung(&stand, &frame, &on_table, false));
+}
+
+/// A re-grasp after a release closes the fingers fully: the squeeze latch wound up by the
+/// opening once stopped every later close 3 mm inside the stroke (found with `tool-hang`).
+#[test]
+fn gripper_closes_fully_again_after_a_release() {
+    let mut env = SimEnv::new("plug-insert", fast_config()).unwrap();
+    let mut obs = env.reset(2).unwrap();
+    let plan = env.layout().unwrap().plan.clone();
+    let mut expert = ScriptedExpert::new(plan, InHandKnowledge::Measured);
+    while expert.phase_name() != "carry" {
+        let action = expert.act(&obs);
+        obs = env.step(&action).unwrap().0;
+    }
+    let held = obs.state.gripper_opening;
+    assert!(held < 0.025, "grasped at {held} m");
+    let hold = |gripper: f32, obs: &Observation| poco_types::Action {
+        ee_position: obs.state.ee_position,
+        ee_rotation_6d: obs.state.ee_rotation_6d,
+        gripper,
+    };
+    for _ in 0..10 {
+        let action = hold(0.0, &obs);
+        obs = env.step(&action).unwrap().0;
+    }
+    assert!(
+        obs.state.gripper_opening > 0.08,
+        "opened to {}",
+        obs.state.gripper_opening
+    );
+    for _ in 0..12 {
+        let action = hold(1.0, &obs);
+        obs = env.step(&action).unwrap().0;
+    }
+    assert!(
+        obs.state.gripper_opening < 0.025,
+        "closed again only to {} m (held the plug at {held} m)",
+        obs.state.gripper_opening
+    );
 }
 
 #[test]
@@ -345,6 +481,7 @@ fn objects_get_points_at_the_first_step() {
         ("plug-insert", 20, 100),
         ("wrench-hang", 20, 100),
         ("nut-square", 20, 100),
+        ("tool-hang", 20, 60),
         ("threading", 20, 60),
         ("toothbrush-insert", 20, 60),
     ] {

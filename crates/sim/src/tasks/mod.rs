@@ -9,12 +9,14 @@
 pub mod nut_square;
 pub mod plug_insert;
 pub mod threading;
+pub mod tool_hang;
 pub mod toothbrush_insert;
 pub mod wrench_hang;
 
 pub use nut_square::NutSquare;
 pub use plug_insert::PlugInsert;
 pub use threading::Threading;
+pub use tool_hang::ToolHang;
 pub use toothbrush_insert::ToothbrushInsert;
 pub use wrench_hang::WrenchHang;
 
@@ -99,6 +101,21 @@ pub struct ExpertPlan {
     pub release: bool,
     /// Height of the lift after grasping, metres.
     pub lift_height: f32,
+    /// Index in [`Layout::bodies`] of the object this plan moves (0, the layout's target, for
+    /// one-stage tasks).
+    pub object: usize,
+    /// `Some(i)`: [`goal`](Self::goal) is relative to body `i` of [`Layout::bodies`], wherever
+    /// that body is when the expert acts (a fixture placed by an earlier stage); `None`: world.
+    pub goal_on: Option<usize>,
+    /// The next stage, begun after this one has released and retracted (`tool-hang`).
+    pub then: Option<Box<ExpertPlan>>,
+}
+
+impl ExpertPlan {
+    /// This plan and the stages after it, in order.
+    pub fn stages(&self) -> impl Iterator<Item = &ExpertPlan> {
+        std::iter::successors(Some(self), |p| p.then.as_deref())
+    }
 }
 
 /// One named body of a task, for privileged object poses.
@@ -153,10 +170,11 @@ pub trait Task: Send + Sync {
 pub const TABLE_CLEARANCE: f32 = 0.004;
 
 /// Names of the registered tasks.
-pub const TASK_NAMES: [&str; 5] = [
+pub const TASK_NAMES: [&str; 6] = [
     "plug-insert",
     "wrench-hang",
     "nut-square",
+    "tool-hang",
     "threading",
     "toothbrush-insert",
 ];
@@ -167,6 +185,7 @@ pub fn task_by_name(name: &str) -> Result<Box<dyn Task>> {
         "plug-insert" => Ok(Box::new(PlugInsert)),
         "wrench-hang" => Ok(Box::new(WrenchHang)),
         "nut-square" => Ok(Box::new(NutSquare)),
+        "tool-hang" => Ok(Box::new(ToolHang)),
         "threading" => Ok(Box::new(Threading)),
         "toothbrush-insert" => Ok(Box::new(ToothbrushInsert)),
         _ => Err(SimError::UnknownTask {

@@ -14,7 +14,7 @@
 //! the plate, within 15° of level, and no finger touching it. Step limit 250 (25 s).
 
 use super::{
-    ExpertPlan, Layout, OffsetRange, NamedBody, Task, add_table, body_pose, fingers_touch, tilt_of,
+    ExpertPlan, Layout, NamedBody, OffsetRange, Task, add_table, body_pose, fingers_touch, tilt_of,
 };
 use crate::error::Result;
 use crate::hand::Gripper;
@@ -167,6 +167,9 @@ impl Task for NutSquare {
                 insert_speed: 0.03,
                 release: true,
                 lift_height: 0.09,
+                object: 0,
+                goal_on: None,
+                then: None,
             },
         })
     }

@@ -21,7 +21,7 @@
 //! Success: the prong's bottom centre within 2 mm of the hole axis, at least 15 mm below the
 //! socket top, and the plug within 6° of vertical. Step limit 200 (20 s).
 
-use super::{ExpertPlan, Layout, OffsetRange, NamedBody, Task, add_table, body_pose, tilt_of};
+use super::{ExpertPlan, Layout, NamedBody, OffsetRange, Task, add_table, body_pose, tilt_of};
 use crate::error::Result;
 use crate::hand::Gripper;
 use crate::math::{Pose, Quat, Vec3, tcp_down, yaw};
@@ -180,6 +180,9 @@ impl Task for PlugInsert {
                 insert_speed: 0.02,
                 release: false,
                 lift_height: 0.08,
+                object: 0,
+                goal_on: None,
+                then: None,
             },
         })
     }

@@ -164,9 +164,7 @@ impl Task for Threading {
                 rng.range(NEEDLE_Y.0, NEEDLE_Y.1),
                 0.0,
             ),
-            yaw(rng
-                .range(NEEDLE_YAW_DEG.0, NEEDLE_YAW_DEG.1)
-                .to_radians()),
+            yaw(rng.range(NEEDLE_YAW_DEG.0, NEEDLE_YAW_DEG.1).to_radians()),
         );
         let offset = self.grasp_offset_range().sample(rng);
         let needle = scene.add_object(
@@ -208,6 +206,9 @@ impl Task for Threading {
                 insert_speed: 0.03,
                 release: false,
                 lift_height: 0.10,
+                object: 0,
+                goal_on: None,
+                then: None,
             },
         })
     }

@@ -24,8 +24,7 @@
 //! (25 s).
 
 use super::{
-    ExpertPlan, Layout, NamedBody, OffsetRange, Task, add_table, body_pose, fingers_touch,
-    tilt_of,
+    ExpertPlan, Layout, NamedBody, OffsetRange, Task, add_table, body_pose, fingers_touch, tilt_of,
 };
 use crate::error::Result;
 use crate::hand::Gripper;
@@ -224,6 +223,9 @@ impl Task for ToothbrushInsert {
                 insert_speed: 0.02,
                 release: true,
                 lift_height: 0.08,
+                object: 0,
+                goal_on: None,
+                then: None,
             },
         })
     }

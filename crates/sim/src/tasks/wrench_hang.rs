@@ -17,7 +17,7 @@
 //! table, no finger touches it, and it moves slower than 3 cm/s. Step limit 250 (25 s).
 
 use super::{
-    ExpertPlan, Layout, OffsetRange, NamedBody, Task, add_table, body_pose, fingers_touch,
+    ExpertPlan, Layout, NamedBody, OffsetRange, Task, add_table, body_pose, fingers_touch,
 };
 use crate::error::Result;
 use crate::hand::Gripper;
@@ -42,24 +42,53 @@ pub const TIP_HEIGHT: f32 = 0.014;
 /// The wrench-hanging task.
 pub struct WrenchHang;
 
+/// A wrench's ring in its frame: 8 boxes around the origin, an octagonal hole of apothem
+/// `hole_radius`, outer radius `ring_radius`, bottom face at z = 0, `thickness` tall.
+pub fn ring_parts(hole_radius: f32, ring_radius: f32, thickness: f32) -> Vec<BoxPart> {
+    let mid = 0.5 * (hole_radius + ring_radius);
+    let radial = 0.5 * (ring_radius - hole_radius);
+    let tangential = mid * (std::f32::consts::PI / 8.0).tan() + 0.0015;
+    (0..8)
+        .map(|k| {
+            let a = k as f32 * std::f32::consts::FRAC_PI_4;
+            BoxPart {
+                half: Vec3::new(radial, tangential, 0.5 * thickness),
+                pose: Pose::from_parts(
+                    Vec3::new(mid * a.cos(), mid * a.sin(), 0.5 * thickness),
+                    Quat::from_rotation_z(a),
+                ),
+            }
+        })
+        .collect()
+}
+
+/// Whether a vertical hook tip, the segment from `base` to `top` in the hook's frame, passes
+/// through the hole (apothem `hole_radius`, `thickness` tall) of a ring at `ring`: the segment
+/// crosses the ring's mid-plane within `hole_radius − 2 mm` of its centre.
+pub fn tip_through_ring(
+    hook: &Pose,
+    segment: (Vec3, Vec3),
+    ring: &Pose,
+    hole_radius: f32,
+    thickness: f32,
+) -> bool {
+    let to_ring = ring.inverse() * *hook;
+    let pa = to_ring * segment.0;
+    let pb = to_ring * segment.1;
+    let mid_z = 0.5 * thickness;
+    let (za, zb) = (pa.z - mid_z, pb.z - mid_z);
+    if za * zb > 0.0 || (za - zb).abs() < 1e-9 {
+        return false;
+    }
+    let s = za / (za - zb);
+    let p = pa + (pb - pa) * s;
+    (p.x * p.x + p.y * p.y).sqrt() < hole_radius - 0.002
+}
+
 impl WrenchHang {
     /// The wrench's boxes in its frame.
     pub fn wrench_parts() -> Vec<BoxPart> {
-        let mut parts = Vec::new();
-        let mid = 0.5 * (HOLE_RADIUS + RING_RADIUS);
-        let radial = 0.5 * (RING_RADIUS - HOLE_RADIUS);
-        let tangential = mid * (std::f32::consts::PI / 8.0).tan() + 0.0015;
-        for k in 0..8 {
-            let a = k as f32 * std::f32::consts::FRAC_PI_4;
-            let pose = Pose::from_parts(
-                Vec3::new(mid * a.cos(), mid * a.sin(), 0.5 * RING_THICKNESS),
-                Quat::from_rotation_z(a),
-            );
-            parts.push(BoxPart {
-                half: Vec3::new(radial, tangential, 0.5 * RING_THICKNESS),
-                pose,
-            });
-        }
+        let mut parts = ring_parts(HOLE_RADIUS, RING_RADIUS, RING_THICKNESS);
         parts.push(BoxPart::at(
             Vec3::new(0.067, 0.006, 0.003),
             Vec3::new(0.084, 0.0, 0.003),
@@ -118,22 +147,9 @@ impl WrenchHang {
                 Vec3::new(0.0, tip_axis_x, ARM_TOP + TIP_HEIGHT),
             ),
         ];
-        let to_ring = wrench.inverse() * *hook;
-        for (a, b) in segments {
-            let pa = to_ring * a;
-            let pb = to_ring * b;
-            let mid_z = 0.5 * RING_THICKNESS;
-            let (za, zb) = (pa.z - mid_z, pb.z - mid_z);
-            if za * zb > 0.0 || (za - zb).abs() < 1e-9 {
-                continue;
-            }
-            let s = za / (za - zb);
-            let p = pa + (pb - pa) * s;
-            if (p.x * p.x + p.y * p.y).sqrt() < HOLE_RADIUS - 0.002 {
-                return true;
-            }
-        }
-        false
+        segments
+            .into_iter()
+            .any(|seg| tip_through_ring(hook, seg, wrench, HOLE_RADIUS, RING_THICKNESS))
     }
 
     /// Success test on poses and state (exposed for near-miss tests).
@@ -216,6 +232,9 @@ impl Task for WrenchHang {
                 insert_speed: 0.03,
                 release: true,
                 lift_height: 0.25,
+                object: 0,
+                goal_on: None,
+                then: None,
             },
         })
     }
