@@ -57,7 +57,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for seed in 0..seeds {
         let mut obs = env.reset(seed)?;
         let layout = env.layout().ok_or("no layout")?.clone();
-        names = (layout.bodies[0].name.clone(), layout.bodies[1].name.clone());
+        let name_of = |body| {
+            layout
+                .bodies
+                .iter()
+                .find(|b| b.body == body)
+                .map_or_else(|| "?".to_string(), |b| b.name.clone())
+        };
+        names = (name_of(layout.target), name_of(layout.fixture));
         let mut expert = ScriptedExpert::new(layout.plan.clone(), InHandKnowledge::Measured);
         let mut phase = "start".to_string();
         loop {
