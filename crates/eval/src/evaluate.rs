@@ -15,7 +15,8 @@
 //! The report goes into `RUN/eval/` as `<label>.json` and `<label>.md`, where the label names
 //! the checkpoint, the sampling steps, the first seed and the episode count
 //! (`step-0000001200_steps-5_seed-100000_n-50`), so evaluations of other checkpoints or step
-//! counts sit side by side.
+//! counts sit side by side; an evaluation on another task than the run's (`--task`) adds
+//! `_task-NAME` after the checkpoint.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -203,6 +204,10 @@ pub struct EvalReport {
     pub weights: String,
     /// Task.
     pub task: String,
+    /// Whether the task differs from the run's config (`--task`); such reports carry
+    /// `_task-NAME` in their file names, so they do not replace the config task's report.
+    #[serde(default)]
+    pub task_overridden: bool,
     /// Sampling steps used.
     pub sampling_steps: usize,
     /// Actions executed per chunk (Ta).
@@ -365,6 +370,7 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
             run_dir: run_dir.clone(),
             checkpoint,
             weights: options.weights,
+            task_overridden: task != config.task,
             task,
             sampling_steps,
             action_steps: config.horizon.action_steps,
@@ -399,6 +405,7 @@ struct ReportContext {
     checkpoint: String,
     weights: WeightsChoice,
     task: String,
+    task_overridden: bool,
     sampling_steps: usize,
     action_steps: usize,
     action_steps_overridden: bool,
@@ -436,6 +443,7 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
             WeightsChoice::Live => "live".into(),
         },
         task: ctx.task,
+        task_overridden: ctx.task_overridden,
         sampling_steps: ctx.sampling_steps,
         action_steps: ctx.action_steps,
         action_steps_overridden: ctx.action_steps_overridden,
@@ -475,8 +483,13 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
 /// The file label of a report (see the module docs).
 pub fn report_label(report: &EvalReport) -> String {
     format!(
-        "{}_steps-{}{}{}{}_seed-{}_n-{}{}",
+        "{}{}_steps-{}{}{}{}_seed-{}_n-{}{}",
         report.checkpoint,
+        if report.task_overridden {
+            format!("_task-{}", report.task)
+        } else {
+            String::new()
+        },
         report.sampling_steps,
         if report.timestep_spacing == Some(TimestepSpacing::Trailing) {
             "_trailing"
@@ -645,6 +658,7 @@ mod tests {
             checkpoint: "step-0000000042".into(),
             weights: WeightsChoice::Ema,
             task: "plug-insert".into(),
+            task_overridden: false,
             sampling_steps: 5,
             action_steps: 8,
             action_steps_overridden: false,
@@ -818,6 +832,16 @@ mod tests {
         assert_eq!(
             report_label(&r),
             "step-0000000000_steps-2_te-0.01_seed-500_n-1"
+        );
+        // On another task than the run's, the label says so (and does not replace this one).
+        let mut other = options.clone();
+        other.task = Some("threading".into());
+        other.max_steps = Some(3);
+        let t = evaluate(&other).unwrap();
+        assert!(t.task_overridden && t.task == "threading");
+        assert_eq!(
+            report_label(&t),
+            "step-0000000000_task-threading_steps-2_te-0.01_seed-500_n-1"
         );
         assert!(markdown(&r).contains("temporally ensembled (weight decay m = 0.01)"));
         // An explicit Ta is the receding horizon again.
