@@ -597,4 +597,25 @@ config = "dp3.toml"
         // The default config samples reference-guided in 5 steps; the sweep follows.
         assert_eq!(ab.final_steps(&ab.variants[0]), [5, 2, 15]);
     }
+
+    #[test]
+    fn every_shipped_ablation_file_loads() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/ablations");
+        let mut tasks = std::collections::BTreeSet::new();
+        let mut found = 0;
+        for entry in std::fs::read_dir(&root).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let ab =
+                    Ablation::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                tasks.extend(ab.config.tasks.iter().cloned());
+                found += 1;
+            }
+        }
+        assert!(found >= 4, "{found} ablation files");
+        // Table I's simulated tasks and Table II's real ones, on poco-sim's versions.
+        for task in poco_sim::TASK_NAMES {
+            assert!(tasks.contains(task), "no shipped grid runs {task}");
+        }
+    }
 }
