@@ -34,9 +34,101 @@ pub struct AblationConfig {
     pub training: TrainingSection,
     /// Evaluation budget.
     pub eval: EvalSection,
+    /// Job settings for `poco ablate --slurm` (ignored by the local run).
+    #[serde(default)]
+    pub slurm: SlurmSection,
     /// The methods compared (rows of the table).
     #[serde(rename = "variant")]
     pub variants: Vec<Variant>,
+}
+
+/// `[slurm]`: what `poco ablate --slurm` asks `sbatch` for, per array task (docs/cluster.md).
+/// Flags of the same names override each key.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlurmSection {
+    /// `--partition`; the cluster's default partition when absent.
+    #[serde(default)]
+    pub partition: Option<String>,
+    /// `--account`; none when absent.
+    #[serde(default)]
+    pub account: Option<String>,
+    /// `--cpus-per-task`, also the training's thread (and data-parallel shard) count.
+    #[serde(default = "two")]
+    pub cpus_per_task: usize,
+    /// `--mem` (Slurm's syntax, e.g. `"8G"`).
+    #[serde(default = "default_mem")]
+    pub mem: String,
+    /// `--time` limit of a cell (Slurm's syntax, e.g. `"04:00:00"`).
+    #[serde(default = "default_time")]
+    pub time: String,
+    /// `--time` limit of a data / pose-estimator job.
+    #[serde(default = "default_time")]
+    pub prep_time: String,
+    /// Further `#SBATCH` lines, verbatim (e.g. `"--qos=normal"`).
+    #[serde(default)]
+    pub extra: Vec<String>,
+}
+
+fn default_mem() -> String {
+    "8G".into()
+}
+fn default_time() -> String {
+    "04:00:00".into()
+}
+
+impl Default for SlurmSection {
+    fn default() -> Self {
+        Self {
+            partition: None,
+            account: None,
+            cpus_per_task: two(),
+            mem: default_mem(),
+            time: default_time(),
+            prep_time: default_time(),
+            extra: Vec::new(),
+        }
+    }
+}
+
+impl SlurmSection {
+    /// Checks the values (`slurm.*` keys named in errors).
+    pub fn validate(&self) -> Result<()> {
+        if self.cpus_per_task == 0 {
+            return Err(bad("slurm.cpus_per_task", "must be at least 1"));
+        }
+        let plain = |key: &str, v: &str| {
+            if v.is_empty()
+                || v.chars()
+                    .any(|c| c.is_whitespace() || c == '\'' || c == '"')
+            {
+                Err(bad(
+                    key.to_string(),
+                    format!("`{v}` must be one word without quotes"),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        plain("slurm.mem", &self.mem)?;
+        plain("slurm.time", &self.time)?;
+        plain("slurm.prep_time", &self.prep_time)?;
+        if let Some(p) = &self.partition {
+            plain("slurm.partition", p)?;
+        }
+        if let Some(a) = &self.account {
+            plain("slurm.account", a)?;
+        }
+        for (i, e) in self.extra.iter().enumerate() {
+            if !e.starts_with("--") || e.contains('\n') {
+                return Err(bad(
+                    format!("slurm.extra[{i}]"),
+                    format!("`{e}` must be one sbatch option starting with `--`"),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// `[data]`: the scripted-expert demonstrations recorded per task.
@@ -282,6 +374,7 @@ impl AblationConfig {
         if self.data.episodes == 0 {
             return Err(bad("data.episodes", "must be at least 1"));
         }
+        self.slurm.validate()?;
         if self.data.max_attempts == Some(0) {
             return Err(bad("data.max_attempts", "must be at least 1"));
         }

@@ -13,6 +13,8 @@
 //! OUT/runs/<variant>/<task>/seed-<s>/     training run; its eval/ holds every evaluation report
 //! OUT/cells/<variant>__<task>__seed-<s>.json   what the cell has done (evaluations so far)
 //! OUT/table.md, table.json, table.png     Table I
+//! OUT/grid.json                           where the ablation file is (for --status / --collect)
+//! OUT/slurm/, OUT/logs/                   job scripts, job ids, per-process state, job logs
 //! OUT/steps.md, steps.json, steps.png     success vs sampling steps (with a sweep)
 //! ```
 //!
@@ -22,7 +24,15 @@
 //! or pose estimator is kept, a finished cell is skipped, a cell interrupted during training
 //! resumes from its newest checkpoint (`poco train --resume`, exact), and an evaluation already
 //! recorded in the cell file is not repeated. Rerunning the same command continues the grid.
+//!
+//! ## On a cluster
+//!
+//! The same grid runs as separate processes — one per task for the data and pose estimators
+//! (`--prep T`), one per cell (`--cell I`) — and as Slurm job arrays of them (`--slurm`,
+//! `--submit`); see the `cluster` functions ([`run_cell`], [`write_slurm`], [`status`]) and
+//! docs/cluster.md.
 
+mod cluster;
 mod config;
 mod table;
 
@@ -32,9 +42,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::{Deserialize, Serialize};
 
+pub use cluster::{
+    CellOutcome, CellRef, CellState, CellStatus, GRID_FILE, SlurmJobs, SlurmOverrides, SlurmPlan,
+    WorkState, load_grid, record_grid, run_cell, run_prep, status, status_markdown, submit,
+    write_slurm,
+};
 pub use config::{
     Ablation, AblationConfig, DataSection, EvalSection, PoseSection, PoseSource, ResolvedVariant,
-    TrainingSection, Variant, slug,
+    SlurmSection, TrainingSection, Variant, slug,
 };
 pub use table::{
     AblationTable, MethodRow, StepsPoint, TaskResult, build_table, steps_markdown, table_markdown,
@@ -439,6 +454,7 @@ pub fn ablate(options: &AblateOptions) -> Result<AblateSummary> {
     let out = &options.out;
     std::fs::create_dir_all(out).map_err(|e| EvalError::io(out, "create", e))?;
     write_atomic(&out.join("ablation.toml"), ablation.text.as_bytes())?;
+    record_grid(&ablation, out)?;
     let grid = Grid {
         ablation: &ablation,
         options,
