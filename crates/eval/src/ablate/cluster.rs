@@ -448,9 +448,11 @@ pub fn write_slurm(
             "export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-{}}}\"",
             s.cpus_per_task
         ));
-        lines.push(format!(
-            "echo \"== $(date -u +%FT%TZ) $(hostname) job ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}} (restart ${{SLURM_RESTART_COUNT:-0}})\""
-        ));
+        lines.push(
+            "echo \"== $(date -u +%FT%TZ) $(hostname) job ${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID} \
+             (restart ${SLURM_RESTART_COUNT:-0})\""
+                .to_string(),
+        );
         lines.push(format!(
             "exec {} ablate --config {} --out {} {flag} \"$SLURM_ARRAY_TASK_ID\"",
             quote(&poco.display().to_string()),
