@@ -1,6 +1,6 @@
 //! The `poco` binary starts and describes itself.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn poco() -> Command {
@@ -207,12 +207,29 @@ fn gif_frames(bytes: &[u8]) -> usize {
     }
 }
 
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
 #[test]
 fn render_episode_writes_the_evaluated_rollout_as_a_gif() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models");
-    let run = models.join("dp3-plug-insert");
+    // A copy of the shipped run: `poco eval` writes its report into the run's eval/, and a test
+    // must not change the repository's files.
+    let copy = tempfile::tempdir().unwrap();
+    let run = copy.path().join("dp3-plug-insert");
+    copy_dir(&models.join("dp3-plug-insert"), &run);
     // The policy's episode: the same steps and outcome as `poco eval` gives this seed.
     let out = dir.join("policy.gif");
     let render = poco()

@@ -164,10 +164,33 @@ fn held(path: &Path) -> bool {
 }
 
 fn cell_lock_path(out: &Path, cell: &CellRef) -> PathBuf {
-    out.join("cells").join(format!(
-        ".{}__{}__seed-{}.lock",
-        cell.variant_id, cell.task, cell.seed
-    ))
+    lock_path_of(out, &cell.variant_id, &cell.task, cell.seed)
+}
+
+fn lock_path_of(out: &Path, variant: &str, task: &str, seed: u64) -> PathBuf {
+    out.join("cells")
+        .join(format!(".{variant}__{task}__seed-{seed}.lock"))
+}
+
+/// The lock of cell (variant, task, seed), taken without waiting: the local grid takes it too,
+/// so a `poco ablate` beside running `--cell` jobs refuses the cell instead of writing into it.
+pub(super) fn lock_cell(
+    out: &Path,
+    variant: &str,
+    task: &str,
+    seed: u64,
+    what: &str,
+) -> Result<File> {
+    lock(&lock_path_of(out, variant, task, seed), false, what)
+}
+
+/// The lock of a task's data and pose estimators, waited for.
+pub(super) fn lock_prep(out: &Path, task: &str) -> Result<File> {
+    lock(
+        &out.join("data").join(task).join(".prep.lock"),
+        true,
+        "data",
+    )
 }
 
 /// What a process did with its cell or task: `OUT/slurm/state/<name>.json`.
@@ -219,11 +242,7 @@ fn prepare(grid: &Grid, task_index: usize) -> Result<(PathBuf, Vec<Option<PathBu
     let ablation = grid.ablation;
     let task = &ablation.config.tasks[task_index];
     let out = &grid.options.out;
-    let _lock = lock(
-        &out.join("data").join(task).join(".prep.lock"),
-        true,
-        "data",
-    )?;
+    let _lock = lock_prep(out, task)?;
     let demos = grid.demos(task)?;
     let mut poses = Vec::new();
     for variant in &ablation.variants {
@@ -888,5 +907,29 @@ mod tests {
         assert!(err.contains("outside 0..8"), "{err}");
         let err = run_prep(&ab, &options, 2).unwrap_err().to_string();
         assert!(err.contains("outside 0..2"), "{err}");
+    }
+
+    #[test]
+    fn the_local_grid_refuses_a_cell_a_job_runs() {
+        let dir = crate::testing::TempDir::new("cluster-local");
+        let ab = grid(dir.path(), "");
+        let out = dir.path().join("out");
+        let cells = ab.cells();
+        let _job = lock(&cell_lock_path(&out, &cells[0]), false, "cell 0").unwrap();
+        let err = super::super::ablate(&AblateOptions {
+            config: ab.file.clone(),
+            out: out.clone(),
+            table_only: false,
+            progress: crate::progress::ProgressMode::Silent,
+            interrupt: None,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("cell 0 (A on plug-insert, seed 3) is being run by another process"),
+            "{err}"
+        );
+        // Nothing of the cell was written.
+        assert!(!out.join("runs").exists());
     }
 }

@@ -629,10 +629,10 @@ config = "dp3.toml"
         assert_eq!((c.eval.checkpoints, c.eval.workers), (1, 2));
         assert_eq!(c.pose.source, PoseSource::Demos);
         let bad_task =
-            AblationConfig::from_toml_str(&MINIMAL.replace("plug-insert", "tool-hang")).unwrap();
+            AblationConfig::from_toml_str(&MINIMAL.replace("plug-insert", "peg-juggle")).unwrap();
         let err = bad_task.validate().unwrap_err().to_string();
         assert!(
-            err.contains("tasks[0]") && err.contains("tool-hang"),
+            err.contains("tasks[0]") && err.contains("peg-juggle"),
             "{err}"
         );
         let overlap = AblationConfig::from_toml_str(

@@ -479,19 +479,30 @@ pub fn ablate(options: &AblateOptions) -> Result<AblateSummary> {
                 index += ablation.variants.len() * c.seeds.len();
                 continue;
             }
+            let prep_lock = cluster::lock_prep(out, task)?;
             let demos = grid.demos(task)?;
+            let mut poses = Vec::new();
             for variant in &ablation.variants {
-                let pose = if variant.config.needs_pose_front_end() {
+                poses.push(if variant.config.needs_pose_front_end() {
                     Some(grid.pose(task, &demos, &variant.config)?)
                 } else {
                     None
-                };
+                });
+            }
+            drop(prep_lock);
+            for (variant, pose) in ablation.variants.iter().zip(poses) {
                 for &seed in &c.seeds {
                     index += 1;
                     let file = cell_file(out, &variant.id, task, seed);
                     if read_cell(&file)?.is_some_and(|r| r.complete) {
                         continue;
                     }
+                    let what = format!(
+                        "cell {} ({} on {task}, seed {seed})",
+                        index - 1,
+                        variant.variant.label
+                    );
+                    let _cell_lock = cluster::lock_cell(out, &variant.id, task, seed, &what)?;
                     grid.say(&format!(
                         "cell {index}/{total}: {} on {task}, seed {seed}",
                         variant.variant.label
