@@ -5,12 +5,12 @@ Proves that the files poco-data writes are ordinary MCAP: the stock reader (with
 lists the channels and schemas, and plain `json` + `base64` + `struct` decode every message.
 
 Usage:
-    python -m venv venv && venv/bin/pip install mcap zstandard lz4
-    venv/bin/python bench/mcap_interop.py FILE.mcap          # prints a JSON report on stdout
+    scripts/interop-venv.sh     # creates target/interop-venv (pinned mcap, zstandard, lz4)
+    target/interop-venv/bin/python bench/mcap_interop.py FILE.mcap   # JSON report on stdout
 
-The Rust test `crates/data/tests/python_interop.rs` runs this script (set POCO_PYTHON to the
-interpreter; it skips with a note when no interpreter with `mcap` is found) and compares the
-report with what poco's own reader returns: message counts, episode metadata, and the decoded
+The Rust test `crates/data/tests/python_interop.rs` runs this script with POCO_PYTHON, or else
+with the venv of scripts/interop-venv.sh (it fails when neither works and skips only with
+POCO_SKIP_INTEROP=1; docs/data.md, "Interop tests"), and compares the report with what poco's own reader returns: message counts, episode metadata, and the decoded
 values of the first step (points, tactile image, markers, state), bit for bit.
 """
 

@@ -266,3 +266,78 @@ pub fn synthetic_pose_sequence(seed: u64, samples: usize) -> PoseSequence {
             .collect(),
     }
 }
+
+/// The Python interpreter of the interop tests (tests that check poco's files against the
+/// ecosystem's own Python tools), found by the policy in docs/data.md, "Interop tests":
+///
+/// - `POCO_SKIP_INTEROP=1`: `Ok(None)`, after printing a note: the caller skips;
+/// - `POCO_PYTHON=/path/to/python`: that interpreter;
+/// - otherwise `scripts/interop-venv.sh` is run (once per process; it locks against other
+///   processes) and its venv's interpreter is used.
+///
+/// The interpreter must import every module of `modules`; when it cannot, or no interpreter
+/// can be set up, the error says how to fix it. It is an error, not a skip: a test never passes
+/// because something is missing.
+pub fn interop_python(modules: &[&str]) -> Result<Option<std::path::PathBuf>, String> {
+    use std::path::PathBuf;
+    use std::process::Command;
+    use std::sync::OnceLock;
+
+    if std::env::var("POCO_SKIP_INTEROP").is_ok_and(|v| v == "1") {
+        eprintln!(
+            "note: POCO_SKIP_INTEROP=1: skipping this Python interop test (needs {})",
+            modules.join(", ")
+        );
+        return Ok(None);
+    }
+    let python = match std::env::var_os("POCO_PYTHON") {
+        Some(p) if !p.is_empty() => PathBuf::from(p),
+        _ => {
+            static VENV: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+            VENV.get_or_init(|| {
+                let script =
+                    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scripts/interop-venv.sh");
+                let out = Command::new("bash")
+                    .arg(&script)
+                    .output()
+                    .map_err(|e| format!("cannot run bash {}: {e}", script.display()))?;
+                if !out.status.success() {
+                    return Err(format!(
+                        "{} failed ({}):\n{}",
+                        script.display(),
+                        out.status,
+                        String::from_utf8_lossy(&out.stderr)
+                    ));
+                }
+                let stdout = String::from_utf8_lossy(&out.stdout);
+                match stdout.lines().last() {
+                    Some(line) if !line.trim().is_empty() => Ok(PathBuf::from(line.trim())),
+                    _ => Err(format!("{} printed no interpreter path", script.display())),
+                }
+            })
+            .clone()
+            .map_err(|e| format!("{e}\n{}", interop_fix()))?
+        }
+    };
+    let import = format!("import {}", modules.join(", "));
+    let out = Command::new(&python)
+        .args(["-c", &import])
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}\n{}", python.display(), interop_fix()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "{} cannot `{import}`:\n{}\n{}",
+            python.display(),
+            String::from_utf8_lossy(&out.stderr).trim_end(),
+            interop_fix()
+        ));
+    }
+    Ok(Some(python))
+}
+
+fn interop_fix() -> &'static str {
+    "fix: install python3 with venv and pip and let the test create target/interop-venv \
+     (scripts/interop-venv.sh), or point POCO_PYTHON at an interpreter with the packages of \
+     scripts/interop-requirements.txt, or set POCO_SKIP_INTEROP=1 to skip the interop tests \
+     on purpose"
+}

@@ -1,8 +1,9 @@
 //! The files are readable by the standard Python `mcap` package (bench/mcap_interop.py), and
 //! what it decodes matches poco's reader bit for bit.
 //!
-//! Needs a Python with `mcap` installed: set `POCO_PYTHON=/path/to/python` (else `python3` is
-//! tried). Without one the test prints a note and passes: CI does not depend on Python.
+//! Python comes from `poco_data::testing::interop_python` (docs/data.md, "Interop tests"):
+//! `POCO_PYTHON`, else the venv `scripts/interop-venv.sh` creates. Missing Python or packages
+//! fail the test; only `POCO_SKIP_INTEROP=1` skips it.
 
 mod common;
 
@@ -10,28 +11,10 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use common::{read_all, write_episodes};
-use poco_data::testing::synthetic_episode;
+use poco_data::testing::{interop_python, synthetic_episode};
 use poco_data::{TactileImageEncoding, WriterOptions, inspect, topics};
 
-fn python_with_mcap() -> Option<String> {
-    let candidates = std::env::var("POCO_PYTHON")
-        .ok()
-        .into_iter()
-        .chain(["python3".to_string()]);
-    for python in candidates {
-        let ok = Command::new(&python)
-            .args(["-c", "import mcap.reader"])
-            .output()
-            .map(|o| o.status.success())
-            .unwrap_or(false);
-        if ok {
-            return Some(python);
-        }
-    }
-    None
-}
-
-fn run_script(python: &str, file: &std::path::Path) -> serde_json::Value {
+fn run_script(python: &std::path::Path, file: &std::path::Path) -> serde_json::Value {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/mcap_interop.py");
     let out = Command::new(python)
         .arg(&script)
@@ -61,11 +44,9 @@ fn bits(v: &[f32]) -> Vec<u32> {
 
 #[test]
 fn python_mcap_reads_the_file_and_decodes_the_same_values() {
-    let Some(python) = python_with_mcap() else {
-        eprintln!(
-            "note: skipping the Python interop check: no interpreter with the `mcap` package \
-             (set POCO_PYTHON=/path/to/python; `pip install mcap zstandard`)"
-        );
+    let Some(python) =
+        interop_python(&["mcap.reader", "zstandard"]).unwrap_or_else(|e| panic!("{e}"))
+    else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
