@@ -8,6 +8,7 @@ mod cli_bench;
 mod cli_data;
 mod cli_demo;
 mod cli_eval;
+mod cli_import;
 mod cli_robot;
 mod cli_sim;
 mod cli_train;
@@ -70,6 +71,8 @@ enum Command {
     Collect(cli_data::CollectArgs),
     /// Record the pose estimator's data set in simulation (MCAP).
     CollectPose(cli_data::CollectPoseArgs),
+    /// Import other tools' recordings (DP3 / Diffusion Policy zarr) as poco episodes.
+    Import(cli_import::ImportArgs),
     /// Show what is inside a poco MCAP file.
     Inspect(cli_data::InspectArgs),
     /// Train a policy from a TOML config on recorded demonstrations.
@@ -99,6 +102,7 @@ fn main() -> ExitCode {
         Command::Robot(args) => cli_robot::run(args).map(|()| ExitCode::SUCCESS),
         Command::Collect(args) => cli_data::run_collect(args).map(|()| ExitCode::SUCCESS),
         Command::CollectPose(args) => cli_data::run_collect_pose(args).map(|()| ExitCode::SUCCESS),
+        Command::Import(args) => cli_import::run(args).map(|()| ExitCode::SUCCESS),
         Command::Inspect(args) => cli_data::run_inspect(args).map(|()| ExitCode::SUCCESS),
         Command::Train(args) => cli_train::run_train(args),
         Command::TrainPose(args) => cli_train::run_train_pose(args),
