@@ -125,7 +125,21 @@ fn episode_shape(topic: &str, meta: &EpisodeMeta, encoding: TactileImageEncoding
         topics::ROBOT_STATE => "10 f32 (position 3, rotation 6-D, gripper opening) + time".into(),
         topics::ACTION => "10 f32 (target position 3, rotation 6-D, gripper command)".into(),
         topics::PRIVILEGED => "in-hand pose 6 f32, finger contact 2, object poses".into(),
-        _ => tactile_shapes(topic, &s.tactile, encoding).unwrap_or_default(),
+        _ => {
+            let shape = tactile_shapes(topic, &s.tactile, encoding).unwrap_or_default();
+            // Importers of data without touch (`poco import zarr`) write placeholder frames and
+            // say so in the metadata; the channel table says it too.
+            if !shape.is_empty()
+                && meta
+                    .extra
+                    .get("tactile")
+                    .is_some_and(|t| t == "placeholder")
+            {
+                format!("{shape} (placeholder: the source has no touch)")
+            } else {
+                shape
+            }
+        }
     }
 }
 

@@ -1,0 +1,451 @@
+//! A small decoder of the OMG CDR (XCDR1) encoding ROS 2 uses on the wire and in bags, for the
+//! message types `poco import rosbag2` reads.
+//!
+//! A message is a 4-byte encapsulation header (`00 01` little-endian, `00 00` big-endian, two
+//! option bytes) followed by the fields in declaration order; each primitive is aligned to its
+//! size (8 at most) counted from the end of the header; a string is a `u32` length including the
+//! terminating NUL, then the bytes; a sequence is a `u32` count, then the elements; a fixed array
+//! has no count. Every read is bounds-checked: a truncated or malformed message is an error,
+//! never a panic, and no length field can make the decoder allocate more than the message holds.
+
+/// A cursor over one CDR message.
+pub(crate) struct Cdr<'a> {
+    data: &'a [u8],
+    /// Position in `data` (the encapsulation header included).
+    pos: usize,
+    little: bool,
+}
+
+/// The header `std_msgs/msg/Header`: a stamp and a frame id.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) struct Header {
+    /// The stamp, nanoseconds since the epoch (may be negative for odd clocks).
+    pub stamp_ns: i64,
+    /// The frame id.
+    pub frame_id: String,
+}
+
+const HEADER: usize = 4;
+
+impl<'a> Cdr<'a> {
+    /// Starts reading a message: checks the encapsulation header.
+    pub fn new(data: &'a [u8]) -> Result<Self, String> {
+        if data.len() < HEADER {
+            return Err(format!(
+                "message of {} bytes has no CDR encapsulation header",
+                data.len()
+            ));
+        }
+        let little = match (data[0], data[1]) {
+            (0, 1) => true,
+            (0, 0) => false,
+            (a, b) => {
+                return Err(format!(
+                    "encapsulation {a:#04x} {b:#04x} is not plain CDR (00 00 or 00 01)"
+                ));
+            }
+        };
+        Ok(Self {
+            data,
+            pos: HEADER,
+            little,
+        })
+    }
+
+    fn align(&mut self, n: usize) -> Result<(), String> {
+        let offset = self.pos - HEADER;
+        let pad = (n - offset % n) % n;
+        self.take(pad).map(|_| ())
+    }
+
+    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.data.len())
+            .ok_or_else(|| {
+                format!(
+                    "message truncated: needs {n} more bytes at offset {} of {}",
+                    self.pos,
+                    self.data.len()
+                )
+            })?;
+        let s = &self.data[self.pos..end];
+        self.pos = end;
+        Ok(s)
+    }
+
+    fn fixed<const N: usize>(&mut self) -> Result<[u8; N], String> {
+        self.align(N)?;
+        let mut b = [0u8; N];
+        b.copy_from_slice(self.take(N)?);
+        if !self.little {
+            b.reverse();
+        }
+        Ok(b)
+    }
+
+    pub fn u8(&mut self) -> Result<u8, String> {
+        Ok(self.take(1)?[0])
+    }
+
+    pub fn u32(&mut self) -> Result<u32, String> {
+        Ok(u32::from_le_bytes(self.fixed()?))
+    }
+
+    pub fn i32(&mut self) -> Result<i32, String> {
+        Ok(i32::from_le_bytes(self.fixed()?))
+    }
+
+    pub fn f32(&mut self) -> Result<f32, String> {
+        Ok(f32::from_le_bytes(self.fixed()?))
+    }
+
+    pub fn f64(&mut self) -> Result<f64, String> {
+        Ok(f64::from_le_bytes(self.fixed()?))
+    }
+
+    /// A sequence length, checked against what is left at `min_size` bytes per element, so a
+    /// damaged count cannot make the caller allocate beyond the message.
+    fn count(&mut self, min_size: usize) -> Result<usize, String> {
+        let n = self.u32()? as usize;
+        let left = self.data.len() - self.pos;
+        if n.saturating_mul(min_size.max(1)) > left {
+            return Err(format!(
+                "sequence of {n} elements does not fit in the {left} bytes left"
+            ));
+        }
+        Ok(n)
+    }
+
+    pub fn string(&mut self) -> Result<String, String> {
+        let n = self.count(1)?;
+        if n == 0 {
+            // Some writers encode the empty string with length 0.
+            return Ok(String::new());
+        }
+        let bytes = self.take(n)?;
+        let (text, nul) = bytes.split_at(n - 1);
+        if nul != [0] {
+            return Err("string is not NUL-terminated".into());
+        }
+        String::from_utf8(text.to_vec()).map_err(|_| "string is not UTF-8".to_string())
+    }
+
+    pub fn bytes(&mut self) -> Result<&'a [u8], String> {
+        let n = self.count(1)?;
+        self.take(n)
+    }
+
+    pub fn f64_seq(&mut self) -> Result<Vec<f64>, String> {
+        let n = self.count(8)?;
+        if n > 0 {
+            self.align(8)?;
+        }
+        (0..n).map(|_| self.f64()).collect()
+    }
+
+    pub fn f32_seq(&mut self) -> Result<Vec<f32>, String> {
+        let n = self.count(4)?;
+        (0..n).map(|_| self.f32()).collect()
+    }
+
+    pub fn string_seq(&mut self) -> Result<Vec<String>, String> {
+        let n = self.count(4)?;
+        (0..n).map(|_| self.string()).collect()
+    }
+
+    pub fn header(&mut self) -> Result<Header, String> {
+        let sec = self.i32()?;
+        let nanosec = self.u32()?;
+        let frame_id = self.string()?;
+        Ok(Header {
+            stamp_ns: i64::from(sec) * 1_000_000_000 + i64::from(nanosec),
+            frame_id,
+        })
+    }
+
+    fn vec3(&mut self) -> Result<[f64; 3], String> {
+        Ok([self.f64()?, self.f64()?, self.f64()?])
+    }
+}
+
+/// Only the header stamp of a message that starts with a `std_msgs/msg/Header` (the first pass
+/// of the importer reads nothing else).
+pub(crate) fn header_stamp(data: &[u8]) -> Result<i64, String> {
+    let mut c = Cdr::new(data)?;
+    let sec = c.i32()?;
+    let nanosec = c.u32()?;
+    Ok(i64::from(sec) * 1_000_000_000 + i64::from(nanosec))
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct PoseStamped {
+    pub header: Header,
+    pub position: [f64; 3],
+    /// `(x, y, z, w)`.
+    pub orientation: [f64; 4],
+}
+
+pub(crate) fn pose_stamped(data: &[u8]) -> Result<PoseStamped, String> {
+    let mut c = Cdr::new(data)?;
+    let header = c.header()?;
+    let position = c.vec3()?;
+    let orientation = [c.f64()?, c.f64()?, c.f64()?, c.f64()?];
+    Ok(PoseStamped {
+        header,
+        position,
+        orientation,
+    })
+}
+
+/// `sensor_msgs/msg/JointState`.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct JointState {
+    pub header: Header,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+pub(crate) fn joint_state(data: &[u8]) -> Result<JointState, String> {
+    let mut c = Cdr::new(data)?;
+    Ok(JointState {
+        header: c.header()?,
+        name: c.string_seq()?,
+        position: c.f64_seq()?,
+        velocity: c.f64_seq()?,
+        effort: c.f64_seq()?,
+    })
+}
+
+/// `sensor_msgs/msg/Image`.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Image<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: bool,
+    pub step: u32,
+    pub data: &'a [u8],
+}
+
+pub(crate) fn image(data: &[u8]) -> Result<Image<'_>, String> {
+    let mut c = Cdr::new(data)?;
+    let header = c.header()?;
+    let height = c.u32()?;
+    let width = c.u32()?;
+    let encoding = c.string()?;
+    let is_bigendian = c.u8()? != 0;
+    let step = c.u32()?;
+    let pixels = c.bytes()?;
+    Ok(Image {
+        header,
+        height,
+        width,
+        encoding,
+        is_bigendian,
+        step,
+        data: pixels,
+    })
+}
+
+/// One `sensor_msgs/msg/PointField`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) struct PointField {
+    pub name: String,
+    pub offset: u32,
+    pub datatype: u8,
+    pub count: u32,
+}
+
+/// `PointField.FLOAT32`.
+pub(crate) const FLOAT32: u8 = 7;
+
+/// `sensor_msgs/msg/PointCloud2`.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct PointCloud2<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub fields: Vec<PointField>,
+    pub is_bigendian: bool,
+    pub point_step: u32,
+    pub row_step: u32,
+    pub data: &'a [u8],
+}
+
+pub(crate) fn point_cloud2(data: &[u8]) -> Result<PointCloud2<'_>, String> {
+    let mut c = Cdr::new(data)?;
+    let header = c.header()?;
+    let height = c.u32()?;
+    let width = c.u32()?;
+    let n = c.count(13)?;
+    let mut fields = Vec::with_capacity(n);
+    for _ in 0..n {
+        fields.push(PointField {
+            name: c.string()?,
+            offset: c.u32()?,
+            datatype: c.u8()?,
+            count: c.u32()?,
+        });
+    }
+    let is_bigendian = c.u8()? != 0;
+    let point_step = c.u32()?;
+    let row_step = c.u32()?;
+    let pixels = c.bytes()?;
+    Ok(PointCloud2 {
+        header,
+        height,
+        width,
+        fields,
+        is_bigendian,
+        point_step,
+        row_step,
+        data: pixels,
+    })
+}
+
+impl PointCloud2<'_> {
+    /// Byte offset of a float32 field, or why it cannot be read.
+    pub fn float_field(&self, name: &str) -> Result<Option<usize>, String> {
+        match self.fields.iter().find(|f| f.name == name) {
+            None => Ok(None),
+            Some(f) if f.datatype != FLOAT32 => Err(format!(
+                "field `{name}` has datatype {} (only FLOAT32 = 7 is read)",
+                f.datatype
+            )),
+            Some(f) if f.offset as usize + 4 > self.point_step as usize => Err(format!(
+                "field `{name}` at offset {} does not fit the point step {}",
+                f.offset, self.point_step
+            )),
+            Some(f) => Ok(Some(f.offset as usize)),
+        }
+    }
+
+    /// Points in the message (`height · width`), checked against the data size.
+    pub fn point_count(&self) -> Result<usize, String> {
+        if self.is_bigendian {
+            return Err("big-endian point clouds are not supported".into());
+        }
+        let n = (self.height as usize).saturating_mul(self.width as usize);
+        let step = self.point_step as usize;
+        let row = self.row_step as usize;
+        if step == 0 {
+            return Err("point_step is 0".into());
+        }
+        if row < step.saturating_mul(self.width as usize)
+            || self.data.len() < row.saturating_mul(self.height as usize)
+        {
+            return Err(format!(
+                "data has {} bytes, {} rows of {} bytes ({} points of {}) do not fit",
+                self.data.len(),
+                self.height,
+                self.row_step,
+                self.width,
+                self.point_step
+            ));
+        }
+        Ok(n)
+    }
+
+    /// The float32 at `offset` of point `i` (row-major over height × width).
+    pub fn float_at(&self, i: usize, offset: usize) -> f32 {
+        let (r, c) = (i / self.width as usize, i % self.width as usize);
+        let at = r * self.row_step as usize + c * self.point_step as usize + offset;
+        let mut b = [0u8; 4];
+        b.copy_from_slice(&self.data[at..at + 4]);
+        f32::from_le_bytes(b)
+    }
+}
+
+/// `std_msgs/msg/Float32MultiArray`: dimension sizes and the data.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Float32MultiArray {
+    pub dims: Vec<(String, u32, u32)>,
+    pub data_offset: u32,
+    pub data: Vec<f32>,
+}
+
+pub(crate) fn float32_multi_array(data: &[u8]) -> Result<Float32MultiArray, String> {
+    let mut c = Cdr::new(data)?;
+    let n = c.count(12)?;
+    let mut dims = Vec::with_capacity(n);
+    for _ in 0..n {
+        dims.push((c.string()?, c.u32()?, c.u32()?));
+    }
+    let data_offset = c.u32()?;
+    let values = c.f32_seq()?;
+    Ok(Float32MultiArray {
+        dims,
+        data_offset,
+        data: values,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A little-endian writer for the tests, aligned like CDR.
+    struct W(Vec<u8>);
+    impl W {
+        fn new() -> Self {
+            Self(vec![0, 1, 0, 0])
+        }
+        fn align(&mut self, n: usize) {
+            while (self.0.len() - 4) % n != 0 {
+                self.0.push(0);
+            }
+        }
+        fn u32(&mut self, v: u32) -> &mut Self {
+            self.align(4);
+            self.0.extend(v.to_le_bytes());
+            self
+        }
+        fn f64(&mut self, v: f64) -> &mut Self {
+            self.align(8);
+            self.0.extend(v.to_le_bytes());
+            self
+        }
+        fn string(&mut self, s: &str) -> &mut Self {
+            self.u32(s.len() as u32 + 1);
+            self.0.extend(s.as_bytes());
+            self.0.push(0);
+            self
+        }
+    }
+
+    #[test]
+    fn pose_stamped_decodes_with_alignment_after_the_frame_id() {
+        let mut w = W::new();
+        w.u32(5).u32(250).string("base");
+        for v in [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0] {
+            w.f64(v);
+        }
+        let p = pose_stamped(&w.0).unwrap();
+        assert_eq!(p.header.stamp_ns, 5_000_000_250);
+        assert_eq!(p.header.frame_id, "base");
+        assert_eq!(p.position, [1.0, 2.0, 3.0]);
+        assert_eq!(p.orientation, [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(header_stamp(&w.0).unwrap(), 5_000_000_250);
+    }
+
+    #[test]
+    fn truncated_and_damaged_messages_are_errors() {
+        let mut w = W::new();
+        w.u32(5).u32(250).string("base").f64(1.0);
+        let e = pose_stamped(&w.0).unwrap_err();
+        assert!(e.contains("truncated"), "{e}");
+        // A sequence count far beyond the message.
+        let mut w = W::new();
+        w.u32(0).u32(0).string("").u32(u32::MAX);
+        let e = joint_state(&w.0).unwrap_err();
+        assert!(e.contains("does not fit"), "{e}");
+        assert!(Cdr::new(&[1, 2]).is_err());
+        assert!(Cdr::new(&[7, 7, 0, 0]).is_err());
+    }
+}
