@@ -289,6 +289,7 @@ impl RosbagMapping {
                 self.point_cloud.scale
             )));
         }
+        self.roles().map_err(bad)?;
         if let Some(t) = &self.tactile {
             let ok = |v: f32| v.is_finite() && v > 0.0;
             if !(ok(t.gel_width_mm) && ok(t.gel_height_mm)) {
@@ -298,6 +299,25 @@ impl RosbagMapping {
             }
         }
         Ok(())
+    }
+
+    /// The mapped topics, merged where one topic feeds several fields (one JointState for both
+    /// grippers), or why a topic is mapped as two types.
+    fn roles(&self) -> std::result::Result<Vec<TopicRole>, String> {
+        let mut roles: Vec<TopicRole> = Vec::new();
+        for r in self.topics() {
+            match roles.iter_mut().find(|x| x.topic == r.topic) {
+                Some(x) if x.msg_type == r.msg_type => x.fields.extend(r.fields),
+                Some(x) => {
+                    return Err(format!(
+                        "topic {} is mapped both as {} and as {}",
+                        r.topic, x.msg_type, r.msg_type
+                    ));
+                }
+                None => roles.push(r),
+            }
+        }
+        Ok(roles)
     }
 
     /// Every mapped topic with the message type it must carry and the field it feeds.
@@ -401,7 +421,7 @@ pub struct TopicSync {
     pub rate_hz: f64,
     /// Longest interval between consecutive stamps inside an episode, seconds.
     pub max_gap_s: f64,
-    /// Intervals longer than twice the median interval.
+    /// Intervals longer than 1.5 times the median interval.
     pub gaps: usize,
     /// Ticks at which this topic had no message within the tolerance.
     pub out_of_tolerance_ticks: usize,
@@ -739,7 +759,7 @@ fn gap_stats(stamps: &[(i64, usize)]) -> (usize, i64, i64, usize) {
     let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0);
     let gaps = intervals
         .iter()
-        .filter(|&&d| median > 0 && d > 2 * median)
+        .filter(|&&d| median > 0 && 2 * d > 3 * median)
         .count();
     (stamps.len(), span, max, gaps)
 }
@@ -988,23 +1008,10 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
         return Err(input(&options.out, "bags", "no input bag given"));
     }
     let frame = m.frame.isometry(Path::new("mapping"))?;
-    // Merge roles of topics that feed several fields.
-    let mut roles: Vec<TopicRole> = Vec::new();
-    for r in m.topics() {
-        match roles.iter_mut().find(|x| x.topic == r.topic) {
-            Some(x) if x.msg_type == r.msg_type => x.fields.extend(r.fields),
-            Some(x) => {
-                return Err(ImportError::Mapping {
-                    file: PathBuf::from("mapping"),
-                    message: format!(
-                        "topic {} is mapped both as {} and as {}",
-                        r.topic, x.msg_type, r.msg_type
-                    ),
-                });
-            }
-            None => roles.push(r),
-        }
-    }
+    let roles = m.roles().map_err(|message| ImportError::Mapping {
+        file: PathBuf::from("mapping"),
+        message,
+    })?;
     let dt_ns = (1e9 / m.episode.control_rate_hz).round() as i64;
     let tol_ns = (m.align.tolerance_s * 1e9).round() as i64;
     let field_count = 9 + 2; // Field variants, TactileImage/Markers ×2
@@ -1033,6 +1040,7 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
         })
         .collect();
     let mut spans_ns = vec![0i64; roles.len()];
+    let mut intervals = vec![0usize; roles.len()];
     let mut episode_sync = Vec::new();
     let mut plans_per_bag: Vec<(Vec<PathBuf>, Vec<Plan>)> = Vec::new();
 
@@ -1073,9 +1081,23 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
                     ));
                 }
             }
-            let t0 = inside.iter().map(|s| s[0].0).max().unwrap_or(a);
-            let t1 = inside.iter().map(|s| s[s.len() - 1].0).min().unwrap_or(z);
-            if t1 < t0 {
+            // Ticks run on the state pose's clock (the control loop's): from its first stamp
+            // at which every topic can serve a tick (nearest: a message within the tolerance
+            // ahead; latest-before: a message at or before it) until every topic's last message
+            // is more than the tolerance behind, and not past the state pose's last stamp.
+            let first_all = inside.iter().map(|s| s[0].0).max().unwrap_or(a);
+            let earliest = match m.align.mode {
+                AlignMode::Nearest => first_all - tol_ns,
+                AlignMode::LatestBefore => first_all,
+            };
+            let reference = inside[0];
+            let t1 = (inside.iter().map(|s| s[s.len() - 1].0).min().unwrap_or(z) + tol_ns)
+                .min(reference[reference.len() - 1].0);
+            let t0 = reference[reference
+                .partition_point(|s| s.0 < earliest)
+                .min(reference.len() - 1)]
+            .0;
+            if t1 < t0 || t0 < earliest {
                 return Err(input(
                     bag,
                     "bag",
@@ -1125,6 +1147,7 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
             for (i, s) in inside.iter().enumerate() {
                 let (n, span, max, gaps) = gap_stats(s);
                 topic_sync[i].messages += n;
+                intervals[i] += n.saturating_sub(1);
                 spans_ns[i] += span;
                 topic_sync[i].max_gap_s = topic_sync[i].max_gap_s.max(max as f64 / 1e9);
                 topic_sync[i].gaps += gaps;
@@ -1140,9 +1163,9 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
         }
         plans_per_bag.push((files, plans));
     }
-    for (t, span) in topic_sync.iter_mut().zip(&spans_ns) {
+    for ((t, span), n) in topic_sync.iter_mut().zip(&spans_ns).zip(&intervals) {
         t.rate_hz = if *span > 0 {
-            (t.messages.saturating_sub(1)) as f64 / (*span as f64 / 1e9)
+            *n as f64 / (*span as f64 / 1e9)
         } else {
             0.0
         };

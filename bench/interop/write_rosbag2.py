@@ -1,0 +1,183 @@
+#!/usr/bin/env python3
+"""Export poco episodes (as JSON) to a ROS 2 bag (MCAP storage, CDR) with the `rosbags` package.
+
+The bag is what a ROS 2 robot would record: every message is built from the ROS 2 Humble message
+definitions of rosbags' typestore and serialised to CDR by rosbags, independently of poco.
+
+    /robot/ee_pose          geometry_msgs/msg/PoseStamped    state pose
+    /robot/ee_target        geometry_msgs/msg/PoseStamped    action pose
+    /joint_states           sensor_msgs/msg/JointState       state gripper (joint "finger_joint")
+    /gripper/command        std_msgs/msg/Float32MultiArray   action gripper (element 0)
+    /camera/points          sensor_msgs/msg/PointCloud2      x, y, z float32 at offsets 4, 8, 12
+                                                             (an `intensity` first), point_step 20
+    /camera/image           sensor_msgs/msg/Image            bgr8
+    /tactile/{left,right}/image    sensor_msgs/msg/Image     rgb8 gel images
+    /tactile/{left,right}/markers  std_msgs/msg/Float32MultiArray [rows, cols, 4]
+
+Usage:
+    python write_rosbag2.py EPISODES.json OUT_BAG_DIR [--gap-s 2.0] [--drop-clouds E:S,...]
+        [--omit TOPIC@E] [--jitter-ms 3] [--repeat N]
+
+EPISODES.json: {"episodes": [{"dt": 0.1, "steps": [{"state_pos": [3], "state_quat": [x,y,z,w],
+"state_gripper": g, "action_pos": [3], "action_quat": [4], "action_gripper": g,
+"points": [[x,y,z],...], "rgb": {"width": w, "height": h, "data": [rgb bytes]},
+"tactile": [{"width": w, "height": h, "data": [rgb bytes]}, {...}],
+"markers": [{"rows": r, "cols": c, "values": [ref_u, ref_v, cur_u, cur_v, ...]}, {...}]}]}]}
+
+Episodes follow each other with a pause of --gap-s seconds. Header stamps are on the ticks (the
+camera and clouds --jitter-ms later); log times are 20 ms after the stamps (recording latency),
+except for Float32MultiArray, which has no header and is logged at its tick. --repeat N writes
+the episodes N times over (a large bag for the streaming measurement).
+
+Used by crates/import/tests/rosbag2.rs (through poco_data::testing::interop_python).
+"""
+
+import argparse
+import json
+import struct
+
+import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+TS = get_typestore(Stores.ROS2_HUMBLE)
+T = TS.types
+LATENCY_NS = 20_000_000
+
+
+def stamp(ns):
+    return T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def header(ns, frame):
+    return T["std_msgs/msg/Header"](stamp=stamp(ns), frame_id=frame)
+
+
+def pose(ns, pos, quat):
+    P = T["geometry_msgs/msg/Pose"]
+    return T["geometry_msgs/msg/PoseStamped"](
+        header=header(ns, "base_link"),
+        pose=P(
+            position=T["geometry_msgs/msg/Point"](x=pos[0], y=pos[1], z=pos[2]),
+            orientation=T["geometry_msgs/msg/Quaternion"](
+                x=quat[0], y=quat[1], z=quat[2], w=quat[3]
+            ),
+        ),
+    )
+
+
+def multi_array(values, dims):
+    L = T["std_msgs/msg/MultiArrayLayout"]
+    D = T["std_msgs/msg/MultiArrayDimension"]
+    stride = []
+    acc = 1
+    for d in reversed(dims):
+        acc *= d[1]
+        stride.append(acc)
+    stride.reverse()
+    return T["std_msgs/msg/Float32MultiArray"](
+        layout=L(dim=[D(label=l, size=s, stride=st) for (l, s), st in zip(dims, stride)], data_offset=0),
+        data=np.array(values, dtype=np.float32),
+    )
+
+
+def image(ns, frame, width, height, rgb, encoding):
+    px = np.array(rgb, dtype=np.uint8).reshape(height, width, 3)
+    if encoding == "bgr8":
+        px = px[:, :, ::-1]
+    return T["sensor_msgs/msg/Image"](
+        header=header(ns, frame), height=height, width=width, encoding=encoding,
+        is_bigendian=0, step=width * 3, data=np.ascontiguousarray(px).reshape(-1),
+    )
+
+
+def cloud(ns, points):
+    F = T["sensor_msgs/msg/PointField"]
+    fields = [
+        F(name="intensity", offset=0, datatype=7, count=1),
+        F(name="x", offset=4, datatype=7, count=1),
+        F(name="y", offset=8, datatype=7, count=1),
+        F(name="z", offset=12, datatype=7, count=1),
+    ]
+    step = 20  # 4 bytes of padding at the end
+    buf = bytearray()
+    for i, p in enumerate(points):
+        buf += struct.pack("<ffff", float(i), p[0], p[1], p[2]) + b"\0\0\0\0"
+    return T["sensor_msgs/msg/PointCloud2"](
+        header=header(ns, "camera"), height=1, width=len(points), fields=fields,
+        is_bigendian=False, point_step=step, row_step=step * len(points),
+        data=np.frombuffer(bytes(buf), dtype=np.uint8), is_dense=True,
+    )
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("episodes")
+    ap.add_argument("out")
+    ap.add_argument("--gap-s", type=float, default=2.0)
+    ap.add_argument("--jitter-ms", type=float, default=3.0)
+    ap.add_argument("--drop-clouds", default="")
+    ap.add_argument("--omit", default="")
+    ap.add_argument("--repeat", type=int, default=1)
+    a = ap.parse_args()
+    episodes = json.load(open(a.episodes))["episodes"] * a.repeat
+    drops = {tuple(int(x) for x in d.split(":")) for d in a.drop_clouds.split(",") if d}
+    omit = {}
+    if a.omit:
+        topic, e = a.omit.split("@")
+        omit[int(e)] = topic
+    jitter = int(a.jitter_ms * 1e6)
+
+    topics = {
+        "/robot/ee_pose": "geometry_msgs/msg/PoseStamped",
+        "/robot/ee_target": "geometry_msgs/msg/PoseStamped",
+        "/joint_states": "sensor_msgs/msg/JointState",
+        "/gripper/command": "std_msgs/msg/Float32MultiArray",
+        "/camera/points": "sensor_msgs/msg/PointCloud2",
+        "/camera/image": "sensor_msgs/msg/Image",
+        "/tactile/left/image": "sensor_msgs/msg/Image",
+        "/tactile/left/markers": "std_msgs/msg/Float32MultiArray",
+        "/tactile/right/image": "sensor_msgs/msg/Image",
+        "/tactile/right/markers": "std_msgs/msg/Float32MultiArray",
+    }
+    with Writer(a.out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {t: w.add_connection(t, ty, typestore=TS) for t, ty in topics.items()}
+
+        def put(topic, ns, msg, log_ns=None):
+            data = TS.serialize_cdr(msg, topics[topic])
+            w.write(conns[topic], ns + LATENCY_NS if log_ns is None else log_ns, data)
+
+        t0 = 1_700_000_000 * 1_000_000_000
+        for e, ep in enumerate(episodes):
+            dt = int(round(ep["dt"] * 1e9))
+            for s, st in enumerate(ep["steps"]):
+                ns = t0 + s * dt
+                msgs = []
+                msgs.append(("/robot/ee_pose", ns, pose(ns, st["state_pos"], st["state_quat"]), None))
+                msgs.append(("/robot/ee_target", ns, pose(ns, st["action_pos"], st["action_quat"]), None))
+                js = T["sensor_msgs/msg/JointState"](
+                    header=header(ns, ""), name=["wrist_joint", "finger_joint"],
+                    position=np.array([0.5, st["state_gripper"]], dtype=np.float64),
+                    velocity=np.zeros(2), effort=np.zeros(0),
+                )
+                msgs.append(("/joint_states", ns, js, None))
+                msgs.append(("/gripper/command", ns, multi_array([st["action_gripper"]], [("g", 1)]), ns))
+                if (e, s) not in drops:
+                    msgs.append(("/camera/points", ns + jitter, cloud(ns + jitter, st["points"]), None))
+                r = st["rgb"]
+                msgs.append(("/camera/image", ns + jitter,
+                             image(ns + jitter, "camera", r["width"], r["height"], r["data"], "bgr8"), None))
+                for side, tac, mk in zip(["left", "right"], st["tactile"], st["markers"]):
+                    msgs.append((f"/tactile/{side}/image", ns,
+                                 image(ns, f"gel_{side}", tac["width"], tac["height"], tac["data"], "rgb8"), None))
+                    msgs.append((f"/tactile/{side}/markers", ns, multi_array(
+                        mk["values"], [("rows", mk["rows"]), ("cols", mk["cols"]), ("uv", 4)]), ns))
+                for topic, ns_, msg, log in msgs:
+                    if omit.get(e) == topic:
+                        continue
+                    put(topic, ns_, msg, log)
+            t0 += (len(ep["steps"]) - 1) * dt + int(a.gap_s * 1e9)
+
+
+if __name__ == "__main__":
+    main()

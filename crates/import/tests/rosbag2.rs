@@ -1,0 +1,415 @@
+//! `poco import rosbag2` against bags written by the Python `rosbags` package
+//! (bench/interop/write_rosbag2.py): a poco episode exported as a bag, imported, compared field
+//! by field; alignment, the sync report, episode splitting, and refusals.
+//!
+//! Python comes from `poco_data::testing::interop_python` (docs/data.md, "Interop tests"): a
+//! missing interpreter or package fails the test; only `POCO_SKIP_INTEROP=1` skips it.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use poco_data::testing::{SyntheticSpec, interop_python, synthetic_episode_with};
+use poco_data::{CameraResolution, Episode, EpisodeReader};
+use poco_import::rosbag2::{RosbagImportOptions, RosbagMapping, SyncReport, import_rosbag2};
+use serde_json::json;
+
+fn python() -> Option<PathBuf> {
+    interop_python(&["rosbags.rosbag2", "rosbags.typesys", "numpy"])
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A poco episode with physically valid rotations and 8-bit tactile values (what a bag can
+/// carry exactly): synthetic point clouds, images and markers, poses from known quaternions.
+fn episode(seed: u64, steps: usize) -> (Episode, Vec<[[f64; 4]; 2]>) {
+    let spec = SyntheticSpec {
+        num_points: 12,
+        point_colors: false,
+        cameras: Some(CameraResolution {
+            width: 5,
+            height: 4,
+        }),
+        ..SyntheticSpec::default()
+    };
+    let mut e = synthetic_episode_with(&spec, seed, steps);
+    let mut quats = Vec::new();
+    for (i, step) in e.steps.iter_mut().enumerate() {
+        let o = &mut step.observation;
+        o.rgb_wrist = None;
+        for r in [&mut o.tactile.left, &mut o.tactile.right] {
+            for v in &mut r.image.data {
+                *v = (*v * 255.0).round() / 255.0;
+            }
+        }
+        let qs = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.1 * i as f64 + seed as f64);
+        let qa = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2 * i as f64 - 0.3);
+        o.state.ee_rotation_6d = poco_types::rotation::quat_to_6d(&qs).map(|v| v as f32);
+        step.action.ee_rotation_6d = poco_types::rotation::quat_to_6d(&qa).map(|v| v as f32);
+        o.state.ee_position = [0.1 * i as f32, -0.2, 0.3 + seed as f32];
+        step.action.ee_position = [0.1 * i as f32 + 0.01, -0.19, 0.31];
+        o.state.gripper_opening = 0.04 - 0.001 * i as f32;
+        step.action.gripper = (i % 2) as f32 * 0.75;
+        let xyzw = |q: &UnitQuaternion<f64>| [q.i, q.j, q.k, q.w];
+        quats.push([xyzw(&qs), xyzw(&qa)]);
+    }
+    e.meta.sensors.rgb_wrist = None;
+    (e, quats)
+}
+
+fn episode_json(e: &Episode, quats: &[[[f64; 4]; 2]]) -> serde_json::Value {
+    let interleave = |img: &poco_types::TactileImage| -> Vec<u8> {
+        let plane = img.width * img.height;
+        (0..plane)
+            .flat_map(|i| (0..3).map(move |c| (img.data[c * plane + i] * 255.0).round() as u8))
+            .collect()
+    };
+    let steps: Vec<_> = e
+        .steps
+        .iter()
+        .zip(quats)
+        .map(|(s, q)| {
+            let o = &s.observation;
+            let rgb = o.rgb_front.as_ref().unwrap();
+            let tactile: Vec<_> = [&o.tactile.left, &o.tactile.right]
+                .iter()
+                .map(|r| json!({"width": r.image.width, "height": r.image.height, "data": interleave(&r.image)}))
+                .collect();
+            let markers: Vec<_> = [&o.tactile.left.markers, &o.tactile.right.markers]
+                .iter()
+                .map(|m| {
+                    let values: Vec<f32> = m.reference.iter().zip(&m.current).flat_map(|(r, c)| [r[0], r[1], c[0], c[1]]).collect();
+                    json!({"rows": m.rows, "cols": m.cols, "values": values})
+                })
+                .collect();
+            json!({
+                "state_pos": o.state.ee_position, "state_quat": q[0],
+                "state_gripper": o.state.gripper_opening,
+                "action_pos": s.action.ee_position, "action_quat": q[1],
+                "action_gripper": s.action.gripper,
+                "points": o.point_cloud.points,
+                "rgb": {"width": rgb.width, "height": rgb.height, "data": rgb.data},
+                "tactile": tactile,
+                "markers": markers,
+            })
+        })
+        .collect();
+    json!({"dt": 1.0 / e.meta.control_rate_hz, "steps": steps})
+}
+
+fn write_bag(
+    python: &Path,
+    dir: &Path,
+    name: &str,
+    episodes: &[serde_json::Value],
+    args: &[&str],
+) -> PathBuf {
+    let script =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/interop/write_rosbag2.py");
+    let json_path = dir.join(format!("{name}.json"));
+    std::fs::write(
+        &json_path,
+        serde_json::to_vec(&json!({"episodes": episodes})).unwrap(),
+    )
+    .unwrap();
+    let bag = dir.join(name);
+    let out = Command::new(python)
+        .arg(&script)
+        .arg(&json_path)
+        .arg(&bag)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    bag
+}
+
+const MAPPING: &str = r#"
+[episode]
+task = "bag-round-trip"
+expert = "teleop"
+control_rate_hz = 10.0
+
+[split]
+mode = "gap"
+gap_s = 1.0
+
+[align]
+mode = "nearest"
+tolerance_s = 0.02
+
+[state]
+pose = "/robot/ee_pose"
+gripper = { topic = "/joint_states", joint = "finger_joint" }
+
+[action]
+pose = "/robot/ee_target"
+gripper = { topic = "/gripper/command", index = 0 }
+
+[point_cloud]
+topic = "/camera/points"
+points = 12
+
+[rgb_front]
+topic = "/camera/image"
+
+[tactile]
+gel_width_mm = 18.0
+gel_height_mm = 14.0
+left_image = "/tactile/left/image"
+left_markers = "/tactile/left/markers"
+right_image = "/tactile/right/image"
+right_markers = "/tactile/right/markers"
+"#;
+
+fn import(bag: &Path, out: &Path, mapping: &str) -> poco_import::Result<SyncReport> {
+    import_rosbag2(&RosbagImportOptions {
+        bags: vec![bag.to_path_buf()],
+        mapping: RosbagMapping::from_toml(mapping, "mapping.toml").unwrap(),
+        out: out.to_path_buf(),
+        overwrite: false,
+    })
+}
+
+fn close6(a: [f32; 6], b: [f32; 6]) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6)
+}
+
+#[test]
+fn a_poco_episode_exported_as_a_bag_comes_back_field_by_field() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let originals: Vec<_> = (0..2).map(|s| episode(s, 6 + s as usize)).collect();
+    let json: Vec<_> = originals.iter().map(|(e, q)| episode_json(e, q)).collect();
+    let bag = write_bag(&python, dir.path(), "round_trip", &json, &[]);
+    let out = dir.path().join("imported.mcap");
+    let report = import(&bag, &out, MAPPING).unwrap();
+    println!("{report}");
+    assert_eq!(report.episodes.len(), 2);
+    assert_eq!(
+        report
+            .episodes
+            .iter()
+            .map(|e| (e.ticks, e.dropped_ticks, e.steps))
+            .collect::<Vec<_>>(),
+        [(6, 0, 6), (7, 0, 7)]
+    );
+    let cloud = report
+        .topics
+        .iter()
+        .find(|t| t.topic == "/camera/points")
+        .unwrap();
+    assert_eq!(cloud.messages, 13);
+    assert!((cloud.rate_hz - 10.0).abs() < 1e-6, "{}", cloud.rate_hz);
+    assert_eq!((cloud.gaps, cloud.out_of_tolerance_ticks), (0, 0));
+
+    let imported: Vec<_> = EpisodeReader::open(&out)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(imported.len(), 2);
+    for ((orig, _), got) in originals.iter().zip(&imported) {
+        assert_eq!(got.meta.task, "bag-round-trip");
+        assert_eq!(got.meta.sensors.num_points, 12);
+        assert_eq!(got.meta.sensors.tactile, orig.meta.sensors.tactile);
+        assert_eq!(got.meta.sensors.rgb_front, orig.meta.sensors.rgb_front);
+        assert!(
+            !got.meta.extra.contains_key("tactile"),
+            "real touch, not a placeholder"
+        );
+        assert_eq!(got.steps.len(), orig.steps.len());
+        for (i, (a, b)) in orig.steps.iter().zip(&got.steps).enumerate() {
+            let (oa, ob) = (&a.observation, &b.observation);
+            assert!(
+                (ob.time_s - i as f64 * 0.1).abs() < 1e-9,
+                "step {i} time {}",
+                ob.time_s
+            );
+            assert_eq!(ob.state.ee_position, oa.state.ee_position, "step {i}");
+            assert!(
+                close6(ob.state.ee_rotation_6d, oa.state.ee_rotation_6d),
+                "step {i}"
+            );
+            assert_eq!(ob.state.gripper_opening, oa.state.gripper_opening);
+            assert_eq!(b.action.ee_position, a.action.ee_position);
+            assert!(close6(b.action.ee_rotation_6d, a.action.ee_rotation_6d));
+            assert_eq!(b.action.gripper, a.action.gripper);
+            assert_eq!(
+                ob.point_cloud, oa.point_cloud,
+                "step {i}: points in order, bit-exact"
+            );
+            assert_eq!(ob.rgb_front, oa.rgb_front, "step {i}: bgr8 back to rgb");
+            assert_eq!(ob.tactile, oa.tactile, "step {i}: gel images and markers");
+        }
+    }
+    // Deterministic.
+    let again = dir.path().join("again.mcap");
+    import(&bag, &again, MAPPING).unwrap();
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
+}
+
+#[test]
+fn dropped_messages_and_latest_before_alignment_show_in_the_sync_report() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let (e, q) = episode(3, 10);
+    let bag = write_bag(
+        &python,
+        dir.path(),
+        "drops",
+        &[episode_json(&e, &q)],
+        &["--drop-clouds", "0:3,0:7"],
+    );
+    let out = dir.path().join("drops.mcap");
+    let report = import(&bag, &out, MAPPING).unwrap();
+    println!("{report}");
+    let cloud = report
+        .topics
+        .iter()
+        .find(|t| t.topic == "/camera/points")
+        .unwrap();
+    assert_eq!(cloud.messages, 8);
+    assert_eq!(cloud.out_of_tolerance_ticks, 2);
+    assert_eq!(
+        cloud.gaps, 2,
+        "two intervals of 0.2 s, longer than 1.5 × the median 0.1 s"
+    );
+    assert!((cloud.max_gap_s - 0.2).abs() < 1e-9);
+    assert_eq!(
+        (
+            report.episodes[0].ticks,
+            report.episodes[0].dropped_ticks,
+            report.episodes[0].steps
+        ),
+        (10, 2, 8)
+    );
+    let imported: Vec<_> = EpisodeReader::open(&out)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let times: Vec<f64> = imported[0]
+        .steps
+        .iter()
+        .map(|s| (s.observation.time_s * 10.0).round())
+        .collect();
+    assert_eq!(times, [0.0, 1.0, 2.0, 4.0, 5.0, 6.0, 8.0, 9.0]);
+
+    // latest_before: the clouds are stamped 3 ms after their tick, so each tick takes the
+    // previous one (100 − 3 ms earlier: out of a 20 ms tolerance) ...
+    let latest = MAPPING.replace("mode = \"nearest\"", "mode = \"latest_before\"");
+    let err = import(&bag, &dir.path().join("l.mcap"), &latest)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("all 9 ticks dropped"), "{err}");
+    // ... with 0.15 s the ticks after the two dropped clouds (0.197 s after the cloud before)
+    // are still dropped, and with 0.25 s every tick is served.
+    let report = import(
+        &bag,
+        &dir.path().join("l2.mcap"),
+        &latest.replace("tolerance_s = 0.02", "tolerance_s = 0.15"),
+    )
+    .unwrap();
+    assert_eq!(
+        (report.episodes[0].ticks, report.episodes[0].dropped_ticks),
+        (9, 2)
+    );
+    let report = import(
+        &bag,
+        &dir.path().join("l3.mcap"),
+        &latest.replace("tolerance_s = 0.02", "tolerance_s = 0.25"),
+    )
+    .unwrap();
+    assert_eq!(
+        (report.episodes[0].ticks, report.episodes[0].dropped_ticks),
+        (9, 0)
+    );
+    // Without [tactile], placeholder frames (and the episodes say so).
+    let untouched = &MAPPING[..MAPPING.find("[tactile]").unwrap()];
+    import(&bag, &dir.path().join("p.mcap"), untouched).unwrap();
+    let imported: Vec<_> = EpisodeReader::open(dir.path().join("p.mcap"))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(imported[0].meta.extra["tactile"], "placeholder");
+}
+
+#[test]
+fn missing_topics_wrong_types_and_bad_mappings_are_refused_by_name() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let eps: Vec<_> = (0..2)
+        .map(|s| {
+            let (e, q) = episode(s, 5);
+            episode_json(&e, &q)
+        })
+        .collect();
+    let bag = write_bag(
+        &python,
+        dir.path(),
+        "omit",
+        &eps,
+        &["--omit", "/gripper/command@1"],
+    );
+    let out = dir.path().join("omit.mcap");
+    let err = import(&bag, &out, MAPPING).unwrap_err().to_string();
+    assert!(
+        err.contains("/gripper/command: episode 1 of this bag has no message on this topic"),
+        "{err}"
+    );
+    assert!(!out.exists());
+
+    let bag = write_bag(&python, dir.path(), "ok", &eps[..1], &[]);
+    let wrong = MAPPING.replace("pose = \"/robot/ee_target\"", "pose = \"/joint_states\"");
+    let err = RosbagMapping::from_toml(&wrong, "m.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("m.toml: topic /joint_states is mapped both as"),
+        "{err}"
+    );
+    // A topic of another type than the mapping reads it as.
+    let untouched = &MAPPING[..MAPPING.find("[tactile]").unwrap()];
+    let wrong = untouched.replace(
+        "topic = \"/camera/image\"",
+        "topic = \"/tactile/left/markers\"",
+    );
+    let err = import(&bag, &dir.path().join("w.mcap"), &wrong)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("/tactile/left/markers: carries std_msgs/msg/Float32MultiArray but the mapping reads it as sensor_msgs/msg/Image"), "{err}");
+    let missing = MAPPING.replace("/camera/points", "/camera/depth_points");
+    let err = import(&bag, &dir.path().join("m.mcap"), &missing)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("/camera/depth_points: episode 0 of this bag has no message"),
+        "{err}"
+    );
+    let wrong_joint = MAPPING.replace("joint = \"finger_joint\"", "joint = \"thumb\"");
+    let err = import(&bag, &dir.path().join("j.mcap"), &wrong_joint)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(
+            "/joint_states: message 0: no joint `thumb` (joints: wrist_joint, finger_joint)"
+        ),
+        "{err}"
+    );
+    assert!(!dir.path().join("j.mcap").exists());
+
+    let err = RosbagMapping::from_toml(&MAPPING.replace("tolerance_s", "tolerence_s"), "m.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("unknown field `tolerence_s`"), "{err}");
+    let err = import(
+        &dir.path().join("nope"),
+        &dir.path().join("n.mcap"),
+        MAPPING,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("does not exist"), "{err}");
+}
