@@ -210,3 +210,111 @@ fn bad_input_exits_non_zero_naming_the_array_and_writes_nothing() {
         "{err}"
     );
 }
+
+const BAG_MAPPING: &str = r#"
+[episode]
+task = "bag"
+control_rate_hz = 10.0
+
+[split]
+mode = "gap"
+gap_s = 1.0
+
+[state]
+pose = "/robot/ee_pose"
+gripper = { topic = "/joint_states", joint = "finger_joint" }
+
+[action]
+pose = "/robot/ee_target"
+gripper = { topic = "/gripper/command", index = 0 }
+
+[point_cloud]
+topic = "/camera/points"
+points = 32
+
+[rgb_front]
+topic = "/camera/image"
+
+[tactile]
+gel_width_mm = 11.0
+gel_height_mm = 11.0
+left_image = "/tactile/left/image"
+left_markers = "/tactile/left/markers"
+right_image = "/tactile/right/image"
+right_markers = "/tactile/right/markers"
+"#;
+
+#[test]
+fn import_rosbag2_prints_the_sync_report_and_refuses_a_missing_topic() {
+    let Some(python) = poco_data::testing::interop_python(&["rosbags.rosbag2", "numpy"])
+        .unwrap_or_else(|e| panic!("{e}"))
+    else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let script =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/interop/write_rosbag2.py");
+    let bag = dir.path().join("demo_bag");
+    let out = Command::new(&python)
+        .arg(&script)
+        .args(["--synthetic", "2:5"])
+        .arg(&bag)
+        .args(["--cloud-points", "64", "--camera", "8x6", "--gel", "8x6"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mapping = dir.path().join("bag.toml");
+    std::fs::write(&mapping, BAG_MAPPING).unwrap();
+    let data = dir.path().join("bag.mcap");
+    let out = poco(&[
+        "import",
+        "rosbag2",
+        s(&bag),
+        "--mapping",
+        s(&mapping),
+        "--out",
+        s(&data),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("2 episodes, 10 steps"), "{stdout}");
+    assert!(
+        stdout.contains("/camera/points") && stdout.contains("out-of-tolerance"),
+        "{stdout}"
+    );
+    let out = poco(&["inspect", s(&data)]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("32 points x (x, y, z) f32"), "{text}");
+    assert!(text.contains("11x11 markers"), "{text}");
+
+    std::fs::write(
+        &mapping,
+        BAG_MAPPING.replace("/camera/image", "/camera/color"),
+    )
+    .unwrap();
+    let out = poco(&[
+        "import",
+        "rosbag2",
+        s(&bag),
+        "--mapping",
+        s(&mapping),
+        "--out",
+        s(&data),
+        "--overwrite",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("/camera/color: episode 0 of this bag has no message on this topic"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}

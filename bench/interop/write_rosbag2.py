@@ -17,6 +17,8 @@ definitions of rosbags' typestore and serialised to CDR by rosbags, independentl
 Usage:
     python write_rosbag2.py EPISODES.json OUT_BAG_DIR [--gap-s 2.0] [--drop-clouds E:S,...]
         [--omit TOPIC@E] [--jitter-ms 3] [--repeat N]
+    python write_rosbag2.py --synthetic EPISODES:STEPS OUT_BAG_DIR [--cloud-points 30000]
+        [--camera 320x240] [--gel 160x120]      # large generated bags (streaming measurement)
 
 EPISODES.json: {"episodes": [{"dt": 0.1, "steps": [{"state_pos": [3], "state_quat": [x,y,z,w],
 "state_gripper": g, "action_pos": [3], "action_quat": [4], "action_gripper": g,
@@ -27,14 +29,14 @@ EPISODES.json: {"episodes": [{"dt": 0.1, "steps": [{"state_pos": [3], "state_qua
 Episodes follow each other with a pause of --gap-s seconds. Header stamps are on the ticks (the
 camera and clouds --jitter-ms later); log times are 20 ms after the stamps (recording latency),
 except for Float32MultiArray, which has no header and is logged at its tick. --repeat N writes
-the episodes N times over (a large bag for the streaming measurement).
+the episodes N times over. --synthetic generates EPISODES episodes of STEPS steps of random
+content at the given sizes instead of reading JSON (docs/data.md, "Streaming").
 
 Used by crates/import/tests/rosbag2.rs (through poco_data::testing::interop_python).
 """
 
 import argparse
 import json
-import struct
 
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -100,14 +102,53 @@ def cloud(ns, points):
         F(name="z", offset=12, datatype=7, count=1),
     ]
     step = 20  # 4 bytes of padding at the end
-    buf = bytearray()
-    for i, p in enumerate(points):
-        buf += struct.pack("<ffff", float(i), p[0], p[1], p[2]) + b"\0\0\0\0"
+    pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    rec = np.zeros((len(pts), 5), dtype=np.float32)
+    rec[:, 0] = np.arange(len(pts), dtype=np.float32)
+    rec[:, 1:4] = pts
+    buf = rec.tobytes()
     return T["sensor_msgs/msg/PointCloud2"](
         header=header(ns, "camera"), height=1, width=len(points), fields=fields,
         is_bigendian=False, point_step=step, row_step=step * len(points),
-        data=np.frombuffer(bytes(buf), dtype=np.uint8), is_dense=True,
+        data=np.frombuffer(buf, dtype=np.uint8), is_dense=True,
     )
+
+
+class LazySteps:
+    """Steps generated on demand, so a large bag never sits in memory."""
+
+    def __init__(self, n, make):
+        self.n, self.make = n, make
+
+    def __len__(self):
+        return self.n
+
+    def __iter__(self):
+        return (self.make(i) for i in range(self.n))
+
+
+def synthetic(a):
+    n_episodes, n_steps = (int(x) for x in a.episodes.split(":"))
+    cw, ch = (int(x) for x in a.camera.split("x"))
+    gw, gh = (int(x) for x in a.gel.split("x"))
+    rng = np.random.default_rng(0)
+    rows, cols = 11, 11
+    ref = [(c + 0.5, r + 0.5) for r in range(rows) for c in range(cols)]
+
+    def step(i):
+        q = [0.0, 0.0, float(np.sin(0.01 * i)), float(np.cos(0.01 * i))]
+        markers = [v for (u, w) in ref for v in (u, w, u + 0.01, w)]
+        return {
+            "state_pos": [0.001 * i, 0.0, 0.3], "state_quat": q, "state_gripper": 0.04,
+            "action_pos": [0.001 * i + 0.001, 0.0, 0.3], "action_quat": q, "action_gripper": 0.5,
+            "points": rng.uniform(-0.5, 0.5, size=(a.cloud_points, 3)).astype(np.float32),
+            "rgb": {"width": cw, "height": ch, "data": rng.integers(0, 256, cw * ch * 3, dtype=np.uint8)},
+            "tactile": [{"width": gw, "height": gh, "data": rng.integers(0, 256, gw * gh * 3, dtype=np.uint8)}
+                        for _ in range(2)],
+            "markers": [{"rows": rows, "cols": cols, "values": markers} for _ in range(2)],
+        }
+
+    return [{"dt": 0.1, "steps": LazySteps(n_steps, step)} for _ in range(n_episodes)]
 
 
 def main():
@@ -119,8 +160,15 @@ def main():
     ap.add_argument("--drop-clouds", default="")
     ap.add_argument("--omit", default="")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--synthetic", action="store_true")
+    ap.add_argument("--cloud-points", type=int, default=30000)
+    ap.add_argument("--camera", default="320x240")
+    ap.add_argument("--gel", default="160x120")
     a = ap.parse_args()
-    episodes = json.load(open(a.episodes))["episodes"] * a.repeat
+    if a.synthetic:
+        episodes = synthetic(a)
+    else:
+        episodes = json.load(open(a.episodes))["episodes"] * a.repeat
     drops = {tuple(int(x) for x in d.split(":")) for d in a.drop_clouds.split(",") if d}
     omit = {}
     if a.omit:

@@ -1,10 +1,11 @@
-//! `poco import zarr` (and later `rosbag2`): other tools' data to poco episode files. Thin over
-//! poco-import.
+//! `poco import zarr` and `poco import rosbag2`: other tools' recordings to poco episode files.
+//! Thin over poco-import.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use poco_import::rosbag2::{RosbagImportOptions, RosbagMapping, import_rosbag2};
 use poco_import::zarr::{ZarrImportOptions, ZarrMapping, import_zarr};
 
 /// Import data recorded by other tools into a poco episode file.
@@ -19,6 +20,29 @@ enum ImportSource {
     /// A DP3 / Diffusion Policy replay buffer (zarr format 2: data/point_cloud, data/state,
     /// data/action, data/img, meta/episode_ends).
     Zarr(ZarrArgs),
+    /// ROS 2 bags (MCAP storage, CDR messages), aligned to the control ticks by header stamp;
+    /// prints the sync report.
+    Rosbag2(RosbagArgs),
+}
+
+#[derive(Args, Debug)]
+struct RosbagArgs {
+    /// The bags: rosbag2 directories or .mcap files (with `split.mode = "bag"`, one episode
+    /// each).
+    #[arg(required = true)]
+    bags: Vec<PathBuf>,
+    /// Mapping of topics to poco fields (TOML; docs/data.md, "Rosbag2 mapping").
+    #[arg(long, value_name = "FILE.toml")]
+    mapping: PathBuf,
+    /// Output poco episode file.
+    #[arg(long, value_name = "FILE.mcap")]
+    out: PathBuf,
+    /// Replace --out if it exists.
+    #[arg(long)]
+    overwrite: bool,
+    /// Print the sync report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -43,7 +67,25 @@ struct ZarrArgs {
 pub fn run(args: ImportArgs) -> Result<()> {
     match args.source {
         ImportSource::Zarr(args) => run_zarr(args),
+        ImportSource::Rosbag2(args) => run_rosbag2(args),
     }
+}
+
+fn run_rosbag2(args: RosbagArgs) -> Result<()> {
+    let mapping = RosbagMapping::from_file(&args.mapping)?;
+    let report = import_rosbag2(&RosbagImportOptions {
+        bags: args.bags.clone(),
+        mapping,
+        out: args.out.clone(),
+        overwrite: args.overwrite,
+    })
+    .with_context(|| format!("poco import rosbag2 --out {}", args.out.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
+    }
+    Ok(())
 }
 
 fn run_zarr(args: ZarrArgs) -> Result<()> {

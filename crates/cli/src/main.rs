@@ -71,7 +71,7 @@ enum Command {
     Collect(cli_data::CollectArgs),
     /// Record the pose estimator's data set in simulation (MCAP).
     CollectPose(cli_data::CollectPoseArgs),
-    /// Import other tools' recordings (DP3 / Diffusion Policy zarr) as poco episodes.
+    /// Import other tools' recordings (ROS 2 bags, DP3 / Diffusion Policy zarr) as poco episodes.
     Import(cli_import::ImportArgs),
     /// Show what is inside a poco MCAP file.
     Inspect(cli_data::InspectArgs),

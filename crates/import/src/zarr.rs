@@ -282,7 +282,7 @@ pub struct ArrayInfo {
     pub dtype: String,
     /// Its shape.
     pub shape: Vec<u64>,
-    /// Its compressor (`blosc`, `zstd`, or `none`).
+    /// Its compressor (`blosc/lz4`, `blosc/zstd`, `zstd`, or `none`).
     pub compressor: String,
 }
 
@@ -411,10 +411,14 @@ impl Store {
                 ),
             )
         })?;
-        let compressor = meta
-            .compressor
-            .as_ref()
-            .map_or_else(|| "none".to_string(), |c| c.id().to_string());
+        // `blosc/lz4`, `blosc/zstd`, `zstd`, `none`.
+        let compressor = meta.compressor.as_ref().map_or_else(
+            || "none".to_string(),
+            |c| match c.configuration().get("cname").and_then(|v| v.as_str()) {
+                Some(inner) => format!("{}/{inner}", c.id()),
+                None => c.id().to_string(),
+            },
+        );
         let shape = array.shape().to_vec();
         let info = ArrayInfo {
             name: name.to_string(),

@@ -121,9 +121,10 @@ fn imports_dp3_layout_field_by_field() {
         .iter()
         .map(|a| a.compressor.as_str())
         .collect();
-    assert!(
-        compressors.contains(&"blosc") && compressors.contains(&"zstd"),
-        "{compressors:?}"
+    assert_eq!(
+        compressors,
+        ["blosc/zstd", "blosc/zstd", "blosc/lz4", "blosc/lz4", "zstd"],
+        "episode ends, points, state, action, img as the script writes them"
     );
     assert!(
         report
