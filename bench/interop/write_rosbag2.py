@@ -10,13 +10,13 @@ definitions of rosbags' typestore and serialised to CDR by rosbags, independentl
     /gripper/command        std_msgs/msg/Float32MultiArray   action gripper (element 0)
     /camera/points          sensor_msgs/msg/PointCloud2      x, y, z float32 at offsets 4, 8, 12
                                                              (an `intensity` first), point_step 20
-    /camera/image           sensor_msgs/msg/Image            bgr8
+    /camera/image           sensor_msgs/msg/Image            bgr8 (--png-camera: CompressedImage, png)
     /tactile/{left,right}/image    sensor_msgs/msg/Image     rgb8 gel images
     /tactile/{left,right}/markers  std_msgs/msg/Float32MultiArray [rows, cols, 4]
 
 Usage:
     python write_rosbag2.py EPISODES.json OUT_BAG_DIR [--gap-s 2.0] [--drop-clouds E:S,...]
-        [--omit TOPIC@E] [--jitter-ms 3] [--repeat N]
+        [--omit TOPIC@E] [--jitter-ms 3] [--repeat N] [--png-camera]
     python write_rosbag2.py --synthetic EPISODES:STEPS OUT_BAG_DIR [--cloud-points 30000]
         [--camera 320x240] [--gel 160x120]      # large generated bags (streaming measurement)
 
@@ -37,6 +37,8 @@ Used by crates/import/tests/rosbag2.rs (through poco_data::testing::interop_pyth
 
 import argparse
 import json
+import struct
+import zlib
 
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -90,6 +92,27 @@ def image(ns, frame, width, height, rgb, encoding):
     return T["sensor_msgs/msg/Image"](
         header=header(ns, frame), height=height, width=width, encoding=encoding,
         is_bigendian=0, step=width * 3, data=np.ascontiguousarray(px).reshape(-1),
+    )
+
+
+def png_bytes(width, height, rgb):
+    """A plain 8-bit RGB PNG (zlib from the standard library; any PNG reader decodes it)."""
+    px = np.asarray(rgb, dtype=np.uint8).reshape(height, width * 3)
+    raw = b"".join(b"\x00" + row.tobytes() for row in px)
+
+    def chunk(kind, body):
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw))
+            + chunk(b"IEND", b""))
+
+
+def compressed_png(ns, frame, width, height, rgb):
+    return T["sensor_msgs/msg/CompressedImage"](
+        header=header(ns, frame), format="png",
+        data=np.frombuffer(png_bytes(width, height, rgb), dtype=np.uint8),
     )
 
 
@@ -161,6 +184,8 @@ def main():
     ap.add_argument("--omit", default="")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--synthetic", action="store_true")
+    ap.add_argument("--png-camera", action="store_true",
+                    help="/camera/image as sensor_msgs/msg/CompressedImage (png)")
     ap.add_argument("--cloud-points", type=int, default=30000)
     ap.add_argument("--camera", default="320x240")
     ap.add_argument("--gel", default="160x120")
@@ -182,7 +207,7 @@ def main():
         "/joint_states": "sensor_msgs/msg/JointState",
         "/gripper/command": "std_msgs/msg/Float32MultiArray",
         "/camera/points": "sensor_msgs/msg/PointCloud2",
-        "/camera/image": "sensor_msgs/msg/Image",
+        "/camera/image": "sensor_msgs/msg/CompressedImage" if a.png_camera else "sensor_msgs/msg/Image",
         "/tactile/left/image": "sensor_msgs/msg/Image",
         "/tactile/left/markers": "std_msgs/msg/Float32MultiArray",
         "/tactile/right/image": "sensor_msgs/msg/Image",
@@ -213,8 +238,11 @@ def main():
                 if (e, s) not in drops:
                     msgs.append(("/camera/points", ns + jitter, cloud(ns + jitter, st["points"]), None))
                 r = st["rgb"]
-                msgs.append(("/camera/image", ns + jitter,
-                             image(ns + jitter, "camera", r["width"], r["height"], r["data"], "bgr8"), None))
+                if a.png_camera:
+                    cam = compressed_png(ns + jitter, "camera", r["width"], r["height"], r["data"])
+                else:
+                    cam = image(ns + jitter, "camera", r["width"], r["height"], r["data"], "bgr8")
+                msgs.append(("/camera/image", ns + jitter, cam, None))
                 for side, tac, mk in zip(["left", "right"], st["tactile"], st["markers"]):
                     msgs.append((f"/tactile/{side}/image", ns,
                                  image(ns, f"gel_{side}", tac["width"], tac["height"], tac["data"], "rgb8"), None))

@@ -253,6 +253,24 @@ pub(crate) fn image(data: &[u8]) -> Result<Image<'_>, String> {
     })
 }
 
+/// `sensor_msgs/msg/CompressedImage`.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct CompressedImage<'a> {
+    pub format: String,
+    pub data: &'a [u8],
+}
+
+pub(crate) fn compressed_image(data: &[u8]) -> Result<CompressedImage<'_>, String> {
+    let mut c = Cdr::new(data)?;
+    let _header = c.header()?;
+    let format = c.string()?;
+    let bytes = c.bytes()?;
+    Ok(CompressedImage {
+        format,
+        data: bytes,
+    })
+}
+
 /// One `sensor_msgs/msg/PointField`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub(crate) struct PointField {
@@ -397,7 +415,7 @@ mod tests {
             Self(vec![0, 1, 0, 0])
         }
         fn align(&mut self, n: usize) {
-            while (self.0.len() - 4) % n != 0 {
+            while !(self.0.len() - 4).is_multiple_of(n) {
                 self.0.push(0);
             }
         }

@@ -16,8 +16,8 @@
 //! Read message types: `geometry_msgs/msg/PoseStamped` (end-effector pose, state and action),
 //! `sensor_msgs/msg/JointState` (a gripper joint by name), `std_msgs/msg/Float32MultiArray`
 //! (a gripper value by index; tactile markers), `sensor_msgs/msg/PointCloud2` (float32 x, y, z at
-//! any offsets, optional packed `rgb`), `sensor_msgs/msg/Image` (`rgb8`, `bgr8`, `mono8`; cameras
-//! and tactile gel images).
+//! any offsets, optional packed `rgb`), `sensor_msgs/msg/Image` (`rgb8`, `bgr8`, `mono8`) and
+//! `sensor_msgs/msg/CompressedImage` (jpeg, png) for cameras and tactile gel images.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -363,6 +363,7 @@ const JOINTS: &str = "sensor_msgs/msg/JointState";
 const ARRAY: &str = "std_msgs/msg/Float32MultiArray";
 const CLOUD: &str = "sensor_msgs/msg/PointCloud2";
 const IMAGE: &str = "sensor_msgs/msg/Image";
+const COMPRESSED: &str = "sensor_msgs/msg/CompressedImage";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Field {
@@ -637,7 +638,9 @@ fn scan(
                 return Ok(());
             };
             let role = &roles[i];
-            if m.schema != role.msg_type {
+            // An image topic may carry raw or compressed images.
+            let compressed_ok = role.msg_type == IMAGE && m.schema == COMPRESSED;
+            if m.schema != role.msg_type && !compressed_ok {
                 return Err(input(
                     bag,
                     m.topic,
@@ -775,12 +778,14 @@ enum Value {
     Markers(MarkerField),
 }
 
+#[allow(clippy::too_many_arguments)]
 fn decode(
     bag: &Path,
     role: &TopicRole,
     field: Field,
     m: &RosbagMapping,
     frame: &Isometry3<f64>,
+    schema: &str,
     data: &[u8],
     seq: usize,
 ) -> Result<Value> {
@@ -890,13 +895,9 @@ fn decode(
             };
             Value::Cloud(cloud, padded)
         }
-        Field::RgbFront | Field::RgbWrist => {
-            let img = cdr::image(data).map_err(err)?;
-            Value::Rgb(rgb_of(&img).map_err(err)?)
-        }
+        Field::RgbFront | Field::RgbWrist => Value::Rgb(any_image(schema, data).map_err(err)?),
         Field::TactileImage(_) => {
-            let img = cdr::image(data).map_err(err)?;
-            let rgb = rgb_of(&img).map_err(err)?;
+            let rgb = any_image(schema, data).map_err(err)?;
             let plane = rgb.width * rgb.height;
             let mut values = vec![0.0f32; 3 * plane];
             for (i, px) in rgb.data.chunks_exact(3).enumerate() {
@@ -936,6 +937,40 @@ fn decode(
                 current: v.chunks_exact(4).map(|c| [c[2], c[3]]).collect(),
             })
         }
+    })
+}
+
+/// A raw (`sensor_msgs/msg/Image`) or compressed (`sensor_msgs/msg/CompressedImage`, jpeg or
+/// png) image as RGB bytes.
+fn any_image(schema: &str, data: &[u8]) -> Result<RgbImage, String> {
+    if schema != COMPRESSED {
+        return rgb_of(&cdr::image(data)?);
+    }
+    let c = cdr::compressed_image(data)?;
+    // `format` is "jpeg", "png", or image_transport's "bgr8; jpeg compressed bgr8": the
+    // compressed stream itself says its colour order, so only the codec matters.
+    let lower = c.format.to_ascii_lowercase();
+    let codec = if lower.contains("jpeg") || lower.contains("jpg") {
+        image::ImageFormat::Jpeg
+    } else if lower.contains("png") {
+        image::ImageFormat::Png
+    } else {
+        return Err(format!(
+            "compressed image format `{}` is not read (jpeg, png)",
+            c.format
+        ));
+    };
+    let decoded = image::load_from_memory_with_format(c.data, codec)
+        .map_err(|e| format!("cannot decode the {} image: {e}", c.format))?
+        .to_rgb8();
+    let (w, h) = decoded.dimensions();
+    if w == 0 || h == 0 {
+        return Err("image is empty".into());
+    }
+    Ok(RgbImage {
+        width: w as usize,
+        height: h as usize,
+        data: decoded.into_raw(),
     })
 }
 
@@ -1210,7 +1245,9 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
                 let values: Vec<(Field, Value)> = role
                     .fields
                     .iter()
-                    .map(|&f| decode(bag, role, f, m, &frame, msg.data, seq).map(|v| (f, v)))
+                    .map(|&f| {
+                        decode(bag, role, f, m, &frame, msg.schema, msg.data, seq).map(|v| (f, v))
+                    })
                     .collect::<Result<_>>()?;
                 for (e, s) in targets {
                     let steps = slots.entry(e).or_insert_with(|| {
@@ -1404,4 +1441,56 @@ fn build_episode(
         },
         steps: out,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A little-endian CDR `CompressedImage` around `bytes`.
+    fn compressed(format: &str, bytes: &[u8]) -> Vec<u8> {
+        let mut m = vec![0, 1, 0, 0];
+        let string = |m: &mut Vec<u8>, s: &str| {
+            while !(m.len() - 4).is_multiple_of(4) {
+                m.push(0);
+            }
+            m.extend((s.len() as u32 + 1).to_le_bytes());
+            m.extend(s.as_bytes());
+            m.push(0);
+        };
+        m.extend(7i32.to_le_bytes());
+        m.extend(9u32.to_le_bytes());
+        string(&mut m, "camera");
+        string(&mut m, format);
+        while !(m.len() - 4).is_multiple_of(4) {
+            m.push(0);
+        }
+        m.extend((bytes.len() as u32).to_le_bytes());
+        m.extend(bytes);
+        m
+    }
+
+    #[test]
+    fn jpeg_compressed_images_decode_to_rgb() {
+        // A flat colour survives JPEG up to rounding.
+        let (w, h) = (16u32, 8u32);
+        let img = image::RgbImage::from_pixel(w, h, image::Rgb([200, 40, 90]));
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95)
+            .encode_image(&img)
+            .unwrap();
+        let msg = compressed("bgr8; jpeg compressed bgr8", &jpeg);
+        assert_eq!(cdr::header_stamp(&msg).unwrap(), 7_000_000_009);
+        let rgb = any_image(COMPRESSED, &msg).unwrap();
+        assert_eq!((rgb.width, rgb.height), (16, 8));
+        for px in rgb.data.chunks_exact(3) {
+            for (got, want) in px.iter().zip([200u8, 40, 90]) {
+                assert!(got.abs_diff(want) <= 3, "{px:?}");
+            }
+        }
+        let e = any_image(COMPRESSED, &compressed("tiff", &jpeg)).unwrap_err();
+        assert!(e.contains("format `tiff` is not read"), "{e}");
+        let e = any_image(COMPRESSED, &compressed("jpeg", &jpeg[..40])).unwrap_err();
+        assert!(e.contains("cannot decode the jpeg image"), "{e}");
+    }
 }

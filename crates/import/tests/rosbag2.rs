@@ -245,6 +245,21 @@ fn a_poco_episode_exported_as_a_bag_comes_back_field_by_field() {
             assert_eq!(ob.tactile, oa.tactile, "step {i}: gel images and markers");
         }
     }
+    // The camera as sensor_msgs/msg/CompressedImage (png): the same pixels.
+    let png_bag = write_bag(&python, dir.path(), "png", &json, &["--png-camera"]);
+    let png_out = dir.path().join("png.mcap");
+    import(&png_bag, &png_out, MAPPING).unwrap();
+    let from_png: Vec<_> = EpisodeReader::open(&png_out)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    for (a, b) in imported
+        .iter()
+        .flat_map(|e| &e.steps)
+        .zip(from_png.iter().flat_map(|e| &e.steps))
+    {
+        assert_eq!(a.observation.rgb_front, b.observation.rgb_front);
+    }
     // Deterministic.
     let again = dir.path().join("again.mcap");
     import(&bag, &again, MAPPING).unwrap();
