@@ -452,6 +452,90 @@ mod tests {
         assert_eq!(header_stamp(&w.0).unwrap(), 5_000_000_250);
     }
 
+    /// Decodes `data` as every type the importer reads, as the importer does (points read
+    /// through `point_count` and `float_field`): may fail, must not panic.
+    fn decode_all(data: &[u8]) {
+        let _ = header_stamp(data);
+        let _ = pose_stamped(data);
+        let _ = joint_state(data);
+        let _ = image(data);
+        let _ = compressed_image(data);
+        let _ = float32_multi_array(data);
+        if let Ok(pc) = point_cloud2(data)
+            && let Ok(n) = pc.point_count()
+        {
+            for name in ["x", "y", "z", "rgb"] {
+                if let Ok(Some(o)) = pc.float_field(name) {
+                    for i in 0..n.min(64) {
+                        let _ = pc.float_at(i, o);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn mutated_messages_never_panic() {
+        // A valid PointCloud2 (2 × 2 points, x y z at 0 4 8, step 16), JointState and
+        // Float32MultiArray, then 20 000 mutations each: byte flips, truncations, u32 fields
+        // overwritten with extreme values.
+        let mut cloud = W::new();
+        cloud.u32(1).u32(2).string("cam").u32(2).u32(2).u32(3);
+        for (k, name) in ["x", "y", "z"].iter().enumerate() {
+            cloud.string(name).u32(4 * k as u32);
+            cloud.0.push(7);
+            cloud.u32(1);
+        }
+        cloud.0.push(0);
+        cloud.u32(16).u32(32).u32(64);
+        cloud.0.extend((0..64).map(|i| i as u8));
+        cloud.0.push(1);
+        let mut joints = W::new();
+        joints
+            .u32(1)
+            .u32(2)
+            .string("")
+            .u32(2)
+            .string("a")
+            .string("b");
+        joints.u32(2).f64(0.5).f64(0.25).u32(0).u32(0);
+        let mut array = W::new();
+        array.u32(1).string("n").u32(3).u32(3).u32(0).u32(3);
+        array.0.extend([0u8; 12]);
+        let pc = point_cloud2(&cloud.0).unwrap();
+        assert_eq!(pc.point_count(), Ok(4));
+        assert_eq!(pc.float_field("z"), Ok(Some(8)));
+        assert_eq!(joint_state(&joints.0).unwrap().position, [0.5, 0.25]);
+        assert_eq!(float32_multi_array(&array.0).unwrap().data, [0.0; 3]);
+        for base in [cloud.0, joints.0, array.0] {
+            decode_all(&base);
+            let mut state = 0x9E37_79B9_7F4A_7C15u64;
+            let mut next = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            };
+            for _ in 0..20_000 {
+                let mut m = base.clone();
+                match next() % 3 {
+                    0 => {
+                        let i = (next() as usize) % m.len();
+                        m[i] ^= 1 << (next() % 8);
+                    }
+                    1 => m.truncate((next() as usize) % m.len()),
+                    _ => {
+                        let i = 4 + (next() as usize) % (m.len() - 8) / 4 * 4;
+                        let v =
+                            [0u32, 1, 0xFFFF_FFFF, 0x8000_0000, 0x0001_0000][next() as usize % 5];
+                        m[i..i + 4].copy_from_slice(&v.to_le_bytes());
+                    }
+                }
+                decode_all(&m);
+            }
+        }
+    }
+
     #[test]
     fn truncated_and_damaged_messages_are_errors() {
         let mut w = W::new();
