@@ -16,7 +16,7 @@ definitions of rosbags' typestore and serialised to CDR by rosbags, independentl
 
 Usage:
     python write_rosbag2.py EPISODES.json OUT_BAG_DIR [--gap-s 2.0] [--drop-clouds E:S,...]
-        [--omit TOPIC@E] [--jitter-ms 3] [--repeat N] [--png-camera]
+        [--omit TOPIC@E] [--jitter-ms 3] [--repeat N] [--png-camera] [--marker-topic]
     python write_rosbag2.py --synthetic EPISODES:STEPS OUT_BAG_DIR [--cloud-points 30000]
         [--camera 320x240] [--gel 160x120]      # large generated bags (streaming measurement)
 
@@ -184,6 +184,8 @@ def main():
     ap.add_argument("--omit", default="")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--synthetic", action="store_true")
+    ap.add_argument("--marker-topic", action="store_true",
+                    help="a std_msgs/msg/String on /episode/start at each episode's first tick")
     ap.add_argument("--png-camera", action="store_true",
                     help="/camera/image as sensor_msgs/msg/CompressedImage (png)")
     ap.add_argument("--cloud-points", type=int, default=30000)
@@ -213,6 +215,8 @@ def main():
         "/tactile/right/image": "sensor_msgs/msg/Image",
         "/tactile/right/markers": "std_msgs/msg/Float32MultiArray",
     }
+    if a.marker_topic:
+        topics["/episode/start"] = "std_msgs/msg/String"
     with Writer(a.out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {t: w.add_connection(t, ty, typestore=TS) for t, ty in topics.items()}
 
@@ -223,6 +227,8 @@ def main():
         t0 = 1_700_000_000 * 1_000_000_000
         for e, ep in enumerate(episodes):
             dt = int(round(ep["dt"] * 1e9))
+            if a.marker_topic:
+                put("/episode/start", t0, T["std_msgs/msg/String"](data=f"episode {e}"), t0)
             for s, st in enumerate(ep["steps"]):
                 ns = t0 + s * dt
                 msgs = []

@@ -85,7 +85,8 @@ pub enum SplitMode {
     Bag,
     /// A new episode starts where the state pose topic pauses longer than `gap_s`.
     Gap,
-    /// A new episode starts at each message on `topic` (any type; its log time counts).
+    /// A new episode starts at each message on `topic` (any type; its log time counts) and
+    /// holds the messages stamped from there until the next one.
     Topic,
 }
 
@@ -1093,10 +1094,13 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
         )?;
         let mut plans = Vec::new();
         for (e, (a, z)) in spans(bag, m, &stamps)?.into_iter().enumerate() {
-            let slack = if m.split.mode == SplitMode::Bag {
-                0
-            } else {
+            // Gap episodes are delimited by the state pose's stamps: other topics' messages
+            // within the tolerance outside still belong to them. Marker episodes end where the
+            // next marker is, exactly.
+            let slack = if m.split.mode == SplitMode::Gap {
                 tol_ns
+            } else {
+                0
             };
             let inside: Vec<&[(i64, usize)]> = stamps
                 .per_topic

@@ -428,3 +428,68 @@ fn missing_topics_wrong_types_and_bad_mappings_are_refused_by_name() {
     .to_string();
     assert!(err.contains("does not exist"), "{err}");
 }
+
+#[test]
+fn episodes_split_by_bag_by_gap_and_by_a_marker_topic() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let eps: Vec<_> = (0..3)
+        .map(|s| {
+            let (e, q) = episode(s, 4 + s as usize);
+            episode_json(&e, &q)
+        })
+        .collect();
+    let lengths = |out: &Path| -> Vec<usize> {
+        EpisodeReader::open(out)
+            .unwrap()
+            .map(|e| e.unwrap().steps.len())
+            .collect()
+    };
+    // One bag per episode: a bag directory and a bag's .mcap file.
+    let a = write_bag(&python, dir.path(), "a", &eps[..1], &[]);
+    let b = write_bag(&python, dir.path(), "b", &eps[1..2], &[]);
+    let per_bag = MAPPING.replace("mode = \"gap\"", "mode = \"bag\"");
+    let out = dir.path().join("bags.mcap");
+    import_rosbag2(&RosbagImportOptions {
+        bags: vec![a.clone(), b.join("b.mcap")],
+        mapping: RosbagMapping::from_toml(&per_bag, "m.toml").unwrap(),
+        out: out.clone(),
+        overwrite: false,
+    })
+    .unwrap();
+    assert_eq!(lengths(&out), [4, 5]);
+    // A gap of 2 s between episodes: split by a 1 s gap, not by a 3 s one.
+    let three = write_bag(&python, dir.path(), "three", &eps, &["--marker-topic"]);
+    let out = dir.path().join("gap.mcap");
+    import(&three, &out, MAPPING).unwrap();
+    assert_eq!(lengths(&out), [4, 5, 6]);
+    // With a 3 s gap the three are one episode whose ticks in the two 2 s pauses are dropped:
+    // 4 + 19 + 5 + 19 + 6 ticks, 38 dropped.
+    let report = import(
+        &three,
+        &dir.path().join("g3.mcap"),
+        &MAPPING.replace("gap_s = 1.0", "gap_s = 3.0"),
+    )
+    .unwrap();
+    assert_eq!(report.episodes.len(), 1);
+    let e = &report.episodes[0];
+    assert_eq!((e.ticks, e.dropped_ticks, e.steps), (53, 38, 15));
+    let pose = &report.topics[0];
+    assert_eq!((pose.topic.as_str(), pose.gaps), ("/robot/ee_pose", 2));
+    assert!((pose.max_gap_s - 2.0).abs() < 1e-9, "{}", pose.max_gap_s);
+    // A marker topic (std_msgs/msg/String on /episode/start) starts each episode.
+    let by_topic = MAPPING.replace(
+        "mode = \"gap\"\ngap_s = 1.0",
+        "mode = \"topic\"\ntopic = \"/episode/start\"",
+    );
+    let out = dir.path().join("topic.mcap");
+    import(&three, &out, &by_topic).unwrap();
+    assert_eq!(lengths(&out), [4, 5, 6]);
+    let err = import(&a, &dir.path().join("t.mcap"), &by_topic)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("/episode/start: split.topic has no messages"),
+        "{err}"
+    );
+}
