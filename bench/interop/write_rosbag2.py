@@ -17,6 +17,7 @@ definitions of rosbags' typestore and serialised to CDR by rosbags, independentl
 Usage:
     python write_rosbag2.py EPISODES.json OUT_BAG_DIR [--gap-s 2.0] [--drop-clouds E:S,...]
         [--omit TOPIC@E] [--jitter-ms 3] [--repeat N] [--png-camera] [--marker-topic]
+        [--cloud-markers full|current]
     python write_rosbag2.py --synthetic EPISODES:STEPS OUT_BAG_DIR [--cloud-points 30000]
         [--camera 320x240] [--gel 160x120]      # large generated bags (streaming measurement)
 
@@ -116,6 +117,22 @@ def compressed_png(ns, frame, width, height, rgb):
     )
 
 
+def marker_cloud(ns, frame, rows, cols, values, with_reference):
+    """Markers as an organized PointCloud2: float32 x, y (current u, v) and x0, y0 (reference)."""
+    F = T["sensor_msgs/msg/PointField"]
+    v = np.asarray(values, dtype=np.float32).reshape(rows * cols, 4)
+    cols_ = [v[:, 2], v[:, 3]] + ([v[:, 0], v[:, 1]] if with_reference else [])
+    names = ["x", "y"] + (["x0", "y0"] if with_reference else [])
+    rec = np.stack(cols_, axis=1).astype(np.float32)
+    step = 4 * len(names)
+    return T["sensor_msgs/msg/PointCloud2"](
+        header=header(ns, frame), height=rows, width=cols,
+        fields=[F(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate(names)],
+        is_bigendian=False, point_step=step, row_step=step * cols,
+        data=np.frombuffer(rec.tobytes(), dtype=np.uint8), is_dense=True,
+    )
+
+
 def cloud(ns, points):
     F = T["sensor_msgs/msg/PointField"]
     fields = [
@@ -186,6 +203,8 @@ def main():
     ap.add_argument("--synthetic", action="store_true")
     ap.add_argument("--marker-topic", action="store_true",
                     help="a std_msgs/msg/String on /episode/start at each episode's first tick")
+    ap.add_argument("--cloud-markers", choices=["full", "current"],
+                    help="markers as PointCloud2: x, y, x0, y0 (full) or x, y only (current)")
     ap.add_argument("--png-camera", action="store_true",
                     help="/camera/image as sensor_msgs/msg/CompressedImage (png)")
     ap.add_argument("--cloud-points", type=int, default=30000)
@@ -217,6 +236,9 @@ def main():
     }
     if a.marker_topic:
         topics["/episode/start"] = "std_msgs/msg/String"
+    if a.cloud_markers:
+        for side in ["left", "right"]:
+            topics[f"/tactile/{side}/markers"] = "sensor_msgs/msg/PointCloud2"
     with Writer(a.out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {t: w.add_connection(t, ty, typestore=TS) for t, ty in topics.items()}
 
@@ -252,8 +274,13 @@ def main():
                 for side, tac, mk in zip(["left", "right"], st["tactile"], st["markers"]):
                     msgs.append((f"/tactile/{side}/image", ns,
                                  image(ns, f"gel_{side}", tac["width"], tac["height"], tac["data"], "rgb8"), None))
-                    msgs.append((f"/tactile/{side}/markers", ns, multi_array(
-                        mk["values"], [("rows", mk["rows"]), ("cols", mk["cols"]), ("uv", 4)]), ns))
+                    if a.cloud_markers:
+                        mc = marker_cloud(ns, f"gel_{side}", mk["rows"], mk["cols"], mk["values"],
+                                          a.cloud_markers == "full")
+                        msgs.append((f"/tactile/{side}/markers", ns, mc, None))
+                    else:
+                        msgs.append((f"/tactile/{side}/markers", ns, multi_array(
+                            mk["values"], [("rows", mk["rows"]), ("cols", mk["cols"]), ("uv", 4)]), ns))
                 for topic, ns_, msg, log in msgs:
                     if omit.get(e) == topic:
                         continue

@@ -209,8 +209,11 @@ pub struct TactileMap {
     pub gel_height_mm: f32,
     /// Left gel image (`sensor_msgs/msg/Image`).
     pub left_image: String,
-    /// Left markers (`std_msgs/msg/Float32MultiArray`, dims `[rows, cols, 4]`: per marker
-    /// reference u, v, then current u, v, millimetres).
+    /// Left markers: a `std_msgs/msg/Float32MultiArray` with dims `[rows, cols, 4]` (per marker
+    /// reference u, v, then current u, v, millimetres), or an organized
+    /// `sensor_msgs/msg/PointCloud2` (height = rows, width = cols) with float32 `x`, `y` (current
+    /// u, v) and optionally `x0`, `y0` (reference; without them the episode's first step is the
+    /// reference).
     pub left_markers: String,
     /// Right gel image.
     pub right_image: String,
@@ -639,9 +642,12 @@ fn scan(
                 return Ok(());
             };
             let role = &roles[i];
-            // An image topic may carry raw or compressed images.
+            // An image topic may carry raw or compressed images, a marker topic a
+            // Float32MultiArray or a PointCloud2.
             let compressed_ok = role.msg_type == IMAGE && m.schema == COMPRESSED;
-            if m.schema != role.msg_type && !compressed_ok {
+            let marker_cloud_ok =
+                m.schema == CLOUD && role.fields.iter().all(|f| matches!(f, Field::Markers(_)));
+            if m.schema != role.msg_type && !compressed_ok && !marker_cloud_ok {
                 return Err(input(
                     bag,
                     m.topic,
@@ -659,7 +665,7 @@ fn scan(
                 ));
             }
             // Float32MultiArray has no header: its log time stands for the stamp.
-            let stamp = if role.msg_type == ARRAY {
+            let stamp = if m.schema == ARRAY {
                 m.log_time as i64
             } else {
                 cdr::header_stamp(m.data)
@@ -776,7 +782,8 @@ enum Value {
     Cloud(PointCloud, bool),
     Rgb(RgbImage),
     Tactile(TactileImage),
-    Markers(MarkerField),
+    /// The markers, and whether the message carried their reference positions.
+    Markers(MarkerField, bool),
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -912,6 +919,40 @@ fn decode(
                 data: values,
             })
         }
+        Field::Markers(_) if schema == CLOUD => {
+            let pc = cdr::point_cloud2(data).map_err(err)?;
+            let n = pc.point_count().map_err(err)?;
+            let (rows, cols) = (pc.height as usize, pc.width as usize);
+            let field = |name: &str| pc.float_field(name).map_err(|e| err(e.clone()));
+            let (Some(x), Some(y)) = (field("x")?, field("y")?) else {
+                return Err(err(
+                    "marker cloud needs float32 `x` and `y` (current u, v in mm)".into(),
+                ));
+            };
+            let reference = match (field("x0")?, field("y0")?) {
+                (Some(x0), Some(y0)) => Some((x0, y0)),
+                _ => None,
+            };
+            let current: Vec<[f32; 2]> = (0..n)
+                .map(|i| [pc.float_at(i, x), pc.float_at(i, y)])
+                .collect();
+            let has_reference = reference.is_some();
+            let reference = match reference {
+                Some((x0, y0)) => (0..n)
+                    .map(|i| [pc.float_at(i, x0), pc.float_at(i, y0)])
+                    .collect(),
+                None => current.clone(),
+            };
+            Value::Markers(
+                MarkerField {
+                    rows,
+                    cols,
+                    reference,
+                    current,
+                },
+                has_reference,
+            )
+        }
         Field::Markers(_) => {
             let a = cdr::float32_multi_array(data).map_err(err)?;
             let [(_, rows, _), (_, cols, _), (_, four, _)] = a.dims.as_slice() else {
@@ -922,7 +963,11 @@ fn decode(
             };
             let (rows, cols) = (*rows as usize, *cols as usize);
             let start = a.data_offset as usize;
-            if *four != 4 || a.data.len() < start + rows * cols * 4 {
+            let end = rows
+                .checked_mul(cols)
+                .and_then(|n| n.checked_mul(4))
+                .and_then(|n| n.checked_add(start));
+            if *four != 4 || end.is_none_or(|end| a.data.len() < end) {
                 return Err(err(format!(
                     "markers need [rows, cols, 4] values (reference u, v, current u, v), got \
                      dims {:?} and {} values",
@@ -931,12 +976,15 @@ fn decode(
                 )));
             }
             let v = &a.data[start..start + rows * cols * 4];
-            Value::Markers(MarkerField {
-                rows,
-                cols,
-                reference: v.chunks_exact(4).map(|c| [c[0], c[1]]).collect(),
-                current: v.chunks_exact(4).map(|c| [c[2], c[3]]).collect(),
-            })
+            Value::Markers(
+                MarkerField {
+                    rows,
+                    cols,
+                    reference: v.chunks_exact(4).map(|c| [c[0], c[1]]).collect(),
+                    current: v.chunks_exact(4).map(|c| [c[2], c[3]]).collect(),
+                },
+                true,
+            )
         }
     })
 }
@@ -1326,6 +1374,7 @@ fn build_episode(
     padded_clouds: &mut usize,
 ) -> Result<Episode> {
     let mut out = Vec::with_capacity(steps.len());
+    let mut first_markers: [Option<Vec<[f32; 2]>>; 2] = [None, None];
     for (i, slots) in steps.into_iter().enumerate() {
         let take = |f: Field| slots.values[slot_of(f)].clone();
         let (sp, sr) = match take(Field::StatePose) {
@@ -1359,13 +1408,27 @@ fn build_episode(
             Some(p) => p.clone(),
             None => {
                 let mut readings = Vec::with_capacity(2);
+                #[allow(clippy::needless_range_loop)]
                 for k in 0..2 {
                     let image = match take(Field::TactileImage(k)) {
                         Some(Value::Tactile(t)) => t,
                         _ => unreachable!("mapped tactile image"),
                     };
                     let markers = match take(Field::Markers(k)) {
-                        Some(Value::Markers(mk)) => mk,
+                        Some(Value::Markers(mut mk, has_reference)) => {
+                            // Marker clouds without x0, y0: the gel is taken to be at rest at
+                            // the episode's first step.
+                            match &first_markers[k] {
+                                None => first_markers[k] = Some(mk.current.clone()),
+                                Some(first) if !has_reference => {
+                                    if first.len() == mk.current.len() {
+                                        mk.reference = first.clone();
+                                    }
+                                }
+                                Some(_) => {}
+                            }
+                            mk
+                        }
                         _ => unreachable!("mapped markers"),
                     };
                     readings.push(TactileReading { image, markers });

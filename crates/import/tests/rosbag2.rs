@@ -260,6 +260,41 @@ fn a_poco_episode_exported_as_a_bag_comes_back_field_by_field() {
     {
         assert_eq!(a.observation.rgb_front, b.observation.rgb_front);
     }
+    // Markers as PointCloud2: with x0, y0 the same fields; with x, y only, the reference is the
+    // episode's first step's current positions.
+    for (variant, with_reference) in [("full", true), ("current", false)] {
+        let bag = write_bag(
+            &python,
+            dir.path(),
+            variant,
+            &json,
+            &["--cloud-markers", variant],
+        );
+        let out = dir.path().join(format!("{variant}.mcap"));
+        import(&bag, &out, MAPPING).unwrap();
+        let got: Vec<_> = EpisodeReader::open(&out)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        for (a, b) in imported.iter().zip(&got) {
+            let first = &a.steps[0].observation.tactile;
+            for (sa, sb) in a.steps.iter().zip(&b.steps) {
+                let (ta, tb) = (&sa.observation.tactile, &sb.observation.tactile);
+                for (ra, rb, f) in [
+                    (&ta.left, &tb.left, &first.left),
+                    (&ta.right, &tb.right, &first.right),
+                ] {
+                    assert_eq!(rb.markers.current, ra.markers.current, "{variant}");
+                    let want = if with_reference {
+                        &ra.markers.reference
+                    } else {
+                        &f.markers.current
+                    };
+                    assert_eq!(&rb.markers.reference, want, "{variant}");
+                }
+            }
+        }
+    }
     // Deterministic.
     let again = dir.path().join("again.mcap");
     import(&bag, &again, MAPPING).unwrap();
