@@ -17,7 +17,7 @@ definitions of rosbags' typestore and serialised to CDR by rosbags, independentl
 Usage:
     python write_rosbag2.py EPISODES.json OUT_BAG_DIR [--gap-s 2.0] [--drop-clouds E:S,...]
         [--omit TOPIC@E] [--jitter-ms 3] [--repeat N] [--png-camera] [--marker-topic]
-        [--cloud-markers full|current]
+        [--cloud-markers full|current] [--depth 16UC1|32FC1]
     python write_rosbag2.py --synthetic EPISODES:STEPS OUT_BAG_DIR [--cloud-points 30000]
         [--camera 320x240] [--gel 160x120]      # large generated bags (streaming measurement)
 
@@ -205,6 +205,9 @@ def main():
                     help="a std_msgs/msg/String on /episode/start at each episode's first tick")
     ap.add_argument("--cloud-markers", choices=["full", "current"],
                     help="markers as PointCloud2: x, y, x0, y0 (full) or x, y only (current)")
+    ap.add_argument("--depth", choices=["16UC1", "32FC1"],
+                    help="also /camera/depth: an 8 x 6 depth image of a plane 0.5 m away "
+                         "(pixel (0, 0) has no return)")
     ap.add_argument("--png-camera", action="store_true",
                     help="/camera/image as sensor_msgs/msg/CompressedImage (png)")
     ap.add_argument("--cloud-points", type=int, default=30000)
@@ -236,6 +239,8 @@ def main():
     }
     if a.marker_topic:
         topics["/episode/start"] = "std_msgs/msg/String"
+    if a.depth:
+        topics["/camera/depth"] = "sensor_msgs/msg/Image"
     if a.cloud_markers:
         for side in ["left", "right"]:
             topics[f"/tactile/{side}/markers"] = "sensor_msgs/msg/PointCloud2"
@@ -266,6 +271,16 @@ def main():
                 if (e, s) not in drops:
                     msgs.append(("/camera/points", ns + jitter, cloud(ns + jitter, st["points"]), None))
                 r = st["rgb"]
+                if a.depth:
+                    if a.depth == "16UC1":
+                        d = np.full((6, 8), 500, dtype="<u2")
+                    else:
+                        d = np.full((6, 8), 0.5, dtype="<f4")
+                    d[0, 0] = 0
+                    msgs.append(("/camera/depth", ns + jitter, T["sensor_msgs/msg/Image"](
+                        header=header(ns + jitter, "camera_depth_optical_frame"), height=6, width=8,
+                        encoding=a.depth, is_bigendian=0, step=8 * d.itemsize,
+                        data=np.frombuffer(d.tobytes(), dtype=np.uint8)), None))
                 if a.png_camera:
                     cam = compressed_png(ns + jitter, "camera", r["width"], r["height"], r["data"])
                 else:

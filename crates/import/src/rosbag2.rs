@@ -189,6 +189,40 @@ pub struct CloudMap {
     /// Factor from the stored unit to metres. Default 1.
     #[serde(default = "unit")]
     pub scale: f64,
+    /// The points' own frame → base (e.g. the camera's optical frame); default the mapping's
+    /// `[frame]`.
+    pub frame: Option<FrameSection>,
+    /// Keep only points inside this base-frame box (before sampling).
+    pub crop: Option<CropBox>,
+    /// The topic is a depth image (`sensor_msgs/msg/Image`, `16UC1` or `32FC1`) back-projected
+    /// through these pinhole intrinsics instead of a PointCloud2.
+    pub depth: Option<DepthCamera>,
+}
+
+/// `point_cloud.crop`: an axis-aligned box in the base frame, metres.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CropBox {
+    /// Lower corner.
+    pub min: [f32; 3],
+    /// Upper corner.
+    pub max: [f32; 3],
+}
+
+/// `point_cloud.depth`: pinhole intrinsics of the depth camera (pixels) and the depth unit.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DepthCamera {
+    /// Focal length along u.
+    pub fx: f64,
+    /// Focal length along v.
+    pub fy: f64,
+    /// Principal point u.
+    pub cx: f64,
+    /// Principal point v.
+    pub cy: f64,
+    /// Stored depth unit → metres. Default 0.001 for `16UC1` (millimetres) and 1 for `32FC1`.
+    pub scale: Option<f64>,
 }
 
 /// A `sensor_msgs/msg/Image` topic (`rgb8`, `bgr8` or `mono8`).
@@ -294,6 +328,25 @@ impl RosbagMapping {
             )));
         }
         self.roles().map_err(bad)?;
+        if let Some(f) = &self.point_cloud.frame {
+            f.isometry(file)?;
+        }
+        if let Some(c) = &self.point_cloud.crop {
+            poco_types::Aabb::new(c.min, c.max)
+                .map_err(|e| bad(format!("point_cloud.crop: {e}")))?;
+        }
+        if let Some(d) = &self.point_cloud.depth {
+            let ok = |v: f64| v.is_finite() && v > 0.0;
+            if !(ok(d.fx) && ok(d.fy) && d.cx.is_finite() && d.cy.is_finite())
+                || d.scale.is_some_and(|s| !ok(s))
+            {
+                return Err(bad(
+                    "point_cloud.depth: fx, fy (and scale) must be positive and finite, cx, cy \
+                     finite"
+                        .into(),
+                ));
+            }
+        }
         if let Some(t) = &self.tactile {
             let ok = |v: f32| v.is_finite() && v > 0.0;
             if !(ok(t.gel_width_mm) && ok(t.gel_height_mm)) {
@@ -329,7 +382,15 @@ impl RosbagMapping {
         let mut roles = vec![
             TopicRole::new(&self.state.pose, POSE, Field::StatePose),
             TopicRole::new(&self.action.pose, POSE, Field::ActionPose),
-            TopicRole::new(&self.point_cloud.topic, CLOUD, Field::Cloud),
+            TopicRole::new(
+                &self.point_cloud.topic,
+                if self.point_cloud.depth.is_some() {
+                    IMAGE
+                } else {
+                    CLOUD
+                },
+                Field::Cloud,
+            ),
         ];
         for (map, field) in [
             (&self.state.gripper, Field::StateGripper),
@@ -856,7 +917,12 @@ fn decode(
             }
             Value::Scalar(v as f32)
         }
+        Field::Cloud if m.point_cloud.depth.is_some() => {
+            let cloud = depth_cloud(m, frame, data).map_err(err)?;
+            sample_cloud(m, cloud).map_err(err)?
+        }
         Field::Cloud => {
+            let frame = &cloud_frame(m, frame);
             let pc = cdr::point_cloud2(data).map_err(err)?;
             let n = pc.point_count().map_err(err)?;
             let offsets = ["x", "y", "z"].map(|a| pc.float_field(a).map_err(err));
@@ -889,19 +955,7 @@ fn decode(
                     );
                 }
             }
-            let cloud = PointCloud { points, colors };
-            let want = m.point_cloud.points;
-            let (cloud, padded) = if cloud.points.len() == want {
-                (cloud, false)
-            } else if cloud.points.len() > want {
-                let s = farthest_point_sample(&cloud, want, FpsStart::First)
-                    .map_err(|e| err(e.to_string()))?;
-                (s.cloud, false)
-            } else {
-                let s = pad_with_zeros(&cloud, want).map_err(|e| err(e.to_string()))?;
-                (s.cloud, s.padded > 0)
-            };
-            Value::Cloud(cloud, padded)
+            sample_cloud(m, PointCloud { points, colors }).map_err(err)?
         }
         Field::RgbFront | Field::RgbWrist => Value::Rgb(any_image(schema, data).map_err(err)?),
         Field::TactileImage(_) => {
@@ -987,6 +1041,109 @@ fn decode(
             )
         }
     })
+}
+
+/// The points' frame: `point_cloud.frame`, else the mapping's `[frame]`.
+fn cloud_frame(m: &RosbagMapping, frame: &Isometry3<f64>) -> Isometry3<f64> {
+    match &m.point_cloud.frame {
+        // Checked when the mapping was read.
+        Some(f) => f.isometry(Path::new("mapping")).unwrap_or(*frame),
+        None => *frame,
+    }
+}
+
+/// Crops (when asked) and samples a base-frame cloud to `point_cloud.points`: more points →
+/// farthest point sampling, fewer → zero padding (reported), exactly as many → kept in order.
+fn sample_cloud(m: &RosbagMapping, cloud: PointCloud) -> Result<Value, String> {
+    let cloud = match &m.point_cloud.crop {
+        Some(c) => {
+            let bounds = poco_types::Aabb::new(c.min, c.max).map_err(|e| e.to_string())?;
+            poco_types::crop(&cloud, &bounds).map_err(|e| e.to_string())?
+        }
+        None => cloud,
+    };
+    let want = m.point_cloud.points;
+    Ok(if cloud.points.len() == want {
+        Value::Cloud(cloud, false)
+    } else if cloud.points.len() > want {
+        let s = farthest_point_sample(&cloud, want, FpsStart::First).map_err(|e| e.to_string())?;
+        Value::Cloud(s.cloud, false)
+    } else {
+        let s = pad_with_zeros(&cloud, want).map_err(|e| e.to_string())?;
+        let padded = s.padded > 0;
+        Value::Cloud(s.cloud, padded)
+    })
+}
+
+/// A `16UC1` or `32FC1` depth image back-projected through `point_cloud.depth` (z-depth) into
+/// the base frame; zero, negative and non-finite depths are no points.
+fn depth_cloud(
+    m: &RosbagMapping,
+    frame: &Isometry3<f64>,
+    data: &[u8],
+) -> Result<PointCloud, String> {
+    let d = m.point_cloud.depth.as_ref().ok_or("no depth camera")?;
+    let img = cdr::image(data)?;
+    let (w, h) = (img.width as usize, img.height as usize);
+    let (bytes, default_scale) = match img.encoding.as_str() {
+        "16UC1" | "mono16" => (2, 0.001),
+        "32FC1" => (4, 1.0),
+        other => {
+            return Err(format!(
+                "point_cloud.depth reads 16UC1 or 32FC1 depth images, got `{other}`"
+            ));
+        }
+    };
+    let step = img.step as usize;
+    if w == 0 || h == 0 || step < w * bytes || img.data.len() < step.saturating_mul(h) {
+        return Err(format!(
+            "{w}x{h} {} image with step {} does not fit its {} bytes",
+            img.encoding,
+            img.step,
+            img.data.len()
+        ));
+    }
+    let unit = d.scale.unwrap_or(default_scale) * m.point_cloud.scale;
+    let mut depth = Vec::with_capacity(w * h);
+    for r in 0..h {
+        for c in 0..w {
+            let at = r * step + c * bytes;
+            let b = &img.data[at..at + bytes];
+            let v = if bytes == 2 {
+                let raw = [b[0], b[1]];
+                f64::from(if img.is_bigendian {
+                    u16::from_be_bytes(raw)
+                } else {
+                    u16::from_le_bytes(raw)
+                })
+            } else {
+                let raw = [b[0], b[1], b[2], b[3]];
+                f64::from(if img.is_bigendian {
+                    f32::from_be_bytes(raw)
+                } else {
+                    f32::from_le_bytes(raw)
+                })
+            };
+            depth.push((v * unit) as f32);
+        }
+    }
+    let camera = poco_types::PinholeCamera {
+        intrinsics: poco_types::PinholeIntrinsics {
+            fx: d.fx,
+            fy: d.fy,
+            cx: d.cx,
+            cy: d.cy,
+        },
+        camera_to_base: cloud_frame(m, frame),
+    };
+    camera
+        .backproject(&poco_types::DepthImage {
+            width: w,
+            height: h,
+            depth,
+            kind: poco_types::DepthKind::ZDepth,
+        })
+        .map_err(|e| e.to_string())
 }
 
 /// A raw (`sensor_msgs/msg/Image`) or compressed (`sensor_msgs/msg/CompressedImage`, jpeg or

@@ -528,3 +528,73 @@ fn episodes_split_by_bag_by_gap_and_by_a_marker_topic() {
         "{err}"
     );
 }
+
+#[test]
+fn depth_images_are_back_projected_cropped_and_sampled() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let (e, q) = episode(0, 3);
+    let json = [episode_json(&e, &q)];
+    // The camera 1 m above the base looking straight down (optical z → base −z).
+    let depth_mapping = |points: usize, crop: &str| {
+        MAPPING.replace(
+            "[point_cloud]\ntopic = \"/camera/points\"\npoints = 12",
+            &format!(
+                "[point_cloud]\ntopic = \"/camera/depth\"\npoints = {points}\n{crop}\
+                 depth = {{ fx = 4.0, fy = 4.0, cx = 3.5, cy = 2.5 }}\n\
+                 frame = {{ translation = [0.0, 0.0, 1.0], rotation_xyzw = [1.0, 0.0, 0.0, 0.0] }}"
+            ),
+        )
+    };
+    for encoding in ["16UC1", "32FC1"] {
+        let bag = write_bag(&python, dir.path(), encoding, &json, &["--depth", encoding]);
+        // 47 valid pixels → 47 points, in pixel order, on the plane z = 1 − 0.5.
+        let out = dir.path().join(format!("{encoding}.mcap"));
+        import(&bag, &out, &depth_mapping(47, "")).unwrap();
+        let got: Vec<_> = EpisodeReader::open(&out)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        let cloud = &got[0].steps[0].observation.point_cloud;
+        assert_eq!(cloud.points.len(), 47);
+        assert!(
+            cloud.points.iter().all(|p| (p[2] - 0.5).abs() < 1e-6),
+            "{encoding}"
+        );
+        // Pixel (1, 0): u − cx = −2.5, v − cy = −2.5 → camera (−0.3125, −0.3125, 0.5) → base
+        // (−0.3125, 0.3125, 0.5) under the half turn about x.
+        let p = cloud.points[0];
+        assert!(
+            (p[0] + 0.3125).abs() < 1e-6 && (p[1] - 0.3125).abs() < 1e-6,
+            "{p:?}"
+        );
+        // Cropped to x > 0 (the right half: 4 columns × 6 rows = 24 points), sampled to 10.
+        let out = dir.path().join(format!("{encoding}-crop.mcap"));
+        import(
+            &bag,
+            &out,
+            &depth_mapping(
+                10,
+                "crop = { min = [0.0, -1.0, 0.0], max = [1.0, 1.0, 1.0] }\n",
+            ),
+        )
+        .unwrap();
+        let got: Vec<_> = EpisodeReader::open(&out)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        let cloud = &got[0].steps[0].observation.point_cloud;
+        assert_eq!(cloud.points.len(), 10);
+        assert!(cloud.points.iter().all(|p| p[0] > 0.0), "{encoding}");
+    }
+    // A depth image mapped as a camera is refused.
+    let bag = dir.path().join("16UC1");
+    let wrong = MAPPING.replace("topic = \"/camera/image\"", "topic = \"/camera/depth\"");
+    let err = import(&bag, &dir.path().join("w.mcap"), &wrong)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("/camera/depth: message 0: `16UC1` is a depth or 16-bit image"),
+        "{err}"
+    );
+}
