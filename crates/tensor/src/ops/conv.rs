@@ -1,5 +1,6 @@
 //! Convolutions: conv1d, conv-transpose1d and conv2d (stride, zero padding, dilation 1,
-//! groups 1), all as im2col + one GEMM over the whole batch.
+//! groups 1), as im2col + one GEMM over the whole batch; narrow stride-1 conv2d layers take
+//! the direct kernels of `conv2d_direct` instead.
 //!
 //! The batch is processed in chunks of whole images: a chunk's column matrix
 //! (`[C·kh·kw, g·Ho·Wo]`, kept near 1 MiB so it stays in cache) is built, multiplied by the
@@ -255,7 +256,7 @@ fn for_each_chunk(out: &mut [f32], step: usize, par: bool, run: impl Fn(usize, &
 }
 
 /// Forward convolution: `y [b, o, ho·wo] = w [o, k] ⋆ x` (+ bias), chunk by chunk.
-fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
+pub(crate) fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
     let (k, hw) = (g.k(), g.hw_out());
     let per = images_per_chunk(g, o);
     let chunks = g.b.div_ceil(per);
@@ -300,7 +301,7 @@ fn conv_fwd(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> V
 
 /// Input gradient of a convolution (also the forward of a transposed convolution):
 /// `dx = col2im(wᵀ · gy)`, chunk by chunk into disjoint images.
-fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+pub(crate) fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
     let (k, hw) = (g.k(), g.hw_out());
     let per = images_per_chunk(g, o);
     let chunks = g.b.div_ceil(per);
@@ -348,7 +349,7 @@ fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
 /// Weight gradient of a convolution: `dw [o, k] = Σ_chunks gy_chunk · im2col(x_chunk)ᵀ`.
 /// The images are split into one contiguous range per thread, each summed in order, and the
 /// partial sums are added in range order: identical results at the same thread count.
-fn conv_dw(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+pub(crate) fn conv_dw(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
     let (k, hw) = (g.k(), g.hw_out());
     let per = images_per_chunk(g, o);
     let chunks = g.b.div_ceil(per);
@@ -411,7 +412,17 @@ fn conv_forward(
     name: &'static str,
 ) -> Tensor {
     let hw = g.hw_out();
-    let y = conv_fwd(x.data(), weight.data(), bias.map(|b| b.data()), &g, o);
+    use super::conv2d_direct as direct_conv;
+    let direct = direct_conv::applies(&g, o);
+    let polyphase = !direct && direct_conv::polyphase_applies(&g, o);
+    let (xd, wd, bd) = (x.data(), weight.data(), bias.map(|b| b.data()));
+    let y = if direct {
+        direct_conv::forward(xd, wd, bd, &g, o)
+    } else if polyphase {
+        direct_conv::polyphase_forward(xd, wd, bd, &g, o)
+    } else {
+        conv_fwd(xd, wd, bd, &g, o)
+    };
     let mut inputs = vec![x, weight];
     if let Some(b) = bias {
         inputs.push(b);
@@ -425,8 +436,21 @@ fn conv_forward(
         name,
         inputs.into_iter().cloned().collect(),
         Box::new(move |gy, ins, needs| {
-            let gx = needs[0].then(|| conv_dx(gy, ins[1].data(), &g, o));
-            let gw = needs[1].then(|| conv_dw(ins[0].data(), gy, &g, o));
+            let gx = needs[0].then(|| {
+                direct
+                    .then(|| direct_conv::input_grad(gy, ins[1].data(), &g, o))
+                    .flatten()
+                    .unwrap_or_else(|| conv_dx(gy, ins[1].data(), &g, o))
+            });
+            let gw = needs[1].then(|| {
+                if direct {
+                    direct_conv::weight_grad(ins[0].data(), gy, &g, o)
+                } else if polyphase {
+                    direct_conv::polyphase_weight_grad(ins[0].data(), gy, &g, o)
+                } else {
+                    conv_dw(ins[0].data(), gy, &g, o)
+                }
+            });
             let mut grads = vec![gx, gw];
             if ins.len() > 2 {
                 grads.push(needs[2].then(|| bias_grad(gy, g.b, o, hw)));

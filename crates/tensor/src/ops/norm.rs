@@ -119,22 +119,18 @@ fn plane_norm(
     let mut stats = vec![(0.0f64, 0.0f64, 0.0f64); ng];
     for_each_mut(&mut stats, par, |gi, st| {
         let n = (ppg * s).max(1) as f64;
+        // Per plane in LANES interleaved f64 accumulators (a single running sum ran one
+        // addition at a time), planes added in order.
         let mut sum = 0.0f64;
         for t in 0..ppg {
             let p = lay.plane(gi, t);
-            sum += xd[p * s..(p + 1) * s]
-                .iter()
-                .map(|&v| v as f64)
-                .sum::<f64>();
+            sum += lane_sum(&xd[p * s..(p + 1) * s], |v| v as f64);
         }
         let mean = sum / n;
         let mut sq = 0.0f64;
         for t in 0..ppg {
             let p = lay.plane(gi, t);
-            sq += xd[p * s..(p + 1) * s]
-                .iter()
-                .map(|&v| (v as f64 - mean).powi(2))
-                .sum::<f64>();
+            sq += lane_sum(&xd[p * s..(p + 1) * s], |v| (v as f64 - mean).powi(2));
         }
         let var = sq / n;
         *st = (mean, 1.0 / (var + eps as f64).sqrt(), var);
@@ -178,12 +174,7 @@ fn plane_norm(
             for_each_mut(&mut sums, par, |p, acc| {
                 let (m, r) = saved[lay.group_of(p)];
                 let wc = w.map_or(1.0, |w| w[p % lay.c]);
-                let (mut sgx, mut sg) = (0.0f64, 0.0f64);
-                for (&gv, &xv) in g[p * s..(p + 1) * s].iter().zip(&xd[p * s..(p + 1) * s]) {
-                    let xh = (xv - m) * r;
-                    sgx += (gv * xh) as f64;
-                    sg += gv as f64;
-                }
+                let (sgx, sg) = lane_sum2(&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s], m, r);
                 *acc = [sgx, sg, sg * wc as f64, sgx * wc as f64];
             });
             let gx = needs[0].then(|| {
@@ -257,6 +248,26 @@ pub(crate) fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
         *a += f(v);
     }
     fold_lanes(&acc)
+}
+
+/// `(Σ g·x̂, Σ g)` in f64 with x̂ = (x − m)·r (products in f32), each over [`LANES`]
+/// interleaved accumulators folded as in [`lane_sum`].
+#[inline]
+fn lane_sum2(g: &[f32], x: &[f32], m: f32, r: f32) -> (f64, f64) {
+    let (mut a, mut b) = ([0.0f64; LANES], [0.0f64; LANES]);
+    let (gc, xc) = (g.chunks_exact(LANES), x.chunks_exact(LANES));
+    let (gr, xr) = (gc.remainder(), xc.remainder());
+    for (gs, xs) in gc.zip(xc) {
+        for l in 0..LANES {
+            a[l] += (gs[l] * ((xs[l] - m) * r)) as f64;
+            b[l] += gs[l] as f64;
+        }
+    }
+    for (l, (&gv, &xv)) in gr.iter().zip(xr).enumerate() {
+        a[l] += (gv * ((xv - m) * r)) as f64;
+        b[l] += gv as f64;
+    }
+    (fold_lanes(&a), fold_lanes(&b))
 }
 
 /// The accumulators pairwise, in a fixed order.

@@ -165,7 +165,8 @@ impl Tensor {
             self,
             "relu",
             |x| if x > 0.0 { x } else { 0.0 },
-            Saved::Output(|y| if y > 0.0 { 1.0 } else { 0.0 }),
+            // Through the input (y > 0 exactly where x > 0): no saved copy of the output.
+            Saved::Input(|x| if x > 0.0 { 1.0 } else { 0.0 }),
         ))
     }
 

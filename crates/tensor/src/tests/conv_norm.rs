@@ -402,3 +402,17 @@ fn conv1d_channels_last_is_identical_on_one_and_two_threads() {
     };
     assert_eq!(run(1), run(2));
 }
+
+#[test]
+fn direct_conv2d_path_gradients_match_finite_differences() {
+    // 16 channels on an 8×8 map take the direct stride-1 kernels (ops/conv2d_direct.rs). The
+    // op is linear, so the finite differences' error is f32 rounding of the projected output
+    // (≈ 6e-8·|Σ r·y| / h): small weights keep that sum, and the error, well below atol.
+    let x = randn(&[1, 16, 8, 8], 140, 0.5);
+    let w = randn(&[16, 16, 3, 3], 141, 0.05);
+    let b = randn(&[16], 142, 1.0);
+    gc(
+        |v| v[0].conv2d(&v[1], Some(&v[2]), 1, 1),
+        &[x.clone(), w.clone(), b.clone()],
+    );
+}

@@ -1,0 +1,844 @@
+//! Direct 2-D convolution with stride 1 for narrow layers (16–64 channels on 8×8 maps or
+//! larger), forward, input gradient and weight gradient, without a column matrix.
+//!
+//! With `O` output channels, im2col writes and reads `C·kh·kw` floats for every `O·C·kh·kw`
+//! multiply-adds: at the 16-channel first stage of a width-16 ResNet-18 (PoCoDP3 w/o PoseEst's
+//! tactile trunk) building the column matrix cost about as much as the product. Here each
+//! image is copied once into a zero-padded plane of row length `Wp = W + 2p` (plus slack), and
+//! the output is computed on the *extended* grid `q = oh·Wp + ow` (`ow < Wp`, the columns
+//! `ow ≥ Wo` are discarded): tap `(i, j)` of position `q` reads padded element `q + i·Wp + j`,
+//! so sixteen consecutive positions are one contiguous load, multiplied by a broadcast weight
+//! into sixteen accumulators, one per output channel of the block (256 running sums in
+//! registers). Each output is one chain of fused multiply-adds over `(c, i, j)` in order.
+//!
+//! - input gradient: the same kernel on `gy` padded by `k − 1 − p` with the weights flipped and
+//!   transposed (`dx = gy ⋆ rot180(w)ᵀ`),
+//! - weight gradient: `dw[o, (c, i, j)] = Σ_b Σ_q gy_ext[o, q] · x_pad[c, q + i·Wp + j]`, with
+//!   sixteen lane accumulators per weight (4 × 4 weights per register block), summed over a
+//!   fixed range of images per thread and reduced in a fixed order.
+//!
+//! Work is split over images (forward, input gradient) or fixed image ranges (weight gradient),
+//! so results are identical between runs at the same thread count; like every kernel built with
+//! [`simd_dispatch!`](crate::simd_dispatch), machines without FMA round differently.
+
+use super::conv::Geom;
+use crate::simd::{LANES, madd, reduce_lanes};
+use rayon::prelude::*;
+
+/// Output channels per register block.
+const OB: usize = 16;
+
+/// Whether the direct kernels compute this stride-1 convolution (its output channels in
+/// blocks of [`OB`], square kernel and padding, output rows of at least 8, narrow enough
+/// that im2col dominates, and at least as much padding as the gradient needs).
+pub(crate) fn applies(g: &Geom, o: usize) -> bool {
+    g.sh == 1
+        && g.sw == 1
+        && g.kh == g.kw
+        && g.ph == g.pw
+        && g.ph < g.kh
+        && o.is_multiple_of(OB)
+        && (OB..=64).contains(&o)
+        && g.c <= 64
+        && g.wo >= 8
+        && g.ho >= 8
+}
+
+/// Whether the input gradient can also run direct (its "output" channels are the input's).
+fn dx_applies(g: &Geom) -> bool {
+    g.c.is_multiple_of(OB)
+}
+
+/// A zero-padded copy of an image set: planes of `row = w + 2p` columns and `rows = h + 2p`
+/// rows, each plane `plane` floats long (slack for the last vector's overrun).
+struct Padded {
+    data: Vec<f32>,
+    plane: usize,
+    row: usize,
+}
+
+impl Padded {
+    /// `src` `[n, h, w]` (n planes) padded by `p` on every side.
+    fn new(src: &[f32], n: usize, h: usize, w: usize, p: usize, k: usize) -> Padded {
+        let row = w + 2 * p;
+        let plane = (h + 2 * p) * row + k + LANES;
+        let mut data = vec![0.0f32; n * plane];
+        for ci in 0..n {
+            for y in 0..h {
+                let d = ci * plane + (y + p) * row + p;
+                data[d..d + w].copy_from_slice(&src[(ci * h + y) * w..(ci * h + y + 1) * w]);
+            }
+        }
+        Padded { data, plane, row }
+    }
+}
+
+/// The extended grid's length for `ho` output rows of `row` columns, rounded up to vectors.
+fn ext_len(ho: usize, row: usize) -> usize {
+    (ho * row).div_ceil(LANES) * LANES
+}
+
+/// `ext[oc, q] = Σ_(c, i, j) wp[(c·k + i)·k + j, oc] · x[c, q + i·row + j]` for `q < lr` (a
+/// multiple of [`LANES`]) and `oc < o` (a multiple of [`OB`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn fwd_kernel<const FMA: bool>(
+    x: &[f32],
+    plane: usize,
+    row: usize,
+    c: usize,
+    k: usize,
+    wp: &[f32],
+    o: usize,
+    lr: usize,
+    ext: &mut [f32],
+) {
+    for q0 in (0..lr).step_by(LANES) {
+        for ob in (0..o).step_by(OB) {
+            let mut acc = [[0.0f32; LANES]; OB];
+            for ci in 0..c {
+                let xp = &x[ci * plane + q0..];
+                for i in 0..k {
+                    for j in 0..k {
+                        let off = i * row + j;
+                        let xv: &[f32; LANES] = xp[off..off + LANES].try_into().unwrap();
+                        let r = ((ci * k + i) * k + j) * o + ob;
+                        let wr: &[f32; OB] = wp[r..r + OB].try_into().unwrap();
+                        for t in 0..OB {
+                            for l in 0..LANES {
+                                acc[t][l] = madd::<FMA>(wr[t], xv[l], acc[t][l]);
+                            }
+                        }
+                    }
+                }
+            }
+            for (t, a) in acc.iter().enumerate() {
+                ext[(ob + t) * lr + q0..(ob + t) * lr + q0 + LANES].copy_from_slice(a);
+            }
+        }
+    }
+}
+
+crate::simd_dispatch!(fn fwd_portable(x: &[f32], plane: usize, row: usize, c: usize, k: usize, wp: &[f32], o: usize, lr: usize, ext: &mut [f32]) => fwd_kernel);
+
+/// [`fwd_kernel`] with explicit AVX-512 registers where the CPU has them (LLVM does not keep
+/// the portable kernel's 16 × 16 accumulators in registers), else the portable kernel: the same
+/// fused multiply-adds in the same order, so the same bits as its FMA build.
+#[allow(clippy::too_many_arguments)]
+fn fwd_dispatch(
+    x: &[f32],
+    plane: usize,
+    row: usize,
+    c: usize,
+    k: usize,
+    wp: &[f32],
+    o: usize,
+    lr: usize,
+    ext: &mut [f32],
+) {
+    // Every load below stays inside the slices (the caller's layout, checked here once).
+    let last_x = (c - 1) * plane + (k - 1) * row + (k - 1) + lr;
+    assert!(x.len() >= last_x && wp.len() >= c * k * k * o && ext.len() >= o * lr);
+    assert!(lr.is_multiple_of(LANES) && o.is_multiple_of(OB));
+    #[cfg(target_arch = "x86_64")]
+    if !force_portable() && crate::simd::simd_level() == crate::simd::SimdLevel::Avx512 {
+        // SAFETY: AVX-512F detected at run time; bounds asserted above.
+        unsafe { avx512::fwd(x, plane, row, c, k, wp, o, lr, ext) };
+        return;
+    }
+    fwd_portable(x, plane, row, c, k, wp, o, lr, ext)
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests set this to run the portable kernels on an AVX-512 machine.
+    pub(crate) static FORCE_PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+#[inline]
+fn force_portable() -> bool {
+    #[cfg(test)]
+    {
+        FORCE_PORTABLE.with(|f| f.get())
+    }
+    #[cfg(not(test))]
+    {
+        false
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{DW_O, DW_R, LANES, OB};
+    use std::arch::x86_64::*;
+
+    /// See [`super::fwd_kernel`]; bounds are the caller's.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn fwd(
+        x: &[f32],
+        plane: usize,
+        row: usize,
+        c: usize,
+        k: usize,
+        wp: &[f32],
+        o: usize,
+        lr: usize,
+        ext: &mut [f32],
+    ) {
+        let (xp, wpp, ep) = (x.as_ptr(), wp.as_ptr(), ext.as_mut_ptr());
+        for q0 in (0..lr).step_by(LANES) {
+            for ob in (0..o).step_by(OB) {
+                let mut acc = [_mm512_setzero_ps(); OB];
+                for ci in 0..c {
+                    for i in 0..k {
+                        for j in 0..k {
+                            // SAFETY: in bounds by the caller's assertions.
+                            unsafe {
+                                let xv = _mm512_loadu_ps(xp.add(ci * plane + q0 + i * row + j));
+                                let wr = wpp.add(((ci * k + i) * k + j) * o + ob);
+                                for (t, a) in acc.iter_mut().enumerate() {
+                                    *a = _mm512_fmadd_ps(_mm512_set1_ps(*wr.add(t)), xv, *a);
+                                }
+                            }
+                        }
+                    }
+                }
+                for (t, a) in acc.iter().enumerate() {
+                    // SAFETY: in bounds by the caller's assertions.
+                    unsafe { _mm512_storeu_ps(ep.add((ob + t) * lr + q0), *a) };
+                }
+            }
+        }
+    }
+
+    /// See [`super::dw_block`]; bounds are the caller's.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn dw_block<const R: usize>(
+        gext: &[f32],
+        lr: usize,
+        o0: usize,
+        x: &[f32],
+        off: &[usize],
+        r0: usize,
+        nr: usize,
+        acc: &mut [f32],
+    ) {
+        let (gp, xp, ap) = (gext.as_ptr(), x.as_ptr(), acc.as_mut_ptr());
+        let mut a = [[_mm512_setzero_ps(); R]; DW_O];
+        for (t, at) in a.iter_mut().enumerate() {
+            for (u, au) in at.iter_mut().enumerate() {
+                // SAFETY: in bounds by the caller's assertions.
+                *au = unsafe { _mm512_loadu_ps(ap.add(((o0 + t) * nr + r0 + u) * LANES)) };
+            }
+        }
+        for q0 in (0..lr).step_by(LANES) {
+            let mut gv = [_mm512_setzero_ps(); DW_O];
+            for (t, v) in gv.iter_mut().enumerate() {
+                // SAFETY: in bounds by the caller's assertions.
+                *v = unsafe { _mm512_loadu_ps(gp.add((o0 + t) * lr + q0)) };
+            }
+            for u in 0..R {
+                // SAFETY: in bounds by the caller's assertions.
+                let xv = unsafe { _mm512_loadu_ps(xp.add(off[u] + q0)) };
+                for t in 0..DW_O {
+                    a[t][u] = _mm512_fmadd_ps(gv[t], xv, a[t][u]);
+                }
+            }
+        }
+        for (t, at) in a.iter().enumerate() {
+            for (u, au) in at.iter().enumerate() {
+                // SAFETY: in bounds by the caller's assertions.
+                unsafe { _mm512_storeu_ps(ap.add(((o0 + t) * nr + r0 + u) * LANES), *au) };
+            }
+        }
+    }
+
+    const _: () = assert!(DW_R == 4);
+}
+
+/// A stride-1 convolution of one image set `x` `[c, h, w]` with packed weights `wp`
+/// `[c·k·k, o]` and padding `p`, into `y` `[o, ho, wo]` (plus `bias`).
+#[allow(clippy::too_many_arguments)]
+fn conv_image(
+    x: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    p: usize,
+    wp: &[f32],
+    o: usize,
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+) {
+    let (ho, wo) = (h + 2 * p + 1 - k, w + 2 * p + 1 - k);
+    let xp = Padded::new(x, c, h, w, p, k);
+    let lr = ext_len(ho, xp.row);
+    let mut ext = vec![0.0f32; o * lr];
+    fwd_dispatch(&xp.data, xp.plane, xp.row, c, k, wp, o, lr, &mut ext);
+    for oc in 0..o {
+        let v = bias.map_or(0.0, |b| b[oc]);
+        for oh in 0..ho {
+            let src = &ext[oc * lr + oh * xp.row..oc * lr + oh * xp.row + wo];
+            let dst = &mut y[(oc * ho + oh) * wo..(oc * ho + oh + 1) * wo];
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d = s + v;
+            }
+        }
+    }
+}
+
+/// Runs `conv_image` on every image of the batch, over threads when there is enough work.
+#[allow(clippy::too_many_arguments)]
+fn conv_batch(
+    x: &[f32],
+    b: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    p: usize,
+    wp: &[f32],
+    o: usize,
+    bias: Option<&[f32]>,
+) -> Vec<f32> {
+    let (ho, wo) = (h + 2 * p + 1 - k, w + 2 * p + 1 - k);
+    let (img_in, img_out) = (c * h * w, o * ho * wo);
+    let mut y = vec![0.0f32; b * img_out];
+    let run = |bi: usize, yi: &mut [f32]| {
+        conv_image(
+            &x[bi * img_in..(bi + 1) * img_in],
+            c,
+            h,
+            w,
+            k,
+            p,
+            wp,
+            o,
+            bias,
+            yi,
+        )
+    };
+    if b > 1 && rayon::current_num_threads() > 1 && b * img_out * c * k * k >= 1 << 21 {
+        y.par_chunks_mut(img_out)
+            .enumerate()
+            .for_each(|(bi, yi)| run(bi, yi));
+    } else {
+        y.chunks_mut(img_out)
+            .enumerate()
+            .for_each(|(bi, yi)| run(bi, yi));
+    }
+    y
+}
+
+/// Forward: `y [b, o, ho, wo]`.
+pub(crate) fn forward(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
+    let k = g.kh;
+    let kk = k * k;
+    // [o, c, i, j] → [(c, i, j), o].
+    let mut wp = vec![0.0f32; g.c * kk * o];
+    for oc in 0..o {
+        for r in 0..g.c * kk {
+            wp[r * o + oc] = w[oc * g.c * kk + r];
+        }
+    }
+    conv_batch(x, g.b, g.c, g.h, g.w, k, g.ph, &wp, o, bias)
+}
+
+/// Input gradient, or `None` when its channel count does not fit the direct kernel.
+pub(crate) fn input_grad(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Option<Vec<f32>> {
+    if !dx_applies(g) {
+        return None;
+    }
+    let k = g.kh;
+    let kk = k * k;
+    // dx[c] = Σ_(o, i′, j′) w[o, c, k−1−i′, k−1−j′] · gy_pad[o, y + i′, x + j′], padding k−1−p:
+    // packed as [(o, i′, j′), c].
+    let mut wp = vec![0.0f32; o * kk * g.c];
+    for oc in 0..o {
+        for ci in 0..g.c {
+            for i in 0..k {
+                for j in 0..k {
+                    let src = ((oc * g.c + ci) * k + (k - 1 - i)) * k + (k - 1 - j);
+                    wp[((oc * k + i) * k + j) * g.c + ci] = w[src];
+                }
+            }
+        }
+    }
+    Some(conv_batch(
+        gy,
+        g.b,
+        o,
+        g.ho,
+        g.wo,
+        k,
+        k - 1 - g.ph,
+        &wp,
+        g.c,
+        None,
+    ))
+}
+
+/// Whether a stride-2 convolution with a large kernel runs as the stride-1 direct convolution
+/// of its four polyphase components: with `x_(c, πi, πj)[u, v] = x_pad[c, 2u + πi, 2v + πj]`,
+/// `y = Σ w[o, c, 2a + πi, 2b + πj] · x_(c, πi, πj)[oh + a, ow + b]`, a ⌈k/2⌉-wide kernel over
+/// 4·C channels. For the ResNet stem (7×7, 3 channels) that is 192 taps instead of 147 per
+/// output, but no strided gather: im2col's stride-2 gather was most of the stem's time.
+pub(crate) fn polyphase_applies(g: &Geom, o: usize) -> bool {
+    g.sh == 2
+        && g.sw == 2
+        && g.kh == g.kw
+        && g.kh >= 5
+        && g.ph == g.pw
+        && applies(&phase_geom(g), o)
+}
+
+/// The stride-1 geometry of the polyphase components (no padding: it is inside them).
+fn phase_geom(g: &Geom) -> Geom {
+    let kq = g.kh.div_ceil(2);
+    Geom {
+        c: 4 * g.c,
+        h: g.ho + kq - 1,
+        w: g.wo + kq - 1,
+        kh: kq,
+        kw: kq,
+        sh: 1,
+        sw: 1,
+        ph: 0,
+        pw: 0,
+        ..*g
+    }
+}
+
+/// `x` `[b, c, h, w]` as its polyphase components `[b, 4c, hq, wq]` (zero outside the input).
+fn phase_input(x: &[f32], g: &Geom, q: &Geom) -> Vec<f32> {
+    let mut out = vec![0.0f32; g.b * q.c * q.h * q.w];
+    for bc in 0..g.b * g.c {
+        let src = &x[bc * g.h * g.w..(bc + 1) * g.h * g.w];
+        for ph in 0..4 {
+            let (pi, pj) = (ph / 2, ph % 2);
+            let dst = &mut out[(bc * 4 + ph) * q.h * q.w..(bc * 4 + ph + 1) * q.h * q.w];
+            for u in 0..q.h {
+                let y = (2 * u + pi) as isize - g.ph as isize;
+                if y < 0 || y >= g.h as isize {
+                    continue;
+                }
+                let line = &src[y as usize * g.w..(y as usize + 1) * g.w];
+                for (v, d) in dst[u * q.w..(u + 1) * q.w].iter_mut().enumerate() {
+                    let xx = (2 * v + pj) as isize - g.pw as isize;
+                    if xx >= 0 && xx < g.w as isize {
+                        *d = line[xx as usize];
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Index of `w[o, c, i, j]` in the polyphase weight `[o, 4c, kq, kq]`.
+fn phase_index(o: usize, c: usize, i: usize, j: usize, g: &Geom, kq: usize) -> usize {
+    (((o * g.c + c) * 4 + (i % 2) * 2 + j % 2) * kq + i / 2) * kq + j / 2
+}
+
+/// Forward of a stride-2 convolution through its polyphase components.
+pub(crate) fn polyphase_forward(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    g: &Geom,
+    o: usize,
+) -> Vec<f32> {
+    let q = phase_geom(g);
+    let (k, kq) = (g.kh, q.kh);
+    let mut wq = vec![0.0f32; o * q.c * kq * kq];
+    for oc in 0..o {
+        for ci in 0..g.c {
+            for i in 0..k {
+                for j in 0..k {
+                    wq[phase_index(oc, ci, i, j, g, kq)] = w[((oc * g.c + ci) * k + i) * k + j];
+                }
+            }
+        }
+    }
+    forward(&phase_input(x, g, &q), &wq, bias, &q, o)
+}
+
+/// Weight gradient of a stride-2 convolution through its polyphase components.
+pub(crate) fn polyphase_weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+    let q = phase_geom(g);
+    let (k, kq) = (g.kh, q.kh);
+    let dq = weight_grad(&phase_input(x, g, &q), gy, &q, o);
+    let mut dw = vec![0.0f32; o * g.c * k * k];
+    for oc in 0..o {
+        for ci in 0..g.c {
+            for i in 0..k {
+                for j in 0..k {
+                    dw[((oc * g.c + ci) * k + i) * k + j] = dq[phase_index(oc, ci, i, j, g, kq)];
+                }
+            }
+        }
+    }
+    dw
+}
+
+/// Weight rows per register block of the weight-gradient kernel, and output channels.
+const DW_R: usize = 4;
+const DW_O: usize = 4;
+
+/// Adds `Σ_q gext[oc, q] · x[off[r] + q]` lane-wise into `acc[(oc·nr + r)·LANES ..]` for all
+/// `oc < o`, `r < nr`, `q < lr`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn dw_kernel<const FMA: bool>(
+    gext: &[f32],
+    lr: usize,
+    o: usize,
+    x: &[f32],
+    off: &[usize],
+    nr: usize,
+    acc: &mut [f32],
+) {
+    for o0 in (0..o).step_by(DW_O) {
+        let mut r0 = 0;
+        while r0 < nr {
+            if r0 + DW_R <= nr {
+                dw_block::<FMA, DW_R>(gext, lr, o0, x, &off[r0..r0 + DW_R], r0, nr, acc);
+                r0 += DW_R;
+            } else {
+                dw_block::<FMA, 1>(gext, lr, o0, x, &off[r0..r0 + 1], r0, nr, acc);
+                r0 += 1;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn dw_block<const FMA: bool, const R: usize>(
+    gext: &[f32],
+    lr: usize,
+    o0: usize,
+    x: &[f32],
+    off: &[usize],
+    r0: usize,
+    nr: usize,
+    acc: &mut [f32],
+) {
+    let mut a = [[[0.0f32; LANES]; R]; DW_O];
+    for (t, at) in a.iter_mut().enumerate() {
+        for (u, au) in at.iter_mut().enumerate() {
+            let s = ((o0 + t) * nr + r0 + u) * LANES;
+            au.copy_from_slice(&acc[s..s + LANES]);
+        }
+    }
+    for q0 in (0..lr).step_by(LANES) {
+        let mut gv = [[0.0f32; LANES]; DW_O];
+        for (t, v) in gv.iter_mut().enumerate() {
+            v.copy_from_slice(&gext[(o0 + t) * lr + q0..(o0 + t) * lr + q0 + LANES]);
+        }
+        for u in 0..R {
+            let xv: &[f32; LANES] = x[off[u] + q0..off[u] + q0 + LANES].try_into().unwrap();
+            for t in 0..DW_O {
+                for l in 0..LANES {
+                    a[t][u][l] = madd::<FMA>(gv[t][l], xv[l], a[t][u][l]);
+                }
+            }
+        }
+    }
+    for (t, at) in a.iter().enumerate() {
+        for (u, au) in at.iter().enumerate() {
+            let s = ((o0 + t) * nr + r0 + u) * LANES;
+            acc[s..s + LANES].copy_from_slice(au);
+        }
+    }
+}
+
+crate::simd_dispatch!(fn dw_portable(gext: &[f32], lr: usize, o: usize, x: &[f32], off: &[usize], nr: usize, acc: &mut [f32]) => dw_kernel);
+
+/// [`dw_kernel`] with explicit AVX-512 registers where the CPU has them, else the portable
+/// kernel (same operations in the same order).
+fn dw_dispatch(
+    gext: &[f32],
+    lr: usize,
+    o: usize,
+    x: &[f32],
+    off: &[usize],
+    nr: usize,
+    acc: &mut [f32],
+) {
+    let max_off = off.iter().copied().max().unwrap_or(0);
+    assert!(off.len() == nr && x.len() >= max_off + lr && gext.len() >= o * lr);
+    assert!(acc.len() >= o * nr * LANES && lr.is_multiple_of(LANES) && o.is_multiple_of(DW_O));
+    #[cfg(target_arch = "x86_64")]
+    if !force_portable() && crate::simd::simd_level() == crate::simd::SimdLevel::Avx512 {
+        for o0 in (0..o).step_by(DW_O) {
+            let mut r0 = 0;
+            while r0 < nr {
+                // SAFETY: AVX-512F detected at run time; bounds asserted above.
+                unsafe {
+                    if r0 + DW_R <= nr {
+                        avx512::dw_block::<DW_R>(gext, lr, o0, x, &off[r0..r0 + DW_R], r0, nr, acc);
+                        r0 += DW_R;
+                    } else {
+                        avx512::dw_block::<1>(gext, lr, o0, x, &off[r0..r0 + 1], r0, nr, acc);
+                        r0 += 1;
+                    }
+                }
+            }
+        }
+        return;
+    }
+    dw_portable(gext, lr, o, x, off, nr, acc)
+}
+
+/// Weight gradient `[o, c·k·k]`: the images split into one fixed range per thread, each range's
+/// lane sums accumulated image by image, the ranges' lane sums added in order, then each
+/// weight's sixteen lanes reduced pairwise.
+pub(crate) fn weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+    let (k, p) = (g.kh, g.ph);
+    let nr = g.c * k * k;
+    let (img_in, img_out) = (g.c * g.h * g.w, o * g.ho * g.wo);
+    let work = g.b * img_out * nr;
+    let parts = if rayon::current_num_threads() > 1 && work >= 1 << 21 {
+        rayon::current_num_threads().min(g.b)
+    } else {
+        1
+    };
+    let partial = |part: usize| -> Vec<f32> {
+        let (b0, b1) = (part * g.b / parts, (part + 1) * g.b / parts);
+        let mut acc = vec![0.0f32; o * nr * LANES];
+        for bi in b0..b1 {
+            let xp = Padded::new(&x[bi * img_in..(bi + 1) * img_in], g.c, g.h, g.w, p, k);
+            let lr = ext_len(g.ho, xp.row);
+            // gy on the extended grid, zero in the discarded columns and the tail.
+            let mut gext = vec![0.0f32; o * lr];
+            for oc in 0..o {
+                for oh in 0..g.ho {
+                    let s = ((bi * o + oc) * g.ho + oh) * g.wo;
+                    let d = oc * lr + oh * xp.row;
+                    gext[d..d + g.wo].copy_from_slice(&gy[s..s + g.wo]);
+                }
+            }
+            let off: Vec<usize> = (0..nr)
+                .map(|r| (r / (k * k)) * xp.plane + ((r / k) % k) * xp.row + r % k)
+                .collect();
+            dw_dispatch(&gext, lr, o, &xp.data, &off, nr, &mut acc);
+        }
+        acc
+    };
+    let sums: Vec<Vec<f32>> = if parts > 1 {
+        (0..parts).into_par_iter().map(partial).collect()
+    } else {
+        vec![partial(0)]
+    };
+    let mut total = sums[0].clone();
+    for s in &sums[1..] {
+        for (a, b) in total.iter_mut().zip(s) {
+            *a += b;
+        }
+    }
+    total
+        .chunks_exact(LANES)
+        .map(|l| reduce_lanes(l.try_into().unwrap()))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::conv::{conv_dw, conv_dx, conv_fwd};
+    use crate::{Rng, Tensor};
+
+    fn geom(b: usize, c: usize, h: usize, w: usize, k: usize, p: usize) -> Geom {
+        Geom {
+            b,
+            c,
+            h,
+            w,
+            kh: k,
+            kw: k,
+            sh: 1,
+            sw: 1,
+            ph: p,
+            pw: p,
+            ho: h + 2 * p + 1 - k,
+            wo: w + 2 * p + 1 - k,
+        }
+    }
+
+    fn rand(n: usize, seed: u64) -> Vec<f32> {
+        Tensor::randn(&[n], &mut Rng::new(seed)).unwrap().to_vec()
+    }
+
+    fn assert_close(a: &[f32], b: &[f32], what: &str) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (x - y).abs() <= 2e-6 * scale,
+                "{what}[{i}]: direct {x} vs im2col {y} (scale {scale})"
+            );
+        }
+    }
+
+    /// (b, c, o, h, w, k, p): the ResNet-18 stage shapes at width 16 and 32, an odd-sized map
+    /// without padding, 3 input channels (the input gradient falls back to im2col), a 5×5
+    /// kernel, 48 outputs (three register blocks) and a 1×1 kernel.
+    const CASES: [(usize, usize, usize, usize, usize, usize, usize); 7] = [
+        (3, 16, 16, 16, 16, 3, 1),
+        (2, 32, 32, 8, 8, 3, 1),
+        (2, 32, 16, 10, 12, 3, 0),
+        (2, 3, 32, 11, 11, 5, 2),
+        (1, 16, 48, 9, 8, 3, 1),
+        (2, 64, 64, 8, 8, 3, 1),
+        (2, 16, 16, 9, 9, 1, 0),
+    ];
+
+    struct Out {
+        y: Vec<f32>,
+        dx: Option<Vec<f32>>,
+        dw: Vec<f32>,
+    }
+
+    fn run_direct(case: usize) -> Out {
+        let (b, c, o, h, w, k, p) = CASES[case];
+        let g = geom(b, c, h, w, k, p);
+        let s = 10 * case as u64;
+        let (x, wt, bias) = (
+            rand(b * c * h * w, s + 1),
+            rand(o * c * k * k, s + 2),
+            rand(o, s + 3),
+        );
+        let gy = rand(b * o * g.ho * g.wo, s + 4);
+        Out {
+            y: forward(&x, &wt, Some(&bias), &g, o),
+            dx: input_grad(&gy, &wt, &g, o),
+            dw: weight_grad(&x, &gy, &g, o),
+        }
+    }
+
+    #[test]
+    fn direct_kernels_match_im2col_forward_and_gradients() {
+        for (case, &(b, c, o, h, w, k, p)) in CASES.iter().enumerate() {
+            let g = geom(b, c, h, w, k, p);
+            assert!(applies(&g, o), "case {case} should take the direct path");
+            let s = 10 * case as u64;
+            let (x, wt, bias) = (
+                rand(b * c * h * w, s + 1),
+                rand(o * c * k * k, s + 2),
+                rand(o, s + 3),
+            );
+            let gy = rand(b * o * g.ho * g.wo, s + 4);
+            let d = run_direct(case);
+            let what = |t: &str| format!("case {case} {t}");
+            assert_close(&d.y, &conv_fwd(&x, &wt, Some(&bias), &g, o), &what("y"));
+            assert_eq!(d.dx.is_some(), c % OB == 0, "case {case}: direct dx");
+            if let Some(dx) = &d.dx {
+                assert_close(dx, &conv_dx(&gy, &wt, &g, o), &what("dx"));
+            }
+            assert_close(&d.dw, &conv_dw(&x, &gy, &g, o), &what("dw"));
+        }
+    }
+
+    #[test]
+    fn avx512_kernels_give_the_portable_kernels_bits() {
+        for case in 0..CASES.len() {
+            let fast = run_direct(case);
+            FORCE_PORTABLE.with(|f| f.set(true));
+            let portable = run_direct(case);
+            FORCE_PORTABLE.with(|f| f.set(false));
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast.y), bits(&portable.y), "case {case} y");
+            assert_eq!(
+                fast.dx.as_deref().map(bits),
+                portable.dx.as_deref().map(bits),
+                "case {case} dx"
+            );
+            assert_eq!(bits(&fast.dw), bits(&portable.dw), "case {case} dw");
+        }
+    }
+
+    #[test]
+    fn direct_results_do_not_depend_on_the_run_and_forward_not_on_threads() {
+        let pool = |n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+        };
+        for case in [0usize, 1] {
+            let one = pool(1).install(|| run_direct(case));
+            let two = pool(2).install(|| run_direct(case));
+            let again = pool(2).install(|| run_direct(case));
+            assert_eq!(one.y, two.y, "case {case}: forward, 1 vs 2 threads");
+            assert_eq!(
+                one.dx, two.dx,
+                "case {case}: input gradient, 1 vs 2 threads"
+            );
+            assert_eq!(two.dw, again.dw, "case {case}: weight gradient, two runs");
+        }
+    }
+
+    #[test]
+    fn polyphase_stride_2_matches_im2col() {
+        // The ResNet stem at 64 px (7×7, stride 2, padding 3), an odd input size, a 5×5 kernel.
+        for (case, &(b, c, o, h, k, p)) in [
+            (2usize, 3usize, 16usize, 64usize, 7usize, 3usize),
+            (1, 3, 32, 37, 7, 3),
+            (2, 4, 16, 21, 5, 2),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let ho = (h + 2 * p - k) / 2 + 1;
+            let g = Geom {
+                sh: 2,
+                sw: 2,
+                ho,
+                wo: ho,
+                ..geom(b, c, h, h, k, p)
+            };
+            assert!(polyphase_applies(&g, o), "case {case}");
+            let s = 100 + 10 * case as u64;
+            let (x, wt, bias) = (
+                rand(b * c * h * h, s + 1),
+                rand(o * c * k * k, s + 2),
+                rand(o, s + 3),
+            );
+            let gy = rand(b * o * ho * ho, s + 4);
+            let what = |t: &str| format!("polyphase case {case} {t}");
+            assert_close(
+                &polyphase_forward(&x, &wt, Some(&bias), &g, o),
+                &conv_fwd(&x, &wt, Some(&bias), &g, o),
+                &what("y"),
+            );
+            assert_close(
+                &polyphase_weight_grad(&x, &gy, &g, o),
+                &conv_dw(&x, &gy, &g, o),
+                &what("dw"),
+            );
+        }
+        let g3 = Geom {
+            sh: 2,
+            sw: 2,
+            ho: 8,
+            wo: 8,
+            ..geom(2, 16, 16, 16, 3, 1)
+        };
+        assert!(!polyphase_applies(&g3, 32), "3×3 stride 2 stays on im2col");
+    }
+
+    #[test]
+    fn only_narrow_stride_1_layers_take_the_direct_path() {
+        let g = geom(2, 16, 16, 16, 3, 1);
+        assert!(applies(&g, 16) && applies(&g, 64));
+        assert!(!applies(&g, 24), "outputs not in blocks of 16");
+        assert!(!applies(&g, 128), "wide layers stay on the GEMM");
+        assert!(!applies(&Geom { sh: 2, sw: 2, ..g }, 16), "stride 2");
+        assert!(!applies(&geom(2, 16, 4, 4, 3, 1), 16), "4×4 maps");
+        assert!(!applies(&geom(2, 128, 16, 16, 3, 1), 16), "wide input");
+    }
+}
