@@ -413,13 +413,18 @@ fn conv_forward(
 ) -> Tensor {
     let hw = g.hw_out();
     use super::conv2d_direct as direct_conv;
-    let direct = direct_conv::applies(&g, o);
-    let polyphase = !direct && direct_conv::polyphase_applies(&g, o);
+    // The direct kernels are for conv2d; conv1d's channels-first path stays on im2col.
+    let is_2d = name == "conv2d";
+    let direct = is_2d && direct_conv::applies(&g, o);
+    let polyphase = is_2d && !direct && direct_conv::polyphase_applies(&g, o);
+    let lanes = is_2d && !direct && !polyphase && super::conv2d_lanes::applies(&g, o);
     let (xd, wd, bd) = (x.data(), weight.data(), bias.map(|b| b.data()));
     let y = if direct {
         direct_conv::forward(xd, wd, bd, &g, o)
     } else if polyphase {
         direct_conv::polyphase_forward(xd, wd, bd, &g, o)
+    } else if lanes {
+        super::conv2d_lanes::forward(xd, wd, bd, &g, o)
     } else {
         conv_fwd(xd, wd, bd, &g, o)
     };
@@ -437,16 +442,25 @@ fn conv_forward(
         inputs.into_iter().cloned().collect(),
         Box::new(move |gy, ins, needs| {
             let gx = needs[0].then(|| {
-                direct
-                    .then(|| direct_conv::input_grad(gy, ins[1].data(), &g, o))
-                    .flatten()
-                    .unwrap_or_else(|| conv_dx(gy, ins[1].data(), &g, o))
+                let wd = ins[1].data();
+                if direct && let Some(dx) = direct_conv::input_grad(gy, wd, &g, o) {
+                    dx
+                } else if is_2d
+                    && super::conv2d_lanes::applies(&g, o)
+                    && super::conv2d_lanes::dx_applies(&g)
+                {
+                    super::conv2d_lanes::input_grad(gy, wd, &g, o)
+                } else {
+                    conv_dx(gy, wd, &g, o)
+                }
             });
             let gw = needs[1].then(|| {
                 if direct {
                     direct_conv::weight_grad(ins[0].data(), gy, &g, o)
                 } else if polyphase {
                     direct_conv::polyphase_weight_grad(ins[0].data(), gy, &g, o)
+                } else if lanes && super::conv2d_lanes::dw_applies(&g, o) {
+                    super::conv2d_lanes::weight_grad(ins[0].data(), gy, &g, o)
                 } else {
                     conv_dw(ins[0].data(), gy, &g, o)
                 }
