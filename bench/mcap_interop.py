@@ -11,7 +11,8 @@ Usage:
 The Rust test `crates/data/tests/python_interop.rs` runs this script with POCO_PYTHON, or else
 with the venv of scripts/interop-venv.sh (it fails when neither works and skips only with
 POCO_SKIP_INTEROP=1; docs/data.md, "Interop tests"), and compares the report with what poco's own reader returns: message counts, episode metadata, and the decoded
-values of the first step (points, tactile image, markers, state), bit for bit.
+values of the first step (points, tactile image, markers, state, and the wrench where the file
+has one), bit for bit.
 """
 
 import base64
@@ -99,6 +100,12 @@ def main(path):
                     "time_s": msg["time_s"],
                     "ee_position": msg["ee_position"],
                     "gripper_opening": msg["gripper_opening"],
+                }
+            elif topic == "/robot/wrench":
+                first[topic] = {
+                    "frame_id": msg["frame_id"],
+                    "force": msg["force"],
+                    "torque": msg["torque"],
                 }
     report = {
         "metadata": metadata,

@@ -9,7 +9,7 @@ use crate::episode::{
     CameraResolution, Episode, EpisodeMeta, PoseSequence, PoseSequenceMeta, SensorSettings,
 };
 use crate::topics;
-use poco_types::{Observation, RgbImage};
+use poco_types::{Observation, RgbImage, Wrench};
 
 /// A problem found by a check, before the file name is attached.
 #[derive(Clone, Debug, PartialEq)]
@@ -246,6 +246,31 @@ pub(crate) fn check_rgb(
     }
 }
 
+pub(crate) fn check_wrench(
+    recorded: bool,
+    step: usize,
+    wrench: Option<&Wrench>,
+) -> Result<(), Issue> {
+    let ch = topics::WRENCH;
+    match (recorded, wrench) {
+        (false, None) => Ok(()),
+        (true, Some(w)) => {
+            non_finite(ch, step, "force", finite_all(&w.force))?;
+            non_finite(ch, step, "torque", finite_all(&w.torque))
+        }
+        (true, None) => Err(Issue::new(
+            ch,
+            Some(step),
+            "step has no wrench, the episode metadata says the wrench is recorded",
+        )),
+        (false, Some(_)) => Err(Issue::new(
+            ch,
+            Some(step),
+            "step has a wrench, the episode metadata says no wrench is recorded",
+        )),
+    }
+}
+
 pub(crate) fn check_tactile_image(
     channel: &'static str,
     spec: &SensorSpec,
@@ -395,6 +420,7 @@ fn check_observation(
         "robot state",
         finite_all(&obs.state.to_vector()),
     )?;
+    check_wrench(sensors.wrench, step, obs.wrench.as_ref())?;
     let p = &obs.privileged;
     non_finite(
         topics::PRIVILEGED,

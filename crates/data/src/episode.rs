@@ -29,6 +29,10 @@ pub struct SensorSettings {
     /// Geometry of both fingertip sensors (PoCoDP3's gripper carries two identical sensors):
     /// image size, gel size and marker grid.
     pub tactile: SensorSpec,
+    /// Whether every step carries a wrist force/torque reading ([`poco_types::Wrench`] in
+    /// [`poco_types::Observation::wrench`], channel [`crate::topics::WRENCH`]). Files written
+    /// before the flag existed have no such channel and read as `false`.
+    pub wrench: bool,
 }
 
 /// Metadata of one episode.

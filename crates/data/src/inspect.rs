@@ -123,6 +123,7 @@ fn episode_shape(topic: &str, meta: &EpisodeMeta, encoding: TactileImageEncoding
         topics::RGB_FRONT => camera(s.rgb_front),
         topics::RGB_WRIST => camera(s.rgb_wrist),
         topics::ROBOT_STATE => "10 f32 (position 3, rotation 6-D, gripper opening) + time".into(),
+        topics::WRENCH => "6 f32 (force 3 N, torque 3 N·m), base-frame axes".into(),
         topics::ACTION => "10 f32 (target position 3, rotation 6-D, gripper command)".into(),
         topics::PRIVILEGED => "in-hand pose 6 f32, finger contact 2, object poses".into(),
         _ => {

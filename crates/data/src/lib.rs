@@ -68,7 +68,7 @@ pub use reader::{EpisodeReader, FileInfo, PoseSequenceReader};
 // format); re-exported so `poco_data::Observation` names the same type.
 pub use poco_types::{
     ACTION_DIM, Action, ObjectPose, Observation, PoseSample, Privileged, RgbImage, RobotState,
-    STATE_DIM, Step,
+    STATE_DIM, Step, Wrench,
 };
 pub use writer::{
     EpisodeWriter, PoseSequenceWriter, TactileImageEncoding, WriteReport, WriterOptions,

@@ -243,6 +243,18 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
             ]),
             true,
         ),
+        "poco.Wrench" => object(
+            name,
+            "Wrist force/torque in the base frame's axes; the torque is about the sensor's \
+             measuring point",
+            props(vec![
+                ("timestamp", time("Timestamp")),
+                ("frame_id", json!({"type": "string"})),
+                ("force", floats(3, "x, y, z, newtons")),
+                ("torque", floats(3, "x, y, z, newton-metres")),
+            ]),
+            true,
+        ),
         "poco.Action" => object(
             name,
             "Absolute end-effector target and gripper command",
@@ -302,7 +314,10 @@ pub(crate) fn schema_text(name: &str) -> Option<Vec<u8>> {
                             "point_colors": {"type": "boolean"},
                             "rgb_front": resolution(),
                             "rgb_wrist": resolution(),
-                            "tactile": sensor_spec()
+                            "tactile": sensor_spec(),
+                            "wrench": {"type": "boolean",
+                                "description": "whether every step has a /robot/wrench message; \
+                                    absent means false"}
                         },
                         "required": ["num_points", "point_colors", "rgb_front", "rgb_wrist", "tactile"]
                     }),

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use poco_types::{
     Action, MarkerField, ObjectPose, Observation, PointCloud, PoseSample, Privileged, RgbImage,
-    RobotState, SensorSpec, Step, TactileFrame, TactileImage, TactileReading,
+    RobotState, SensorSpec, Step, TactileFrame, TactileImage, TactileReading, Wrench,
 };
 
 use crate::episode::{
@@ -27,6 +27,9 @@ pub struct SyntheticSpec {
     pub cameras: Option<CameraResolution>,
     /// Tactile sensor geometry.
     pub tactile: SensorSpec,
+    /// Whether steps carry a wrist wrench. Default false: the random draws, and so the
+    /// episodes, are then exactly those of the synthetic episodes before the wrench existed.
+    pub wrench: bool,
 }
 
 impl Default for SyntheticSpec {
@@ -46,6 +49,7 @@ impl Default for SyntheticSpec {
                 marker_rows: 3,
                 marker_cols: 4,
             },
+            wrench: false,
         }
     }
 }
@@ -69,6 +73,7 @@ impl SyntheticSpec {
                 marker_rows: 11,
                 marker_cols: 11,
             },
+            wrench: false,
         }
     }
 
@@ -80,6 +85,7 @@ impl SyntheticSpec {
             rgb_front: self.cameras,
             rgb_wrist: self.cameras,
             tactile: self.tactile.clone(),
+            wrench: self.wrench,
         }
     }
 }
@@ -212,6 +218,10 @@ pub fn synthetic_episode_with(spec: &SyntheticSpec, seed: u64, steps: usize) -> 
                     ee_rotation_6d: rng.array(),
                     gripper_opening: rng.value(),
                 },
+                wrench: spec.wrench.then(|| Wrench {
+                    force: rng.array(),
+                    torque: rng.array(),
+                }),
                 privileged: Privileged {
                     object_poses: vec![
                         ObjectPose {

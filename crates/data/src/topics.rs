@@ -35,6 +35,9 @@ pub const TACTILE_LEFT_MARKERS: &str = "/tactile/left/markers";
 pub const TACTILE_RIGHT_MARKERS: &str = "/tactile/right/markers";
 /// Proprioception and the step's exact simulated time (`poco.RobotState`).
 pub const ROBOT_STATE: &str = "/robot/state";
+/// Wrist force/torque (`poco.Wrench`: force in N, torque in N·m, base-frame axes), on every step
+/// of a file whose sensor settings say `wrench = true` and on none otherwise.
+pub const WRENCH: &str = "/robot/wrench";
 /// The action taken after the observation (`poco.Action`).
 pub const ACTION: &str = "/action";
 /// Simulator-only state: object poses, in-hand pose label and finger contact flags
@@ -56,6 +59,7 @@ pub fn schema_name(topic: &str) -> Option<&'static str> {
         RGB_FRONT | RGB_WRIST | TACTILE_LEFT_IMAGE | TACTILE_RIGHT_IMAGE => "foxglove.RawImage",
         TACTILE_LEFT_MARKERS | TACTILE_RIGHT_MARKERS => "poco.MarkerField",
         ROBOT_STATE => "poco.RobotState",
+        WRENCH => "poco.Wrench",
         ACTION => "poco.Action",
         PRIVILEGED => "poco.Privileged",
         SEQUENCE_BEGIN => "poco.SequenceBegin",

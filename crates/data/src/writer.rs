@@ -330,6 +330,9 @@ impl EpisodeWriter {
             |s| {
                 let mut channels = vec![topics::EPISODE_BEGIN, topics::EPISODE_END];
                 channels.extend([topics::ROBOT_STATE, topics::ACTION, topics::POINTS]);
+                if s.wrench {
+                    channels.push(topics::WRENCH);
+                }
                 if s.rgb_front.is_some() {
                     channels.push(topics::RGB_FRONT);
                 }
@@ -362,6 +365,10 @@ impl EpisodeWriter {
                 let time = Time::from_ns(log_time);
                 let state = codec::RobotStateMsg::new(&obs.state, obs.time_s, time, e, i);
                 t.write_json(topics::ROBOT_STATE, log_time, &state)?;
+                if let Some(wrench) = &obs.wrench {
+                    let msg = codec::WrenchMsg::new(wrench, time, e, i);
+                    t.write_json(topics::WRENCH, log_time, &msg)?;
+                }
                 let action = codec::ActionMsg::new(&step.action, time, e, i);
                 t.write_json(topics::ACTION, log_time, &action)?;
                 let cloud = codec::encode_point_cloud(&obs.point_cloud, time, e, i);

@@ -9,7 +9,7 @@ use common::{
     Edit, at, decode_f32, encode_f32, expect_invalid, read_all, rewrite, step, write_episodes,
     write_pose_sequence,
 };
-use poco_data::testing::synthetic_episode;
+use poco_data::testing::{SyntheticSpec, synthetic_episode, synthetic_episode_with};
 use poco_data::{DataError, EpisodeReader, Location, WriterOptions, inspect, topics};
 use serde_json::Value;
 use tempfile::TempDir;
@@ -46,9 +46,22 @@ impl Forge {
     }
 
     fn with_options(options: WriterOptions) -> Self {
+        Self::of(&SyntheticSpec::default(), options)
+    }
+
+    /// The same three episodes with a wrist wrench on every step.
+    fn with_wrench() -> Self {
+        let spec = SyntheticSpec {
+            wrench: true,
+            ..SyntheticSpec::default()
+        };
+        Self::of(&spec, WriterOptions::default())
+    }
+
+    fn of(spec: &SyntheticSpec, options: WriterOptions) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let good = dir.path().join("good.mcap");
-        let episodes: Vec<_> = (0..3).map(|s| synthetic_episode(s, 4)).collect();
+        let episodes: Vec<_> = (0..3).map(|s| synthetic_episode_with(spec, s, 4)).collect();
         write_episodes(&good, &episodes, options);
         let bad = dir.path().join("bad.mcap");
         Self {
@@ -318,6 +331,58 @@ fn non_finite_values_are_rejected_with_their_channel() {
         }
     });
     expect_invalid(err, topics::TACTILE_RIGHT_MARKERS, step(1, 3), "non-finite");
+}
+
+#[test]
+fn wrench_missing_extra_or_not_finite_is_named_with_its_channel_and_step() {
+    let forge = Forge::with_wrench();
+    rewrite(&forge.good, &forge.bad, |_, _| Edit::Keep);
+    let back = read_all(&forge.bad).unwrap();
+    assert!(back[2].steps[3].observation.wrench.is_some());
+    // One step without its wrench message.
+    let err = forge.dropping(|t, v| t == topics::WRENCH && at(v, 1, 2));
+    expect_invalid(
+        err,
+        topics::WRENCH,
+        step(1, 2),
+        "no message on this channel",
+    );
+    // No wrench channel at all, while the metadata says it is recorded.
+    match forge.dropping(|t, _| t == topics::WRENCH) {
+        DataError::MissingChannel {
+            channel, reason, ..
+        } => {
+            assert_eq!(channel, topics::WRENCH);
+            assert!(reason.contains("wrench is recorded"), "{reason}");
+        }
+        other => panic!("expected MissingChannel, got {other}"),
+    }
+    // Wrench messages in a file whose metadata says there is none.
+    let err = forge.changed(|t, v| {
+        if t == topics::EPISODE_BEGIN {
+            v["sensors"]["wrench"] = false.into();
+        }
+    });
+    expect_invalid(err, topics::WRENCH, step(0, 0), "no wrench is recorded");
+    // A force beyond f32 range: infinite once narrowed, rejected.
+    let err = forge.changed(|t, v| {
+        if t == topics::WRENCH && at(v, 2, 1) {
+            v["force"][0] = 1.0e300.into();
+        }
+    });
+    expect_invalid(
+        err,
+        topics::WRENCH,
+        step(2, 1),
+        "force has a non-finite value",
+    );
+    // What a NaN becomes in JSON (null): a decode error on the wrench channel.
+    let err = forge.changed(|t, v| {
+        if t == topics::WRENCH && at(v, 0, 3) {
+            v["torque"][2] = Value::Null;
+        }
+    });
+    expect_invalid(err, topics::WRENCH, Location::Episode(0), "JSON");
 }
 
 #[test]

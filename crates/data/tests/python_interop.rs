@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use common::{read_all, write_episodes};
-use poco_data::testing::{interop_python, synthetic_episode};
+use poco_data::testing::{SyntheticSpec, interop_python, synthetic_episode_with};
 use poco_data::{TactileImageEncoding, WriterOptions, inspect, topics};
 
 fn run_script(python: &std::path::Path, file: &std::path::Path) -> serde_json::Value {
@@ -50,13 +50,18 @@ fn python_mcap_reads_the_file_and_decodes_the_same_values() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    for (name, encoding) in [
-        ("rgb8.mcap", TactileImageEncoding::Rgb8),
-        ("f32.mcap", TactileImageEncoding::Float32),
+    for (name, encoding, wrench) in [
+        ("rgb8.mcap", TactileImageEncoding::Rgb8, false),
+        ("f32.mcap", TactileImageEncoding::Float32, false),
+        ("wrench.mcap", TactileImageEncoding::Rgb8, true),
     ] {
         let path = dir.path().join(name);
+        let spec = SyntheticSpec {
+            wrench,
+            ..SyntheticSpec::default()
+        };
         let episodes: Vec<_> = (0..3)
-            .map(|s| synthetic_episode(s, 3 + s as usize))
+            .map(|s| synthetic_episode_with(&spec, s, 3 + s as usize))
             .collect();
         let options = WriterOptions {
             tactile_encoding: encoding,
@@ -144,5 +149,16 @@ fn python_mcap_reads_the_file_and_decodes_the_same_values() {
             state["time_s"].as_f64().unwrap().to_bits(),
             obs.time_s.to_bits()
         );
+
+        let py_wrench = first.get(topics::WRENCH);
+        match &obs.wrench {
+            Some(w) => {
+                let py_wrench = py_wrench.expect("Python sees the wrench channel");
+                assert_eq!(py_wrench["frame_id"], "base_link");
+                assert_eq!(bits(&f32s(&py_wrench["force"])), bits(&w.force));
+                assert_eq!(bits(&f32s(&py_wrench["torque"])), bits(&w.torque));
+            }
+            None => assert!(py_wrench.is_none(), "{name}: {py_wrench:?}"),
+        }
     }
 }

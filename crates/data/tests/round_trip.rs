@@ -89,6 +89,94 @@ fn episodes_without_cameras_or_colours_round_trip_and_declare_no_camera_channels
     assert!(summary.channels.iter().all(|c| !c.topic.contains("rgb")));
 }
 
+/// The tiny synthetic spec with a wrist wrench on every step.
+fn wrench_spec() -> SyntheticSpec {
+    SyntheticSpec {
+        wrench: true,
+        ..SyntheticSpec::default()
+    }
+}
+
+#[test]
+fn wrench_round_trips_bit_exact_and_inspect_shows_its_channel() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("wrench.mcap");
+    let episodes: Vec<_> = (0..2)
+        .map(|s| synthetic_episode_with(&wrench_spec(), s, 3 + s as usize))
+        .collect();
+    assert!(episodes[0].meta.sensors.wrench);
+    assert!(
+        episodes
+            .iter()
+            .flat_map(|e| &e.steps)
+            .all(|s| s.observation.wrench.is_some())
+    );
+    write_episodes(&path, &episodes, float_options());
+    let back = read_all(&path).unwrap();
+    assert!(back[0].meta.sensors.wrench);
+    // Debug prints every f32 of force and torque: -0.0, subnormals and near-MAX values included.
+    assert_bit_identical(&episodes, &back);
+    let s = inspect(&path).unwrap();
+    let wrench = s
+        .channels
+        .iter()
+        .find(|c| c.topic == topics::WRENCH)
+        .expect("inspect lists the wrench channel");
+    assert_eq!(wrench.schema, "poco.Wrench");
+    assert_eq!(wrench.messages, 3 + 4);
+    assert!(wrench.shape.contains("force 3 N"), "{}", wrench.shape);
+    let text = s.to_string();
+    assert!(text.contains("/robot/wrench"), "{text}");
+    assert!(text.contains("poco.Wrench"), "{text}");
+}
+
+#[test]
+fn a_file_written_before_the_wrench_channel_reads_unchanged() {
+    // Written by poco-data before the wrench existed (tests/fixtures/README.md): it has no
+    // `sensors.wrench` key and no wrench channel, and reads as the same episodes, bit for bit.
+    let old = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/pre-wrench-episodes.mcap");
+    let back = read_all(&old).unwrap();
+    let expected = vec![synthetic_episode(0, 2), synthetic_episode(1, 3)];
+    assert_bit_identical(&expected, &back);
+    assert!(back.iter().all(|e| !e.meta.sensors.wrench));
+    assert!(
+        back.iter()
+            .flat_map(|e| &e.steps)
+            .all(|s| s.observation.wrench.is_none())
+    );
+    let s = inspect(&old).unwrap();
+    assert!(s.channels.iter().all(|c| c.topic != topics::WRENCH));
+    assert_eq!(s.total_steps(), 5);
+}
+
+#[test]
+fn an_episode_without_a_wrench_is_written_as_before_the_wrench_existed() {
+    // No `wrench` key in the sensors metadata and no wrench channel: every message is the one
+    // the writer produced before the wrench existed (the fixture of the test above).
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("plain.mcap");
+    let episodes = vec![synthetic_episode(0, 2), synthetic_episode(1, 3)];
+    write_episodes(&path, &episodes, float_options());
+    let messages = |file: &std::path::Path| -> Vec<(String, u64, Vec<u8>)> {
+        let bytes = std::fs::read(file).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                (m.channel.topic.clone(), m.log_time, m.data.into_owned())
+            })
+            .collect()
+    };
+    let old = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/pre-wrench-episodes.mcap");
+    let new = messages(&path);
+    assert_eq!(new, messages(&old));
+    let begin: serde_json::Value = serde_json::from_slice(&new[0].2).unwrap();
+    assert_eq!(new[0].0, topics::EPISODE_BEGIN);
+    assert!(begin["sensors"].get("wrench").is_none(), "{begin}");
+}
+
 #[test]
 fn same_episodes_give_identical_bytes() {
     let dir = tempfile::tempdir().unwrap();
@@ -207,6 +295,49 @@ fn writer_rejects_bad_episodes_naming_the_channel_and_stays_usable() {
         .map(|e| e.meta.seed)
         .collect();
     assert_eq!(seeds, vec![1, 3]);
+}
+
+#[test]
+fn writer_rejects_a_wrench_that_disagrees_with_the_metadata_or_is_not_finite() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("wrench-checked.mcap");
+    let mut writer = EpisodeWriter::create_with_options(&path, float_options()).unwrap();
+
+    let mut e = synthetic_episode_with(&wrench_spec(), 0, 4);
+    e.steps[2].observation.wrench = None;
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(err, topics::WRENCH, step(0, 2), "no wrench");
+
+    let mut e = synthetic_episode(0, 4);
+    e.steps[1].observation.wrench = Some(poco_data::Wrench::default());
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(err, topics::WRENCH, step(0, 1), "no wrench is recorded");
+
+    let mut e = synthetic_episode_with(&wrench_spec(), 0, 4);
+    e.steps[3].observation.wrench.as_mut().unwrap().force[1] = f32::NAN;
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(
+        err,
+        topics::WRENCH,
+        step(0, 3),
+        "force has a non-finite value NaN",
+    );
+
+    let mut e = synthetic_episode_with(&wrench_spec(), 0, 4);
+    e.steps[0].observation.wrench.as_mut().unwrap().torque[2] = f32::INFINITY;
+    let err = writer.write_episode(&e).unwrap_err();
+    expect_invalid(
+        err,
+        topics::WRENCH,
+        step(0, 0),
+        "torque has a non-finite value",
+    );
+
+    // Nothing was written by the refused episodes; a good one still goes in.
+    let good = synthetic_episode_with(&wrench_spec(), 5, 2);
+    writer.write_episode(&good).unwrap();
+    assert_eq!(writer.finish().unwrap().count, 1);
+    assert_bit_identical(&vec![good], &read_all(&path).unwrap());
 }
 
 #[test]
@@ -331,8 +462,11 @@ fn every_message_has_exactly_the_fields_its_stored_schema_lists() {
     write_episodes(&path, &[synthetic_episode(0, 2)], WriterOptions::default());
     let pose = dir.path().join("pose.mcap");
     write_pose_sequence(&pose);
+    let wrench = dir.path().join("wrench.mcap");
+    let with_wrench = synthetic_episode_with(&wrench_spec(), 0, 2);
+    write_episodes(&wrench, &[with_wrench], WriterOptions::default());
     let mut seen = std::collections::BTreeSet::new();
-    for file in [path, pose] {
+    for file in [path, pose, wrench] {
         let bytes = std::fs::read(file).unwrap();
         for message in mcap::MessageStream::new(&bytes).unwrap() {
             let message = message.unwrap();
@@ -364,5 +498,5 @@ fn every_message_has_exactly_the_fields_its_stored_schema_lists() {
             seen.insert(message.channel.topic.clone());
         }
     }
-    assert_eq!(seen.len(), 15, "every topic checked: {seen:?}");
+    assert_eq!(seen.len(), 16, "every topic checked: {seen:?}");
 }

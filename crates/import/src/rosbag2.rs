@@ -1617,6 +1617,7 @@ fn build_episode(
                     marker_cols: tactile.left.markers.cols,
                 },
             },
+            wrench: false,
         };
         match sensors {
             None => *sensors = Some(settings),
@@ -1644,6 +1645,7 @@ fn build_episode(
                     ee_rotation_6d: sr,
                     gripper_opening: sg,
                 },
+                wrench: None,
                 privileged: Privileged::default(),
             },
             action: Action {

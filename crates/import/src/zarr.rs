@@ -832,6 +832,8 @@ pub fn import_zarr(options: &ZarrImportOptions) -> Result<ZarrImportReport> {
         rgb_front: camera("rgb_front"),
         rgb_wrist: camera("rgb_wrist"),
         tactile: m.tactile.spec(),
+        // Replay buffers hold no force/torque.
+        wrench: false,
     };
     let mut arrays = vec![ends_array.info.clone()];
     arrays.extend(all.iter().map(|a| a.info.clone()));
@@ -924,6 +926,7 @@ pub fn import_zarr(options: &ZarrImportOptions) -> Result<ZarrImportReport> {
                         ee_rotation_6d: sr,
                         gripper_opening: sg,
                     },
+                    wrench: None,
                     privileged: Privileged::default(),
                 },
                 action: Action {

@@ -57,6 +57,7 @@ pub fn sane_episode_with(seed: u64, len: usize, points: usize, sensor: &SensorSp
         point_colors: false,
         cameras: None,
         tactile: sensor.clone(),
+        wrench: false,
     };
     let mut episode = synthetic_episode_with(&spec, seed, len);
     episode.meta.success = true;

@@ -326,6 +326,8 @@ impl SimEnv {
                 ee_rotation_6d: rotation_to_6d(tcp.rotation),
                 gripper_opening: e.gripper.opening(&e.scene),
             },
+            // No force/torque sensor is simulated.
+            wrench: None,
             privileged,
         })
     }

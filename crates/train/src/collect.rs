@@ -37,6 +37,8 @@ fn sensor_settings(env: &EnvConfig) -> SensorSettings {
         rgb_front: res(&env.rgb_front),
         rgb_wrist: res(&env.rgb_wrist),
         tactile: env.tactile.spec(),
+        // The simulator has no force/torque sensor.
+        wrench: false,
     }
 }
 

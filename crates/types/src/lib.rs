@@ -4,8 +4,8 @@
 //! crate with no numeric or simulation dependencies (nalgebra, serde and thiserror only), so
 //! that the simulator and the data files depend on types, not on the learning crates:
 //!
-//! - the records ([`Observation`], [`Action`], [`RobotState`], [`Privileged`], [`ObjectPose`],
-//!   [`RgbImage`], [`Step`], [`PoseSample`]) the simulator produces, MCAP files store and the
+//! - the records ([`Observation`], [`Action`], [`RobotState`], [`Wrench`], [`Privileged`],
+//!   [`ObjectPose`], [`RgbImage`], [`Step`], [`PoseSample`]) the simulator produces, MCAP files store and the
 //!   training pipeline reads;
 //! - the point cloud ([`PointCloud`]) and its geometry: depth-image back-projection through a
 //!   pinhole camera ([`PinholeCamera::backproject`]), [`crop`] to a workspace box ([`Aabb`]),
@@ -57,7 +57,7 @@ pub use cloud::sampling::{
 pub use error::{CloudError, RotationError};
 pub use record::{
     ACTION_DIM, Action, ObjectPose, Observation, PoseSample, Privileged, RgbImage, RobotState,
-    STATE_DIM, Step,
+    STATE_DIM, Step, Wrench,
 };
 pub use rng::Rng;
 pub use tactile::{Finger, MarkerField, SensorSpec, TactileFrame, TactileImage, TactileReading};

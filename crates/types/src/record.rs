@@ -84,6 +84,32 @@ impl Action {
     }
 }
 
+/// Force and torque from a wrist force/torque sensor, both expressed in the robot's `base_link`
+/// axes (a sensor-frame reading is rotated into them: `f_base = R · f_sensor`, `τ_base = R ·
+/// τ_sensor`).
+///
+/// The torque is about the sensor's own measuring point: the reading is re-expressed in base
+/// axes, not moved to the base origin (that would add `r × f`, which needs the lever arm `r`).
+/// The simulator does not produce one; `poco import rosbag2` reads it from
+/// `geometry_msgs/msg/WrenchStamped` (docs/data.md, "Force/torque").
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Wrench {
+    /// Force `(x, y, z)`, newtons, base axes.
+    pub force: [f32; 3],
+    /// Torque `(x, y, z)`, newton-metres, base axes, about the sensor's measuring point.
+    pub torque: [f32; 3],
+}
+
+impl Wrench {
+    /// The wrench as a flat vector: force, then torque (N, N·m).
+    pub fn to_vector(&self) -> [f32; 6] {
+        let mut v = [0.0; 6];
+        v[..3].copy_from_slice(&self.force);
+        v[3..].copy_from_slice(&self.torque);
+        v
+    }
+}
+
 /// A named rigid-body pose: position (metres, base frame) and unit quaternion `(x, y, z, w)`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ObjectPose {
@@ -125,6 +151,8 @@ pub struct Observation {
     pub tactile: TactileFrame,
     /// Proprioception.
     pub state: RobotState,
+    /// Wrist force/torque, when a sensor records it (`None` in simulation).
+    pub wrench: Option<Wrench>,
     /// Simulator-only state (labels, expert inputs).
     pub privileged: Privileged,
 }

@@ -56,6 +56,14 @@ pub(crate) struct SensorsMsg {
     pub rgb_front: Option<ResolutionMsg>,
     pub rgb_wrist: Option<ResolutionMsg>,
     pub tactile: SensorSpecMsg,
+    /// Absent in files written before it existed (they have no wrench), and left out when
+    /// false, so a file without a wrench keeps the layout those files have.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub wrench: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 fn resolution_msg(r: Option<CameraResolution>) -> Option<ResolutionMsg> {
@@ -104,6 +112,7 @@ impl EpisodeBeginMsg {
                 rgb_front: resolution_msg(s.rgb_front),
                 rgb_wrist: resolution_msg(s.rgb_wrist),
                 tactile: SensorSpecMsg::new(&s.tactile),
+                wrench: s.wrench,
             },
             extra: meta.extra.clone(),
         }
@@ -123,6 +132,7 @@ impl EpisodeBeginMsg {
                 rgb_front: resolution(&s.rgb_front),
                 rgb_wrist: resolution(&s.rgb_wrist),
                 tactile: s.tactile.spec(),
+                wrench: s.wrench,
             },
             extra: self.extra.clone(),
         }

@@ -1,9 +1,9 @@
-//! State, action, privileged state and pose labels: small messages of JSON numbers.
+//! State, wrench, action, privileged state and pose labels: small messages of JSON numbers.
 
 use serde::{Deserialize, Serialize};
 
 use super::{PerStep, Time, narrow, widen};
-use poco_types::{Action, ObjectPose, Privileged, RobotState};
+use poco_types::{Action, ObjectPose, Privileged, RobotState, Wrench};
 
 #[derive(Serialize, Deserialize)]
 pub(crate) struct RobotStateMsg {
@@ -77,6 +77,37 @@ impl ActionMsg {
             ee_position: narrow(&self.ee_position),
             ee_rotation_6d: narrow(&self.ee_rotation_6d),
             gripper: self.gripper as f32,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+pub(crate) struct WrenchMsg {
+    pub timestamp: Time,
+    pub frame_id: String,
+    pub force: [f64; 3],
+    pub torque: [f64; 3],
+    pub episode_index: usize,
+    pub step_index: usize,
+}
+per_step!(WrenchMsg);
+
+impl WrenchMsg {
+    pub fn new(wrench: &Wrench, time: Time, episode_index: usize, step_index: usize) -> Self {
+        Self {
+            timestamp: time,
+            frame_id: "base_link".into(),
+            force: widen(&wrench.force),
+            torque: widen(&wrench.torque),
+            episode_index,
+            step_index,
+        }
+    }
+
+    pub fn wrench(&self) -> Wrench {
+        Wrench {
+            force: narrow(&self.force),
+            torque: narrow(&self.torque),
         }
     }
 }

@@ -14,11 +14,12 @@ use crate::episode::{Episode, EpisodeMeta, PoseSequence, PoseSequenceMeta};
 use crate::writer::TactileImageEncoding;
 use crate::{FileKind, topics};
 use poco_types::PoseSample;
-use poco_types::{Action, Observation, Privileged, RgbImage, RobotState, Step};
+use poco_types::{Action, Observation, Privileged, RgbImage, RobotState, Step, Wrench};
 
 /// One decoded per-step message.
 pub(super) enum Part {
     State(f64, RobotState),
+    Wrench(Wrench),
     Action(Action),
     Points(PointCloud),
     RgbFront(RgbImage),
@@ -33,6 +34,7 @@ pub(super) enum Part {
 #[derive(Default)]
 pub(super) struct Slot {
     state: Option<(f64, RobotState)>,
+    wrench: Option<Wrench>,
     action: Option<Action>,
     points: Option<PointCloud>,
     rgb_front: Option<RgbImage>,
@@ -55,6 +57,7 @@ impl Slot {
     pub(super) fn put(&mut self, part: Part) -> Result<(), String> {
         match part {
             Part::State(t, s) => put(&mut self.state, (t, s)),
+            Part::Wrench(w) => put(&mut self.wrench, w),
             Part::Action(a) => put(&mut self.action, a),
             Part::Points(p) => put(&mut self.points, p),
             Part::RgbFront(i) => put(&mut self.rgb_front, i),
@@ -117,6 +120,7 @@ pub(super) fn parse_part(
         topics::ROBOT_STATE => per_step(data, |m: &codec::RobotStateMsg| {
             Ok(Part::State(m.time_s, m.state()))
         }),
+        topics::WRENCH => per_step(data, |m: &codec::WrenchMsg| Ok(Part::Wrench(m.wrench()))),
         topics::ACTION => per_step(data, |m: &codec::ActionMsg| Ok(Part::Action(m.action()))),
         topics::POINTS => per_step(data, |m| codec::decode_point_cloud(m).map(Part::Points)),
         topics::RGB_FRONT => per_step(data, |m| codec::decode_rgb(m).map(Part::RgbFront)),
@@ -191,6 +195,7 @@ impl Kind for Episodes {
         matches!(
             topic,
             topics::ROBOT_STATE
+                | topics::WRENCH
                 | topics::ACTION
                 | topics::POINTS
                 | topics::RGB_FRONT
@@ -246,6 +251,12 @@ impl Kind for Episodes {
                 "the episode metadata says the wrist camera is recorded",
             ));
         }
+        if meta.sensors.wrench {
+            v.push((
+                topics::WRENCH,
+                "the episode metadata says the wrench is recorded",
+            ));
+        }
         v
     }
 
@@ -270,6 +281,9 @@ impl Kind for Episodes {
             if meta.sensors.rgb_wrist.is_some() && slot.rgb_wrist.is_none() {
                 return Err(missing(topics::RGB_WRIST, i));
             }
+            if meta.sensors.wrench && slot.wrench.is_none() {
+                return Err(missing(topics::WRENCH, i));
+            }
             let tactile = take_tactile(&mut slot, i)?;
             let privileged = slot
                 .privileged
@@ -283,6 +297,7 @@ impl Kind for Episodes {
                     rgb_wrist: slot.rgb_wrist.take(),
                     tactile,
                     state,
+                    wrench: slot.wrench.take(),
                     privileged,
                 },
                 action,
