@@ -13,24 +13,28 @@ definitions of rosbags' typestore and serialised to CDR by rosbags, independentl
     /camera/image           sensor_msgs/msg/Image            bgr8 (--png-camera: CompressedImage, png)
     /tactile/{left,right}/image    sensor_msgs/msg/Image     rgb8 gel images
     /tactile/{left,right}/markers  std_msgs/msg/Float32MultiArray [rows, cols, 4]
+    /ft_sensor              geometry_msgs/msg/WrenchStamped  wrist force/torque (steps with a
+                                                             "wrench"; --synthetic: with --wrench)
 
 Usage:
     python write_rosbag2.py EPISODES.json OUT_BAG_DIR [--gap-s 2.0] [--drop-clouds E:S,...]
         [--omit TOPIC@E] [--jitter-ms 3] [--repeat N] [--png-camera] [--marker-topic]
-        [--cloud-markers full|current] [--depth 16UC1|32FC1]
+        [--cloud-markers full|current] [--depth 16UC1|32FC1] [--damage-wrench E:S:truncate|nan]
     python write_rosbag2.py --synthetic EPISODES:STEPS OUT_BAG_DIR [--cloud-points 30000]
-        [--camera 320x240] [--gel 160x120]      # large generated bags (streaming measurement)
+        [--camera 320x240] [--gel 160x120] [--wrench]  # large generated bags (streaming measurement)
 
 EPISODES.json: {"episodes": [{"dt": 0.1, "steps": [{"state_pos": [3], "state_quat": [x,y,z,w],
 "state_gripper": g, "action_pos": [3], "action_quat": [4], "action_gripper": g,
 "points": [[x,y,z],...], "rgb": {"width": w, "height": h, "data": [rgb bytes]},
 "tactile": [{"width": w, "height": h, "data": [rgb bytes]}, {...}],
-"markers": [{"rows": r, "cols": c, "values": [ref_u, ref_v, cur_u, cur_v, ...]}, {...}]}]}]}
+"markers": [{"rows": r, "cols": c, "values": [ref_u, ref_v, cur_u, cur_v, ...]}, {...}],
+"wrench": {"force": [3], "torque": [3]} (optional)}]}]}
 
 Episodes follow each other with a pause of --gap-s seconds. Header stamps are on the ticks (the
 camera and clouds --jitter-ms later); log times are 20 ms after the stamps (recording latency),
 except for Float32MultiArray, which has no header and is logged at its tick. --repeat N writes
-the episodes N times over. --synthetic generates EPISODES episodes of STEPS steps of random
+the episodes N times over. --damage-wrench E:S:truncate writes the WrenchStamped of episode E step
+S cut 8 bytes short, E:S:nan with a NaN force x (malformed-message tests). --synthetic generates EPISODES episodes of STEPS steps of random
 content at the given sizes instead of reading JSON (docs/data.md, "Streaming").
 
 Used by crates/import/tests/rosbag2.rs (through poco_data::testing::interop_python).
@@ -67,6 +71,17 @@ def pose(ns, pos, quat):
             orientation=T["geometry_msgs/msg/Quaternion"](
                 x=quat[0], y=quat[1], z=quat[2], w=quat[3]
             ),
+        ),
+    )
+
+
+def wrench(ns, force, torque):
+    V = T["geometry_msgs/msg/Vector3"]
+    return T["geometry_msgs/msg/WrenchStamped"](
+        header=header(ns, "ft_sensor"),
+        wrench=T["geometry_msgs/msg/Wrench"](
+            force=V(x=force[0], y=force[1], z=force[2]),
+            torque=V(x=torque[0], y=torque[1], z=torque[2]),
         ),
     )
 
@@ -186,6 +201,8 @@ def synthetic(a):
             "tactile": [{"width": gw, "height": gh, "data": rng.integers(0, 256, gw * gh * 3, dtype=np.uint8)}
                         for _ in range(2)],
             "markers": [{"rows": rows, "cols": cols, "values": markers} for _ in range(2)],
+            **({"wrench": {"force": [0.1 * np.sin(0.1 * i), 0.0, -5.0 - 0.01 * i],
+                           "torque": [0.0, 0.02 * np.cos(0.1 * i), 0.0]}} if a.wrench else {}),
         }
 
     return [{"dt": 0.1, "steps": LazySteps(n_steps, step)} for _ in range(n_episodes)]
@@ -210,6 +227,10 @@ def main():
                          "(pixel (0, 0) has no return)")
     ap.add_argument("--png-camera", action="store_true",
                     help="/camera/image as sensor_msgs/msg/CompressedImage (png)")
+    ap.add_argument("--wrench", action="store_true",
+                    help="--synthetic: also a wrist wrench on /ft_sensor")
+    ap.add_argument("--damage-wrench", default="",
+                    help="E:S:truncate or E:S:nan: a malformed WrenchStamped at episode E step S")
     ap.add_argument("--cloud-points", type=int, default=30000)
     ap.add_argument("--camera", default="320x240")
     ap.add_argument("--gel", default="160x120")
@@ -224,6 +245,12 @@ def main():
         topic, e = a.omit.split("@")
         omit[int(e)] = topic
     jitter = int(a.jitter_ms * 1e6)
+    damage = {}
+    if a.damage_wrench:
+        e, s, kind = a.damage_wrench.split(":")
+        damage[(int(e), int(s))] = kind
+    has_wrench = a.wrench if a.synthetic else any(
+        "wrench" in st for ep in episodes for st in ep["steps"])
 
     topics = {
         "/robot/ee_pose": "geometry_msgs/msg/PoseStamped",
@@ -241,6 +268,8 @@ def main():
         topics["/episode/start"] = "std_msgs/msg/String"
     if a.depth:
         topics["/camera/depth"] = "sensor_msgs/msg/Image"
+    if has_wrench:
+        topics["/ft_sensor"] = "geometry_msgs/msg/WrenchStamped"
     if a.cloud_markers:
         for side in ["left", "right"]:
             topics[f"/tactile/{side}/markers"] = "sensor_msgs/msg/PointCloud2"
@@ -248,7 +277,7 @@ def main():
         conns = {t: w.add_connection(t, ty, typestore=TS) for t, ty in topics.items()}
 
         def put(topic, ns, msg, log_ns=None):
-            data = TS.serialize_cdr(msg, topics[topic])
+            data = msg if isinstance(msg, bytes) else TS.serialize_cdr(msg, topics[topic])
             w.write(conns[topic], ns + LATENCY_NS if log_ns is None else log_ns, data)
 
         t0 = 1_700_000_000 * 1_000_000_000
@@ -296,6 +325,15 @@ def main():
                     else:
                         msgs.append((f"/tactile/{side}/markers", ns, multi_array(
                             mk["values"], [("rows", mk["rows"]), ("cols", mk["cols"]), ("uv", 4)]), ns))
+                if "wrench" in st:
+                    force, torque = list(st["wrench"]["force"]), st["wrench"]["torque"]
+                    kind = damage.get((e, s))
+                    if kind == "nan":
+                        force[0] = float("nan")
+                    msg = wrench(ns, force, torque)
+                    if kind == "truncate":
+                        msg = bytes(TS.serialize_cdr(msg, topics["/ft_sensor"]))[:-8]
+                    msgs.append(("/ft_sensor", ns, msg, None))
                 for topic, ns_, msg, log in msgs:
                     if omit.get(e) == topic:
                         continue

@@ -200,6 +200,24 @@ pub(crate) fn pose_stamped(data: &[u8]) -> Result<PoseStamped, String> {
     })
 }
 
+/// `geometry_msgs/msg/WrenchStamped`: a header, then `geometry_msgs/msg/Wrench` (two
+/// `Vector3` of float64: force, torque).
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct WrenchStamped {
+    pub header: Header,
+    pub force: [f64; 3],
+    pub torque: [f64; 3],
+}
+
+pub(crate) fn wrench_stamped(data: &[u8]) -> Result<WrenchStamped, String> {
+    let mut c = Cdr::new(data)?;
+    Ok(WrenchStamped {
+        header: c.header()?,
+        force: c.vec3()?,
+        torque: c.vec3()?,
+    })
+}
+
 /// `sensor_msgs/msg/JointState`.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct JointState {
@@ -452,11 +470,62 @@ mod tests {
         assert_eq!(header_stamp(&w.0).unwrap(), 5_000_000_250);
     }
 
+    #[test]
+    fn wrench_stamped_decodes_from_hand_built_bytes_in_both_byte_orders() {
+        // Little-endian, as rosbags and rclcpp write it: header (sec 7, nanosec 5, frame
+        // "ft_sensor": length 4 + 10 bytes, ending at offset 22 after the encapsulation, so the
+        // first float64 needs 2 bytes of padding), then force and torque.
+        let mut w = W::new();
+        w.u32(7).u32(5).string("ft_sensor");
+        for v in [1.5, -2.25, 9.81, 0.125, -0.5, 3.0e-3] {
+            w.f64(v);
+        }
+        assert_eq!(w.0.len(), 4 + 8 + 4 + 10 + 2 + 48);
+        let want = WrenchStamped {
+            header: Header {
+                stamp_ns: 7_000_000_005,
+                frame_id: "ft_sensor".into(),
+            },
+            force: [1.5, -2.25, 9.81],
+            torque: [0.125, -0.5, 3.0e-3],
+        };
+        assert_eq!(wrench_stamped(&w.0).unwrap(), want);
+        assert_eq!(header_stamp(&w.0).unwrap(), 7_000_000_005);
+        // The same message big-endian, byte by byte.
+        let mut be = vec![0u8, 0, 0, 0];
+        be.extend(7i32.to_be_bytes());
+        be.extend(5u32.to_be_bytes());
+        be.extend(10u32.to_be_bytes());
+        be.extend(b"ft_sensor\0");
+        be.extend([0u8; 2]);
+        for v in [1.5f64, -2.25, 9.81, 0.125, -0.5, 3.0e-3] {
+            be.extend(v.to_be_bytes());
+        }
+        assert_eq!(wrench_stamped(&be).unwrap(), want);
+    }
+
+    #[test]
+    fn truncated_wrench_is_an_error_at_every_cut() {
+        let mut w = W::new();
+        w.u32(7).u32(5).string("ft_sensor");
+        for v in [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] {
+            w.f64(v);
+        }
+        for cut in 0..w.0.len() {
+            let e = wrench_stamped(&w.0[..cut]).unwrap_err();
+            assert!(
+                e.contains("truncated") || e.contains("header") || e.contains("does not fit"),
+                "cut {cut}: {e}"
+            );
+        }
+    }
+
     /// Decodes `data` as every type the importer reads, as the importer does (points read
     /// through `point_count` and `float_field`): may fail, must not panic.
     fn decode_all(data: &[u8]) {
         let _ = header_stamp(data);
         let _ = pose_stamped(data);
+        let _ = wrench_stamped(data);
         let _ = joint_state(data);
         let _ = image(data);
         let _ = compressed_image(data);

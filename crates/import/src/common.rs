@@ -74,7 +74,7 @@ pub struct FrameSection {
     pub rotation_xyzw: [f64; 4],
 }
 
-fn identity_xyzw() -> [f64; 4] {
+pub(crate) fn identity_xyzw() -> [f64; 4] {
     [0.0, 0.0, 0.0, 1.0]
 }
 

@@ -7,7 +7,8 @@
 //!   `data/state`, `data/action`, `data/img`, `meta/episode_ends`; blosc or zstd chunks),
 //!   mapped by a [`zarr::ZarrMapping`] (`poco import zarr`);
 //! - [`rosbag2`]: ROS 2 bags (MCAP storage, CDR messages: poses, joint states, point clouds,
-//!   images, tactile gel images and markers), aligned by header stamp to the control ticks,
+//!   images, tactile gel images and markers, wrist force/torque), aligned by header stamp to the
+//!   control ticks,
 //!   mapped by a [`rosbag2::RosbagMapping`] (`poco import rosbag2`).
 //!
 //! Both importers refuse malformed input with an [`ImportError`] naming the array or topic and

@@ -17,7 +17,8 @@
 //! `sensor_msgs/msg/JointState` (a gripper joint by name), `std_msgs/msg/Float32MultiArray`
 //! (a gripper value by index; tactile markers), `sensor_msgs/msg/PointCloud2` (float32 x, y, z at
 //! any offsets, optional packed `rgb`), `sensor_msgs/msg/Image` (`rgb8`, `bgr8`, `mono8`) and
-//! `sensor_msgs/msg/CompressedImage` (jpeg, png) for cameras and tactile gel images.
+//! `sensor_msgs/msg/CompressedImage` (jpeg, png) for cameras and tactile gel images,
+//! `geometry_msgs/msg/WrenchStamped` (wrist force/torque, rotated into the base frame's axes).
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -33,14 +34,14 @@ use poco_data::{
 };
 use poco_types::{
     FpsStart, MarkerField, PointCloud, SensorSpec, TactileFrame, TactileImage, TactileReading,
-    farthest_point_sample, pad_with_zeros,
+    Wrench, farthest_point_sample, pad_with_zeros,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::cdr;
 use crate::common::{
-    EpisodeSection, FrameSection, PlaceholderTactile, check_output, provenance, read_mapping,
-    transform_point, transform_rotation, unit_quaternion,
+    EpisodeSection, FrameSection, PlaceholderTactile, check_output, identity_xyzw, provenance,
+    read_mapping, rotation_from_6d, transform_point, transform_rotation, unit_quaternion,
 };
 use crate::error::{ImportError, Result, input};
 
@@ -69,6 +70,8 @@ pub struct RosbagMapping {
     pub rgb_front: Option<ImageTopic>,
     /// The wrist camera.
     pub rgb_wrist: Option<ImageTopic>,
+    /// The wrist force/torque sensor; left out: the episodes have no wrench.
+    pub wrench: Option<WrenchMap>,
     /// The fingertip sensors; left out: placeholder frames (as `poco import zarr`).
     pub tactile: Option<TactileMap>,
     /// Geometry of the placeholder frames when `[tactile]` is left out.
@@ -233,6 +236,47 @@ pub struct ImageTopic {
     pub topic: String,
 }
 
+/// `[wrench]`: a `geometry_msgs/msg/WrenchStamped` topic, stored as each step's
+/// [`poco_types::Wrench`] (force in N, torque in N·m, base-frame axes):
+/// `f = R_axes · R_mount · force_scale · f_msg`, `τ = R_axes · R_mount · torque_scale · τ_msg`,
+/// with `R_mount` from `rotation_xyzw` and `R_axes` chosen by `axes`. Only rotations apply: the
+/// torque stays about the sensor's measuring point (see [`poco_types::Wrench`]), so a
+/// translation (of `[frame]` or of the mounting) does not enter.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WrenchMap {
+    /// The topic.
+    pub topic: String,
+    /// Which frame the message's axes are those of, after `rotation_xyzw`. Default `bag`.
+    #[serde(default)]
+    pub axes: WrenchAxes,
+    /// `R_mount`: the message's own axes → the axes `axes` names, a unit quaternion
+    /// `(x, y, z, w)` (normalised on load), e.g. how the sensor is mounted on the flange.
+    /// Default identity.
+    #[serde(default = "identity_xyzw")]
+    pub rotation_xyzw: [f64; 4],
+    /// Factor from the stored force unit to newtons. Default 1.
+    #[serde(default = "unit")]
+    pub force_scale: f64,
+    /// Factor from the stored torque unit to newton-metres (0.001 for N·mm). Default 1.
+    #[serde(default = "unit")]
+    pub torque_scale: f64,
+}
+
+/// Whose axes a wrench message is expressed in (after the mounting rotation).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WrenchAxes {
+    /// The bag's frame, the one the poses are in: `R_axes` is `[frame]`'s rotation (default;
+    /// a driver that publishes the wrench in the robot's base frame).
+    #[default]
+    Bag,
+    /// The end effector's frame, which turns with the hand (a wrist-mounted sensor publishing
+    /// in its own frame): `R_axes` is the orientation of the state pose (in the base frame) at
+    /// the same tick.
+    EndEffector,
+}
+
 /// `[tactile]`: both fingertip sensors.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -347,6 +391,20 @@ impl RosbagMapping {
                 ));
             }
         }
+        if let Some(w) = &self.wrench {
+            unit_quaternion(w.rotation_xyzw)
+                .map_err(|e| bad(format!("wrench.rotation_xyzw: {e}")))?;
+            for (key, s) in [
+                ("force_scale", w.force_scale),
+                ("torque_scale", w.torque_scale),
+            ] {
+                if !(s.is_finite() && s != 0.0) {
+                    return Err(bad(format!(
+                        "wrench.{key} must be finite and non-zero, got {s}"
+                    )));
+                }
+            }
+        }
         if let Some(t) = &self.tactile {
             let ok = |v: f32| v.is_finite() && v > 0.0;
             if !(ok(t.gel_width_mm) && ok(t.gel_height_mm)) {
@@ -419,6 +477,9 @@ impl RosbagMapping {
             ));
             roles.push(TopicRole::new(&t.right_markers, ARRAY, Field::Markers(1)));
         }
+        if let Some(w) = &self.wrench {
+            roles.push(TopicRole::new(&w.topic, WRENCH, Field::Wrench));
+        }
         roles
     }
 }
@@ -429,6 +490,7 @@ const ARRAY: &str = "std_msgs/msg/Float32MultiArray";
 const CLOUD: &str = "sensor_msgs/msg/PointCloud2";
 const IMAGE: &str = "sensor_msgs/msg/Image";
 const COMPRESSED: &str = "sensor_msgs/msg/CompressedImage";
+const WRENCH: &str = "geometry_msgs/msg/WrenchStamped";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Field {
@@ -441,6 +503,7 @@ enum Field {
     RgbWrist,
     TactileImage(usize),
     Markers(usize),
+    Wrench,
 }
 
 /// One topic's role; a topic may feed several fields (e.g. one JointState for both grippers).
@@ -845,6 +908,8 @@ enum Value {
     Tactile(TactileImage),
     /// The markers, and whether the message carried their reference positions.
     Markers(MarkerField, bool),
+    /// Force and torque in `R_mount`'s target axes (the base frame's for `axes = "bag"`).
+    Wrench(Wrench),
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1007,6 +1072,30 @@ fn decode(
                 has_reference,
             )
         }
+        Field::Wrench => {
+            let w = m.wrench.as_ref().expect("a wrench topic has a wrench map");
+            let msg = cdr::wrench_stamped(data).map_err(err)?;
+            if msg.force.iter().chain(&msg.torque).any(|v| !v.is_finite()) {
+                return Err(err(format!(
+                    "wrench has a non-finite value (force {:?}, torque {:?})",
+                    msg.force, msg.torque
+                )));
+            }
+            let mount = unit_quaternion(w.rotation_xyzw).map_err(err)?;
+            let rotation = match w.axes {
+                WrenchAxes::Bag => frame.rotation * mount,
+                WrenchAxes::EndEffector => mount,
+            };
+            let force = rotate(&rotation, msg.force, w.force_scale);
+            let torque = rotate(&rotation, msg.torque, w.torque_scale);
+            if force.iter().chain(&torque).any(|v| !v.is_finite()) {
+                return Err(err(format!(
+                    "wrench (force {:?}, torque {:?}) is beyond float32 range once scaled",
+                    msg.force, msg.torque
+                )));
+            }
+            Value::Wrench(Wrench { force, torque })
+        }
         Field::Markers(_) => {
             let a = cdr::float32_multi_array(data).map_err(err)?;
             let [(_, rows, _), (_, cols, _), (_, four, _)] = a.dims.as_slice() else {
@@ -1041,6 +1130,12 @@ fn decode(
             )
         }
     })
+}
+
+/// `R · (scale · v)`, narrowed to f32 (computed in f64).
+fn rotate(r: &nalgebra::UnitQuaternion<f64>, v: [f64; 3], scale: f64) -> [f32; 3] {
+    let v = r * nalgebra::Vector3::new(v[0], v[1], v[2]) * scale;
+    [v.x as f32, v.y as f32, v.z as f32]
 }
 
 /// The points' frame: `point_cloud.frame`, else the mapping's `[frame]`.
@@ -1255,7 +1350,7 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
     })?;
     let dt_ns = (1e9 / m.episode.control_rate_hz).round() as i64;
     let tol_ns = (m.align.tolerance_s * 1e9).round() as i64;
-    let field_count = 9 + 2; // Field variants, TactileImage/Markers ×2
+    let field_count = 10 + 2; // Field variants, TactileImage/Markers ×2
     let slot_of = |f: Field| match f {
         Field::StatePose => 0,
         Field::StateGripper => 1,
@@ -1266,6 +1361,7 @@ pub fn import_rosbag2(options: &RosbagImportOptions) -> Result<SyncReport> {
         Field::RgbWrist => 6,
         Field::TactileImage(k) => 7 + k,
         Field::Markers(k) => 9 + k,
+        Field::Wrench => 11,
     };
 
     let mut topic_sync: Vec<TopicSync> = roles
@@ -1561,6 +1657,29 @@ fn build_episode(
         };
         let rgb_front = rgb(take(Field::RgbFront));
         let rgb_wrist = rgb(take(Field::RgbWrist));
+        let wrench = match (take(Field::Wrench), &m.wrench) {
+            (Some(Value::Wrench(w)), Some(map)) => Some(match map.axes {
+                WrenchAxes::Bag => w,
+                WrenchAxes::EndEffector => {
+                    // The state orientation as stored (6-D, f32): a rotation the state pose
+                    // decoded from a unit quaternion, so Gram–Schmidt recovers it.
+                    let hand = rotation_from_6d(sr.map(f64::from)).map_err(|e| {
+                        input(
+                            bag,
+                            m.state.pose.as_str(),
+                            format!("episode {episode_index} step {i}: {e}"),
+                        )
+                    })?;
+                    let f = w.force.map(f64::from);
+                    let t = w.torque.map(f64::from);
+                    Wrench {
+                        force: rotate(&hand, f, 1.0),
+                        torque: rotate(&hand, t, 1.0),
+                    }
+                }
+            }),
+            _ => None,
+        };
         let tactile = match placeholder {
             Some(p) => p.clone(),
             None => {
@@ -1617,7 +1736,7 @@ fn build_episode(
                     marker_cols: tactile.left.markers.cols,
                 },
             },
-            wrench: false,
+            wrench: m.wrench.is_some(),
         };
         match sensors {
             None => *sensors = Some(settings),
@@ -1645,7 +1764,7 @@ fn build_episode(
                     ee_rotation_6d: sr,
                     gripper_opening: sg,
                 },
-                wrench: None,
+                wrench,
                 privileged: Privileged::default(),
             },
             action: Action {

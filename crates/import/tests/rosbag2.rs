@@ -10,7 +10,7 @@ use std::process::Command;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use poco_data::testing::{SyntheticSpec, interop_python, synthetic_episode_with};
-use poco_data::{CameraResolution, Episode, EpisodeReader};
+use poco_data::{CameraResolution, Episode, EpisodeReader, Wrench};
 use poco_import::rosbag2::{RosbagImportOptions, RosbagMapping, SyncReport, import_rosbag2};
 use serde_json::json;
 
@@ -20,7 +20,8 @@ fn python() -> Option<PathBuf> {
 }
 
 /// A poco episode with physically valid rotations and 8-bit tactile values (what a bag can
-/// carry exactly): synthetic point clouds, images and markers, poses from known quaternions.
+/// carry exactly): synthetic point clouds, images and markers, poses from known quaternions, a
+/// wrist wrench of a few newtons.
 fn episode(seed: u64, steps: usize) -> (Episode, Vec<[[f64; 4]; 2]>) {
     let spec = SyntheticSpec {
         num_points: 12,
@@ -29,6 +30,7 @@ fn episode(seed: u64, steps: usize) -> (Episode, Vec<[[f64; 4]; 2]>) {
             width: 5,
             height: 4,
         }),
+        wrench: true,
         ..SyntheticSpec::default()
     };
     let mut e = synthetic_episode_with(&spec, seed, steps);
@@ -49,6 +51,11 @@ fn episode(seed: u64, steps: usize) -> (Episode, Vec<[[f64; 4]; 2]>) {
         step.action.ee_position = [0.1 * i as f32 + 0.01, -0.19, 0.31];
         o.state.gripper_opening = 0.04 - 0.001 * i as f32;
         step.action.gripper = (i % 2) as f32 * 0.75;
+        let t = i as f32;
+        o.wrench = Some(Wrench {
+            force: [0.5 * t - 1.0, 2.0 + seed as f32, -9.81 + 0.01 * t],
+            torque: [0.01 * t, -0.02, 0.003 * seed as f32 - 0.1],
+        });
         let xyzw = |q: &UnitQuaternion<f64>| [q.i, q.j, q.k, q.w];
         quats.push([xyzw(&qs), xyzw(&qa)]);
     }
@@ -81,7 +88,9 @@ fn episode_json(e: &Episode, quats: &[[[f64; 4]; 2]]) -> serde_json::Value {
                     json!({"rows": m.rows, "cols": m.cols, "values": values})
                 })
                 .collect();
+            let wrench = o.wrench.as_ref().unwrap();
             json!({
+                "wrench": {"force": wrench.force, "torque": wrench.torque},
                 "state_pos": o.state.ee_position, "state_quat": q[0],
                 "state_gripper": o.state.gripper_opening,
                 "action_pos": s.action.ee_position, "action_quat": q[1],
@@ -156,6 +165,9 @@ points = 12
 [rgb_front]
 topic = "/camera/image"
 
+[wrench]
+topic = "/ft_sensor"
+
 [tactile]
 gel_width_mm = 18.0
 gel_height_mm = 14.0
@@ -205,6 +217,16 @@ fn a_poco_episode_exported_as_a_bag_comes_back_field_by_field() {
     assert_eq!(cloud.messages, 13);
     assert!((cloud.rate_hz - 10.0).abs() < 1e-6, "{}", cloud.rate_hz);
     assert_eq!((cloud.gaps, cloud.out_of_tolerance_ticks), (0, 0));
+    let wrench = report
+        .topics
+        .iter()
+        .find(|t| t.topic == "/ft_sensor")
+        .expect("the sync report lists the wrench topic");
+    assert_eq!(wrench.msg_type, "geometry_msgs/msg/WrenchStamped");
+    assert_eq!(wrench.messages, 13);
+    assert!((wrench.rate_hz - 10.0).abs() < 1e-6, "{}", wrench.rate_hz);
+    assert_eq!((wrench.gaps, wrench.out_of_tolerance_ticks), (0, 0));
+    assert!(report.to_string().contains("/ft_sensor"), "{report}");
 
     let imported: Vec<_> = EpisodeReader::open(&out)
         .unwrap()
@@ -216,6 +238,7 @@ fn a_poco_episode_exported_as_a_bag_comes_back_field_by_field() {
         assert_eq!(got.meta.sensors.num_points, 12);
         assert_eq!(got.meta.sensors.tactile, orig.meta.sensors.tactile);
         assert_eq!(got.meta.sensors.rgb_front, orig.meta.sensors.rgb_front);
+        assert!(got.meta.sensors.wrench, "[wrench] is mapped");
         assert!(
             !got.meta.extra.contains_key("tactile"),
             "real touch, not a placeholder"
@@ -243,6 +266,11 @@ fn a_poco_episode_exported_as_a_bag_comes_back_field_by_field() {
             );
             assert_eq!(ob.rgb_front, oa.rgb_front, "step {i}: bgr8 back to rgb");
             assert_eq!(ob.tactile, oa.tactile, "step {i}: gel images and markers");
+            assert!(ob.wrench.is_some(), "step {i}");
+            assert_eq!(
+                ob.wrench, oa.wrench,
+                "step {i}: force and torque, bit-exact"
+            );
         }
     }
     // The camera as sensor_msgs/msg/CompressedImage (png): the same pixels.
@@ -597,4 +625,198 @@ fn depth_images_are_back_projected_cropped_and_sampled() {
         err.contains("/camera/depth: message 0: `16UC1` is a depth or 16-bit image"),
         "{err}"
     );
+}
+
+/// `R · v` for a unit quaternion `(x, y, z, w)`, in f64.
+fn rotated(xyzw: [f64; 4], v: [f32; 3], scale: f64) -> [f64; 3] {
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        xyzw[3], xyzw[0], xyzw[1], xyzw[2],
+    ));
+    let r = q * Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])) * scale;
+    [r.x, r.y, r.z]
+}
+
+fn close3(got: [f32; 3], want: [f64; 3]) -> bool {
+    got.iter()
+        .zip(want)
+        .all(|(g, w)| (f64::from(*g) - w).abs() <= 1e-5 * (1.0 + w.abs()))
+}
+
+#[test]
+fn wrench_is_rotated_scaled_and_refused_by_topic_when_missing_or_malformed() {
+    let Some(python) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let (e, q) = episode(1, 5);
+    let json = [episode_json(&e, &q)];
+    let bag = write_bag(&python, dir.path(), "wrench", &json, &[]);
+    let read = |out: &Path| -> Vec<Wrench> {
+        EpisodeReader::open(out)
+            .unwrap()
+            .flat_map(|e| e.unwrap().steps)
+            .map(|s| s.observation.wrench.expect("every step has its wrench"))
+            .collect()
+    };
+    let orig: Vec<Wrench> = e
+        .steps
+        .iter()
+        .map(|s| s.observation.wrench.unwrap())
+        .collect();
+
+    // Axes of the bag's frame (default): `[frame]`'s rotation (a half turn about x) after the
+    // mounting (a quarter turn about z), and the units: N·mm to N·m, a factor 2 on the force.
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    let mounted = MAPPING
+        .replace(
+            "[wrench]\ntopic = \"/ft_sensor\"",
+            &format!(
+                "[wrench]\ntopic = \"/ft_sensor\"\nrotation_xyzw = [0.0, 0.0, {s}, {s}]\n\
+                 force_scale = 2.0\ntorque_scale = 0.001"
+            ),
+        )
+        .replace(
+            "[state]",
+            "[frame]\nrotation_xyzw = [1.0, 0.0, 0.0, 0.0]\n\n[state]",
+        );
+    let out = dir.path().join("mounted.mcap");
+    import(&bag, &out, &mounted).unwrap();
+    let got = read(&out);
+    assert_eq!(got.len(), orig.len());
+    for (i, (g, o)) in got.iter().zip(&orig).enumerate() {
+        // R_x(π) · R_z(π/2) · (x, y, z) = (−y, −x, −z).
+        let want_f = [-o.force[1], -o.force[0], -o.force[2]].map(|v| 2.0 * f64::from(v));
+        let want_t = [-o.torque[1], -o.torque[0], -o.torque[2]].map(|v| 1e-3 * f64::from(v));
+        assert!(
+            close3(g.force, want_f),
+            "step {i}: {:?} vs {want_f:?}",
+            g.force
+        );
+        assert!(
+            close3(g.torque, want_t),
+            "step {i}: {:?} vs {want_t:?}",
+            g.torque
+        );
+    }
+
+    // Axes of the end effector: each step's wrench turns with that step's state orientation.
+    let in_hand = MAPPING.replace(
+        "[wrench]\ntopic = \"/ft_sensor\"",
+        "[wrench]\ntopic = \"/ft_sensor\"\naxes = \"end_effector\"",
+    );
+    let out = dir.path().join("in_hand.mcap");
+    import(&bag, &out, &in_hand).unwrap();
+    for (i, (g, o)) in read(&out).iter().zip(&orig).enumerate() {
+        let want_f = rotated(q[i][0], o.force, 1.0);
+        let want_t = rotated(q[i][0], o.torque, 1.0);
+        assert!(
+            close3(g.force, want_f),
+            "step {i}: {:?} vs {want_f:?}",
+            g.force
+        );
+        assert!(
+            close3(g.torque, want_t),
+            "step {i}: {:?} vs {want_t:?}",
+            g.torque
+        );
+    }
+
+    // Mapped but absent: refused by name, nothing written.
+    let omitted = write_bag(
+        &python,
+        dir.path(),
+        "no_ft",
+        &json,
+        &["--omit", "/ft_sensor@0"],
+    );
+    let out = dir.path().join("no_ft.mcap");
+    let err = import(&omitted, &out, MAPPING).unwrap_err().to_string();
+    assert!(
+        err.contains(
+            "/ft_sensor: episode 0 of this bag has no message on this topic, which the mapping \
+             requires (geometry_msgs/msg/WrenchStamped)"
+        ),
+        "{err}"
+    );
+    assert!(!out.exists());
+    // Not mapped: the bag's wrench is not read and the episodes have none.
+    let without = MAPPING.replace("[wrench]\ntopic = \"/ft_sensor\"\n", "");
+    let out = dir.path().join("unmapped.mcap");
+    import(&omitted, &out, &without).unwrap();
+    let episodes: Vec<_> = EpisodeReader::open(&out)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert!(!episodes[0].meta.sensors.wrench);
+    assert!(
+        episodes[0]
+            .steps
+            .iter()
+            .all(|s| s.observation.wrench.is_none())
+    );
+
+    // Malformed messages: named by topic and message, nothing written.
+    for (damage, needle) in [
+        ("0:2:truncate", "/ft_sensor: message 2: message truncated"),
+        (
+            "0:1:nan",
+            "/ft_sensor: message 1: wrench has a non-finite value",
+        ),
+    ] {
+        let name = damage.replace(':', "_");
+        let bad = write_bag(
+            &python,
+            dir.path(),
+            &name,
+            &json,
+            &["--damage-wrench", damage],
+        );
+        let out = dir.path().join(format!("{name}.mcap"));
+        let err = import(&bad, &out, MAPPING).unwrap_err().to_string();
+        assert!(err.contains(needle), "{damage}: {err}");
+        assert!(!out.exists());
+    }
+
+    // A topic of another type, and bad mapping values, by name.
+    let untouched = &MAPPING[..MAPPING.find("[tactile]").unwrap()];
+    let wrong = untouched.replace(
+        "topic = \"/ft_sensor\"",
+        "topic = \"/tactile/left/markers\"",
+    );
+    let err = import(&bag, &dir.path().join("w.mcap"), &wrong)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(
+            "/tactile/left/markers: carries std_msgs/msg/Float32MultiArray but the mapping reads \
+             it as geometry_msgs/msg/WrenchStamped"
+        ),
+        "{err}"
+    );
+    for (change, needle) in [
+        (
+            "rotation_xyzw = [0.0, 0.0, 0.0, 0.0]",
+            "wrench.rotation_xyzw: quaternion",
+        ),
+        (
+            "torque_scale = 0.0",
+            "wrench.torque_scale must be finite and non-zero",
+        ),
+        (
+            "force_scale = inf",
+            "wrench.force_scale must be finite and non-zero",
+        ),
+        ("axes = \"sensor\"", "unknown variant `sensor`"),
+        ("frame_id = \"ft\"", "unknown field `frame_id`"),
+    ] {
+        let bad = MAPPING.replace(
+            "[wrench]\ntopic = \"/ft_sensor\"",
+            &format!("[wrench]\ntopic = \"/ft_sensor\"\n{change}"),
+        );
+        let err = RosbagMapping::from_toml(&bad, "m.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("m.toml") && err.contains(needle),
+            "{change}: {err}"
+        );
+    }
 }
