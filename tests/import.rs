@@ -235,6 +235,9 @@ points = 32
 [rgb_front]
 topic = "/camera/image"
 
+[wrench]
+topic = "/ft_sensor"
+
 [tactile]
 gel_width_mm = 11.0
 gel_height_mm = 11.0
@@ -259,7 +262,15 @@ fn import_rosbag2_prints_the_sync_report_and_refuses_a_missing_topic() {
         .arg(&script)
         .args(["--synthetic", "2:5"])
         .arg(&bag)
-        .args(["--cloud-points", "64", "--camera", "8x6", "--gel", "8x6"])
+        .args([
+            "--cloud-points",
+            "64",
+            "--camera",
+            "8x6",
+            "--gel",
+            "8x6",
+            "--wrench",
+        ])
         .output()
         .unwrap();
     assert!(
@@ -290,10 +301,20 @@ fn import_rosbag2_prints_the_sync_report_and_refuses_a_missing_topic() {
         stdout.contains("/camera/points") && stdout.contains("out-of-tolerance"),
         "{stdout}"
     );
+    assert!(
+        stdout.contains("/ft_sensor") && stdout.contains("geometry_msgs/msg/WrenchStamped"),
+        "{stdout}"
+    );
     let out = poco(&["inspect", s(&data)]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("32 points x (x, y, z) f32"), "{text}");
     assert!(text.contains("11x11 markers"), "{text}");
+    assert!(
+        text.lines().any(|l| l.starts_with("/robot/wrench")
+            && l.contains("poco.Wrench")
+            && l.contains(" 10 ")),
+        "{text}"
+    );
 
     std::fs::write(
         &mapping,
