@@ -908,7 +908,9 @@ enum Value {
     Tactile(TactileImage),
     /// The markers, and whether the message carried their reference positions.
     Markers(MarkerField, bool),
-    /// Force and torque in `R_mount`'s target axes (the base frame's for `axes = "bag"`).
+    /// Force and torque, scaled and rotated: into the base frame's axes for `axes = "bag"`,
+    /// into the hand's for `axes = "end_effector"` (the hand's orientation at the tick is
+    /// applied when the step is built).
     Wrench(Wrench),
 }
 

@@ -100,16 +100,6 @@ pub struct Wrench {
     pub torque: [f32; 3],
 }
 
-impl Wrench {
-    /// The wrench as a flat vector: force, then torque (N, N·m).
-    pub fn to_vector(&self) -> [f32; 6] {
-        let mut v = [0.0; 6];
-        v[..3].copy_from_slice(&self.force);
-        v[3..].copy_from_slice(&self.torque);
-        v
-    }
-}
-
 /// A named rigid-body pose: position (metres, base frame) and unit quaternion `(x, y, z, w)`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ObjectPose {
