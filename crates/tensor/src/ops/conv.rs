@@ -401,6 +401,13 @@ pub(crate) fn conv_dw(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
     dw
 }
 
+/// Whether `POCO_CONV2D_IM2COL=1` sends every conv2d to im2col + GEMM (read once; for A/B
+/// measurements of the direct kernels, `crates/tensor/examples/resnet_probe.rs`).
+fn im2col_only() -> bool {
+    static ONLY: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ONLY.get_or_init(|| std::env::var("POCO_CONV2D_IM2COL").is_ok_and(|v| v == "1"))
+}
+
 /// A convolution given as the geometry of the input and a weight `[o, c·kh·kw]`.
 fn conv_forward(
     x: &Tensor,
@@ -414,7 +421,7 @@ fn conv_forward(
     let hw = g.hw_out();
     use super::conv2d_direct as direct_conv;
     // The direct kernels are for conv2d; conv1d's channels-first path stays on im2col.
-    let is_2d = name == "conv2d";
+    let is_2d = name == "conv2d" && !im2col_only();
     let direct = is_2d && direct_conv::applies(&g, o);
     let polyphase = is_2d && !direct && direct_conv::polyphase_applies(&g, o);
     let lanes = is_2d && !direct && !polyphase && super::conv2d_lanes::applies(&g, o);

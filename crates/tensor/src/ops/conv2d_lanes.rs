@@ -21,8 +21,19 @@ const OB: usize = 16;
 /// Whether the lane kernels compute this convolution's forward pass (a batch of at least one
 /// lane block, output channels in register blocks, the same stride and padding on both axes).
 pub(crate) fn applies(g: &Geom, o: usize) -> bool {
-    g.b >= LANES && o.is_multiple_of(OB) && g.sh == g.sw && g.ph == g.pw && g.kh == g.kw
+    g.b >= LANES
+        && o.is_multiple_of(OB)
+        && g.sh == g.sw
+        && g.ph == g.pw
+        && g.kh == g.kw
+        && g.c * g.kh * g.kw * o <= MAX_WEIGHTS
 }
+
+/// The largest weight (in floats) the lane kernels take: every output pixel streams the whole
+/// weight, so it must stay in cache (measured at ResNet-18 width 64, 84 px, batch 32: the
+/// 512 → 512 layers, 2.4 M weights, ran 1.8× slower than im2col + GEMM; 256 → 512, 1.2 M,
+/// still 15 % faster).
+const MAX_WEIGHTS: usize = 1_250_000;
 
 /// Whether the input gradient can also run here (its output channels are the input's).
 pub(crate) fn dx_applies(g: &Geom) -> bool {
