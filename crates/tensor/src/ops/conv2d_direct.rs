@@ -149,17 +149,18 @@ fn fwd_dispatch(
     fwd_portable(x, plane, row, c, k, wp, o, lr, ext)
 }
 
+/// Tests set this to run the portable kernels on an AVX-512 machine (process-wide, so that
+/// rayon's workers see it too; both kernels give the same bits, so a concurrent test that
+/// happens to run portably computes the same results).
 #[cfg(test)]
-thread_local! {
-    /// Tests set this to run the portable kernels on an AVX-512 machine.
-    pub(crate) static FORCE_PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
+pub(crate) static FORCE_PORTABLE: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
 
 #[inline]
 fn force_portable() -> bool {
     #[cfg(test)]
     {
-        FORCE_PORTABLE.with(|f| f.get())
+        FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed)
     }
     #[cfg(not(test))]
     {
@@ -747,9 +748,9 @@ mod tests {
     fn avx512_kernels_give_the_portable_kernels_bits() {
         for case in 0..CASES.len() {
             let fast = run_direct(case);
-            FORCE_PORTABLE.with(|f| f.set(true));
+            FORCE_PORTABLE.store(true, std::sync::atomic::Ordering::Relaxed);
             let portable = run_direct(case);
-            FORCE_PORTABLE.with(|f| f.set(false));
+            FORCE_PORTABLE.store(false, std::sync::atomic::Ordering::Relaxed);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&fast.y), bits(&portable.y), "case {case} y");
             assert_eq!(

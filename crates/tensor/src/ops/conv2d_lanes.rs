@@ -140,11 +140,12 @@ fn gather_kernel<const FMA: bool>(
 
 crate::simd_dispatch!(fn gather_portable(inp: &[f32], cin: usize, npin: usize, wk: &[f32], kk: usize, cout: usize, start: &[usize], taps: &[(u32, u32)], out: &mut [f32]) => gather_kernel);
 
+/// Tests set this to run the portable kernels on an AVX-512 machine (process-wide, so that
+/// rayon's workers see it too; both kernels give the same bits, so a concurrent test that
+/// happens to run portably computes the same results).
 #[cfg(test)]
-thread_local! {
-    /// Tests set this to run the portable kernel on an AVX-512 machine.
-    pub(crate) static FORCE_PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
+pub(crate) static FORCE_PORTABLE: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
 
 /// [`gather_kernel`] with explicit AVX-512 registers where the CPU has them, else the portable
 /// kernel: the same fused multiply-adds in the same order.
@@ -168,7 +169,7 @@ fn gather(
             .all(|&(tap, s)| (tap as usize) < kk && (s as usize) < npin)
     );
     #[cfg(test)]
-    let portable = FORCE_PORTABLE.with(|f| f.get());
+    let portable = FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed);
     #[cfg(not(test))]
     let portable = false;
     #[cfg(target_arch = "x86_64")]
@@ -450,7 +451,7 @@ fn dw_range_dispatch(
     dw: &mut [f32],
 ) {
     #[cfg(test)]
-    let portable = FORCE_PORTABLE.with(|f| f.get());
+    let portable = FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed);
     #[cfg(not(test))]
     let portable = false;
     let [o, c, _, _] = dims;
@@ -688,9 +689,9 @@ mod tests {
         for case in 0..CASES.len() {
             let fast = pool(2).install(|| run(case));
             let one = pool(1).install(|| run(case));
-            FORCE_PORTABLE.with(|f| f.set(true));
+            FORCE_PORTABLE.store(true, std::sync::atomic::Ordering::Relaxed);
             let portable = run(case);
-            FORCE_PORTABLE.with(|f| f.set(false));
+            FORCE_PORTABLE.store(false, std::sync::atomic::Ordering::Relaxed);
             for (what, other) in [("portable", &portable), ("one thread", &one)] {
                 assert_eq!(bits(&fast.y), bits(&other.y), "case {case} y vs {what}");
                 assert_eq!(
