@@ -18,6 +18,17 @@ lscpu | grep -E "Model name|^CPU\(s\)|Flags" | sed 's/Flags:.*\(avx512f\).*/Flag
 run tensor cargo bench -p poco-tensor --bench tensor -- --quick
 run tensor-torch "$PYTHON" bench/torch_tensor.py
 run tensor-numpy env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "$PYTHON" bench/torch_tensor.py --numpy-gemm
+# The ResNet-18 trunk in training (docs/benchmarks.md "conv2d: direct kernels"): poco, poco on
+# im2col only, PyTorch, at the tactile trunk of w/o PoseEst and the pose estimator's, 1 and 2 threads.
+for args in "256 64 16 5" "32 84 64 5"; do
+  for t in 1 2; do
+    tag="resnet-${args// /-}-t$t"
+    run "$tag" env RAYON_NUM_THREADS=$t cargo run --release -q -p poco-tensor --example resnet_probe -- $args
+    run "$tag-im2col" env POCO_CONV2D_IM2COL=1 RAYON_NUM_THREADS=$t \
+      cargo run --release -q -p poco-tensor --example resnet_probe -- $args
+    run "$tag-torch" "$PYTHON" bench/torch_resnet_probe.py $args --threads $t
+  done
+done
 # poco-diffusion U-Net against PyTorch eager.
 PYTHON=$PYTHON run unet bash bench/unet_compare.sh
 run steps-sweep cargo run --release -q -p poco-diffusion --example steps_sweep
