@@ -259,39 +259,61 @@ impl BatchNorm2d {
     }
 }
 
+impl BatchNorm2d {
+    /// `relu(self.forward_t(x, mode))`, with the ReLU fused into the normalisation in training
+    /// mode ([`Tensor::batch_norm_train_relu`]: the same values and gradients up to the sign of
+    /// zeros, one pass less over the activation each way).
+    pub fn forward_relu_t(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
+        match mode {
+            Mode::Eval => self.forward_t(x, mode)?.relu(),
+            Mode::Train => self.train_forward(x, true),
+        }
+    }
+
+    /// Training mode: batch statistics, running statistics updated.
+    fn train_forward(&self, x: &Tensor, relu: bool) -> Result<Tensor> {
+        let (w, b) = (self.weight.value(), self.bias.value());
+        let out = if relu {
+            x.batch_norm_train_relu(Some(&w), Some(&b), self.eps)?
+        } else {
+            x.batch_norm_train(Some(&w), Some(&b), self.eps)?
+        };
+        if !running_stats_enabled() {
+            return Ok(out.output);
+        }
+        let m = self.momentum;
+        let blend = |buf: &Param, stat: &[f32]| -> Result<()> {
+            let old = buf.detached();
+            let new: Vec<f32> = old
+                .data()
+                .iter()
+                .zip(stat)
+                .map(|(&r, &s)| (m * s as f64 + (1.0 - m) * r as f64) as f32)
+                .collect();
+            buf.set_data(new)
+        };
+        blend(&self.running_mean, &out.mean)?;
+        blend(&self.running_var, &out.var_unbiased)?;
+        let n = self.num_batches_tracked.detached().item()? + 1.0;
+        self.num_batches_tracked.set_data(vec![n])?;
+        Ok(out.output)
+    }
+}
+
 impl ModuleT for BatchNorm2d {
     fn forward_t(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
-        let (w, b) = (self.weight.value(), self.bias.value());
         match mode {
-            Mode::Eval => x.batch_norm_eval(
-                &self.running_mean.detached(),
-                &self.running_var.detached(),
-                Some(&w),
-                Some(&b),
-                self.eps,
-            ),
-            Mode::Train => {
-                let out = x.batch_norm_train(Some(&w), Some(&b), self.eps)?;
-                if !running_stats_enabled() {
-                    return Ok(out.output);
-                }
-                let m = self.momentum;
-                let blend = |buf: &Param, stat: &[f32]| -> Result<()> {
-                    let old = buf.detached();
-                    let new: Vec<f32> = old
-                        .data()
-                        .iter()
-                        .zip(stat)
-                        .map(|(&r, &s)| (m * s as f64 + (1.0 - m) * r as f64) as f32)
-                        .collect();
-                    buf.set_data(new)
-                };
-                blend(&self.running_mean, &out.mean)?;
-                blend(&self.running_var, &out.var_unbiased)?;
-                let n = self.num_batches_tracked.detached().item()? + 1.0;
-                self.num_batches_tracked.set_data(vec![n])?;
-                Ok(out.output)
+            Mode::Eval => {
+                let (w, b) = (self.weight.value(), self.bias.value());
+                x.batch_norm_eval(
+                    &self.running_mean.detached(),
+                    &self.running_var.detached(),
+                    Some(&w),
+                    Some(&b),
+                    self.eps,
+                )
             }
+            Mode::Train => self.train_forward(x, false),
         }
     }
 }

@@ -71,6 +71,14 @@ impl Norm {
             Norm::Group(g) => g.forward(x),
         }
     }
+
+    /// `relu(self.forward_t(x, mode))`; BatchNorm in training fuses the two.
+    fn forward_relu_t(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
+        match self {
+            Norm::Batch(b) => b.forward_relu_t(x, mode),
+            Norm::Group(g) => g.forward(x)?.relu(),
+        }
+    }
 }
 
 fn conv(
@@ -136,7 +144,7 @@ impl BasicBlock {
     }
 
     fn forward_t(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
-        let h = self.bn1.forward_t(&self.conv1.forward(x)?, mode)?.relu()?;
+        let h = self.bn1.forward_relu_t(&self.conv1.forward(x)?, mode)?;
         let h = self.bn2.forward_t(&self.conv2.forward(&h)?, mode)?;
         let identity = match &self.downsample {
             Some((c, n)) => n.forward_t(&c.forward(x)?, mode)?,
@@ -236,7 +244,7 @@ impl ResNet18 {
 
     /// The last feature map `[B, 8w, h', w']` before pooling.
     pub fn features(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
-        let mut h = self.bn1.forward_t(&self.conv1.forward(x)?, mode)?.relu()?;
+        let mut h = self.bn1.forward_relu_t(&self.conv1.forward(x)?, mode)?;
         h = h.max_pool2d(3, 2, 1)?;
         for blocks in &self.layers {
             for b in blocks {

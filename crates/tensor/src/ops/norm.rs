@@ -112,6 +112,7 @@ fn plane_norm(
     eps: f32,
     lay: Planes,
     name: &'static str,
+    relu: bool,
 ) -> (Tensor, Vec<(f64, f64, f64)>) {
     let xd = x.data();
     let (s, ng, ppg) = (lay.s, lay.group_count(), lay.planes_per_group());
@@ -136,15 +137,29 @@ fn plane_norm(
         *st = (mean, 1.0 / (var + eps as f64).sqrt(), var);
     });
     let (w, b) = (weight.map(|t| t.data()), bias.map(|t| t.data()));
+    // y = x·a + d per plane with a = γ·rstd, d = β − mean·a (then max(·, 0) when fused with a
+    // ReLU); the backward pass recomputes the same a, d and x·a + d for the ReLU's mask.
+    let affine =
+        move |stats: &[(f64, f64, f64)], w: Option<&[f32]>, b: Option<&[f32]>, p: usize| {
+            let (mean, rstd, _) = stats[lay.group_of(p)];
+            let c = p % lay.c;
+            let a = (rstd * w.map_or(1.0, |w| w[c] as f64)) as f32;
+            let d = (b.map_or(0.0, |b| b[c] as f64) - mean * a as f64) as f32;
+            (a, d)
+        };
     let mut y = vec![0.0f32; xd.len()];
     for_each_chunk(&mut y, s, par, |p, out| {
-        let (mean, rstd, _) = stats[lay.group_of(p)];
-        let c = p % lay.c;
-        // y = x·a + d with a = γ·rstd, d = β − mean·a.
-        let a = (rstd * w.map_or(1.0, |w| w[c] as f64)) as f32;
-        let d = (b.map_or(0.0, |b| b[c] as f64) - mean * a as f64) as f32;
-        for (o, &v) in out.iter_mut().zip(&xd[p * s..(p + 1) * s]) {
-            *o = v * a + d;
+        let (a, d) = affine(&stats, w, b, p);
+        let src = &xd[p * s..(p + 1) * s];
+        if relu {
+            for (o, &v) in out.iter_mut().zip(src) {
+                let z = v * a + d;
+                *o = if z > 0.0 { z } else { 0.0 };
+            }
+        } else {
+            for (o, &v) in out.iter_mut().zip(src) {
+                *o = v * a + d;
+            }
         }
     });
     let mut inputs = vec![x];
@@ -160,6 +175,7 @@ fn plane_norm(
             .map(|&(m, r, _)| (m as f32, r as f32))
             .collect::<Vec<_>>(),
     );
+    let full_stats = relu.then(|| stats.clone());
     let out = Tensor::from_op(
         y,
         x.shape,
@@ -169,12 +185,21 @@ fn plane_norm(
             let xd = ins[0].data();
             let w = has_w.then(|| ins[1].data());
             let planes = lay.b * lay.c;
+            // With a fused ReLU, g passes where the pre-activation x·a + d is positive.
+            let b_in = has_b.then(|| ins[if has_w { 2 } else { 1 }].data());
+            let mask = |p: usize| -> Option<(f32, f32)> {
+                full_stats.as_deref().map(|st| affine(st, w, b_in, p))
+            };
             // Per plane: Σ g·x̂ and Σ g (for dγ, dβ), and Σ ĝ, Σ ĝ·x̂ with ĝ = g·γ.
             let mut sums = vec![[0.0f64; 4]; planes];
             for_each_mut(&mut sums, par, |p, acc| {
                 let (m, r) = saved[lay.group_of(p)];
                 let wc = w.map_or(1.0, |w| w[p % lay.c]);
-                let (sgx, sg) = lane_sum2(&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s], m, r);
+                let (gp, xp) = (&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s]);
+                let (sgx, sg) = match mask(p) {
+                    Some((a, d)) => lane_sum2(&masked(gp, xp, a, d), xp, m, r),
+                    None => lane_sum2(gp, xp, m, r),
+                };
                 *acc = [sgx, sg, sg * wc as f64, sgx * wc as f64];
             });
             let gx = needs[0].then(|| {
@@ -197,11 +222,16 @@ fn plane_norm(
                     let (m, r) = saved[gi];
                     let (c1, c2) = coef[gi];
                     let wc = w.map_or(1.0, |w| w[p % lay.c]);
-                    for ((o, &gv), &xv) in out
-                        .iter_mut()
-                        .zip(&g[p * s..(p + 1) * s])
-                        .zip(&xd[p * s..(p + 1) * s])
-                    {
+                    let (gp, xp) = (&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s]);
+                    let gm;
+                    let gp = match mask(p) {
+                        Some((a, d)) => {
+                            gm = masked(gp, xp, a, d);
+                            &gm[..]
+                        }
+                        None => gp,
+                    };
+                    for ((o, &gv), &xv) in out.iter_mut().zip(gp).zip(xp) {
                         let xh = (xv - m) * r;
                         *o = r * (gv * wc - c1 - xh * c2);
                     }
@@ -248,6 +278,15 @@ pub(crate) fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
         *a += f(v);
     }
     fold_lanes(&acc)
+}
+
+/// `g` where the pre-activation `x·a + d` is positive, else 0: the gradient through a ReLU
+/// fused after the normalisation (the same mask as [`Tensor::relu`]'s backward).
+fn masked(g: &[f32], x: &[f32], a: f32, d: f32) -> Vec<f32> {
+    g.iter()
+        .zip(x)
+        .map(|(&gv, &xv)| if xv * a + d > 0.0 { gv } else { 0.0 })
+        .collect()
 }
 
 /// `(Σ g·x̂, Σ g)` in f64 with x̂ = (x − m)·r (products in f32), each over [`LANES`]
@@ -492,7 +531,7 @@ impl Tensor {
             s: spatial,
             grouping: Grouping::Consecutive { groups },
         };
-        Ok(plane_norm(self, weight, bias, eps, lay, op).0)
+        Ok(plane_norm(self, weight, bias, eps, lay, op, false).0)
     }
 
     /// Batch normalisation with batch statistics (training mode) over `[B, C, *]`: per
@@ -505,7 +544,34 @@ impl Tensor {
         bias: Option<&Tensor>,
         eps: f32,
     ) -> Result<BatchNormOutput> {
-        let op = "batch_norm";
+        self.batch_norm_train_impl(weight, bias, eps, false)
+    }
+
+    /// [`batch_norm_train`](Tensor::batch_norm_train) followed by ReLU, as one op (one pass
+    /// less over the activation each way; ResNet's norm → ReLU): the same output, statistics
+    /// and gradients as `batch_norm_train(..)?.output.relu()`, bit for bit except that a zero
+    /// gradient may differ in sign.
+    pub fn batch_norm_train_relu(
+        &self,
+        weight: Option<&Tensor>,
+        bias: Option<&Tensor>,
+        eps: f32,
+    ) -> Result<BatchNormOutput> {
+        self.batch_norm_train_impl(weight, bias, eps, true)
+    }
+
+    fn batch_norm_train_impl(
+        &self,
+        weight: Option<&Tensor>,
+        bias: Option<&Tensor>,
+        eps: f32,
+        relu: bool,
+    ) -> Result<BatchNormOutput> {
+        let op = if relu {
+            "batch_norm_relu"
+        } else {
+            "batch_norm"
+        };
         check_eps(op, eps)?;
         if self.rank() < 2 {
             return shape_err(op, format!("expects [B, C, *], got {}", self.shape));
@@ -530,7 +596,7 @@ impl Tensor {
             s,
             grouping: Grouping::PerChannel,
         };
-        let (output, stats) = plane_norm(self, weight, bias, eps, lay, op);
+        let (output, stats) = plane_norm(self, weight, bias, eps, lay, op, relu);
         let mean = stats.iter().map(|st| st.0 as f32).collect();
         let var_unbiased = stats
             .iter()

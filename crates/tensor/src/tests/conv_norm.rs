@@ -416,3 +416,61 @@ fn direct_conv2d_path_gradients_match_finite_differences() {
         &[x.clone(), w.clone(), b.clone()],
     );
 }
+
+#[test]
+fn batch_norm_relu_is_batch_norm_then_relu() {
+    // Plane sizes that hit the lane sums' remainder (5·3 = 15) and a large parallel case.
+    for (k, dims) in [vec![3usize, 4, 5, 3], vec![16, 16, 16, 16]]
+        .into_iter()
+        .enumerate()
+    {
+        let c = dims[1];
+        let x = randn(&dims, 150 + k as u64, 1.0).with_grad();
+        let w = randn(&[c], 160 + k as u64, 1.0).with_grad();
+        let b = randn(&[c], 170 + k as u64, 0.5).with_grad();
+        let fused = x.batch_norm_train_relu(Some(&w), Some(&b), 1e-5).unwrap();
+        let plain = x.batch_norm_train(Some(&w), Some(&b), 1e-5).unwrap();
+        let chain = plain.output.relu().unwrap();
+        assert!(fused.output.bit_eq(&chain), "{dims:?}: forward");
+        assert_eq!(fused.mean, plain.mean, "{dims:?}: batch mean");
+        assert_eq!(
+            fused.var_unbiased, plain.var_unbiased,
+            "{dims:?}: batch variance"
+        );
+        // Some outputs are clipped (β is random), so the mask matters.
+        assert!(chain.to_vec().contains(&0.0));
+        let r = randn(&dims, 180 + k as u64, 1.0);
+        let gf = fused
+            .output
+            .mul(&r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gc_ = chain
+            .mul(&r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        // Equal as numbers: every non-zero value bit for bit; a zero may differ in sign (the
+        // unfused ReLU passes g·0, which is −0 for negative g, where the fused op passes 0).
+        for (what, t) in [("x", &x), ("weight", &w), ("bias", &b)] {
+            let (p, q) = (gf.wrt(t).unwrap(), gc_.wrt(t).unwrap());
+            assert_eq!(p.to_vec(), q.to_vec(), "{dims:?}: gradient of {what}");
+        }
+    }
+    let x4 = randn(&[3, 4, 2, 3], 190, 1.0);
+    let w4 = randn(&[4], 191, 1.0);
+    let b4 = randn(&[4], 192, 0.3);
+    gc(
+        |v| {
+            Ok(v[0]
+                .batch_norm_train_relu(Some(&v[1]), Some(&v[2]), 1e-5)?
+                .output)
+        },
+        &[x4, w4, b4],
+    );
+}
