@@ -150,7 +150,7 @@ impl BasicBlock {
             Some((c, n)) => n.forward_t(&c.forward(x)?, mode)?,
             None => x.clone(),
         };
-        h.add(&identity)?.relu()
+        h.add_relu(&identity)
     }
 }
 

@@ -1,7 +1,7 @@
 //! Element-wise arithmetic with NumPy broadcasting: add, sub, mul, div, and scalar forms.
 
 use crate::autograd::tracking;
-use crate::error::Result;
+use crate::error::{Result, shape_err};
 use crate::ops::{map1, map2};
 use crate::shape::{Shape, broadcast_shapes, broadcast_strides};
 use crate::tensor::Tensor;
@@ -211,7 +211,66 @@ fn binary(op: BinOp, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     ))
 }
 
+/// `g` where `a + b > 0`, else 0: the gradient through [`Tensor::add_relu`] to either input.
+fn add_relu_grad(g: &[f32], a: &[f32], b: &[f32]) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut out = vec![0.0f32; g.len()];
+    let run = |o: &mut [f32], g: &[f32], a: &[f32], b: &[f32]| {
+        for (((o, &gv), &x), &y) in o.iter_mut().zip(g).zip(a).zip(b) {
+            *o = if x + y > 0.0 { gv } else { 0.0 };
+        }
+    };
+    let n = super::PAR_CHUNK;
+    if g.len() >= super::PAR_ELEMS {
+        out.par_chunks_mut(n).enumerate().for_each(|(i, o)| {
+            let r = i * n..i * n + o.len();
+            run(o, &g[r.clone()], &a[r.clone()], &b[r]);
+        });
+    } else {
+        run(&mut out, g, a, b);
+    }
+    out
+}
+
 impl Tensor {
+    /// `relu(self + other)` for two tensors of the same shape, as one op (ResNet's residual
+    /// join): the same values as `self.add(other)?.relu()` bit for bit, and the same gradients
+    /// except that a zero may differ in sign; one pass less over the activation each way. No
+    /// broadcasting: different shapes are an error.
+    pub fn add_relu(&self, other: &Tensor) -> Result<Tensor> {
+        if self.shape != other.shape {
+            return shape_err(
+                "add_relu",
+                format!(
+                    "{} and {} differ (add_relu does not broadcast)",
+                    self.shape, other.shape
+                ),
+            );
+        }
+        let data = map2(self.data(), other.data(), |x, y| {
+            let z = x + y;
+            if z > 0.0 { z } else { 0.0 }
+        });
+        if !tracking(&[self, other]) {
+            return Ok(Tensor::from_parts(data, self.shape));
+        }
+        Ok(Tensor::from_op(
+            data,
+            self.shape,
+            "add_relu",
+            vec![self.clone(), other.clone()],
+            Box::new(move |g, ins, needs| {
+                let gm = add_relu_grad(g, ins[0].data(), ins[1].data());
+                Ok(match (needs[0], needs[1]) {
+                    (true, true) => vec![Some(gm.clone()), Some(gm)],
+                    (true, false) => vec![Some(gm), None],
+                    (false, true) => vec![None, Some(gm)],
+                    (false, false) => vec![None, None],
+                })
+            }),
+        ))
+    }
+
     /// `self + other`, element-wise with NumPy broadcasting.
     pub fn add(&self, other: &Tensor) -> Result<Tensor> {
         binary(BinOp::Add, self, other)

@@ -17,6 +17,9 @@
 //!   sixteen lane accumulators per weight (4 × 4 weights per register block), summed over a
 //!   fixed range of images per thread and reduced in a fixed order.
 //!
+//! A stride-2 layer with a large kernel (the 7×7 ResNet stem) runs as the stride-1 convolution
+//! of its four polyphase components ([`polyphase_applies`]).
+//!
 //! Work is split over images (forward, input gradient) or fixed image ranges (weight gradient),
 //! so results are identical between runs at the same thread count; like every kernel built with
 //! [`simd_dispatch!`](crate::simd_dispatch), machines without FMA round differently.

@@ -474,3 +474,47 @@ fn batch_norm_relu_is_batch_norm_then_relu() {
         &[x4, w4, b4],
     );
 }
+
+#[test]
+fn add_relu_is_add_then_relu() {
+    for (k, dims) in [vec![3usize, 5], vec![4, 16, 32, 32]]
+        .into_iter()
+        .enumerate()
+    {
+        let a = randn(&dims, 200 + k as u64, 1.0).with_grad();
+        let b = randn(&dims, 210 + k as u64, 1.0).with_grad();
+        let fused = a.add_relu(&b).unwrap();
+        let chain = a.add(&b).unwrap().relu().unwrap();
+        assert!(fused.bit_eq(&chain), "{dims:?}: forward");
+        let r = randn(&dims, 220 + k as u64, 1.0);
+        let gf = fused
+            .mul(&r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gu = chain
+            .mul(&r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        // Equal as numbers (a zero may differ in sign: the unfused ReLU passes g·0).
+        for (what, t) in [("a", &a), ("b", &b)] {
+            assert_eq!(
+                gf.wrt(t).unwrap().to_vec(),
+                gu.wrt(t).unwrap().to_vec(),
+                "{dims:?}: gradient of {what}"
+            );
+        }
+    }
+    let (a, b) = (randn(&[2, 3], 230, 1.0), randn(&[2, 3], 231, 1.0));
+    gc(|v| v[0].add_relu(&v[1]), &[a.clone(), b]);
+    let e = a.add_relu(&randn(&[3], 232, 1.0)).unwrap_err().to_string();
+    assert!(
+        e.contains("add_relu") && e.contains("does not broadcast"),
+        "{e}"
+    );
+}
