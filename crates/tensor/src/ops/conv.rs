@@ -388,17 +388,69 @@ pub(crate) fn conv_dw(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
         }
         dw
     };
+    sum_parts_in_order(parts, partial)
+}
+
+/// `Σ_p partial(p)` for `p < parts`, the parts computed over threads (when more than one) and
+/// added in part order: the fixed reduction every weight gradient uses.
+pub(crate) fn sum_parts_in_order(
+    parts: usize,
+    partial: impl Fn(usize) -> Vec<f32> + Sync + Send,
+) -> Vec<f32> {
     if parts <= 1 {
         return partial(0);
     }
     let sums: Vec<Vec<f32>> = (0..parts).into_par_iter().map(partial).collect();
-    let mut dw = sums[0].clone();
+    let mut total = sums[0].clone();
     for s in &sums[1..] {
-        for (a, b) in dw.iter_mut().zip(s) {
+        for (a, b) in total.iter_mut().zip(s) {
             *a += b;
         }
     }
-    dw
+    total
+}
+
+/// A weight `[o, r]` (r = c·kh·kw) as `[r, o]`, the layout the direct kernels broadcast from.
+pub(crate) fn weight_r_major(w: &[f32], o: usize, r: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; r * o];
+    for oc in 0..o {
+        for ri in 0..r {
+            out[ri * o + oc] = w[oc * r + ri];
+        }
+    }
+    out
+}
+
+/// Tests set this (through [`with_portable_kernels`]) to run the portable kernels of
+/// `conv2d_direct` and `conv2d_lanes` on an AVX-512 machine; process-wide, so that rayon's
+/// workers see it too.
+#[cfg(test)]
+static FORCE_PORTABLE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether the direct conv2d kernels must take their portable path (only ever in tests).
+#[inline]
+pub(crate) fn force_portable() -> bool {
+    #[cfg(test)]
+    {
+        FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed)
+    }
+    #[cfg(not(test))]
+    {
+        false
+    }
+}
+
+/// Runs `f` with the direct conv2d kernels on their portable path. Callers are serialised, so
+/// one test's section cannot end another's; a concurrent test that happens to run portably
+/// computes the same bits (which is what the callers check).
+#[cfg(test)]
+pub(crate) fn with_portable_kernels<T>(f: impl FnOnce() -> T) -> T {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    FORCE_PORTABLE.store(true, std::sync::atomic::Ordering::Relaxed);
+    let out = f();
+    FORCE_PORTABLE.store(false, std::sync::atomic::Ordering::Relaxed);
+    out
 }
 
 /// Whether `POCO_CONV2D_IM2COL=1` sends every conv2d to im2col + GEMM (read once; for A/B

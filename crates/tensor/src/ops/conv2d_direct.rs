@@ -24,7 +24,7 @@
 //! so results are identical between runs at the same thread count; like every kernel built with
 //! [`simd_dispatch!`](crate::simd_dispatch), machines without FMA round differently.
 
-use super::conv::Geom;
+use super::conv::{Geom, force_portable, sum_parts_in_order, weight_r_major};
 use crate::simd::{LANES, madd, reduce_lanes};
 use rayon::prelude::*;
 
@@ -150,25 +150,6 @@ fn fwd_dispatch(
         return;
     }
     fwd_portable(x, plane, row, c, k, wp, o, lr, ext)
-}
-
-/// Tests set this to run the portable kernels on an AVX-512 machine (process-wide, so that
-/// rayon's workers see it too; both kernels give the same bits, so a concurrent test that
-/// happens to run portably computes the same results).
-#[cfg(test)]
-pub(crate) static FORCE_PORTABLE: std::sync::atomic::AtomicBool =
-    std::sync::atomic::AtomicBool::new(false);
-
-#[inline]
-fn force_portable() -> bool {
-    #[cfg(test)]
-    {
-        FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed)
-    }
-    #[cfg(not(test))]
-    {
-        false
-    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -340,14 +321,7 @@ fn conv_batch(
 /// Forward: `y [b, o, ho, wo]`.
 pub(crate) fn forward(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
     let k = g.kh;
-    let kk = k * k;
-    // [o, c, i, j] → [(c, i, j), o].
-    let mut wp = vec![0.0f32; g.c * kk * o];
-    for oc in 0..o {
-        for r in 0..g.c * kk {
-            wp[r * o + oc] = w[oc * g.c * kk + r];
-        }
-    }
+    let wp = weight_r_major(w, o, g.c * k * k);
     conv_batch(x, g.b, g.c, g.h, g.w, k, g.ph, &wp, o, bias)
 }
 
@@ -633,17 +607,7 @@ pub(crate) fn weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32>
         }
         acc
     };
-    let sums: Vec<Vec<f32>> = if parts > 1 {
-        (0..parts).into_par_iter().map(partial).collect()
-    } else {
-        vec![partial(0)]
-    };
-    let mut total = sums[0].clone();
-    for s in &sums[1..] {
-        for (a, b) in total.iter_mut().zip(s) {
-            *a += b;
-        }
-    }
+    let total = sum_parts_in_order(parts, partial);
     total
         .chunks_exact(LANES)
         .map(|l| reduce_lanes(l.try_into().unwrap()))
@@ -654,7 +618,6 @@ pub(crate) fn weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32>
 mod tests {
     use super::*;
     use crate::ops::conv::{conv_dw, conv_dx, conv_fwd};
-    use crate::{Rng, Tensor};
 
     fn geom(b: usize, c: usize, h: usize, w: usize, k: usize, p: usize) -> Geom {
         Geom {
@@ -674,18 +637,11 @@ mod tests {
     }
 
     fn rand(n: usize, seed: u64) -> Vec<f32> {
-        Tensor::randn(&[n], &mut Rng::new(seed)).unwrap().to_vec()
+        crate::tests::randn(&[n], seed, 1.0).to_vec()
     }
 
     fn assert_close(a: &[f32], b: &[f32], what: &str) {
-        assert_eq!(a.len(), b.len(), "{what}: lengths");
-        let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
-        for (i, (x, y)) in a.iter().zip(b).enumerate() {
-            assert!(
-                (x - y).abs() <= 2e-6 * scale,
-                "{what}[{i}]: direct {x} vs im2col {y} (scale {scale})"
-            );
-        }
+        crate::tests::assert_close_to_scale(a, b, 2e-6, &format!("{what} (direct vs im2col)"));
     }
 
     /// (b, c, o, h, w, k, p): the ResNet-18 stage shapes at width 16 and 32, an odd-sized map
@@ -751,9 +707,7 @@ mod tests {
     fn avx512_kernels_give_the_portable_kernels_bits() {
         for case in 0..CASES.len() {
             let fast = run_direct(case);
-            FORCE_PORTABLE.store(true, std::sync::atomic::Ordering::Relaxed);
-            let portable = run_direct(case);
-            FORCE_PORTABLE.store(false, std::sync::atomic::Ordering::Relaxed);
+            let portable = crate::ops::conv::with_portable_kernels(|| run_direct(case));
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&fast.y), bits(&portable.y), "case {case} y");
             assert_eq!(

@@ -11,7 +11,7 @@
 //! count. The weight gradient of small maps accumulates `(o, c, tap)` blocks over a thread's
 //! range of lane blocks in registers (then reduces each weight's lanes in a fixed order).
 
-use super::conv::Geom;
+use super::conv::{Geom, force_portable, sum_parts_in_order, weight_r_major};
 use crate::simd::{LANES, madd};
 use rayon::prelude::*;
 
@@ -140,13 +140,6 @@ fn gather_kernel<const FMA: bool>(
 
 crate::simd_dispatch!(fn gather_portable(inp: &[f32], cin: usize, npin: usize, wk: &[f32], kk: usize, cout: usize, start: &[usize], taps: &[(u32, u32)], out: &mut [f32]) => gather_kernel);
 
-/// Tests set this to run the portable kernels on an AVX-512 machine (process-wide, so that
-/// rayon's workers see it too; both kernels give the same bits, so a concurrent test that
-/// happens to run portably computes the same results).
-#[cfg(test)]
-pub(crate) static FORCE_PORTABLE: std::sync::atomic::AtomicBool =
-    std::sync::atomic::AtomicBool::new(false);
-
 /// [`gather_kernel`] with explicit AVX-512 registers where the CPU has them, else the portable
 /// kernel: the same fused multiply-adds in the same order.
 #[allow(clippy::too_many_arguments)]
@@ -168,10 +161,7 @@ fn gather(
             .iter()
             .all(|&(tap, s)| (tap as usize) < kk && (s as usize) < npin)
     );
-    #[cfg(test)]
-    let portable = FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed);
-    #[cfg(not(test))]
-    let portable = false;
+    let portable = force_portable();
     #[cfg(target_arch = "x86_64")]
     if !portable && crate::simd::simd_level() == crate::simd::SimdLevel::Avx512 {
         // SAFETY: AVX-512F detected at run time; every index checked above.
@@ -285,13 +275,7 @@ fn run_blocks(
 /// Forward: `y [b, o, ho, wo]`.
 pub(crate) fn forward(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
     let kk = g.kh * g.kw;
-    // [o, c, t] → [(c, t), o].
-    let mut wk = vec![0.0f32; g.c * kk * o];
-    for oc in 0..o {
-        for r in 0..g.c * kk {
-            wk[r * o + oc] = w[oc * g.c * kk + r];
-        }
-    }
+    let wk = weight_r_major(w, o, g.c * kk);
     let t = forward_taps(g);
     run_blocks(x, g.b, g.c, g.h * g.w, &wk, kk, o, &t, bias)
 }
@@ -450,10 +434,7 @@ fn dw_range_dispatch(
     by_tap: &[Vec<(u32, u32)>],
     dw: &mut [f32],
 ) {
-    #[cfg(test)]
-    let portable = FORCE_PORTABLE.load(std::sync::atomic::Ordering::Relaxed);
-    #[cfg(not(test))]
-    let portable = false;
+    let portable = force_portable();
     let [o, c, _, _] = dims;
     #[cfg(target_arch = "x86_64")]
     if !portable
@@ -564,28 +545,16 @@ pub(crate) fn weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32>
         dw_range_dispatch(&gt, &xt, dims, range, &by_tap, &mut dw);
         dw
     };
-    let sums: Vec<Vec<f32>> = if parts > 1 {
-        (0..parts).into_par_iter().map(partial).collect()
-    } else {
-        vec![partial(0)]
-    };
-    let mut total = sums[0].clone();
-    for s in &sums[1..] {
-        for (a, b) in total.iter_mut().zip(s) {
-            *a += b;
-        }
-    }
-    total
+    sum_parts_in_order(parts, partial)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::ops::conv::{conv_dw, conv_dx, conv_fwd};
-    use crate::{Rng, Tensor};
 
     fn rand(n: usize, seed: u64) -> Vec<f32> {
-        Tensor::randn(&[n], &mut Rng::new(seed)).unwrap().to_vec()
+        crate::tests::randn(&[n], seed, 1.0).to_vec()
     }
 
     /// (b, c, o, h, k, s, p): the ResNet-18 layers at 64 px that the padded-grid kernels do not
@@ -644,14 +613,7 @@ mod tests {
     }
 
     fn assert_close(a: &[f32], b: &[f32], what: &str) {
-        assert_eq!(a.len(), b.len(), "{what}: lengths");
-        let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
-        for (i, (x, y)) in a.iter().zip(b).enumerate() {
-            assert!(
-                (x - y).abs() <= 2e-6 * scale,
-                "{what}[{i}]: lanes {x} vs im2col {y} (scale {scale})"
-            );
-        }
+        crate::tests::assert_close_to_scale(a, b, 2e-6, &format!("{what} (lanes vs im2col)"));
     }
 
     #[test]
@@ -689,9 +651,7 @@ mod tests {
         for case in 0..CASES.len() {
             let fast = pool(2).install(|| run(case));
             let one = pool(1).install(|| run(case));
-            FORCE_PORTABLE.store(true, std::sync::atomic::Ordering::Relaxed);
-            let portable = run(case);
-            FORCE_PORTABLE.store(false, std::sync::atomic::Ordering::Relaxed);
+            let portable = crate::ops::conv::with_portable_kernels(|| run(case));
             for (what, other) in [("portable", &portable), ("one thread", &one)] {
                 assert_eq!(bits(&fast.y), bits(&other.y), "case {case} y vs {what}");
                 assert_eq!(

@@ -185,21 +185,27 @@ fn plane_norm(
             let xd = ins[0].data();
             let w = has_w.then(|| ins[1].data());
             let planes = lay.b * lay.c;
-            // With a fused ReLU, g passes where the pre-activation x·a + d is positive.
+            // With a fused ReLU, g passes where the pre-activation x·a + d is positive: masked
+            // once here, then the normalisation's backward as without it.
             let b_in = has_b.then(|| ins[if has_w { 2 } else { 1 }].data());
-            let mask = |p: usize| -> Option<(f32, f32)> {
-                full_stats.as_deref().map(|st| affine(st, w, b_in, p))
-            };
+            let g_masked = full_stats.as_deref().map(|st| {
+                let mut gm = vec![0.0f32; g.len()];
+                for_each_chunk(&mut gm, s, par, |p, out| {
+                    let (a, d) = affine(st, w, b_in, p);
+                    let (gp, xp) = (&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s]);
+                    for ((o, &gv), &xv) in out.iter_mut().zip(gp).zip(xp) {
+                        *o = if xv * a + d > 0.0 { gv } else { 0.0 };
+                    }
+                });
+                gm
+            });
+            let g = g_masked.as_deref().unwrap_or(g);
             // Per plane: Σ g·x̂ and Σ g (for dγ, dβ), and Σ ĝ, Σ ĝ·x̂ with ĝ = g·γ.
             let mut sums = vec![[0.0f64; 4]; planes];
             for_each_mut(&mut sums, par, |p, acc| {
                 let (m, r) = saved[lay.group_of(p)];
                 let wc = w.map_or(1.0, |w| w[p % lay.c]);
-                let (gp, xp) = (&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s]);
-                let (sgx, sg) = match mask(p) {
-                    Some((a, d)) => lane_sum2(&masked(gp, xp, a, d), xp, m, r),
-                    None => lane_sum2(gp, xp, m, r),
-                };
+                let (sgx, sg) = lane_sum2(&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s], m, r);
                 *acc = [sgx, sg, sg * wc as f64, sgx * wc as f64];
             });
             let gx = needs[0].then(|| {
@@ -223,14 +229,6 @@ fn plane_norm(
                     let (c1, c2) = coef[gi];
                     let wc = w.map_or(1.0, |w| w[p % lay.c]);
                     let (gp, xp) = (&g[p * s..(p + 1) * s], &xd[p * s..(p + 1) * s]);
-                    let gm;
-                    let gp = match mask(p) {
-                        Some((a, d)) => {
-                            gm = masked(gp, xp, a, d);
-                            &gm[..]
-                        }
-                        None => gp,
-                    };
                     for ((o, &gv), &xv) in out.iter_mut().zip(gp).zip(xp) {
                         let xh = (xv - m) * r;
                         *o = r * (gv * wc - c1 - xh * c2);
@@ -278,15 +276,6 @@ pub(crate) fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
         *a += f(v);
     }
     fold_lanes(&acc)
-}
-
-/// `g` where the pre-activation `x·a + d` is positive, else 0: the gradient through a ReLU
-/// fused after the normalisation (the same mask as [`Tensor::relu`]'s backward).
-fn masked(g: &[f32], x: &[f32], a: f32, d: f32) -> Vec<f32> {
-    g.iter()
-        .zip(x)
-        .map(|(&gv, &xv)| if xv * a + d > 0.0 { gv } else { 0.0 })
-        .collect()
 }
 
 /// `(Σ g·x̂, Σ g)` in f64 with x̂ = (x − m)·r (products in f32), each over [`LANES`]

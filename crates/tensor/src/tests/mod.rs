@@ -49,6 +49,19 @@ pub(crate) fn away_from_zero(shape: &[usize], seed: u64) -> Tensor {
     Tensor::from_vec(v, shape).unwrap()
 }
 
+/// `|a − b| ≤ rel · max(1, max |b|)` element-wise: agreement relative to the reference's
+/// largest magnitude (for sums of many terms, where small elements carry absolute error).
+pub(crate) fn assert_close_to_scale(a: &[f32], b: &[f32], rel: f32, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (x - y).abs() <= rel * scale,
+            "{what}[{i}]: {x} vs {y} (scale {scale})"
+        );
+    }
+}
+
 pub(crate) fn assert_close(a: &[f32], b: &[f32], tol: f32) {
     assert_eq!(a.len(), b.len(), "lengths differ");
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
