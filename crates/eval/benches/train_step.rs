@@ -9,7 +9,8 @@
 //! Samples per second = batch size / time per step (printed after the criterion report).
 //! `POCO_BENCH_DOWN_DIMS=64,128,256` overrides the configs' U-Net widths (`denoiser.down_dims`);
 //! `POCO_BENCH_CONFIGS=dp3.toml` measures only the named configs (comma-separated, from
-//! configs/cpu; default `pocodp3.toml,dp3.toml`).
+//! configs/cpu; default `pocodp3.toml,dp3.toml`). `POCO_BENCH_SHARDED_ONLY=N` runs only `poco
+//! train`'s sharded step, N times, and prints its mean (for profilers).
 
 use std::path::Path;
 use std::time::Instant;
@@ -107,6 +108,36 @@ fn bench_train_step(c: &mut Criterion) {
         let s = setup(file);
         let batch_size = s.policy.config().training.batch_size;
         let windows: Vec<_> = s.dataset.train_windows()[..batch_size].to_vec();
+        if let Some(reps) = std::env::var("POCO_BENCH_SHARDED_ONLY")
+            .ok()
+            .and_then(|r| r.parse::<usize>().ok())
+        {
+            // For `perf record`: only `poco train`'s sharded step, `reps` times.
+            let mut optimizer =
+                AdamW::new(s.policy.store().trainable(), AdamWConfig::default()).expect("adamw");
+            let mut rng = Rng::new(0);
+            let shards = rayon::current_num_threads();
+            let (mut loss_s, mut step_s) = (0.0, 0.0);
+            for _ in 0..reps {
+                let t = Instant::now();
+                let (_, grads) =
+                    batch_loss_and_gradients(&s.policy, &s.dataset, &windows, shards, &mut rng)
+                        .expect("sharded loss");
+                loss_s += t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                optimizer.step(&grads).expect("step");
+                step_s += t.elapsed().as_secs_f64();
+            }
+            let per = |s: f64| s * 1e3 / reps.max(1) as f64;
+            println!(
+                "{file}: `poco train` step, {shards} shard(s): {:.1} ms = {:.1} ms shards' loss \
+                 and gradients (combined) + {:.1} ms AdamW",
+                per(loss_s + step_s),
+                per(loss_s),
+                per(step_s)
+            );
+            continue;
+        }
         let batch = s
             .dataset
             .batch(&windows, s.policy.normalizer())

@@ -203,15 +203,31 @@ impl Gradients {
                 // In place: no allocation per parameter and step (copied only if shared).
                 Some(mine) => {
                     let acc = Arc::make_mut(&mut mine.data);
-                    for (a, &b) in acc.iter_mut().zip(g.data()) {
-                        *a = b.mul_add(weight, *a);
-                    }
+                    scaled_add(acc, g.data(), weight);
                 }
                 None => {
                     let scaled = g.data().iter().map(|&b| b * weight).collect();
                     self.map.insert(id, Tensor::from_parts(scaled, *g.shape()));
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// Multiplies every gradient by `weight` in place: the same values as accumulating `self`
+    /// with `weight` into an empty set, without copying (data shared with another tensor is
+    /// copied first). Data-parallel training scales its first shard's gradients with it.
+    ///
+    /// Fails (changing nothing) if `weight` is not finite.
+    pub fn scale(&mut self, weight: f32) -> Result<()> {
+        if !weight.is_finite() {
+            return crate::error::arg_err(
+                "Gradients::scale",
+                format!("weight must be finite, got {weight}"),
+            );
+        }
+        for g in self.map.values_mut() {
+            scale_slice(Arc::make_mut(&mut g.data).as_mut_slice(), weight);
         }
         Ok(())
     }
@@ -362,3 +378,28 @@ impl Tensor {
         Ok(out)
     }
 }
+
+/// `acc[i] = g[i]·weight + acc[i]`, one fused multiply-add per element.
+///
+/// `f32::mul_add` is correctly rounded on every path, so the vector builds give the portable
+/// build's bits; without the dispatch the default x86-64 target compiles it to a call of the
+/// software `fmaf` per element (it was 3–4 % of a data-parallel training step).
+#[inline(always)]
+fn scaled_add_kernel<const FMA: bool>(acc: &mut [f32], g: &[f32], weight: f32) {
+    for (a, &b) in acc.iter_mut().zip(g) {
+        *a = b.mul_add(weight, *a);
+    }
+}
+
+crate::simd_dispatch!(fn scaled_add(acc: &mut [f32], g: &[f32], weight: f32) => scaled_add_kernel);
+
+/// `v[i] *= weight`, dispatched to the widest vector unit (one rounding per element on every
+/// instruction set).
+#[inline(always)]
+fn scale_kernel<const FMA: bool>(v: &mut [f32], weight: f32) {
+    for x in v {
+        *x *= weight;
+    }
+}
+
+crate::simd_dispatch!(fn scale_slice(v: &mut [f32], weight: f32) => scale_kernel);

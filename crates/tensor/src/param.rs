@@ -248,6 +248,17 @@ impl Param {
         self.set(&Tensor::from_parts(data, self.0.shape))
     }
 
+    /// Changes the value in place through `f` (which sees every element, in order); the data is
+    /// copied first only if another tensor still shares it, so tensors taken from this
+    /// parameter earlier keep their values. Returns what `f` returns.
+    pub(crate) fn update_data<R>(&self, f: impl FnOnce(&mut [f32]) -> R) -> R {
+        let mut g = match self.0.value.write() {
+            Ok(g) => g,
+            Err(poisoned) => poisoned.into_inner(),
+        };
+        f(std::sync::Arc::make_mut(&mut g.data).as_mut_slice())
+    }
+
     /// Whether `self` and `other` are the same parameter (not merely equal values).
     pub fn same(&self, other: &Param) -> bool {
         Arc::ptr_eq(&self.0, &other.0)

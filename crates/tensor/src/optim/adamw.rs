@@ -187,28 +187,20 @@ impl AdamW {
             let step_size = (c.lr / bias_correction1) as f32;
             let bc2_sqrt = bias_correction2.sqrt() as f32;
             let eps = c.eps as f32;
-            let mut theta = p.detached().to_vec();
-            // One pass of element-wise arithmetic (zipped slices, no bounds checks, so the
-            // compiler vectorises it; sqrt and division are correctly rounded in every lane, so
-            // the bits are those of the scalar loop).
-            for (((t, m), v), &g) in theta
-                .iter_mut()
-                .zip(st.exp_avg.iter_mut())
-                .zip(st.exp_avg_sq.iter_mut())
-                .zip(g.data())
-            {
-                *t *= decay;
-                // torch.lerp: weight < 0.5 → start + w·(end − start), else end − (end − start)(1 − w).
-                *m = if w1 < 0.5 {
-                    *m + w1 * (g - *m)
-                } else {
-                    g - (g - *m) * (1.0 - w1)
-                };
-                *v = *v * beta2 + w2 * g * g;
-                let denom = v.sqrt() / bc2_sqrt + eps;
-                *t += -step_size * (*m / denom);
-            }
-            p.set_data(theta)
+            let k = AdamWLanes {
+                decay,
+                w1,
+                beta2,
+                w2,
+                bc2_sqrt,
+                eps,
+                step_size,
+            };
+            // In place (the value is copied first only if another tensor still shares it).
+            p.update_data(|theta| {
+                adamw_update(theta, &mut st.exp_avg, &mut st.exp_avg_sq, g.data(), &k)
+            });
+            Ok(())
         };
         if total >= 1 << 16 && rayon::current_num_threads() > 1 {
             use rayon::prelude::*;
@@ -332,6 +324,67 @@ impl AdamW {
 
 /// A step count as a tensor `[high, low]` with `step = high·2²⁴ + low`: both halves are
 /// integers below 2²⁴, which f32 holds exactly (counts up to 2⁴⁸).
+/// The per-step constants of [`adamw_update`].
+struct AdamWLanes {
+    decay: f32,
+    w1: f32,
+    beta2: f32,
+    w2: f32,
+    bc2_sqrt: f32,
+    eps: f32,
+    step_size: f32,
+}
+
+/// One AdamW update of a parameter's values, moments and gradient, element by element.
+///
+/// Zipped slices without bounds checks, so the loop vectorises; it is dispatched to the widest
+/// vector unit (the default x86-64 target would run it four lanes wide). It has no fused
+/// multiply-adds, and sqrt and division are correctly rounded in every lane, so every
+/// instruction set gives the scalar loop's bits.
+#[inline(always)]
+fn adamw_kernel<const FMA: bool>(
+    theta: &mut [f32],
+    exp_avg: &mut [f32],
+    exp_avg_sq: &mut [f32],
+    grad: &[f32],
+    k: &AdamWLanes,
+) {
+    let AdamWLanes {
+        decay,
+        w1,
+        beta2,
+        w2,
+        bc2_sqrt,
+        eps,
+        step_size,
+    } = *k;
+    for (((t, m), v), &g) in theta
+        .iter_mut()
+        .zip(exp_avg.iter_mut())
+        .zip(exp_avg_sq.iter_mut())
+        .zip(grad)
+    {
+        *t *= decay;
+        // torch.lerp: weight < 0.5 → start + w·(end − start), else end − (end − start)(1 − w).
+        *m = if w1 < 0.5 {
+            *m + w1 * (g - *m)
+        } else {
+            g - (g - *m) * (1.0 - w1)
+        };
+        *v = *v * beta2 + w2 * g * g;
+        let denom = v.sqrt() / bc2_sqrt + eps;
+        *t += -step_size * (*m / denom);
+    }
+}
+
+crate::simd_dispatch!(fn adamw_update(
+    theta: &mut [f32],
+    exp_avg: &mut [f32],
+    exp_avg_sq: &mut [f32],
+    grad: &[f32],
+    k: &AdamWLanes,
+) => adamw_kernel);
+
 fn step_tensor(step: u64) -> Tensor {
     let hi = (step >> 24) as f32;
     let lo = (step & ((1 << 24) - 1)) as f32;

@@ -163,6 +163,29 @@ fn gradient_check_detects_a_wrong_gradient() {
 }
 
 #[test]
+fn scale_in_place_gives_the_bits_of_accumulating_into_an_empty_set() {
+    let store = ParamStore::new(5);
+    let lin = Linear::new(&store.root().pp("l"), 37, 5).unwrap();
+    let x = randn(&[9, 37], 11, 1.0);
+    let y = lin.forward(&x).unwrap();
+    let grads = y.mul(&y).unwrap().mean_all().unwrap().backward().unwrap();
+    let w = 7.0 / 13.0;
+    let mut want = Gradients::new();
+    want.accumulate(&grads, w).unwrap();
+    // `kept` shares the buffers of `scaled`: scaling must not change it (copy on write).
+    let kept = grads.clone();
+    let mut scaled = grads;
+    scaled.scale(w).unwrap();
+    for p in [lin.weight(), lin.bias().unwrap()] {
+        assert!(scaled.get(p).unwrap().bit_eq(want.get(p).unwrap()));
+        assert!(!kept.get(p).unwrap().bit_eq(scaled.get(p).unwrap()));
+    }
+    let before = scaled.get(lin.weight()).unwrap().clone();
+    assert!(scaled.scale(f32::INFINITY).is_err());
+    assert!(scaled.get(lin.weight()).unwrap().bit_eq(&before));
+}
+
+#[test]
 fn accumulated_shard_gradients_equal_the_full_batch_gradient() {
     // A mean loss over 6 samples, split 4 + 2: Σₛ (nₛ/n)·∇lossₛ is the full-batch gradient.
     let store = ParamStore::new(3);

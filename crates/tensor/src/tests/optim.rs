@@ -20,6 +20,36 @@ fn adamw_reference(theta0: f64, grads: &[f64], c: AdamWConfig) -> Vec<f64> {
 }
 
 #[test]
+fn adamw_updates_in_place_without_changing_tensors_taken_before() {
+    // The step writes the parameter's buffer in place; a tensor taken from the parameter
+    // before the step shares that buffer and must keep the old values (copy on write).
+    let store = ParamStore::new(0);
+    let p = store
+        .root()
+        .param("w", &[1000], Init::Constant(0.5))
+        .unwrap();
+    let mut opt = AdamW::new(store.trainable(), AdamWConfig::default()).unwrap();
+    let before = p.detached();
+    let loss = p.value().mul_scalar(2.0).unwrap().sum_all().unwrap();
+    opt.step(&loss.backward().unwrap()).unwrap();
+    assert!(before.to_vec().iter().all(|&v| v == 0.5));
+    let after = p.detached().to_vec();
+    assert!(
+        after.iter().all(|&v| v < 0.5 && v == after[0]),
+        "{:?}",
+        &after[..3]
+    );
+    // With nothing else holding it, the next step reuses the buffer.
+    drop(before);
+    let ptr = p.detached().data().as_ptr();
+    let loss = p.value().mul_scalar(2.0).unwrap().sum_all().unwrap();
+    let grads = loss.backward().unwrap();
+    drop(loss);
+    opt.step(&grads).unwrap();
+    assert_eq!(p.detached().data().as_ptr(), ptr);
+}
+
+#[test]
 fn adamw_steps_match_hand_computation() {
     let c = AdamWConfig {
         lr: 0.1,

@@ -69,13 +69,20 @@ pub fn batch_loss_and_gradients(
     let mut value = 0.0f64;
     let mut grads = Gradients::new();
     for (i, part) in parts.into_iter().enumerate() {
-        let (v, g) = part?;
+        let (v, mut g) = part?;
         let weight = ((i + 1) * n / s - i * n / s) as f32 / n as f32;
         value += f64::from(weight) * f64::from(v);
         if !v.is_finite() {
             return Ok((v, Gradients::new()));
         }
-        grads.accumulate(&g, weight)?;
+        if i == 0 {
+            // The first shard's buffers become the sum (the values of accumulating into an
+            // empty set, without a copy).
+            g.scale(weight)?;
+            grads = g;
+        } else {
+            grads.accumulate(&g, weight)?;
+        }
     }
     Ok((value as f32, grads))
 }
