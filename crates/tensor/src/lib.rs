@@ -110,6 +110,7 @@ pub mod optim;
 pub mod profile;
 pub mod registry;
 pub mod simd;
+pub mod spin;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
 

@@ -8,7 +8,6 @@
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
-use rayon::prelude::*;
 
 use crate::unet::simd::{LANES, clear_upper_simd_state, dispatch, madd, reduce};
 
@@ -170,6 +169,20 @@ fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, ou
 
 dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block);
 
+/// The skinny kernel's output buffer, shared by its tasks (each writes its own rows).
+#[derive(Clone, Copy)]
+struct SharedOut(*mut f32);
+// SAFETY: the tasks that receive it write disjoint parts of the buffer (see `linear_rows`).
+unsafe impl Send for SharedOut {}
+// SAFETY: as above.
+unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    fn get(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// [`linear_rows`] with a bias into a fresh, densely packed `[rows, m]` buffer.
 pub(crate) fn dense_rows(
     x: &[f32],
@@ -208,10 +221,20 @@ pub(crate) fn linear_rows(
         let x = &x[..rows * k];
         let w = &w[..m * k];
         if m * k * rows >= PAR_MIN_FLOPS / 8 && rayon::current_num_threads() > 1 {
-            out_t
-                .par_chunks_mut(SKINNY_ROWS_PER_TASK * rows)
-                .zip(w.par_chunks(SKINNY_ROWS_PER_TASK * k))
-                .for_each(|(o, wb)| skinny_block_dispatch(wb, x, k, rows, o));
+            // On the spinning helpers (poco_tensor::spin): one task per block of output
+            // channels, each writing only its own block.
+            let tasks = m.div_ceil(SKINNY_ROWS_PER_TASK);
+            let out_ptr = SharedOut(out_t.as_mut_ptr());
+            poco_tensor::spin::for_each_task(tasks, &|t| {
+                let o0 = t * SKINNY_ROWS_PER_TASK;
+                let o1 = (o0 + SKINNY_ROWS_PER_TASK).min(m);
+                // SAFETY: task t writes rows o0..o1 of `out_t` only (disjoint across tasks),
+                // and `out_t` outlives the call.
+                let o = unsafe {
+                    std::slice::from_raw_parts_mut(out_ptr.get().add(o0 * rows), (o1 - o0) * rows)
+                };
+                skinny_block_dispatch(&w[o0 * k..o1 * k], x, k, rows, o);
+            });
         } else {
             skinny_block_dispatch(w, x, k, rows, &mut out_t);
         }
@@ -298,6 +321,32 @@ mod tests {
                     "{rows}×{k}×{m}: {a} vs {b}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn skinny_path_on_the_spinning_helpers_gives_the_one_thread_bits() {
+        // Large enough to be split into tasks (m·k·rows ≥ 128³ / 8): the split over the
+        // helpers must not change a single output.
+        for &(rows, k, m) in &[(4, 1280, 256), (16, 640, 128), (9, 1000, 70)] {
+            let x = values(rows * k, 6);
+            let w = values(m * k, 7);
+            let bias = values(m, 8);
+            let mut split = vec![0.0; rows * m];
+            linear_rows(&x, rows, k, &w, m, Some(&bias), &mut split, m);
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .unwrap();
+            let mut one = vec![0.0; rows * m];
+            pool.install(|| linear_rows(&x, rows, k, &w, m, Some(&bias), &mut one, m));
+            assert!(
+                split
+                    .iter()
+                    .zip(&one)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{rows}×{k}×{m}"
+            );
         }
     }
 
