@@ -22,7 +22,7 @@ use std::thread::Thread;
 use std::time::{Duration, Instant};
 
 /// How long a helper keeps spinning for the next job after one ends.
-pub const SPIN: Duration = Duration::from_micros(500);
+pub const SPIN: Duration = Duration::from_micros(50);
 
 /// One published job: the task function and its counters (lives on the caller's stack).
 struct Job<'a> {
@@ -208,6 +208,38 @@ pub fn for_each_task(n: usize, f: &(dyn Fn(usize) + Sync)) {
     }
 }
 
+/// A mutable slice's base pointer, shared by tasks that write disjoint chunks of it.
+struct Chunks<T>(*mut T);
+// SAFETY: every task writes only its own chunk (see `for_each_chunk_mut`).
+unsafe impl<T: Send> Send for Chunks<T> {}
+// SAFETY: as above.
+unsafe impl<T: Send> Sync for Chunks<T> {}
+
+impl<T> Chunks<T> {
+    fn get(&self) -> *mut T {
+        self.0
+    }
+}
+
+/// `f(i, chunk_i)` for every `step`-long chunk of `data` (the last one may be shorter), as
+/// [`for_each_task`]: `data.par_chunks_mut(step).enumerate().for_each(f)` on the spinning
+/// helpers.
+pub fn for_each_chunk_mut<T: Send>(
+    data: &mut [T],
+    step: usize,
+    f: &(dyn Fn(usize, &mut [T]) + Sync),
+) {
+    let (len, step) = (data.len(), step.max(1));
+    let base = Chunks(data.as_mut_ptr());
+    for_each_task(len.div_ceil(step), &|i| {
+        let (a, b) = (i * step, ((i + 1) * step).min(len));
+        // SAFETY: chunk i is `data[a..b]`, disjoint from every other task's, and `data` is
+        // borrowed mutably for the whole call.
+        let chunk = unsafe { std::slice::from_raw_parts_mut(base.get().add(a), b - a) };
+        f(i, chunk);
+    });
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -255,6 +287,19 @@ mod tests {
             hits[i].fetch_add(1, SeqCst);
         });
         assert!(hits.iter().all(|h| h.load(SeqCst) == 1));
+    }
+
+    #[test]
+    fn chunks_cover_the_slice_once_with_their_indices() {
+        for (len, step) in [(0usize, 3usize), (10, 3), (12, 4), (5, 8), (1000, 7)] {
+            let mut v = vec![usize::MAX; len];
+            for_each_chunk_mut(&mut v, step, &|i, c| {
+                for (j, x) in c.iter_mut().enumerate() {
+                    *x = i * step + j;
+                }
+            });
+            assert!(v.iter().enumerate().all(|(i, &x)| x == i), "{len} {step}");
+        }
     }
 
     #[test]

@@ -243,11 +243,13 @@ fn parallel_chunks(g: &Geom, o: usize, chunks: usize) -> bool {
 const PAR_WORK: usize = 1 << 21;
 
 /// Runs `run(chunk index, chunk)` on the `step`-long chunks of `out`, over threads when `par`.
+///
+/// In parallel on the spinning helpers ([`crate::spin`]): with a few images (inference) the
+/// convolutions are short and follow each other, and waking rayon's workers for each cost more
+/// than the second thread brought.
 fn for_each_chunk(out: &mut [f32], step: usize, par: bool, run: impl Fn(usize, &mut [f32]) + Sync) {
     if par {
-        out.par_chunks_mut(step)
-            .enumerate()
-            .for_each(|(ci, c)| run(ci, c));
+        crate::spin::for_each_chunk_mut(out, step, &run);
     } else {
         out.chunks_mut(step)
             .enumerate()

@@ -26,7 +26,6 @@
 
 use super::conv::{Geom, force_portable, sum_parts_in_order, weight_r_major};
 use crate::simd::{LANES, madd, reduce_lanes};
-use rayon::prelude::*;
 
 /// Output channels per register block.
 const OB: usize = 16;
@@ -307,9 +306,9 @@ fn conv_batch(
         )
     };
     if b > 1 && rayon::current_num_threads() > 1 && b * img_out * c * k * k >= 1 << 21 {
-        y.par_chunks_mut(img_out)
-            .enumerate()
-            .for_each(|(bi, yi)| run(bi, yi));
+        // On the spinning helpers: a batch of a few images (inference) is a chain of short
+        // convolutions, where waking rayon's workers each time costs more than it brings.
+        crate::spin::for_each_chunk_mut(&mut y, img_out, &run);
     } else {
         y.chunks_mut(img_out)
             .enumerate()
