@@ -87,9 +87,9 @@ fn layers(b: usize, size: usize, width: usize, reps: usize) {
     let (mut tf, mut ta) = (0.0, 0.0);
     for (c, o, k, s, hw, n) in shapes(size, width) {
         let p = k / 2;
-        let x = Tensor::randn(&[b, c, hw, hw], &mut Rng::new(1))
-            .unwrap()
-            .with_grad();
+        // The stem's input is the images: no input gradient there, as in the trunk.
+        let x = Tensor::randn(&[b, c, hw, hw], &mut Rng::new(1)).unwrap();
+        let x = if c == 3 { x } else { x.with_grad() };
         let w = Tensor::randn(&[o, c, k, k], &mut Rng::new(2))
             .unwrap()
             .with_grad();
