@@ -43,6 +43,9 @@ run sim env RAYON_NUM_THREADS=1 cargo run --release -q -p poco-sim --example ste
 run data cargo bench -p poco-data --bench episode_io -- --quick
 # Whole policies.
 run policy cargo run --release -q -- bench --dir configs/cpu
+# Whole policies and the training step beside PyTorch, three rounds in one run (its own
+# raw files under $OUT/round).
+run policy-train-rounds env ROUNDS="1 2 3" OUT="$OUT/round" PY="$PYTHON" bash bench/round_policy_train.sh
 # One training step at batch 64 (docs/benchmarks.md, "Training throughput"): poco with 1 and 2
 # shards, then PyTorch eager, on 1 and 2 threads.
 for t in 1 2; do
