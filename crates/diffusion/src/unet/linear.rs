@@ -220,7 +220,10 @@ pub(crate) fn linear_rows(
         let mut out_t = vec![0.0f32; m * rows];
         let x = &x[..rows * k];
         let w = &w[..m * k];
-        if m * k * rows >= PAR_MIN_FLOPS / 8 && rayon::current_num_threads() > 1 {
+        // Split from 64 K multiply-adds (≈ 1 µs of one core): on the spinning helpers a split
+        // costs less than that. Measured (`poco bench`, configs/cpu, interleaved): splitting
+        // only from 256 K made U-Net steps 0–18 % slower, only from 1 M another 20–30 %.
+        if m * k * rows >= PAR_MIN_FLOPS / 32 && rayon::current_num_threads() > 1 {
             // On the spinning helpers (poco_tensor::spin): one task per block of output
             // channels, each writing only its own block.
             let tasks = m.div_ceil(SKINNY_ROWS_PER_TASK);
