@@ -176,8 +176,11 @@ pub fn for_each_task(n: usize, f: &(dyn Fn(usize) + Sync)) {
     if pool.helpers.is_empty() {
         return inline();
     }
-    let Ok(_guard) = pool.busy.try_lock() else {
-        return inline();
+    // A caller that re-raised a task's panic poisoned the lock; the pool itself is intact.
+    let guard = match pool.busy.try_lock() {
+        Ok(g) => g,
+        Err(std::sync::TryLockError::Poisoned(p)) => p.into_inner(),
+        Err(std::sync::TryLockError::WouldBlock) => return inline(),
     };
     let job = Job {
         f,
@@ -204,6 +207,7 @@ pub fn for_each_task(n: usize, f: &(dyn Fn(usize) + Sync)) {
         std::hint::spin_loop();
     }
     if job.panicked.load(SeqCst) {
+        drop(guard);
         panic!("a task of poco_tensor::spin::for_each_task panicked");
     }
 }
@@ -290,6 +294,34 @@ mod tests {
     }
 
     #[test]
+    fn helpers_take_part_when_there_is_more_than_one_core() {
+        if pool().helpers.is_empty() {
+            return; // one core (or RAYON_NUM_THREADS=1): every call runs on its caller
+        }
+        let me = std::thread::current().id();
+        let elsewhere = AtomicUsize::new(0);
+        // Other tests may hold the pool meanwhile (this test's calls then run inline); over
+        // jobs of tasks that take a few microseconds each, for up to 10 s, some must run on a
+        // helper.
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(10) {
+            for_each_task(16, &|_| {
+                let t = Instant::now();
+                while t.elapsed() < Duration::from_micros(20) {
+                    std::hint::spin_loop();
+                }
+                if std::thread::current().id() != me {
+                    elsewhere.fetch_add(1, SeqCst);
+                }
+            });
+            if elsewhere.load(SeqCst) > 0 {
+                break;
+            }
+        }
+        assert!(elsewhere.load(SeqCst) > 0, "no task ran on a helper");
+    }
+
+    #[test]
     fn chunks_cover_the_slice_once_with_their_indices() {
         for (len, step) in [(0usize, 3usize), (10, 3), (12, 4), (5, 8), (1000, 7)] {
             let mut v = vec![usize::MAX; len];
@@ -313,7 +345,7 @@ mod tests {
         }));
         assert!(r.is_err());
         assert_eq!(ran.load(SeqCst), 8);
-        // The pool still works afterwards.
+        // The pool still works afterwards (on its helpers too: see the test above).
         let hits = AtomicUsize::new(0);
         for_each_task(8, &|_| {
             hits.fetch_add(1, SeqCst);
