@@ -262,13 +262,35 @@ fn filter_valid(src: &[f64], w: usize, h: usize, k: &[f64]) -> Vec<f64> {
     let n = k.len();
     let (ow, oh) = (w + 1 - n, h + 1 - n);
     let mut rows = vec![0.0; h * ow];
+    let mut out = vec![0.0; oh * ow];
+    filter_valid_into(src, w, h, k, &mut rows, &mut out);
+    out
+}
+
+/// [`filter_valid`] into zeroed buffers `rows` (`h × ow`) and `out` (`oh × ow`). Both passes add
+/// the taps in order, tap by tap over a whole row (so the loops vectorise across the outputs),
+/// each output summing `k[0]·s[0] + k[1]·s[1] + …` from zero in that order; dispatched to the
+/// widest vector unit (no fused multiply-adds: every instruction set gives the same bits).
+#[inline(always)]
+fn filter_valid_kernel<const FMA: bool>(
+    src: &[f64],
+    w: usize,
+    h: usize,
+    k: &[f64],
+    rows: &mut [f64],
+    out: &mut [f64],
+) {
+    let n = k.len();
+    let (ow, oh) = (w + 1 - n, h + 1 - n);
     for yy in 0..h {
         let line = &src[yy * w..(yy + 1) * w];
-        for xx in 0..ow {
-            rows[yy * ow + xx] = k.iter().zip(&line[xx..xx + n]).map(|(a, b)| a * b).sum();
+        let dst = &mut rows[yy * ow..(yy + 1) * ow];
+        for (i, &ki) in k.iter().enumerate() {
+            for (d, s) in dst.iter_mut().zip(&line[i..i + ow]) {
+                *d += ki * s;
+            }
         }
     }
-    let mut out = vec![0.0; oh * ow];
     for yy in 0..oh {
         let dst = &mut out[yy * ow..(yy + 1) * ow];
         for (i, &ki) in k.iter().enumerate() {
@@ -278,8 +300,16 @@ fn filter_valid(src: &[f64], w: usize, h: usize, k: &[f64]) -> Vec<f64> {
             }
         }
     }
-    out
 }
+
+poco_tensor::simd_dispatch!(fn filter_valid_into(
+    src: &[f64],
+    w: usize,
+    h: usize,
+    k: &[f64],
+    rows: &mut [f64],
+    out: &mut [f64],
+) => filter_valid_kernel);
 
 #[cfg(test)]
 mod tests {
@@ -287,6 +317,30 @@ mod tests {
 
     const C1: f64 = 1e-4;
     const C2: f64 = 9e-4;
+
+    #[test]
+    fn separable_filter_sums_each_output_in_tap_order_like_the_plain_loops() {
+        let (w, h) = (23usize, 17usize);
+        let src: Vec<f64> = pattern(w, h, 3).into_iter().map(f64::from).collect();
+        let k = [0.1, 0.25, 0.3, 0.25, 0.1];
+        let n = k.len();
+        let (ow, oh) = (w + 1 - n, h + 1 - n);
+        let got = filter_valid(&src, w, h, &k);
+        for yy in 0..oh {
+            for xx in 0..ow {
+                // Rows then columns, each a sum from zero in tap order.
+                let mut acc = 0.0f64;
+                for (i, &ki) in k.iter().enumerate() {
+                    let mut r = 0.0f64;
+                    for (j, &kj) in k.iter().enumerate() {
+                        r += kj * src[(yy + i) * w + xx + j];
+                    }
+                    acc += ki * r;
+                }
+                assert_eq!(got[yy * ow + xx].to_bits(), acc.to_bits(), "({xx}, {yy})");
+            }
+        }
+    }
 
     /// A deterministic pseudo-random pattern in [0, 1] (a fixed LCG, independent of any crate).
     fn pattern(w: usize, h: usize, seed: u64) -> Vec<f32> {
