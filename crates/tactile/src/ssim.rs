@@ -286,19 +286,22 @@ fn filter_valid_kernel<const FMA: bool>(
         let line = &src[yy * w..(yy + 1) * w];
         let dst = &mut rows[yy * ow..(yy + 1) * ow];
         for (i, &ki) in k.iter().enumerate() {
-            for (d, s) in dst.iter_mut().zip(&line[i..i + ow]) {
-                *d += ki * s;
-            }
+            add_tap(dst, &line[i..i + ow], ki);
         }
     }
     for yy in 0..oh {
         let dst = &mut out[yy * ow..(yy + 1) * ow];
         for (i, &ki) in k.iter().enumerate() {
-            let srow = &rows[(yy + i) * ow..(yy + i + 1) * ow];
-            for (d, s) in dst.iter_mut().zip(srow) {
-                *d += ki * s;
-            }
+            add_tap(dst, &rows[(yy + i) * ow..(yy + i + 1) * ow], ki);
         }
+    }
+}
+
+/// `dst += k·src`, element by element (one tap of [`filter_valid_kernel`]'s passes).
+#[inline(always)]
+fn add_tap(dst: &mut [f64], src: &[f64], k: f64) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d += k * s;
     }
 }
 

@@ -244,16 +244,11 @@ fn dots(
     let mut vals = vec![0.0f32; np * nq];
     if may_par && np >= 64 && np * nq * k >= 1 << 20 && rayon::current_num_threads() > 1 {
         // Batch-1 products follow each other in quick succession: on the spinning helpers
-        // (crate::spin), not rayon's sleeping workers. Task c writes rows c·per.. only.
+        // (crate::spin), not rayon's sleeping workers. Chunk c holds rows c·per.. .
         let per = np.div_ceil(2 * rayon::current_num_threads()).max(16);
-        let out = SharedRows(vals.as_mut_ptr());
-        crate::spin::for_each_task(np.div_ceil(per), &|c| {
-            let (p0, p1) = (c * per, ((c + 1) * per).min(np));
-            // SAFETY: rows p0..p1 of `vals` belong to task c alone; `vals` outlives the call.
-            let chunk =
-                unsafe { std::slice::from_raw_parts_mut(out.get().add(p0 * nq), (p1 - p0) * nq) };
+        crate::spin::for_each_chunk_mut(&mut vals, per * nq, &|c, chunk| {
             for (i, o) in chunk.chunks_mut(nq.max(1)).enumerate() {
-                row(p0 + i, o);
+                row(c * per + i, o);
             }
         });
     } else {
@@ -267,20 +262,6 @@ fn dots(
             let v = vals[p * nq + q];
             *d = if accumulate { *d + v } else { v };
         }
-    }
-}
-
-/// The output of [`dots`], shared by its tasks (each writes its own rows).
-#[derive(Clone, Copy)]
-struct SharedRows(*mut f32);
-// SAFETY: the tasks that receive it write disjoint rows (see `dots`).
-unsafe impl Send for SharedRows {}
-// SAFETY: as above.
-unsafe impl Sync for SharedRows {}
-
-impl SharedRows {
-    fn get(self) -> *mut f32 {
-        self.0
     }
 }
 

@@ -169,20 +169,6 @@ fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, ou
 
 dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block);
 
-/// The skinny kernel's output buffer, shared by its tasks (each writes its own rows).
-#[derive(Clone, Copy)]
-struct SharedOut(*mut f32);
-// SAFETY: the tasks that receive it write disjoint parts of the buffer (see `linear_rows`).
-unsafe impl Send for SharedOut {}
-// SAFETY: as above.
-unsafe impl Sync for SharedOut {}
-
-impl SharedOut {
-    fn get(self) -> *mut f32 {
-        self.0
-    }
-}
-
 /// [`linear_rows`] with a bias into a fresh, densely packed `[rows, m]` buffer.
 pub(crate) fn dense_rows(
     x: &[f32],
@@ -226,18 +212,15 @@ pub(crate) fn linear_rows(
         if m * k * rows >= PAR_MIN_FLOPS / 32 && rayon::current_num_threads() > 1 {
             // On the spinning helpers (poco_tensor::spin): one task per block of output
             // channels, each writing only its own block.
-            let tasks = m.div_ceil(SKINNY_ROWS_PER_TASK);
-            let out_ptr = SharedOut(out_t.as_mut_ptr());
-            poco_tensor::spin::for_each_task(tasks, &|t| {
-                let o0 = t * SKINNY_ROWS_PER_TASK;
-                let o1 = (o0 + SKINNY_ROWS_PER_TASK).min(m);
-                // SAFETY: task t writes rows o0..o1 of `out_t` only (disjoint across tasks),
-                // and `out_t` outlives the call.
-                let o = unsafe {
-                    std::slice::from_raw_parts_mut(out_ptr.get().add(o0 * rows), (o1 - o0) * rows)
-                };
-                skinny_block_dispatch(&w[o0 * k..o1 * k], x, k, rows, o);
-            });
+            poco_tensor::spin::for_each_chunk_mut(
+                &mut out_t,
+                SKINNY_ROWS_PER_TASK * rows,
+                &|t, o| {
+                    let o0 = t * SKINNY_ROWS_PER_TASK;
+                    let o1 = o0 + o.len() / rows;
+                    skinny_block_dispatch(&w[o0 * k..o1 * k], x, k, rows, o);
+                },
+            );
         } else {
             skinny_block_dispatch(w, x, k, rows, &mut out_t);
         }

@@ -178,23 +178,16 @@ impl AdamW {
         let total: usize = jobs.iter().map(|(p, _, _)| p.numel()).sum();
         let update_one = |(p, g, st): (&Param, &Tensor, &mut Moments)| -> Result<()> {
             let t = st.step as f64;
-            let decay = (1.0 - c.lr * c.weight_decay) as f32;
-            let w1 = (1.0 - c.beta1) as f32;
-            let beta2 = c.beta2 as f32;
-            let w2 = (1.0 - c.beta2) as f32;
             let bias_correction1 = 1.0 - c.beta1.powf(t);
             let bias_correction2 = 1.0 - c.beta2.powf(t);
-            let step_size = (c.lr / bias_correction1) as f32;
-            let bc2_sqrt = bias_correction2.sqrt() as f32;
-            let eps = c.eps as f32;
-            let k = AdamWLanes {
-                decay,
-                w1,
-                beta2,
-                w2,
-                bc2_sqrt,
-                eps,
-                step_size,
+            let k = AdamWStep {
+                decay: (1.0 - c.lr * c.weight_decay) as f32,
+                w1: (1.0 - c.beta1) as f32,
+                beta2: c.beta2 as f32,
+                w2: (1.0 - c.beta2) as f32,
+                bc2_sqrt: bias_correction2.sqrt() as f32,
+                eps: c.eps as f32,
+                step_size: (c.lr / bias_correction1) as f32,
             };
             // In place (the value is copied first only if another tensor still shares it).
             p.update_data(|theta| {
@@ -325,7 +318,7 @@ impl AdamW {
 /// A step count as a tensor `[high, low]` with `step = high·2²⁴ + low`: both halves are
 /// integers below 2²⁴, which f32 holds exactly (counts up to 2⁴⁸).
 /// The per-step constants of [`adamw_update`].
-struct AdamWLanes {
+struct AdamWStep {
     decay: f32,
     w1: f32,
     beta2: f32,
@@ -347,33 +340,24 @@ fn adamw_kernel<const FMA: bool>(
     exp_avg: &mut [f32],
     exp_avg_sq: &mut [f32],
     grad: &[f32],
-    k: &AdamWLanes,
+    k: &AdamWStep,
 ) {
-    let AdamWLanes {
-        decay,
-        w1,
-        beta2,
-        w2,
-        bc2_sqrt,
-        eps,
-        step_size,
-    } = *k;
     for (((t, m), v), &g) in theta
         .iter_mut()
         .zip(exp_avg.iter_mut())
         .zip(exp_avg_sq.iter_mut())
         .zip(grad)
     {
-        *t *= decay;
+        *t *= k.decay;
         // torch.lerp: weight < 0.5 → start + w·(end − start), else end − (end − start)(1 − w).
-        *m = if w1 < 0.5 {
-            *m + w1 * (g - *m)
+        *m = if k.w1 < 0.5 {
+            *m + k.w1 * (g - *m)
         } else {
-            g - (g - *m) * (1.0 - w1)
+            g - (g - *m) * (1.0 - k.w1)
         };
-        *v = *v * beta2 + w2 * g * g;
-        let denom = v.sqrt() / bc2_sqrt + eps;
-        *t += -step_size * (*m / denom);
+        *v = *v * k.beta2 + k.w2 * g * g;
+        let denom = v.sqrt() / k.bc2_sqrt + k.eps;
+        *t += -k.step_size * (*m / denom);
     }
 }
 
@@ -382,7 +366,7 @@ crate::simd_dispatch!(fn adamw_update(
     exp_avg: &mut [f32],
     exp_avg_sq: &mut [f32],
     grad: &[f32],
-    k: &AdamWLanes,
+    k: &AdamWStep,
 ) => adamw_kernel);
 
 fn step_tensor(step: u64) -> Tensor {
