@@ -95,23 +95,33 @@ fn layers(b: usize, size: usize, width: usize, reps: usize) {
             .with_grad();
         let y = x.conv2d(&w, None, s, p).unwrap();
         let r = Tensor::randn(y.dims(), &mut Rng::new(3)).unwrap();
-        let (mut fwd, mut all) = (f64::MAX, f64::MAX);
+        // Each rep times the layer with and without the Winograd kernels, alternately (the
+        // machine's speed drifts; `POCO_CONV2D_WINOGRAD=0` measures without them throughout).
+        let winograd = poco_tensor::conv2d_winograd();
+        let (mut fwd, mut all) = ([f64::MAX; 2], [f64::MAX; 2]);
         for _ in 0..reps {
-            let t = Instant::now();
-            let y = x.conv2d(&w, None, s, p).unwrap();
-            let f = t.elapsed().as_secs_f64();
-            let loss = y.mul(&r).unwrap().sum_all().unwrap();
-            let t2 = Instant::now();
-            std::hint::black_box(loss.backward().unwrap());
-            fwd = fwd.min(f);
-            all = all.min(f + t2.elapsed().as_secs_f64());
+            for (i, on) in [winograd, false].into_iter().enumerate() {
+                poco_tensor::set_conv2d_winograd(on);
+                let t = Instant::now();
+                let y = x.conv2d(&w, None, s, p).unwrap();
+                let f = t.elapsed().as_secs_f64();
+                let loss = y.mul(&r).unwrap().sum_all().unwrap();
+                let t2 = Instant::now();
+                std::hint::black_box(loss.backward().unwrap());
+                fwd[i] = fwd[i].min(f);
+                all[i] = all[i].min(f + t2.elapsed().as_secs_f64());
+            }
         }
+        poco_tensor::set_conv2d_winograd(winograd);
+        let (fwd, all, fwd_off, all_off) = (fwd[0], all[0], fwd[1], all[1]);
         tf += fwd * n as f64;
         ta += all * n as f64;
         println!(
-            "conv {c:>4}→{o:<4} k{k} s{s} {hw:>3}² ×{n}: forward {:8.3} ms, forward + backward {:8.3} ms",
+            "conv {c:>4}→{o:<4} k{k} s{s} {hw:>3}² ×{n}: forward {:8.3} ms, forward + backward {:8.3} ms (without Winograd {:.3} / {:.3} ms)",
             fwd * 1e3,
-            all * 1e3
+            all * 1e3,
+            fwd_off * 1e3,
+            all_off * 1e3
         );
     }
     println!(

@@ -119,6 +119,7 @@ pub use checkpoint::{
     DeclaredTensor, declared_tensors, load_tensors, load_tensors_checked, save_state, save_tensors,
 };
 pub use error::{Result, TensorError};
+pub use ops::conv2d_winograd::{conv2d_winograd, set_conv2d_winograd};
 pub use ops::norm::BatchNormOutput;
 pub use param::{Init, Param, ParamKind, ParamStore, VarBuilder};
 pub use poco_types::Rng;

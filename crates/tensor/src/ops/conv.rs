@@ -476,11 +476,14 @@ fn conv_forward(
     use super::conv2d_direct as direct_conv;
     // The direct kernels are for conv2d; conv1d's channels-first path stays on im2col.
     let is_2d = name == "conv2d" && !im2col_only();
-    let direct = is_2d && direct_conv::applies(&g, o);
-    let polyphase = is_2d && !direct && direct_conv::polyphase_applies(&g, o);
+    let winograd = is_2d && super::conv2d_winograd::applies(&g, o);
+    let direct = is_2d && !winograd && direct_conv::applies(&g, o);
+    let polyphase = is_2d && !winograd && !direct && direct_conv::polyphase_applies(&g, o);
     let lanes = is_2d && !direct && !polyphase && super::conv2d_lanes::applies(&g, o);
     let (xd, wd, bd) = (x.data(), weight.data(), bias.map(|b| b.data()));
-    let y = if direct {
+    let y = if winograd {
+        super::conv2d_winograd::forward(xd, wd, bd, &g, o)
+    } else if direct {
         direct_conv::forward(xd, wd, bd, &g, o)
     } else if polyphase {
         direct_conv::polyphase_forward(xd, wd, bd, &g, o)
@@ -504,7 +507,9 @@ fn conv_forward(
         Box::new(move |gy, ins, needs| {
             let gx = needs[0].then(|| {
                 let wd = ins[1].data();
-                if direct && let Some(dx) = direct_conv::input_grad(gy, wd, &g, o) {
+                if winograd {
+                    super::conv2d_winograd::input_grad(gy, wd, &g, o)
+                } else if direct && let Some(dx) = direct_conv::input_grad(gy, wd, &g, o) {
                     dx
                 } else if is_2d
                     && super::conv2d_lanes::applies(&g, o)
@@ -516,7 +521,9 @@ fn conv_forward(
                 }
             });
             let gw = needs[1].then(|| {
-                if direct {
+                if winograd {
+                    super::conv2d_winograd::weight_grad(ins[0].data(), gy, &g, o)
+                } else if direct {
                     direct_conv::weight_grad(ins[0].data(), gy, &g, o)
                 } else if polyphase {
                     direct_conv::polyphase_weight_grad(ins[0].data(), gy, &g, o)

@@ -8,6 +8,7 @@ pub(crate) mod conv;
 pub(crate) mod conv1d_cl;
 pub(crate) mod conv2d_direct;
 pub(crate) mod conv2d_lanes;
+pub(crate) mod conv2d_winograd;
 pub(crate) mod fused;
 pub(crate) mod group_norm_mish;
 pub(crate) mod layout;

@@ -24,7 +24,10 @@ enum Grouping {
     /// GroupNorm / LayerNorm-as-one-group: group `b·G + g` is the `C/G` consecutive planes
     /// `b·C + g·C/G …` (contiguous memory).
     Consecutive { groups: usize },
-    /// BatchNorm: group `c` is the planes `b·C + c` for every b (strided).
+    /// BatchNorm: group `c` is the planes `b·C + c` for every b (strided). Training-mode
+    /// BatchNorm runs [`batch_norm_channels`] (the same arithmetic, looped by channel and by
+    /// sample); the tests keep this path as its reference.
+    #[cfg_attr(not(test), allow(dead_code))]
     PerChannel,
 }
 
@@ -256,13 +259,256 @@ fn plane_norm(
     (out, stats)
 }
 
+/// Training-mode BatchNorm over `[b, c, s]` (`lay` with [`Grouping::PerChannel`]): the
+/// arithmetic of [`plane_norm`] in the same order, so the same bits, but statistics and
+/// per-channel sums looped channel by channel and the elementwise passes sample by sample
+/// (`c·s` contiguous values each) with per-channel coefficients computed once, all of it
+/// dispatched to the CPU's vector width. (Per plane, a `[128, 128, 2, 2]` activation is 16 384
+/// planes of four values, and the per-plane bookkeeping cost more than the arithmetic.)
+fn batch_norm_channels(
+    x: &Tensor,
+    weight: Option<&Tensor>,
+    bias: Option<&Tensor>,
+    eps: f32,
+    lay: Planes,
+    name: &'static str,
+    relu: bool,
+) -> (Tensor, Vec<(f64, f64, f64)>) {
+    let xd = x.data();
+    let (b, c, s) = (lay.b, lay.c, lay.s);
+    let row = c * s;
+    let par = xd.len() >= 1 << 15 && rayon::current_num_threads() > 1;
+    let mut stats = vec![(0.0f64, 0.0f64, 0.0f64); c];
+    for_each_mut(&mut stats, par, |ci, st| {
+        bn_channel_stats(xd, b, c, s, ci, eps, st)
+    });
+    let (w, bs) = (weight.map(|t| t.data()), bias.map(|t| t.data()));
+    // a = γ·rstd, d = β − mean·a per channel, as plane_norm's `affine`.
+    let (a, d): (Vec<f32>, Vec<f32>) = stats
+        .iter()
+        .enumerate()
+        .map(|(ci, &(mean, rstd, _))| {
+            let a = (rstd * w.map_or(1.0, |w| w[ci] as f64)) as f32;
+            (
+                a,
+                (bs.map_or(0.0, |b| b[ci] as f64) - mean * a as f64) as f32,
+            )
+        })
+        .unzip();
+    let mut y = vec![0.0f32; xd.len()];
+    for_each_chunk(&mut y, row, par, |t, out| {
+        bn_affine_rows(&xd[t * row..(t + 1) * row], s, &a, &d, relu, out)
+    });
+    let mut inputs = vec![x];
+    inputs.extend(weight);
+    inputs.extend(bias);
+    if !tracking(&inputs) {
+        return (Tensor::from_parts(y, x.shape), stats);
+    }
+    let (has_w, has_b) = (weight.is_some(), bias.is_some());
+    let saved: Vec<(f32, f32)> = stats
+        .iter()
+        .map(|&(m, r, _)| (m as f32, r as f32))
+        .collect();
+    let out = Tensor::from_op(
+        y,
+        x.shape,
+        name,
+        inputs.into_iter().cloned().collect(),
+        Box::new(move |g, ins, needs| {
+            let xd = ins[0].data();
+            let wc: Vec<f32> = match has_w {
+                true => ins[1].data().to_vec(),
+                false => vec![1.0; c],
+            };
+            // With a fused ReLU, g passes where the pre-activation x·a + d is positive.
+            let g_masked = relu.then(|| {
+                let mut gm = vec![0.0f32; g.len()];
+                for_each_chunk(&mut gm, row, par, |t, out| {
+                    let r = t * row..(t + 1) * row;
+                    bn_mask_rows(&g[r.clone()], &xd[r], s, &a, &d, out)
+                });
+                gm
+            });
+            let g = g_masked.as_deref().unwrap_or(g);
+            // Per channel over its planes in sample order: Σ g·x̂, Σ g, Σ ĝ, Σ ĝ·x̂ (ĝ = g·γ).
+            let mut sums = vec![[0.0f64; 4]; c];
+            for_each_mut(&mut sums, par, |ci, acc| {
+                let (m, r) = saved[ci];
+                bn_channel_sums(g, xd, [b, c, s, ci], m, r, wc[ci], acc)
+            });
+            let gx = needs[0].then(|| {
+                let n = (b * s) as f64;
+                let coef: Vec<[f32; 5]> = (0..c)
+                    .map(|ci| {
+                        let (m, r) = saved[ci];
+                        let (c1, c2) = ((sums[ci][2] / n) as f32, (sums[ci][3] / n) as f32);
+                        [m, r, c1, c2, wc[ci]]
+                    })
+                    .collect();
+                let mut gx = vec![0.0f32; xd.len()];
+                for_each_chunk(&mut gx, row, par, |t, out| {
+                    let r = t * row..(t + 1) * row;
+                    bn_input_grad_rows(&g[r.clone()], &xd[r], s, &coef, out)
+                });
+                gx
+            });
+            let per_channel = |k: usize| sums.iter().map(|a| a[k] as f32).collect::<Vec<f32>>();
+            let mut grads = vec![gx];
+            if has_w {
+                grads.push(needs[1].then(|| per_channel(0)));
+            }
+            if has_b {
+                grads.push(needs[if has_w { 2 } else { 1 }].then(|| per_channel(1)));
+            }
+            Ok(grads)
+        }),
+    );
+    (out, stats)
+}
+
+/// Mean, 1/√(var + ε) and the biased variance of channel `ci` of `[b, c, s]`: per plane in
+/// [`LANES`] f64 accumulators, planes added in sample order (two passes).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn bn_channel_stats_kernel<const FMA: bool>(
+    xd: &[f32],
+    b: usize,
+    c: usize,
+    s: usize,
+    ci: usize,
+    eps: f32,
+    out: &mut (f64, f64, f64),
+) {
+    let plane = |t: usize| &xd[(t * c + ci) * s..(t * c + ci + 1) * s];
+    let n = (b * s).max(1) as f64;
+    let mut sum = 0.0f64;
+    for t in 0..b {
+        sum += lane_sum(plane(t), |v| v as f64);
+    }
+    let mean = sum / n;
+    let mut sq = 0.0f64;
+    for t in 0..b {
+        sq += lane_sum(plane(t), |v| (v as f64 - mean).powi(2));
+    }
+    let var = sq / n;
+    *out = (mean, 1.0 / (var + eps as f64).sqrt(), var);
+}
+
+crate::simd_dispatch!(fn bn_channel_stats(xd: &[f32], b: usize, c: usize, s: usize, ci: usize, eps: f32, out: &mut (f64, f64, f64)) => bn_channel_stats_kernel);
+
+/// Channel `ci`'s `[Σ g·x̂, Σ g, Σ g·γ, Σ g·x̂·γ]` (`x̂ = (x − m)·r`) over its planes in sample
+/// order, each plane in [`LANES`] f64 accumulators ([`lane_sum2`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn bn_channel_sums_kernel<const FMA: bool>(
+    g: &[f32],
+    xd: &[f32],
+    dims: [usize; 4],
+    m: f32,
+    r: f32,
+    wc: f32,
+    acc: &mut [f64; 4],
+) {
+    let [b, c, s, ci] = dims;
+    let wv = wc as f64;
+    for t in 0..b {
+        let p = (t * c + ci) * s..(t * c + ci + 1) * s;
+        let (sgx, sg) = lane_sum2(&g[p.clone()], &xd[p], m, r);
+        acc[0] += sgx;
+        acc[1] += sg;
+        acc[2] += sg * wv;
+        acc[3] += sgx * wv;
+    }
+}
+
+crate::simd_dispatch!(fn bn_channel_sums(g: &[f32], xd: &[f32], dims: [usize; 4], m: f32, r: f32, wc: f32, acc: &mut [f64; 4]) => bn_channel_sums_kernel);
+
+/// One sample's `c·s` outputs `x·a[c] + d[c]` (then max(·, 0) when `relu`).
+#[inline(always)]
+fn bn_affine_rows_kernel<const FMA: bool>(
+    src: &[f32],
+    s: usize,
+    a: &[f32],
+    d: &[f32],
+    relu: bool,
+    out: &mut [f32],
+) {
+    for (ci, (o, x)) in out.chunks_mut(s).zip(src.chunks(s)).enumerate() {
+        let (a, d) = (a[ci], d[ci]);
+        if relu {
+            for (o, &v) in o.iter_mut().zip(x) {
+                let z = v * a + d;
+                *o = if z > 0.0 { z } else { 0.0 };
+            }
+        } else {
+            for (o, &v) in o.iter_mut().zip(x) {
+                *o = v * a + d;
+            }
+        }
+    }
+}
+
+crate::simd_dispatch!(fn bn_affine_rows(src: &[f32], s: usize, a: &[f32], d: &[f32], relu: bool, out: &mut [f32]) => bn_affine_rows_kernel);
+
+/// One sample's output gradient where its pre-activation `x·a[c] + d[c]` is positive, else 0.
+#[inline(always)]
+fn bn_mask_rows_kernel<const FMA: bool>(
+    g: &[f32],
+    x: &[f32],
+    s: usize,
+    a: &[f32],
+    d: &[f32],
+    out: &mut [f32],
+) {
+    for (ci, ((o, gp), xp)) in out
+        .chunks_mut(s)
+        .zip(g.chunks(s))
+        .zip(x.chunks(s))
+        .enumerate()
+    {
+        let (a, d) = (a[ci], d[ci]);
+        for ((o, &gv), &xv) in o.iter_mut().zip(gp).zip(xp) {
+            *o = if xv * a + d > 0.0 { gv } else { 0.0 };
+        }
+    }
+}
+
+crate::simd_dispatch!(fn bn_mask_rows(g: &[f32], x: &[f32], s: usize, a: &[f32], d: &[f32], out: &mut [f32]) => bn_mask_rows_kernel);
+
+/// One sample's input gradient `r·(g·γ − c₁ − x̂·c₂)`, `x̂ = (x − m)·r`, with `coef[c] = [m, r,
+/// c₁, c₂, γ]`.
+#[inline(always)]
+fn bn_input_grad_rows_kernel<const FMA: bool>(
+    g: &[f32],
+    x: &[f32],
+    s: usize,
+    coef: &[[f32; 5]],
+    out: &mut [f32],
+) {
+    for (ci, ((o, gp), xp)) in out
+        .chunks_mut(s)
+        .zip(g.chunks(s))
+        .zip(x.chunks(s))
+        .enumerate()
+    {
+        let [m, r, c1, c2, wc] = coef[ci];
+        for ((o, &gv), &xv) in o.iter_mut().zip(gp).zip(xp) {
+            let xh = (xv - m) * r;
+            *o = r * (gv * wc - c1 - xh * c2);
+        }
+    }
+}
+
+crate::simd_dispatch!(fn bn_input_grad_rows(g: &[f32], x: &[f32], s: usize, coef: &[[f32; 5]], out: &mut [f32]) => bn_input_grad_rows_kernel);
+
 /// Layer normalisation over rows of `d` contiguous elements, affine per position.
 /// Lanes of the f64 row sums below: independent accumulators that vectorise (a single running
 /// f64 sum cannot be reordered, so it ran one addition at a time).
 pub(crate) const LANES: usize = 8;
 
 /// `Σ f(row[j])` in f64 over [`LANES`] interleaved accumulators, folded in a fixed order.
-#[inline]
+#[inline(always)]
 pub(crate) fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
     let mut acc = [0.0f64; LANES];
     let chunks = row.chunks_exact(LANES);
@@ -280,7 +526,7 @@ pub(crate) fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
 
 /// `(Σ g·x̂, Σ g)` in f64 with x̂ = (x − m)·r (products in f32), each over [`LANES`]
 /// interleaved accumulators folded as in [`lane_sum`].
-#[inline]
+#[inline(always)]
 fn lane_sum2(g: &[f32], x: &[f32], m: f32, r: f32) -> (f64, f64) {
     let (mut a, mut b) = ([0.0f64; LANES], [0.0f64; LANES]);
     let (gc, xc) = (g.chunks_exact(LANES), x.chunks_exact(LANES));
@@ -299,7 +545,7 @@ fn lane_sum2(g: &[f32], x: &[f32], m: f32, r: f32) -> (f64, f64) {
 }
 
 /// The accumulators pairwise, in a fixed order.
-#[inline]
+#[inline(always)]
 pub(crate) fn fold_lanes(acc: &[f64; LANES]) -> f64 {
     ((acc[0] + acc[4]) + (acc[2] + acc[6])) + ((acc[1] + acc[5]) + (acc[3] + acc[7]))
 }
@@ -585,7 +831,7 @@ impl Tensor {
             s,
             grouping: Grouping::PerChannel,
         };
-        let (output, stats) = plane_norm(self, weight, bias, eps, lay, op, relu);
+        let (output, stats) = batch_norm_channels(self, weight, bias, eps, lay, op, relu);
         let mean = stats.iter().map(|st| st.0 as f32).collect();
         let var_unbiased = stats
             .iter()
@@ -686,5 +932,76 @@ impl Tensor {
                 Ok(grads)
             }),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The training-mode BatchNorm (channel/sample loops, dispatched) gives the bits of the
+    /// generic per-plane path it replaced, forward and backward, with and without the fused
+    /// ReLU and the affine parameters, on planes of 4 (lane remainder only), 15 and 1024 values
+    /// and on one and two threads.
+    #[test]
+    fn batch_norm_channels_gives_the_bits_of_the_per_plane_path() {
+        let pool = |n| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+        };
+        let bits = |t: &Tensor| t.to_vec().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for (k, dims) in [[40usize, 128, 2, 2], [3, 4, 5, 3], [16, 16, 32, 32]]
+            .into_iter()
+            .enumerate()
+        {
+            let (b, c) = (dims[0], dims[1]);
+            let lay = Planes {
+                b,
+                c,
+                s: dims[2] * dims[3],
+                grouping: Grouping::PerChannel,
+            };
+            let x = crate::tests::randn(&dims, 300 + k as u64, 1.5).with_grad();
+            let w = crate::tests::randn(&[c], 310 + k as u64, 1.0).with_grad();
+            let bias = crate::tests::randn(&[c], 320 + k as u64, 0.5).with_grad();
+            let r = crate::tests::randn(&dims, 330 + k as u64, 1.0);
+            for relu in [false, true] {
+                for affine in [false, true] {
+                    let (wo, bo) = if affine {
+                        (Some(&w), Some(&bias))
+                    } else {
+                        (None, None)
+                    };
+                    let run = |new: bool| {
+                        let (y, st) = if new {
+                            batch_norm_channels(&x, wo, bo, 1e-5, lay, "batch_norm", relu)
+                        } else {
+                            plane_norm(&x, wo, bo, 1e-5, lay, "batch_norm", relu)
+                        };
+                        let grads = y.mul(&r).unwrap().sum_all().unwrap().backward().unwrap();
+                        let mut out = vec![bits(&y), bits(grads.wrt(&x).unwrap())];
+                        if affine {
+                            out.push(bits(grads.wrt(&w).unwrap()));
+                            out.push(bits(grads.wrt(&bias).unwrap()));
+                        }
+                        let st: Vec<u64> = st
+                            .iter()
+                            .flat_map(|&(m, rs, v)| [m.to_bits(), rs.to_bits(), v.to_bits()])
+                            .collect();
+                        (out, st)
+                    };
+                    let reference = pool(1).install(|| run(false));
+                    for threads in [1, 2] {
+                        let new = pool(threads).install(|| run(true));
+                        assert_eq!(new.1, reference.1, "{dims:?} relu {relu}: statistics");
+                        for (i, (a, b)) in new.0.iter().zip(&reference.0).enumerate() {
+                            assert_eq!(a, b, "{dims:?} relu {relu} affine {affine}: output {i}");
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -74,6 +74,7 @@ unsafe fn pool_plane_avx512(src: &[f32], g: &PoolGeom, v: &mut [f32], ix: &mut [
     let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     let none = _mm512_set1_epi32(-1);
     let width = _mm512_set1_epi32(g.w as i32);
+    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
     for oh in 0..g.ho {
         for ow0 in (0..g.wo).step_by(16) {
             let n = (g.wo - ow0).min(16);
@@ -95,8 +96,34 @@ unsafe fn pool_plane_avx512(src: &[f32], g: &PoolGeom, v: &mut [f32], ix: &mut [
                         & _mm512_cmpge_epi32_mask(col, _mm512_setzero_si512())
                         & _mm512_cmplt_epi32_mask(col, width);
                     let off = _mm512_add_epi32(row, col);
-                    // SAFETY: only lanes in `inb` are read, at offsets inside the plane.
-                    let e = unsafe { _mm512_mask_i32gather_ps::<4>(best, inb, off, src.as_ptr()) };
+                    let e = if g.stride <= 2 {
+                        // Contiguous (stride 1) or every other element (stride 2): masked
+                        // loads of the row and, for stride 2, the even elements of two
+                        // vectors. A gather ran at ~140 cycles per vector on Zen 4.
+                        let first_col = (ow0 * g.stride + j) as isize - g.padding as isize;
+                        let base = src.as_ptr().wrapping_offset(y * g.w as isize + first_col);
+                        let valid = |q0: isize| -> __mmask16 {
+                            // Loaded elements q0 .. q0 + 16 of the row from first_col: those
+                            // inside 0..w.
+                            let lo = (-(first_col + q0)).clamp(0, 16) as u32;
+                            let hi = (g.w as isize - first_col - q0).clamp(0, 16) as u32;
+                            let ones = |n: u32| if n >= 16 { 0xffff } else { (1u32 << n) - 1 };
+                            (ones(hi) & !ones(lo)) as __mmask16
+                        };
+                        // SAFETY: only lanes inside the row (columns 0..w of row y) are read.
+                        let a = unsafe { _mm512_maskz_loadu_ps(valid(0), base) };
+                        if g.stride == 1 {
+                            a
+                        } else {
+                            // SAFETY: as above, for the next sixteen elements.
+                            let b =
+                                unsafe { _mm512_maskz_loadu_ps(valid(16), base.wrapping_add(16)) };
+                            _mm512_permutex2var_ps(a, even, b)
+                        }
+                    } else {
+                        // SAFETY: only lanes in `inb` are read, at offsets inside the plane.
+                        unsafe { _mm512_mask_i32gather_ps::<4>(best, inb, off, src.as_ptr()) }
+                    };
                     let first = _mm512_cmpeq_epi32_mask(bidx, none);
                     let gt = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(e, best);
                     let e_nan = _mm512_cmp_ps_mask::<_CMP_UNORD_Q>(e, e);
@@ -175,10 +202,13 @@ impl Tensor {
         }
         let out_shape = Shape::from_known(&[b, c, ho, wo]);
         Ok(self.picked(op, vals, out_shape, || {
-            (0..b * c)
-                .flat_map(|p| (0..pout).map(move |q| (p, q)))
-                .map(|(p, q)| p * pin + idx[p * pout + q] as usize)
-                .collect()
+            // Plane by plane with exact sizes (a flat_map over every output collected without
+            // a size hint, growing the vector as it went).
+            let mut sources = Vec::with_capacity(idx.len());
+            for (p, plane) in idx.chunks(pout.max(1)).enumerate() {
+                sources.extend(plane.iter().map(|&i| p * pin + i as usize));
+            }
+            sources
         }))
     }
 
@@ -207,6 +237,10 @@ mod tests {
             (9, 20, 2, 2, 0),
             (8, 8, 3, 1, 1),
             (11, 5, 5, 3, 2),
+            (32, 40, 3, 1, 1),
+            (6, 3, 2, 1, 1),
+            (7, 50, 3, 2, 0),
+            (5, 33, 2, 2, 1),
         ] {
             // Small integers (many ties), −∞ and a few NaNs.
             let mut src: Vec<f32> = (0..h * w).map(|_| (rng.below(5) as f32) - 2.0).collect();

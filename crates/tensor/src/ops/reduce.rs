@@ -231,10 +231,16 @@ impl Tensor {
             self.shape.without(axis)
         };
         Ok(self.picked("max", vals, out_shape, || {
-            (0..outer)
-                .flat_map(|o| (0..inner).map(move |i| (o, i)))
-                .map(|(o, i)| (o * n + idx[o * inner + i]) * inner + i)
-                .collect()
+            let mut sources = Vec::with_capacity(outer * inner);
+            for o in 0..outer {
+                let row = &idx[o * inner..(o + 1) * inner];
+                sources.extend(
+                    row.iter()
+                        .enumerate()
+                        .map(|(i, &k)| (o * n + k) * inner + i),
+                );
+            }
+            sources
         }))
     }
 

@@ -518,3 +518,23 @@ fn add_relu_is_add_then_relu() {
         "{e}"
     );
 }
+
+#[test]
+fn winograd_conv2d_gradients_match_finite_differences() {
+    // A batch of sixteen 32-channel 4×4 maps, 3×3 / stride 1 / padding 1: the geometry the
+    // Winograd F(2×2, 3×3) kernels take (ops/conv2d_winograd.rs), checked through the public
+    // op for the input, weight and bias gradients.
+    assert!(crate::conv2d_winograd(), "Winograd kernels on by default");
+    let x = randn(&[16, 32, 4, 4], 401, 1.0);
+    let w = randn(&[16, 32, 3, 3], 402, 0.2);
+    let b = randn(&[16], 403, 0.5);
+    // The op is linear in each input, so the differences have no truncation error and a
+    // larger step only shrinks the forward pass's rounding (≈ 1e-7·|L|/h with |L| ≈ 10² over
+    // 4 096 outputs: ≈ 1e-3 at the default h = 0.01, above the default tolerance).
+    let cfg = crate::gradcheck::GradCheck {
+        step: 0.25,
+        ..Default::default()
+    };
+    crate::gradcheck::check_gradients(|v| v[0].conv2d(&v[1], Some(&v[2]), 1, 1), &[x, w, b], cfg)
+        .unwrap();
+}
