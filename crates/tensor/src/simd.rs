@@ -309,3 +309,177 @@ mod tests {
         assert_eq!(v, [4.0, -5.0, 2.5]);
     }
 }
+
+/// Sixteen images' data into lanes: `dst[e·16 + l] = src[l·stride + e]` for `l < nb` (at most
+/// [`LANES`]) and `e < n`; lanes `nb..` of `dst`'s first `n·16` values are zeroed. A full block
+/// goes through 16 × 16 register transposes where the CPU has AVX-512 (a scalar scatter wrote
+/// one value per store); either way it only moves values.
+pub fn to_lanes(src: &[f32], stride: usize, nb: usize, n: usize, dst: &mut [f32]) {
+    assert!(nb <= LANES && dst.len() >= n * LANES);
+    assert!(nb == 0 || src.len() >= (nb - 1) * stride + n);
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if nb == LANES && simd_level() == SimdLevel::Avx512 {
+        // SAFETY: AVX-512F detected at run time; lengths asserted above.
+        done = unsafe {
+            transpose_blocks_avx512::<true>(src.as_ptr().cast_mut(), stride, n, dst.as_mut_ptr())
+        };
+    }
+    if nb < LANES {
+        dst[..n * LANES].fill(0.0);
+    }
+    for l in 0..nb {
+        for e in done..n {
+            dst[e * LANES + l] = src[l * stride + e];
+        }
+    }
+}
+
+/// The inverse of [`to_lanes`]: `dst[l·stride + e] = src[e·16 + l]` for `l < nb`, `e < n`.
+pub fn from_lanes(src: &[f32], n: usize, nb: usize, dst: &mut [f32], stride: usize) {
+    assert!(nb <= LANES && src.len() >= n * LANES);
+    assert!(nb == 0 || dst.len() >= (nb - 1) * stride + n);
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if nb == LANES && simd_level() == SimdLevel::Avx512 {
+        // SAFETY: AVX-512F detected at run time; lengths asserted above.
+        done = unsafe {
+            transpose_blocks_avx512::<false>(dst.as_mut_ptr(), stride, n, src.as_ptr().cast_mut())
+        };
+    }
+    for l in 0..nb {
+        for e in done..n {
+            dst[l * stride + e] = src[e * LANES + l];
+        }
+    }
+}
+
+/// Whole 16-value blocks of [`to_lanes`] (`TO = true`: `rows` → `lanes`) or [`from_lanes`]
+/// (`TO = false`: `lanes` → `rows`), sixteen images of `stride`-spaced rows; returns how many
+/// values per image it moved (a multiple of 16).
+///
+/// # Safety
+/// AVX-512F must be available; `rp` must point to `15·stride + n` values and `lp` to `16·n`,
+/// the destination (`lp` when `TO`, else `rp`) writable and not aliased; the source is only
+/// read.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn transpose_blocks_avx512<const TO: bool>(
+    rp: *mut f32,
+    stride: usize,
+    n: usize,
+    lp: *mut f32,
+) -> usize {
+    use std::arch::x86_64::*;
+    let full = n / LANES * LANES;
+    for e0 in (0..full).step_by(LANES) {
+        let mut r = [_mm512_setzero_ps(); LANES];
+        for (k, v) in r.iter_mut().enumerate() {
+            // SAFETY: in bounds (the caller's lengths): row k's values e0..e0 + 16, or the
+            // lanes of value e0 + k.
+            *v = unsafe {
+                if TO {
+                    _mm512_loadu_ps(rp.add(k * stride + e0))
+                } else {
+                    _mm512_loadu_ps(lp.add((e0 + k) * LANES))
+                }
+            };
+        }
+        transpose16(&mut r);
+        for (k, v) in r.iter().enumerate() {
+            // SAFETY: as above; the destination is the caller's `&mut` slice.
+            unsafe {
+                if TO {
+                    _mm512_storeu_ps(lp.add((e0 + k) * LANES), *v)
+                } else {
+                    _mm512_storeu_ps(rp.add(k * stride + e0), *v)
+                }
+            }
+        }
+    }
+    full
+}
+
+/// Transposes a 16 × 16 block held as sixteen rows: swap the off-diagonal 8 × 8 blocks, then
+/// within them the 4 × 4, 2 × 2 and 1 × 1 blocks.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn transpose16(r: &mut [std::arch::x86_64::__m512; LANES]) {
+    use std::arch::x86_64::*;
+    for i in 0..8 {
+        let (a, b) = (r[i], r[i + 8]);
+        r[i] = _mm512_shuffle_f32x4::<0x44>(a, b);
+        r[i + 8] = _mm512_shuffle_f32x4::<0xee>(a, b);
+    }
+    let stage = |r: &mut [__m512; LANES], half: usize, lo: __m512i, hi: __m512i| {
+        for i in (0..LANES).filter(|i| i & half == 0) {
+            let (a, b) = (r[i], r[i + half]);
+            r[i] = _mm512_permutex2var_ps(a, lo, b);
+            r[i + half] = _mm512_permutex2var_ps(a, hi, b);
+        }
+    };
+    stage(
+        r,
+        4,
+        _mm512_setr_epi32(0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27),
+        _mm512_setr_epi32(4, 5, 6, 7, 20, 21, 22, 23, 12, 13, 14, 15, 28, 29, 30, 31),
+    );
+    stage(
+        r,
+        2,
+        _mm512_setr_epi32(0, 1, 16, 17, 4, 5, 20, 21, 8, 9, 24, 25, 12, 13, 28, 29),
+        _mm512_setr_epi32(2, 3, 18, 19, 6, 7, 22, 23, 10, 11, 26, 27, 14, 15, 30, 31),
+    );
+    stage(
+        r,
+        1,
+        _mm512_setr_epi32(0, 16, 2, 18, 4, 20, 6, 22, 8, 24, 10, 26, 12, 28, 14, 30),
+        _mm512_setr_epi32(1, 17, 3, 19, 5, 21, 7, 23, 9, 25, 11, 27, 13, 29, 15, 31),
+    );
+}
+
+#[cfg(test)]
+mod lane_tests {
+    use super::*;
+
+    #[test]
+    fn to_and_from_lanes_move_every_value_to_its_place() {
+        for &(nb, n, stride) in &[
+            (16usize, 48usize, 50usize),
+            (16, 37, 37),
+            (5, 20, 20),
+            (16, 7, 9),
+        ] {
+            let src: Vec<f32> = (0..(nb.max(1) - 1) * stride + n)
+                .map(|i| i as f32)
+                .collect();
+            let mut lanes = vec![f32::NAN; n * LANES];
+            to_lanes(&src, stride, nb, n, &mut lanes);
+            for e in 0..n {
+                for l in 0..LANES {
+                    let want = if l < nb { src[l * stride + e] } else { 0.0 };
+                    assert_eq!(
+                        lanes[e * LANES + l],
+                        want,
+                        "nb {nb} n {n}: value {e} lane {l}"
+                    );
+                }
+            }
+            let mut back = vec![-1.0f32; src.len()];
+            from_lanes(&lanes, n, nb, &mut back, stride);
+            for l in 0..nb {
+                for e in 0..n {
+                    assert_eq!(back[l * stride + e], src[l * stride + e]);
+                }
+                // Values between rows are not written.
+                if l + 1 < nb {
+                    assert!(
+                        back[l * stride + n..(l + 1) * stride]
+                            .iter()
+                            .all(|&v| v == -1.0)
+                    );
+                }
+            }
+        }
+    }
+}

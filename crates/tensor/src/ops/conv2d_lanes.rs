@@ -237,20 +237,10 @@ fn run_blocks(
         let b0 = blk * LANES;
         let nb = yb.len() / img_out.max(1);
         let mut xt = vec![0.0f32; img_in * LANES];
-        for l in 0..nb {
-            let src = &x[(b0 + l) * img_in..(b0 + l + 1) * img_in];
-            for (e, &v) in src.iter().enumerate() {
-                xt[e * LANES + l] = v;
-            }
-        }
+        crate::simd::to_lanes(&x[b0 * img_in..], img_in, nb, img_in, &mut xt);
         let mut yt = vec![0.0f32; img_out * LANES];
         gather(&xt, cin, npin, wk, kk, cout, t, &mut yt);
-        for l in 0..nb {
-            let dst = &mut yb[l * img_out..(l + 1) * img_out];
-            for (e, d) in dst.iter_mut().enumerate() {
-                *d = yt[e * LANES + l];
-            }
-        }
+        crate::simd::from_lanes(&yt, img_out, nb, yb, img_out);
         if let Some(bs) = bias {
             for (row, &v) in yb.chunks_mut(npout.max(1)).zip(bs.iter().cycle()) {
                 for e in row {
@@ -300,15 +290,10 @@ pub(crate) fn input_grad(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> 
 fn to_lanes(data: &[f32], b: usize, per_image: usize) -> Vec<f32> {
     let blocks = b.div_ceil(LANES);
     let mut out = vec![0.0f32; blocks * per_image * LANES];
-    for bi in 0..b {
-        let (blk, l) = (bi / LANES, bi % LANES);
-        let dst = &mut out[blk * per_image * LANES..(blk + 1) * per_image * LANES];
-        for (e, &v) in data[bi * per_image..(bi + 1) * per_image]
-            .iter()
-            .enumerate()
-        {
-            dst[e * LANES + l] = v;
-        }
+    for (blk, dst) in out.chunks_mut(per_image * LANES).enumerate() {
+        let b0 = blk * LANES;
+        let nb = LANES.min(b - b0);
+        crate::simd::to_lanes(&data[b0 * per_image..], per_image, nb, per_image, dst);
     }
     out
 }

@@ -319,15 +319,7 @@ crate::simd_dispatch!(fn block(xt: &[f32], cin: usize, h: usize, w: usize, u: &[
 /// Images `b0..b0 + nb` of `x` (`[b, ch, n]`) as one lane block `[ch, n, 16]` (unused lanes
 /// zero).
 fn block_to_lanes(x: &[f32], b0: usize, nb: usize, per_image: usize, out: &mut [f32]) {
-    if nb < LANES {
-        out.fill(0.0);
-    }
-    for l in 0..nb {
-        let src = &x[(b0 + l) * per_image..(b0 + l + 1) * per_image];
-        for (e, &v) in src.iter().enumerate() {
-            out[e * LANES + l] = v;
-        }
-    }
+    crate::simd::to_lanes(&x[b0 * per_image..], per_image, nb, per_image, out);
 }
 
 /// The convolution of `x` `[b, cin, h, w]` with the transformed weights `u`, `[b, cout, h, w]`
@@ -355,12 +347,7 @@ fn run(
         let mut mbuf = vec![0.0f32; XI * cout * LANES];
         let mut yt = vec![0.0f32; img_out * LANES];
         block(&xt, cin, h, w, u, cout, &mut vbuf, &mut mbuf, &mut yt);
-        for l in 0..nb {
-            let dst = &mut yb[l * img_out..(l + 1) * img_out];
-            for (e, d) in dst.iter_mut().enumerate() {
-                *d = yt[e * LANES + l];
-            }
-        }
+        crate::simd::from_lanes(&yt, img_out, nb, yb, img_out);
         if let Some(bs) = bias {
             for (row, &v) in yb.chunks_mut(hw).zip(bs.iter().cycle()) {
                 for e in row {
