@@ -118,6 +118,12 @@ fn bench_train_step(c: &mut Criterion) {
             let mut rng = Rng::new(0);
             let shards = rayon::current_num_threads();
             let (mut loss_s, mut step_s) = (0.0, 0.0);
+            // One unmeasured step first: the allocator's arenas grow to the step's working set
+            // (page faults) only once.
+            let (_, grads) =
+                batch_loss_and_gradients(&s.policy, &s.dataset, &windows, shards, &mut rng)
+                    .expect("sharded loss");
+            optimizer.step(&grads).expect("step");
             for _ in 0..reps {
                 let t = Instant::now();
                 let (_, grads) =

@@ -384,12 +384,12 @@ fn bn_channel_stats_kernel<const FMA: bool>(
     let n = (b * s).max(1) as f64;
     let mut sum = 0.0f64;
     for t in 0..b {
-        sum += lane_sum(plane(t), |v| v as f64);
+        sum += lane_sum_moment(plane(t), None);
     }
     let mean = sum / n;
     let mut sq = 0.0f64;
     for t in 0..b {
-        sq += lane_sum(plane(t), |v| (v as f64 - mean).powi(2));
+        sq += lane_sum_moment(plane(t), Some(mean));
     }
     let var = sq / n;
     *out = (mean, 1.0 / (var + eps as f64).sqrt(), var);
@@ -529,7 +529,17 @@ pub(crate) fn lane_sum(row: &[f32], f: impl Fn(f32) -> f64) -> f64 {
 #[inline(always)]
 fn lane_sum2(g: &[f32], x: &[f32], m: f32, r: f32) -> (f64, f64) {
     let (mut a, mut b) = ([0.0f64; LANES], [0.0f64; LANES]);
-    let (gc, xc) = (g.chunks_exact(LANES), x.chunks_exact(LANES));
+    let n = g.len().min(x.len());
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::simd_level() == crate::simd::SimdLevel::Avx512 {
+        // SAFETY: AVX-512F detected at run time; `n` bounds both slices.
+        done = unsafe { lanes2_avx512(&g[..n], &x[..n], m, r, &mut a, &mut b) };
+    }
+    let (gc, xc) = (
+        g[done..n].chunks_exact(LANES),
+        x[done..n].chunks_exact(LANES),
+    );
     let (gr, xr) = (gc.remainder(), xc.remainder());
     for (gs, xs) in gc.zip(xc) {
         for l in 0..LANES {
@@ -542,6 +552,105 @@ fn lane_sum2(g: &[f32], x: &[f32], m: f32, r: f32) -> (f64, f64) {
         b[l] += gv as f64;
     }
     (fold_lanes(&a), fold_lanes(&b))
+}
+
+/// The whole chunks of [`lane_sum2`] in AVX-512 registers: per chunk of [`LANES`] values the
+/// f32 products `g·((x − m)·r)` eight at a time, widened to f64 and added to lane `l`, exactly
+/// the portable loop's operations (LLVM compiled that loop to scalar code). Adds into `a`, `b`
+/// and returns how many values it took (a multiple of [`LANES`]).
+///
+/// # Safety
+/// AVX-512F must be available; `g` and `x` of equal length.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn lanes2_avx512(
+    g: &[f32],
+    x: &[f32],
+    m: f32,
+    r: f32,
+    a: &mut [f64; LANES],
+    b: &mut [f64; LANES],
+) -> usize {
+    use std::arch::x86_64::*;
+    const _: () = assert!(LANES == 8);
+    let full = g.len() / LANES * LANES;
+    // SAFETY: `a`, `b` hold eight f64 each.
+    let (mut va, mut vb) = unsafe { (_mm512_loadu_pd(a.as_ptr()), _mm512_loadu_pd(b.as_ptr())) };
+    let (mv, rv) = (_mm256_set1_ps(m), _mm256_set1_ps(r));
+    for i in (0..full).step_by(LANES) {
+        // SAFETY: i + 8 ≤ full ≤ len of both slices.
+        let (gv, xv) = unsafe {
+            (
+                _mm256_loadu_ps(g.as_ptr().add(i)),
+                _mm256_loadu_ps(x.as_ptr().add(i)),
+            )
+        };
+        let p = _mm256_mul_ps(gv, _mm256_mul_ps(_mm256_sub_ps(xv, mv), rv));
+        va = _mm512_add_pd(va, _mm512_cvtps_pd(p));
+        vb = _mm512_add_pd(vb, _mm512_cvtps_pd(gv));
+    }
+    // SAFETY: as above.
+    unsafe {
+        _mm512_storeu_pd(a.as_mut_ptr(), va);
+        _mm512_storeu_pd(b.as_mut_ptr(), vb);
+    }
+    full
+}
+
+/// `Σ x` in f64 over [`LANES`] lanes folded as [`lane_sum`] does (`lane_sum(row, |v| v as
+/// f64)`), and with `Some(mean)` `Σ (x − mean)²` (`lane_sum(row, |v| (v as f64 − mean)²)`):
+/// the same bits, whole chunks in AVX-512 registers where the CPU has them.
+#[inline(always)]
+fn lane_sum_moment(row: &[f32], mean: Option<f64>) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::simd_level() == crate::simd::SimdLevel::Avx512 {
+        // SAFETY: AVX-512F detected at run time.
+        done = unsafe { moment_avx512(row, mean, &mut acc) };
+    }
+    let rest = &row[done..];
+    let chunks = rest.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    let f = |v: f32| match mean {
+        Some(mu) => (v as f64 - mu).powi(2),
+        None => v as f64,
+    };
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += f(v);
+        }
+    }
+    for (a, &v) in acc.iter_mut().zip(tail) {
+        *a += f(v);
+    }
+    fold_lanes(&acc)
+}
+
+/// The whole chunks of [`lane_sum_moment`]; returns how many values it took.
+///
+/// # Safety
+/// AVX-512F must be available.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn moment_avx512(row: &[f32], mean: Option<f64>, acc: &mut [f64; LANES]) -> usize {
+    use std::arch::x86_64::*;
+    let full = row.len() / LANES * LANES;
+    let mut va = _mm512_setzero_pd();
+    let mu = _mm512_set1_pd(mean.unwrap_or(0.0));
+    for i in (0..full).step_by(LANES) {
+        // SAFETY: i + 8 ≤ full ≤ row.len().
+        let v = _mm512_cvtps_pd(unsafe { _mm256_loadu_ps(row.as_ptr().add(i)) });
+        va = if mean.is_some() {
+            let d = _mm512_sub_pd(v, mu);
+            _mm512_add_pd(va, _mm512_mul_pd(d, d))
+        } else {
+            _mm512_add_pd(va, v)
+        };
+    }
+    // SAFETY: `acc` holds eight f64.
+    unsafe { _mm512_storeu_pd(acc.as_mut_ptr(), va) };
+    full
 }
 
 /// The accumulators pairwise, in a fixed order.
@@ -938,6 +1047,38 @@ impl Tensor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX-512 lane sums give the portable loops' bits (lengths with and without a
+    /// remainder; the portable reference is `lane_sum` with the same closures).
+    #[test]
+    fn vector_lane_sums_give_the_portable_bits() {
+        for n in [0usize, 3, 8, 13, 64, 1027] {
+            let x = crate::tests::randn(&[n.max(1)], 500 + n as u64, 2.0).to_vec();
+            let g = crate::tests::randn(&[n.max(1)], 600 + n as u64, 1.0).to_vec();
+            let (x, g) = (&x[..n], &g[..n]);
+            let mean = 0.37;
+            assert_eq!(
+                lane_sum_moment(x, None).to_bits(),
+                lane_sum(x, |v| v as f64).to_bits()
+            );
+            assert_eq!(
+                lane_sum_moment(x, Some(mean)).to_bits(),
+                lane_sum(x, |v| (v as f64 - mean).powi(2)).to_bits()
+            );
+            let (m, r) = (0.25f32, 1.7f32);
+            let (mut a, mut b) = ([0.0f64; LANES], [0.0f64; LANES]);
+            for (l, (&gv, &xv)) in g.iter().zip(x).enumerate() {
+                a[l % LANES] += (gv * ((xv - m) * r)) as f64;
+                b[l % LANES] += gv as f64;
+            }
+            let (sa, sb) = lane_sum2(g, x, m, r);
+            assert_eq!(
+                (sa.to_bits(), sb.to_bits()),
+                (fold_lanes(&a).to_bits(), fold_lanes(&b).to_bits()),
+                "n {n}"
+            );
+        }
+    }
 
     /// The training-mode BatchNorm (channel/sample loops, dispatched) gives the bits of the
     /// generic per-plane path it replaced, forward and backward, with and without the fused
