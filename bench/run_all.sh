@@ -53,4 +53,12 @@ for t in 1 2; do
   run "train-step-torch-t$t" "$PYTHON" bench/torch_train_step.py --config configs/cpu/pocodp3.toml \
     --config configs/cpu/dp3.toml --config configs/cpu/wo-poseest.toml --threads $t
 done
+# The training step again as short alternating poco / PyTorch runs per config (steadier when
+# the machine's speed drifts; seventh round).
+for c in pocodp3 dp3 wo-poseest; do
+  run "train-interleave-$c" env N=6 CONFIG=$c PY="$PYTHON" bash bench/interleave_train.sh
+done
+# The ResNet-18 trunk's non-convolution ops beside PyTorch.
+run norm-probe env RAYON_NUM_THREADS=1 cargo run --release -q -p poco-tensor --example norm_probe
+run norm-probe-torch "$PYTHON" bench/torch_norm_probe.py --threads 1
 echo "all parts in $OUT"
