@@ -8,7 +8,6 @@ OUT=${OUT:-bench/results-20261221-s15}
 mkdir -p "$OUT"
 PY=${PY:-bench/.venv/bin/python}
 cargo build --release -q -p poco-cli
-cargo bench -p poco-eval --bench train_step --no-run -q 2>/dev/null
 for rep in ${ROUNDS:-1 2}; do
   echo "== round $rep $(date -u +%H:%M:%S)"
   ./target/release/poco bench --config configs/cpu/pocodp3.toml --config configs/cpu/fm.toml \
@@ -18,9 +17,6 @@ for rep in ${ROUNDS:-1 2}; do
   for c in pocodp3 fm wo-ref dp3; do
     $PY bench/torch_policy.py --config configs/cpu/$c.toml --threads 2 --repeat 50 2>&1 | tail -1
   done | tee $OUT/torch_policy_round$rep.txt
-  POCO_BENCH_CONFIGS=pocodp3.toml,dp3.toml,wo-poseest.toml cargo bench -q -p poco-eval --bench train_step -- nomatch 2>&1 \
-    | grep -E "per step|shard|assembly" | tee $OUT/train_step_round$rep.txt
-  $PY bench/torch_train_step.py --config configs/cpu/pocodp3.toml --config configs/cpu/dp3.toml \
-    --config configs/cpu/wo-poseest.toml --threads 2 2>&1 | grep torch | tee $OUT/torch_train_step_round$rep.txt
+  ROUNDS=$rep OUT=$OUT PY=$PY bash bench/round_train.sh | grep -v "^== "
 done
 echo "== done $(date -u +%H:%M:%S)"

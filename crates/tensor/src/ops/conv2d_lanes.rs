@@ -217,7 +217,7 @@ unsafe fn gather_avx512(
 }
 
 /// Runs the gather kernel over blocks of sixteen images: `x` `[b, cin, npin]` in, `[b, cout,
-/// npout]` out, the block transposed to lanes and back (a short last block zero-filled).
+/// npout]` out (see [`run_lane_blocks`]).
 #[allow(clippy::too_many_arguments)]
 fn run_blocks(
     x: &[f32],
@@ -231,7 +231,26 @@ fn run_blocks(
     bias: Option<&[f32]>,
 ) -> Vec<f32> {
     let npout = t.start.len() - 1;
-    let (img_in, img_out) = (cin * npin, cout * npout);
+    run_lane_blocks(x, b, cin * npin, cout, npout, bias, |xt, yt| {
+        gather(xt, cin, npin, wk, kk, cout, t, yt)
+    })
+}
+
+/// `kernel(xt, yt)` on every block of sixteen images of `x` (`img_in` values per image): each
+/// block transposed to lanes (`xt` `[img_in, 16]`, a short last block's unused lanes zero),
+/// the kernel writing all of `yt` (`[cout·npout, 16]`), transposed back into `[b, cout, npout]`
+/// plus `bias` per output channel. Blocks run on threads when there is more than one; each
+/// output is written by one block, so results do not depend on the thread count.
+pub(crate) fn run_lane_blocks(
+    x: &[f32],
+    b: usize,
+    img_in: usize,
+    cout: usize,
+    npout: usize,
+    bias: Option<&[f32]>,
+    kernel: impl Fn(&[f32], &mut [f32]) + Sync,
+) -> Vec<f32> {
+    let img_out = cout * npout;
     let mut y = vec![0.0f32; b * img_out];
     let block = |blk: usize, yb: &mut [f32]| {
         let b0 = blk * LANES;
@@ -239,7 +258,7 @@ fn run_blocks(
         let mut xt = vec![0.0f32; img_in * LANES];
         crate::simd::to_lanes(&x[b0 * img_in..], img_in, nb, img_in, &mut xt);
         let mut yt = vec![0.0f32; img_out * LANES];
-        gather(&xt, cin, npin, wk, kk, cout, t, &mut yt);
+        kernel(&xt, &mut yt);
         crate::simd::from_lanes(&yt, img_out, nb, yb, img_out);
         if let Some(bs) = bias {
             for (row, &v) in yb.chunks_mut(npout.max(1)).zip(bs.iter().cycle()) {

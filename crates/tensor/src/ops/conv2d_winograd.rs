@@ -36,7 +36,6 @@
 use super::conv::{Geom, force_portable, sum_parts_in_order};
 use crate::gemm::{Operand, gemm};
 use crate::simd::{LANES, madd};
-use rayon::prelude::*;
 
 /// Output channels per register block.
 const OB: usize = 16;
@@ -316,14 +315,8 @@ fn block_kernel<const FMA: bool>(
 
 crate::simd_dispatch!(fn block(xt: &[f32], cin: usize, h: usize, w: usize, u: &[f32], cout: usize, vbuf: &mut [f32], mbuf: &mut [f32], yt: &mut [f32]) => block_kernel);
 
-/// Images `b0..b0 + nb` of `x` (`[b, ch, n]`) as one lane block `[ch, n, 16]` (unused lanes
-/// zero).
-fn block_to_lanes(x: &[f32], b0: usize, nb: usize, per_image: usize, out: &mut [f32]) {
-    crate::simd::to_lanes(&x[b0 * per_image..], per_image, nb, per_image, out);
-}
-
 /// The convolution of `x` `[b, cin, h, w]` with the transformed weights `u`, `[b, cout, h, w]`
-/// out, plus `bias` per output channel.
+/// out, plus `bias` per output channel: [`block`] on every lane block.
 #[allow(clippy::too_many_arguments)]
 fn run(
     x: &[f32],
@@ -335,37 +328,11 @@ fn run(
     cout: usize,
     bias: Option<&[f32]>,
 ) -> Vec<f32> {
-    let hw = h * w;
-    let (img_in, img_out) = (cin * hw, cout * hw);
-    let mut y = vec![0.0f32; b * img_out];
-    let one = |blk: usize, yb: &mut [f32]| {
-        let b0 = blk * LANES;
-        let nb = yb.len() / img_out;
-        let mut xt = vec![0.0f32; img_in * LANES];
-        block_to_lanes(x, b0, nb, img_in, &mut xt);
+    super::conv2d_lanes::run_lane_blocks(x, b, cin * h * w, cout, h * w, bias, |xt, yt| {
         let mut vbuf = vec![0.0f32; cin * XI * LANES];
         let mut mbuf = vec![0.0f32; XI * cout * LANES];
-        let mut yt = vec![0.0f32; img_out * LANES];
-        block(&xt, cin, h, w, u, cout, &mut vbuf, &mut mbuf, &mut yt);
-        crate::simd::from_lanes(&yt, img_out, nb, yb, img_out);
-        if let Some(bs) = bias {
-            for (row, &v) in yb.chunks_mut(hw).zip(bs.iter().cycle()) {
-                for e in row {
-                    *e += v;
-                }
-            }
-        }
-    };
-    if rayon::current_num_threads() > 1 && b > LANES {
-        y.par_chunks_mut(LANES * img_out)
-            .enumerate()
-            .for_each(|(blk, yb)| one(blk, yb));
-    } else {
-        y.chunks_mut(LANES * img_out)
-            .enumerate()
-            .for_each(|(blk, yb)| one(blk, yb));
-    }
-    y
+        block(xt, cin, h, w, u, cout, &mut vbuf, &mut mbuf, yt)
+    })
 }
 
 /// Forward: `y [b, o, h, w]` (needs [`applies`]).
@@ -418,7 +385,7 @@ fn dw_transforms_kernel<const FMA: bool>(
         let b0 = blk * LANES;
         let nb = LANES.min(b - b0);
         let col0 = (blk - blocks.0) * tiles * LANES;
-        block_to_lanes(x, b0, nb, c * hw, &mut xt);
+        crate::simd::to_lanes(&x[b0 * c * hw..], c * hw, nb, c * hw, &mut xt);
         for ic in 0..c {
             let plane = &xt[ic * hw * LANES..(ic + 1) * hw * LANES];
             for ty in 0..h / 2 {
@@ -433,7 +400,7 @@ fn dw_transforms_kernel<const FMA: bool>(
                 }
             }
         }
-        block_to_lanes(gy, b0, nb, o * hw, &mut gt);
+        crate::simd::to_lanes(&gy[b0 * o * hw..], o * hw, nb, o * hw, &mut gt);
         let zero = [0.0f32; LANES];
         for oc in 0..o {
             let plane = &gt[oc * hw * LANES..(oc + 1) * hw * LANES];
@@ -550,7 +517,12 @@ mod tests {
 
     fn geom(case: usize) -> (Geom, usize) {
         let (b, c, o, h, w) = CASES[case];
-        let g = Geom {
+        (geom_of(b, c, h, w), o)
+    }
+
+    /// A 3×3, stride-1, padding-1 convolution over `[b, c, h, w]`.
+    fn geom_of(b: usize, c: usize, h: usize, w: usize) -> Geom {
+        Geom {
             b,
             c,
             h,
@@ -563,8 +535,7 @@ mod tests {
             pw: 1,
             ho: h,
             wo: w,
-        };
-        (g, o)
+        }
     }
 
     struct Case {
@@ -632,20 +603,7 @@ mod tests {
         // One image per lane (sixteen copies), one channel, a 2×2 map: the padded patch is
         // the map in its centre, so y[0, 0] = Σ of the filter's lower-right 2×2 block times
         // the map, and so on.
-        let g = Geom {
-            b: 16,
-            c: 16,
-            h: 2,
-            w: 2,
-            kh: 3,
-            kw: 3,
-            sh: 1,
-            sw: 1,
-            ph: 1,
-            pw: 1,
-            ho: 2,
-            wo: 2,
-        };
+        let g = geom_of(16, 16, 2, 2);
         let o = 16;
         // Only channel 0 of the input and filter (0, 0) are non-zero.
         let mut x = vec![0.0f32; 16 * 16 * 4];
@@ -669,19 +627,14 @@ mod tests {
 
     #[test]
     fn winograd_gives_the_portable_bits_on_any_thread_count() {
-        let pool = |n| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .unwrap()
-        };
+        use crate::tests::with_threads;
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for case in 0..CASES.len() {
             let d = data(case);
-            let two = pool(2).install(|| all(&d));
-            let again = pool(2).install(|| all(&d));
-            let one = pool(1).install(|| all(&d));
-            let portable = crate::ops::conv::with_portable_kernels(|| pool(1).install(|| all(&d)));
+            let two = with_threads(2, || all(&d));
+            let again = with_threads(2, || all(&d));
+            let one = with_threads(1, || all(&d));
+            let portable = crate::ops::conv::with_portable_kernels(|| with_threads(1, || all(&d)));
             for k in 0..3 {
                 assert_eq!(
                     bits(&two[k]),

@@ -246,17 +246,29 @@ fn plane_norm(
                 }
                 acc.into_iter().map(|v| v as f32).collect()
             };
-            let mut grads = vec![gx];
-            if has_w {
-                grads.push(needs[1].then(|| per_channel(0)));
-            }
-            if has_b {
-                grads.push(needs[if has_w { 2 } else { 1 }].then(|| per_channel(1)));
-            }
-            Ok(grads)
+            Ok(with_affine_grads(gx, needs, has_w, has_b, per_channel))
         }),
     );
     (out, stats)
+}
+
+/// The input gradient followed by those of the present affine parameters (`per_channel(0)`
+/// for γ, `per_channel(1)` for β, each only when asked for): a normalisation's backward result.
+fn with_affine_grads(
+    gx: Option<Vec<f32>>,
+    needs: &[bool],
+    has_w: bool,
+    has_b: bool,
+    per_channel: impl Fn(usize) -> Vec<f32>,
+) -> Vec<Option<Vec<f32>>> {
+    let mut grads = vec![gx];
+    if has_w {
+        grads.push(needs[1].then(|| per_channel(0)));
+    }
+    if has_b {
+        grads.push(needs[if has_w { 2 } else { 1 }].then(|| per_channel(1)));
+    }
+    grads
 }
 
 /// Training-mode BatchNorm over `[b, c, s]` (`lay` with [`Grouping::PerChannel`]): the
@@ -354,14 +366,7 @@ fn batch_norm_channels(
                 gx
             });
             let per_channel = |k: usize| sums.iter().map(|a| a[k] as f32).collect::<Vec<f32>>();
-            let mut grads = vec![gx];
-            if has_w {
-                grads.push(needs[1].then(|| per_channel(0)));
-            }
-            if has_b {
-                grads.push(needs[if has_w { 2 } else { 1 }].then(|| per_channel(1)));
-            }
-            Ok(grads)
+            Ok(with_affine_grads(gx, needs, has_w, has_b, per_channel))
         }),
     );
     (out, stats)
@@ -1086,12 +1091,7 @@ mod tests {
     /// and on one and two threads.
     #[test]
     fn batch_norm_channels_gives_the_bits_of_the_per_plane_path() {
-        let pool = |n| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .unwrap()
-        };
+        use crate::tests::with_threads;
         let bits = |t: &Tensor| t.to_vec().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         for (k, dims) in [[40usize, 128, 2, 2], [3, 4, 5, 3], [16, 16, 32, 32]]
             .into_iter()
@@ -1133,9 +1133,9 @@ mod tests {
                             .collect();
                         (out, st)
                     };
-                    let reference = pool(1).install(|| run(false));
+                    let reference = with_threads(1, || run(false));
                     for threads in [1, 2] {
-                        let new = pool(threads).install(|| run(true));
+                        let new = with_threads(threads, || run(true));
                         assert_eq!(new.1, reference.1, "{dims:?} relu {relu}: statistics");
                         for (i, (a, b)) in new.0.iter().zip(&reference.0).enumerate() {
                             assert_eq!(a, b, "{dims:?} relu {relu} affine {affine}: output {i}");
