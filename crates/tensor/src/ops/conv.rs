@@ -481,10 +481,21 @@ fn conv_forward(
     let polyphase = is_2d && !winograd && !direct && direct_conv::polyphase_applies(&g, o);
     let lanes = is_2d && !direct && !polyphase && super::conv2d_lanes::applies(&g, o);
     let (xd, wd, bd) = (x.data(), weight.data(), bias.map(|b| b.data()));
+    let mut inputs = vec![x, weight];
+    if let Some(b) = bias {
+        inputs.push(b);
+    }
+    let track = tracking(&inputs);
+    // The polyphase input, kept for the weight gradient when one will be asked for.
+    let mut phase = None;
     let y = if winograd {
         super::conv2d_winograd::forward(xd, wd, bd, &g, o)
     } else if direct {
         direct_conv::forward(xd, wd, bd, &g, o)
+    } else if polyphase && track {
+        let (y, p) = direct_conv::polyphase_forward_keep(xd, wd, bd, &g, o);
+        phase = Some(p);
+        y
     } else if polyphase {
         direct_conv::polyphase_forward(xd, wd, bd, &g, o)
     } else if lanes {
@@ -492,11 +503,7 @@ fn conv_forward(
     } else {
         conv_fwd(xd, wd, bd, &g, o)
     };
-    let mut inputs = vec![x, weight];
-    if let Some(b) = bias {
-        inputs.push(b);
-    }
-    if !tracking(&inputs) {
+    if !track {
         return Tensor::from_parts(y, out_shape);
     }
     Tensor::from_op(
@@ -525,8 +532,8 @@ fn conv_forward(
                     super::conv2d_winograd::weight_grad(ins[0].data(), gy, &g, o)
                 } else if direct {
                     direct_conv::weight_grad(ins[0].data(), gy, &g, o)
-                } else if polyphase {
-                    direct_conv::polyphase_weight_grad(ins[0].data(), gy, &g, o)
+                } else if let Some(phase) = &phase {
+                    direct_conv::polyphase_weight_grad_of(phase, gy, &g, o)
                 } else if lanes && super::conv2d_lanes::dw_applies(&g, o) {
                     super::conv2d_lanes::weight_grad(ins[0].data(), gy, &g, o)
                 } else {

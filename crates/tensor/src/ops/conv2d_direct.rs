@@ -51,27 +51,56 @@ fn dx_applies(g: &Geom) -> bool {
     g.c.is_multiple_of(OB)
 }
 
-/// A zero-padded copy of an image set: planes of `row = w + 2p` columns and `rows = h + 2p`
-/// rows, each plane `plane` floats long (slack for the last vector's overrun).
-struct Padded {
+/// Zero-padded copies of `n` planes per image: planes of `row = w + 2p` columns and
+/// `rows = h + 2p` rows, each plane `plane` floats long (slack for the last vector's overrun),
+/// image after image.
+pub(crate) struct Padded {
     data: Vec<f32>,
+    n: usize,
     plane: usize,
     row: usize,
 }
 
 impl Padded {
-    /// `src` `[n, h, w]` (n planes) padded by `p` on every side.
-    fn new(src: &[f32], n: usize, h: usize, w: usize, p: usize, k: usize) -> Padded {
+    /// The row and plane lengths of an `h × w` plane padded by `p` for a `k`-wide kernel.
+    fn dims(h: usize, w: usize, p: usize, k: usize) -> (usize, usize) {
         let row = w + 2 * p;
-        let plane = (h + 2 * p) * row + k + LANES;
+        (row, (h + 2 * p) * row + k + LANES)
+    }
+
+    /// One image `src` `[n, h, w]` (n planes) padded by `p` on every side.
+    fn new(src: &[f32], n: usize, h: usize, w: usize, p: usize, k: usize) -> Padded {
+        let (row, plane) = Padded::dims(h, w, p, k);
         let mut data = vec![0.0f32; n * plane];
         for ci in 0..n {
             for y in 0..h {
                 let d = ci * plane + (y + p) * row + p;
-                data[d..d + w].copy_from_slice(&src[(ci * h + y) * w..(ci * h + y + 1) * w]);
+                copy_row(
+                    &mut data[d..d + w],
+                    &src[(ci * h + y) * w..(ci * h + y + 1) * w],
+                );
             }
         }
-        Padded { data, plane, row }
+        Padded {
+            data,
+            n,
+            plane,
+            row,
+        }
+    }
+
+    /// Image `bi`'s planes.
+    fn image(&self, bi: usize) -> &[f32] {
+        &self.data[bi * self.n * self.plane..(bi + 1) * self.n * self.plane]
+    }
+}
+
+/// `dst.copy_from_slice(src)` for the short rows of a feature map, without a `memcpy` call
+/// per row (rows of 8–64 floats, where the call cost as much as the copy).
+#[inline(always)]
+fn copy_row(dst: &mut [f32], src: &[f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = *s;
     }
 }
 
@@ -80,75 +109,144 @@ fn ext_len(ho: usize, row: usize) -> usize {
     (ho * row).div_ceil(LANES) * LANES
 }
 
-/// `ext[oc, q] = Σ_(c, i, j) wp[(c·k + i)·k + j, oc] · x[c, q + i·row + j]` for `q < lr` (a
-/// multiple of [`LANES`]) and `oc < o` (a multiple of [`OB`]).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn fwd_kernel<const FMA: bool>(
-    x: &[f32],
-    plane: usize,
-    row: usize,
-    c: usize,
-    k: usize,
-    wp: &[f32],
-    o: usize,
-    lr: usize,
-    ext: &mut [f32],
-) {
-    for q0 in (0..lr).step_by(LANES) {
-        for ob in (0..o).step_by(OB) {
-            let mut acc = [[0.0f32; LANES]; OB];
-            for ci in 0..c {
-                let xp = &x[ci * plane + q0..];
-                for i in 0..k {
-                    for j in 0..k {
-                        let off = i * row + j;
-                        let xv: &[f32; LANES] = xp[off..off + LANES].try_into().unwrap();
-                        let r = ((ci * k + i) * k + j) * o + ob;
-                        let wr: &[f32; OB] = wp[r..r + OB].try_into().unwrap();
-                        for t in 0..OB {
-                            for l in 0..LANES {
-                                acc[t][l] = madd::<FMA>(wr[t], xv[l], acc[t][l]);
-                            }
-                        }
-                    }
-                }
+/// Where the kernels read and write, one entry per vector of sixteen output positions.
+///
+/// When the output rows are a whole number of vectors (`wo` a multiple of 16: the 16×16 and
+/// 32×32 maps of the tactile trunk), each vector is sixteen columns of one output row, read at
+/// `oh·row + col` in the padded planes and written straight into the layer's `[ho, wo]`
+/// planes. Otherwise the vectors tile the extended grid `q = oh·row + ow` (`ow < row`), whose
+/// `row − wo` padding columns per row are computed and discarded.
+struct Positions {
+    /// Offset of each vector's first position in a padded plane.
+    x: Vec<usize>,
+    /// Offset of the same vector in an output plane.
+    out: Vec<usize>,
+    /// Floats per output plane (`ho·wo`, or the extended grid's length).
+    stride: usize,
+    /// Whether the output planes are the layer's own (else the extended grid).
+    exact: bool,
+}
+
+impl Positions {
+    fn new(ho: usize, wo: usize, row: usize) -> Positions {
+        if wo.is_multiple_of(LANES) {
+            let per = wo / LANES;
+            let (x, out) = (0..ho * per)
+                .map(|v| {
+                    let (oh, col) = (v / per, (v % per) * LANES);
+                    (oh * row + col, oh * wo + col)
+                })
+                .unzip();
+            Positions {
+                x,
+                out,
+                stride: ho * wo,
+                exact: true,
             }
-            for (t, a) in acc.iter().enumerate() {
-                ext[(ob + t) * lr + q0..(ob + t) * lr + q0 + LANES].copy_from_slice(a);
+        } else {
+            let lr = ext_len(ho, row);
+            let q: Vec<usize> = (0..lr).step_by(LANES).collect();
+            Positions {
+                x: q.clone(),
+                out: q,
+                stride: lr,
+                exact: false,
             }
         }
     }
 }
 
-crate::simd_dispatch!(fn fwd_portable(x: &[f32], plane: usize, row: usize, c: usize, k: usize, wp: &[f32], o: usize, lr: usize, ext: &mut [f32]) => fwd_kernel);
+/// The forward kernel's taps: `(x offset, weight offset)` of every `(c, i, j)` that `keep`
+/// admits, in that order; `x offset = c·plane + i·row + j` in the padded planes, `weight
+/// offset = ((c·k + i)·k + j)·o` in the `[c·k·k, o]` weight.
+#[allow(clippy::too_many_arguments)]
+fn fwd_taps(
+    c: usize,
+    k: usize,
+    plane: usize,
+    row: usize,
+    o: usize,
+    keep: impl Fn(usize, usize, usize) -> bool,
+) -> Vec<(usize, usize)> {
+    let mut taps = Vec::with_capacity(c * k * k);
+    for ci in 0..c {
+        for i in 0..k {
+            for j in 0..k {
+                if keep(ci, i, j) {
+                    taps.push((ci * plane + i * row + j, ((ci * k + i) * k + j) * o));
+                }
+            }
+        }
+    }
+    taps
+}
+
+/// `out[oc·stride + out_pos[v] + l] = Σ_taps wp[wo + oc] · x[x_pos[v] + xo + l]` for every
+/// vector `v`, lane `l < 16` and `oc < o` (a multiple of [`OB`]), the taps `(xo, wo)` in order.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn fwd_kernel<const FMA: bool>(
+    x: &[f32],
+    taps: &[(usize, usize)],
+    wp: &[f32],
+    o: usize,
+    x_pos: &[usize],
+    out_pos: &[usize],
+    stride: usize,
+    out: &mut [f32],
+) {
+    for (&qx, &qo) in x_pos.iter().zip(out_pos) {
+        for ob in (0..o).step_by(OB) {
+            let mut acc = [[0.0f32; LANES]; OB];
+            for &(xo, wo) in taps {
+                let xv: &[f32; LANES] = x[qx + xo..qx + xo + LANES].try_into().unwrap();
+                let wr: &[f32; OB] = wp[wo + ob..wo + ob + OB].try_into().unwrap();
+                for t in 0..OB {
+                    for l in 0..LANES {
+                        acc[t][l] = madd::<FMA>(wr[t], xv[l], acc[t][l]);
+                    }
+                }
+            }
+            for (t, a) in acc.iter().enumerate() {
+                out[(ob + t) * stride + qo..(ob + t) * stride + qo + LANES].copy_from_slice(a);
+            }
+        }
+    }
+}
+
+crate::simd_dispatch!(fn fwd_portable(x: &[f32], taps: &[(usize, usize)], wp: &[f32], o: usize, x_pos: &[usize], out_pos: &[usize], stride: usize, out: &mut [f32]) => fwd_kernel);
 
 /// [`fwd_kernel`] with explicit AVX-512 registers where the CPU has them (LLVM does not keep
 /// the portable kernel's 16 × 16 accumulators in registers), else the portable kernel: the same
 /// fused multiply-adds in the same order, so the same bits as its FMA build.
-#[allow(clippy::too_many_arguments)]
 fn fwd_dispatch(
     x: &[f32],
-    plane: usize,
-    row: usize,
-    c: usize,
-    k: usize,
+    taps: &[(usize, usize)],
     wp: &[f32],
     o: usize,
-    lr: usize,
-    ext: &mut [f32],
+    pos: &Positions,
+    out: &mut [f32],
 ) {
-    // Every load below stays inside the slices (the caller's layout, checked here once).
-    let last_x = (c - 1) * plane + (k - 1) * row + (k - 1) + lr;
-    assert!(x.len() >= last_x && wp.len() >= c * k * k * o && ext.len() >= o * lr);
-    assert!(lr.is_multiple_of(LANES) && o.is_multiple_of(OB));
+    // Every load and store below stays inside the slices (checked here once).
+    let max = |v: &mut dyn Iterator<Item = usize>| v.max().unwrap_or(0);
+    let (max_xo, max_wo) = (
+        max(&mut taps.iter().map(|t| t.0)),
+        max(&mut taps.iter().map(|t| t.1)),
+    );
+    let (max_qx, max_qo) = (
+        max(&mut pos.x.iter().copied()),
+        max(&mut pos.out.iter().copied()),
+    );
+    assert!(x.len() >= max_qx + max_xo + LANES && wp.len() >= max_wo + o);
+    assert!(max_qo + LANES <= pos.stride && out.len() >= o * pos.stride);
+    assert!(o.is_multiple_of(OB) && pos.x.len() == pos.out.len());
     #[cfg(target_arch = "x86_64")]
     if !force_portable() && crate::simd::simd_level() == crate::simd::SimdLevel::Avx512 {
         // SAFETY: AVX-512F detected at run time; bounds asserted above.
-        unsafe { avx512::fwd(x, plane, row, c, k, wp, o, lr, ext) };
+        unsafe { avx512::fwd(x, taps, wp, o, &pos.x, &pos.out, pos.stride, out) };
         return;
     }
-    fwd_portable(x, plane, row, c, k, wp, o, lr, ext)
+    fwd_portable(x, taps, wp, o, &pos.x, &pos.out, pos.stride, out)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -161,36 +259,31 @@ mod avx512 {
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn fwd(
         x: &[f32],
-        plane: usize,
-        row: usize,
-        c: usize,
-        k: usize,
+        taps: &[(usize, usize)],
         wp: &[f32],
         o: usize,
-        lr: usize,
-        ext: &mut [f32],
+        x_pos: &[usize],
+        out_pos: &[usize],
+        stride: usize,
+        out: &mut [f32],
     ) {
-        let (xp, wpp, ep) = (x.as_ptr(), wp.as_ptr(), ext.as_mut_ptr());
-        for q0 in (0..lr).step_by(LANES) {
+        let (xp, wpp, ep) = (x.as_ptr(), wp.as_ptr(), out.as_mut_ptr());
+        for (&qx, &qo) in x_pos.iter().zip(out_pos) {
             for ob in (0..o).step_by(OB) {
                 let mut acc = [_mm512_setzero_ps(); OB];
-                for ci in 0..c {
-                    for i in 0..k {
-                        for j in 0..k {
-                            // SAFETY: in bounds by the caller's assertions.
-                            unsafe {
-                                let xv = _mm512_loadu_ps(xp.add(ci * plane + q0 + i * row + j));
-                                let wr = wpp.add(((ci * k + i) * k + j) * o + ob);
-                                for (t, a) in acc.iter_mut().enumerate() {
-                                    *a = _mm512_fmadd_ps(_mm512_set1_ps(*wr.add(t)), xv, *a);
-                                }
-                            }
+                for &(xo, wo) in taps {
+                    // SAFETY: in bounds by the caller's assertions.
+                    unsafe {
+                        let xv = _mm512_loadu_ps(xp.add(qx + xo));
+                        let wr = wpp.add(wo + ob);
+                        for (t, a) in acc.iter_mut().enumerate() {
+                            *a = _mm512_fmadd_ps(_mm512_set1_ps(*wr.add(t)), xv, *a);
                         }
                     }
                 }
                 for (t, a) in acc.iter().enumerate() {
                     // SAFETY: in bounds by the caller's assertions.
-                    unsafe { _mm512_storeu_ps(ep.add((ob + t) * lr + q0), *a) };
+                    unsafe { _mm512_storeu_ps(ep.add((ob + t) * stride + qo), *a) };
                 }
             }
         }
@@ -200,8 +293,10 @@ mod avx512 {
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn dw_block<const R: usize>(
-        gext: &[f32],
-        lr: usize,
+        gy: &[f32],
+        stride: usize,
+        g_pos: &[usize],
+        x_pos: &[usize],
         o0: usize,
         x: &[f32],
         off: &[usize],
@@ -209,7 +304,7 @@ mod avx512 {
         nr: usize,
         acc: &mut [f32],
     ) {
-        let (gp, xp, ap) = (gext.as_ptr(), x.as_ptr(), acc.as_mut_ptr());
+        let (gp, xp, ap) = (gy.as_ptr(), x.as_ptr(), acc.as_mut_ptr());
         let mut a = [[_mm512_setzero_ps(); R]; DW_O];
         for (t, at) in a.iter_mut().enumerate() {
             for (u, au) in at.iter_mut().enumerate() {
@@ -217,15 +312,15 @@ mod avx512 {
                 *au = unsafe { _mm512_loadu_ps(ap.add(((o0 + t) * nr + r0 + u) * LANES)) };
             }
         }
-        for q0 in (0..lr).step_by(LANES) {
+        for (&qg, &qx) in g_pos.iter().zip(x_pos) {
             let mut gv = [_mm512_setzero_ps(); DW_O];
             for (t, v) in gv.iter_mut().enumerate() {
                 // SAFETY: in bounds by the caller's assertions.
-                *v = unsafe { _mm512_loadu_ps(gp.add((o0 + t) * lr + q0)) };
+                *v = unsafe { _mm512_loadu_ps(gp.add((o0 + t) * stride + qg)) };
             }
             for u in 0..R {
                 // SAFETY: in bounds by the caller's assertions.
-                let xv = unsafe { _mm512_loadu_ps(xp.add(off[u] + q0)) };
+                let xv = unsafe { _mm512_loadu_ps(xp.add(off[u] + qx)) };
                 for t in 0..DW_O {
                     a[t][u] = _mm512_fmadd_ps(gv[t], xv, a[t][u]);
                 }
@@ -242,30 +337,73 @@ mod avx512 {
     const _: () = assert!(DW_R == 4);
 }
 
-/// A stride-1 convolution of one image set `x` `[c, h, w]` with packed weights `wp`
-/// `[c·k·k, o]` and padding `p`, into `y` `[o, ho, wo]` (plus `bias`).
+/// The images a direct kernel reads: `[b, c, h, w]` as given (each image padded by `p` when
+/// its turn comes), or already padded.
+enum Images<'a> {
+    Raw {
+        x: &'a [f32],
+        c: usize,
+        h: usize,
+        w: usize,
+        p: usize,
+        k: usize,
+    },
+    Padded(&'a Padded),
+}
+
+impl Images<'_> {
+    /// `(row, plane)` of the padded planes.
+    fn dims(&self) -> (usize, usize) {
+        match *self {
+            Images::Raw { h, w, p, k, .. } => Padded::dims(h, w, p, k),
+            Images::Padded(p) => (p.row, p.plane),
+        }
+    }
+
+    /// Runs `f` on image `bi`'s padded planes.
+    fn with_image<R>(&self, bi: usize, f: impl FnOnce(&[f32]) -> R) -> R {
+        match *self {
+            Images::Raw { x, c, h, w, p, k } => {
+                let img = c * h * w;
+                f(&Padded::new(&x[bi * img..(bi + 1) * img], c, h, w, p, k).data)
+            }
+            Images::Padded(p) => f(p.image(bi)),
+        }
+    }
+}
+
+/// A stride-1 convolution of one padded image `xp` through `taps` with packed weights `wp`
+/// `[c·k·k, o]` into `y` `[o, ho, wo]` (plus `bias`).
 #[allow(clippy::too_many_arguments)]
 fn conv_image(
-    x: &[f32],
-    c: usize,
-    h: usize,
-    w: usize,
-    k: usize,
-    p: usize,
+    xp: &[f32],
+    row: usize,
+    ho: usize,
+    wo: usize,
+    taps: &[(usize, usize)],
     wp: &[f32],
     o: usize,
     bias: Option<&[f32]>,
     y: &mut [f32],
 ) {
-    let (ho, wo) = (h + 2 * p + 1 - k, w + 2 * p + 1 - k);
-    let xp = Padded::new(x, c, h, w, p, k);
-    let lr = ext_len(ho, xp.row);
-    let mut ext = vec![0.0f32; o * lr];
-    fwd_dispatch(&xp.data, xp.plane, xp.row, c, k, wp, o, lr, &mut ext);
+    let pos = Positions::new(ho, wo, row);
+    if pos.exact {
+        fwd_dispatch(xp, taps, wp, o, &pos, y);
+        if let Some(b) = bias {
+            for (plane, &v) in y.chunks_exact_mut(ho * wo).zip(b) {
+                for d in plane {
+                    *d += v;
+                }
+            }
+        }
+        return;
+    }
+    let mut ext = vec![0.0f32; o * pos.stride];
+    fwd_dispatch(xp, taps, wp, o, &pos, &mut ext);
     for oc in 0..o {
         let v = bias.map_or(0.0, |b| b[oc]);
         for oh in 0..ho {
-            let src = &ext[oc * lr + oh * xp.row..oc * lr + oh * xp.row + wo];
+            let src = &ext[oc * pos.stride + oh * row..oc * pos.stride + oh * row + wo];
             let dst = &mut y[(oc * ho + oh) * wo..(oc * ho + oh + 1) * wo];
             for (d, s) in dst.iter_mut().zip(src) {
                 *d = s + v;
@@ -274,36 +412,26 @@ fn conv_image(
     }
 }
 
-/// Runs `conv_image` on every image of the batch, over threads when there is enough work.
+/// Runs `conv_image` on every image of the batch, over threads when there is enough work:
+/// `c` input channels, a `k`-wide kernel, `[o, ho, wo]` out per image.
 #[allow(clippy::too_many_arguments)]
 fn conv_batch(
-    x: &[f32],
+    images: &Images,
     b: usize,
     c: usize,
-    h: usize,
-    w: usize,
     k: usize,
-    p: usize,
+    ho: usize,
+    wo: usize,
+    taps: &[(usize, usize)],
     wp: &[f32],
     o: usize,
     bias: Option<&[f32]>,
 ) -> Vec<f32> {
-    let (ho, wo) = (h + 2 * p + 1 - k, w + 2 * p + 1 - k);
-    let (img_in, img_out) = (c * h * w, o * ho * wo);
+    let img_out = o * ho * wo;
+    let (row, _) = images.dims();
     let mut y = vec![0.0f32; b * img_out];
     let run = |bi: usize, yi: &mut [f32]| {
-        conv_image(
-            &x[bi * img_in..(bi + 1) * img_in],
-            c,
-            h,
-            w,
-            k,
-            p,
-            wp,
-            o,
-            bias,
-            yi,
-        )
+        images.with_image(bi, |xp| conv_image(xp, row, ho, wo, taps, wp, o, bias, yi))
     };
     if b > 1 && rayon::current_num_threads() > 1 && b * img_out * c * k * k >= 1 << 21 {
         // On the spinning helpers: a batch of a few images (inference) is a chain of short
@@ -319,9 +447,19 @@ fn conv_batch(
 
 /// Forward: `y [b, o, ho, wo]`.
 pub(crate) fn forward(x: &[f32], w: &[f32], bias: Option<&[f32]>, g: &Geom, o: usize) -> Vec<f32> {
-    let k = g.kh;
+    let (k, p) = (g.kh, g.ph);
     let wp = weight_r_major(w, o, g.c * k * k);
-    conv_batch(x, g.b, g.c, g.h, g.w, k, g.ph, &wp, o, bias)
+    let images = Images::Raw {
+        x,
+        c: g.c,
+        h: g.h,
+        w: g.w,
+        p,
+        k,
+    };
+    let (row, plane) = images.dims();
+    let taps = fwd_taps(g.c, k, plane, row, o, |_, _, _| true);
+    conv_batch(&images, g.b, g.c, k, g.ho, g.wo, &taps, &wp, o, bias)
 }
 
 /// Input gradient, or `None` when its channel count does not fit the direct kernel.
@@ -344,25 +482,27 @@ pub(crate) fn input_grad(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Option<Ve
             }
         }
     }
-    Some(conv_batch(
-        gy,
-        g.b,
-        o,
-        g.ho,
-        g.wo,
+    let images = Images::Raw {
+        x: gy,
+        c: o,
+        h: g.ho,
+        w: g.wo,
+        p: k - 1 - g.ph,
         k,
-        k - 1 - g.ph,
-        &wp,
-        g.c,
-        None,
+    };
+    let (row, plane) = images.dims();
+    let taps = fwd_taps(o, k, plane, row, g.c, |_, _, _| true);
+    Some(conv_batch(
+        &images, g.b, o, k, g.h, g.w, &taps, &wp, g.c, None,
     ))
 }
 
 /// Whether a stride-2 convolution with a large kernel runs as the stride-1 direct convolution
 /// of its four polyphase components: with `x_(c, πi, πj)[u, v] = x_pad[c, 2u + πi, 2v + πj]`,
 /// `y = Σ w[o, c, 2a + πi, 2b + πj] · x_(c, πi, πj)[oh + a, ow + b]`, a ⌈k/2⌉-wide kernel over
-/// 4·C channels. For the ResNet stem (7×7, 3 channels) that is 192 taps instead of 147 per
-/// output, but no strided gather: im2col's stride-2 gather was most of the stem's time.
+/// 4·C channels. Of its `4·⌈k/2⌉²` taps per input channel only those with `2a + πi < k` and
+/// `2b + πj < k` carry a weight (for the ResNet stem, 7×7 over 3 channels, 147 of 192), and only
+/// those are computed; the strided gather of im2col, most of the stem's time there, is gone.
 pub(crate) fn polyphase_applies(g: &Geom, o: usize) -> bool {
     g.sh == 2
         && g.sw == 2
@@ -389,14 +529,23 @@ fn phase_geom(g: &Geom) -> Geom {
     }
 }
 
-/// `x` `[b, c, h, w]` as its polyphase components `[b, 4c, hq, wq]` (zero outside the input).
-fn phase_input(x: &[f32], g: &Geom, q: &Geom) -> Vec<f32> {
-    let mut out = vec![0.0f32; g.b * q.c * q.h * q.w];
+/// Whether tap `(a, b)` of polyphase channel `pc` (`= 4c + 2πi + πj`) carries a weight of a
+/// `k`-wide kernel.
+fn phase_tap_live(pc: usize, a: usize, b: usize, k: usize) -> bool {
+    let (pi, pj) = ((pc % 4) / 2, pc % 2);
+    2 * a + pi < k && 2 * b + pj < k
+}
+
+/// `x` `[b, c, h, w]` as its polyphase components `[b, 4c, hq, wq]` (zero outside the input),
+/// laid out as the direct kernels' padded planes (no further padding).
+fn phase_input(x: &[f32], g: &Geom, q: &Geom) -> Padded {
+    let (row, plane) = Padded::dims(q.h, q.w, 0, q.kh);
+    let mut data = vec![0.0f32; g.b * q.c * plane];
     for bc in 0..g.b * g.c {
         let src = &x[bc * g.h * g.w..(bc + 1) * g.h * g.w];
         for ph in 0..4 {
             let (pi, pj) = (ph / 2, ph % 2);
-            let dst = &mut out[(bc * 4 + ph) * q.h * q.w..(bc * 4 + ph + 1) * q.h * q.w];
+            let dst = &mut data[(bc * 4 + ph) * plane..(bc * 4 + ph) * plane + q.h * q.w];
             for u in 0..q.h {
                 let y = (2 * u + pi) as isize - g.ph as isize;
                 if y < 0 || y >= g.h as isize {
@@ -412,7 +561,12 @@ fn phase_input(x: &[f32], g: &Geom, q: &Geom) -> Vec<f32> {
             }
         }
     }
-    out
+    Padded {
+        data,
+        n: q.c,
+        plane,
+        row,
+    }
 }
 
 /// Index of `w[o, c, i, j]` in the polyphase weight `[o, 4c, kq, kq]`.
@@ -428,6 +582,18 @@ pub(crate) fn polyphase_forward(
     g: &Geom,
     o: usize,
 ) -> Vec<f32> {
+    polyphase_forward_keep(x, w, bias, g, o).0
+}
+
+/// [`polyphase_forward`], also returning the polyphase input for
+/// [`polyphase_weight_grad_of`] (so the backward pass does not build it again).
+pub(crate) fn polyphase_forward_keep(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    g: &Geom,
+    o: usize,
+) -> (Vec<f32>, Padded) {
     let q = phase_geom(g);
     let (k, kq) = (g.kh, q.kh);
     let mut wq = vec![0.0f32; o * q.c * kq * kq];
@@ -440,20 +606,53 @@ pub(crate) fn polyphase_forward(
             }
         }
     }
-    forward(&phase_input(x, g, &q), &wq, bias, &q, o)
+    let wp = weight_r_major(&wq, o, q.c * kq * kq);
+    let phase = phase_input(x, g, &q);
+    let taps = fwd_taps(q.c, kq, phase.plane, phase.row, o, |pc, a, b| {
+        phase_tap_live(pc, a, b, k)
+    });
+    let y = conv_batch(
+        &Images::Padded(&phase),
+        g.b,
+        q.c,
+        kq,
+        g.ho,
+        g.wo,
+        &taps,
+        &wp,
+        o,
+        bias,
+    );
+    (y, phase)
 }
 
-/// Weight gradient of a stride-2 convolution through its polyphase components.
-pub(crate) fn polyphase_weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+/// Weight gradient of a stride-2 convolution through its polyphase components (the tests'
+/// entry; the training graph keeps the forward pass's polyphase input).
+#[cfg(test)]
+fn polyphase_weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
+    polyphase_weight_grad_of(&phase_input(x, g, &phase_geom(g)), gy, g, o)
+}
+
+/// [`polyphase_weight_grad`] from the polyphase input that [`polyphase_forward_keep`] built.
+pub(crate) fn polyphase_weight_grad_of(phase: &Padded, gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
     let q = phase_geom(g);
     let (k, kq) = (g.kh, q.kh);
-    let dq = weight_grad(&phase_input(x, g, &q), gy, &q, o);
+    let rows: Vec<usize> = (0..q.c * kq * kq)
+        .filter(|&r| phase_tap_live(r / (kq * kq), (r / kq) % kq, r % kq, k))
+        .collect();
+    let dq = weight_grad_rows(&Images::Padded(phase), gy, &q, o, &rows);
     let mut dw = vec![0.0f32; o * g.c * k * k];
+    let nq = rows.len();
+    let mut at = vec![usize::MAX; q.c * kq * kq];
+    for (n, &r) in rows.iter().enumerate() {
+        at[r] = n;
+    }
     for oc in 0..o {
         for ci in 0..g.c {
             for i in 0..k {
                 for j in 0..k {
-                    dw[((oc * g.c + ci) * k + i) * k + j] = dq[phase_index(oc, ci, i, j, g, kq)];
+                    let r = phase_index(0, ci, i, j, g, kq);
+                    dw[((oc * g.c + ci) * k + i) * k + j] = dq[oc * nq + at[r]];
                 }
             }
         }
@@ -465,13 +664,15 @@ pub(crate) fn polyphase_weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -
 const DW_R: usize = 4;
 const DW_O: usize = 4;
 
-/// Adds `Σ_q gext[oc, q] · x[off[r] + q]` lane-wise into `acc[(oc·nr + r)·LANES ..]` for all
-/// `oc < o`, `r < nr`, `q < lr`.
+/// Adds `Σ_v gy[oc·stride + g_pos[v] + l] · x[off[r] + x_pos[v] + l]` into lane `l` of
+/// `acc[(oc·nr + r)·LANES ..]` for all `oc < o`, `r < nr`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn dw_kernel<const FMA: bool>(
-    gext: &[f32],
-    lr: usize,
+    gy: &[f32],
+    stride: usize,
+    g_pos: &[usize],
+    x_pos: &[usize],
     o: usize,
     x: &[f32],
     off: &[usize],
@@ -482,10 +683,32 @@ fn dw_kernel<const FMA: bool>(
         let mut r0 = 0;
         while r0 < nr {
             if r0 + DW_R <= nr {
-                dw_block::<FMA, DW_R>(gext, lr, o0, x, &off[r0..r0 + DW_R], r0, nr, acc);
+                dw_block::<FMA, DW_R>(
+                    gy,
+                    stride,
+                    g_pos,
+                    x_pos,
+                    o0,
+                    x,
+                    &off[r0..r0 + DW_R],
+                    r0,
+                    nr,
+                    acc,
+                );
                 r0 += DW_R;
             } else {
-                dw_block::<FMA, 1>(gext, lr, o0, x, &off[r0..r0 + 1], r0, nr, acc);
+                dw_block::<FMA, 1>(
+                    gy,
+                    stride,
+                    g_pos,
+                    x_pos,
+                    o0,
+                    x,
+                    &off[r0..r0 + 1],
+                    r0,
+                    nr,
+                    acc,
+                );
                 r0 += 1;
             }
         }
@@ -495,8 +718,10 @@ fn dw_kernel<const FMA: bool>(
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn dw_block<const FMA: bool, const R: usize>(
-    gext: &[f32],
-    lr: usize,
+    gy: &[f32],
+    stride: usize,
+    g_pos: &[usize],
+    x_pos: &[usize],
     o0: usize,
     x: &[f32],
     off: &[usize],
@@ -511,13 +736,13 @@ fn dw_block<const FMA: bool, const R: usize>(
             au.copy_from_slice(&acc[s..s + LANES]);
         }
     }
-    for q0 in (0..lr).step_by(LANES) {
+    for (&qg, &qx) in g_pos.iter().zip(x_pos) {
         let mut gv = [[0.0f32; LANES]; DW_O];
         for (t, v) in gv.iter_mut().enumerate() {
-            v.copy_from_slice(&gext[(o0 + t) * lr + q0..(o0 + t) * lr + q0 + LANES]);
+            v.copy_from_slice(&gy[(o0 + t) * stride + qg..(o0 + t) * stride + qg + LANES]);
         }
         for u in 0..R {
-            let xv: &[f32; LANES] = x[off[u] + q0..off[u] + q0 + LANES].try_into().unwrap();
+            let xv: &[f32; LANES] = x[off[u] + qx..off[u] + qx + LANES].try_into().unwrap();
             for t in 0..DW_O {
                 for l in 0..LANES {
                     a[t][u][l] = madd::<FMA>(gv[t][l], xv[l], a[t][u][l]);
@@ -533,22 +758,26 @@ fn dw_block<const FMA: bool, const R: usize>(
     }
 }
 
-crate::simd_dispatch!(fn dw_portable(gext: &[f32], lr: usize, o: usize, x: &[f32], off: &[usize], nr: usize, acc: &mut [f32]) => dw_kernel);
+crate::simd_dispatch!(fn dw_portable(gy: &[f32], stride: usize, g_pos: &[usize], x_pos: &[usize], o: usize, x: &[f32], off: &[usize], nr: usize, acc: &mut [f32]) => dw_kernel);
 
 /// [`dw_kernel`] with explicit AVX-512 registers where the CPU has them, else the portable
 /// kernel (same operations in the same order).
+#[allow(clippy::too_many_arguments)]
 fn dw_dispatch(
-    gext: &[f32],
-    lr: usize,
+    gy: &[f32],
+    stride: usize,
+    g_pos: &[usize],
+    x_pos: &[usize],
     o: usize,
     x: &[f32],
     off: &[usize],
-    nr: usize,
     acc: &mut [f32],
 ) {
-    let max_off = off.iter().copied().max().unwrap_or(0);
-    assert!(off.len() == nr && x.len() >= max_off + lr && gext.len() >= o * lr);
-    assert!(acc.len() >= o * nr * LANES && lr.is_multiple_of(LANES) && o.is_multiple_of(DW_O));
+    let nr = off.len();
+    let max = |v: &[usize]| v.iter().copied().max().unwrap_or(0);
+    assert!(g_pos.len() == x_pos.len() && x.len() >= max(off) + max(x_pos) + LANES);
+    assert!(o >= 1 && gy.len() >= (o - 1) * stride + max(g_pos) + LANES);
+    assert!(acc.len() >= o * nr * LANES && o.is_multiple_of(DW_O));
     #[cfg(target_arch = "x86_64")]
     if !force_portable() && crate::simd::simd_level() == crate::simd::SimdLevel::Avx512 {
         for o0 in (0..o).step_by(DW_O) {
@@ -557,10 +786,12 @@ fn dw_dispatch(
                 // SAFETY: AVX-512F detected at run time; bounds asserted above.
                 unsafe {
                     if r0 + DW_R <= nr {
-                        avx512::dw_block::<DW_R>(gext, lr, o0, x, &off[r0..r0 + DW_R], r0, nr, acc);
+                        let off = &off[r0..r0 + DW_R];
+                        avx512::dw_block::<DW_R>(gy, stride, g_pos, x_pos, o0, x, off, r0, nr, acc);
                         r0 += DW_R;
                     } else {
-                        avx512::dw_block::<1>(gext, lr, o0, x, &off[r0..r0 + 1], r0, nr, acc);
+                        let off = &off[r0..r0 + 1];
+                        avx512::dw_block::<1>(gy, stride, g_pos, x_pos, o0, x, off, r0, nr, acc);
                         r0 += 1;
                     }
                 }
@@ -568,41 +799,68 @@ fn dw_dispatch(
         }
         return;
     }
-    dw_portable(gext, lr, o, x, off, nr, acc)
+    dw_portable(gy, stride, g_pos, x_pos, o, x, off, nr, acc)
 }
 
 /// Weight gradient `[o, c·k·k]`: the images split into one fixed range per thread, each range's
 /// lane sums accumulated image by image, the ranges' lane sums added in order, then each
 /// weight's sixteen lanes reduced pairwise.
 pub(crate) fn weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32> {
-    let (k, p) = (g.kh, g.ph);
-    let nr = g.c * k * k;
-    let (img_in, img_out) = (g.c * g.h * g.w, o * g.ho * g.wo);
+    let images = Images::Raw {
+        x,
+        c: g.c,
+        h: g.h,
+        w: g.w,
+        p: g.ph,
+        k: g.kh,
+    };
+    let rows: Vec<usize> = (0..g.c * g.kh * g.kw).collect();
+    weight_grad_rows(&images, gy, g, o, &rows)
+}
+
+/// The weight gradient's rows `rows` (indices `(c·k + i)·k + j` into `[c·k·k]`), `[o,
+/// rows.len()]`: see [`weight_grad`].
+fn weight_grad_rows(images: &Images, gy: &[f32], g: &Geom, o: usize, rows: &[usize]) -> Vec<f32> {
+    let k = g.kh;
+    let nr = rows.len();
+    let img_out = o * g.ho * g.wo;
     let work = g.b * img_out * nr;
     let parts = if rayon::current_num_threads() > 1 && work >= 1 << 21 {
         rayon::current_num_threads().min(g.b)
     } else {
         1
     };
+    let (row, plane) = images.dims();
+    let pos = Positions::new(g.ho, g.wo, row);
+    let off: Vec<usize> = rows
+        .iter()
+        .map(|&r| (r / (k * k)) * plane + ((r / k) % k) * row + r % k)
+        .collect();
     let partial = |part: usize| -> Vec<f32> {
         let (b0, b1) = (part * g.b / parts, (part + 1) * g.b / parts);
         let mut acc = vec![0.0f32; o * nr * LANES];
+        // gy on the extended grid, zero in the discarded columns and the tail (unused when
+        // the output rows are whole vectors: the kernel then reads gy itself).
+        let mut gext = if pos.exact {
+            Vec::new()
+        } else {
+            vec![0.0f32; o * pos.stride]
+        };
         for bi in b0..b1 {
-            let xp = Padded::new(&x[bi * img_in..(bi + 1) * img_in], g.c, g.h, g.w, p, k);
-            let lr = ext_len(g.ho, xp.row);
-            // gy on the extended grid, zero in the discarded columns and the tail.
-            let mut gext = vec![0.0f32; o * lr];
-            for oc in 0..o {
-                for oh in 0..g.ho {
-                    let s = ((bi * o + oc) * g.ho + oh) * g.wo;
-                    let d = oc * lr + oh * xp.row;
-                    gext[d..d + g.wo].copy_from_slice(&gy[s..s + g.wo]);
+            let gi = &gy[bi * img_out..(bi + 1) * img_out];
+            if !pos.exact {
+                for oc in 0..o {
+                    for oh in 0..g.ho {
+                        let s = (oc * g.ho + oh) * g.wo;
+                        let d = oc * pos.stride + oh * row;
+                        copy_row(&mut gext[d..d + g.wo], &gi[s..s + g.wo]);
+                    }
                 }
             }
-            let off: Vec<usize> = (0..nr)
-                .map(|r| (r / (k * k)) * xp.plane + ((r / k) % k) * xp.row + r % k)
-                .collect();
-            dw_dispatch(&gext, lr, o, &xp.data, &off, nr, &mut acc);
+            let gsrc = if pos.exact { gi } else { &gext[..] };
+            images.with_image(bi, |xp| {
+                dw_dispatch(gsrc, pos.stride, &pos.out, &pos.x, o, xp, &off, &mut acc)
+            });
         }
         acc
     };

@@ -418,6 +418,32 @@ fn direct_conv2d_path_gradients_match_finite_differences() {
 }
 
 #[test]
+fn direct_conv2d_whole_vector_rows_and_polyphase_stem_match_finite_differences() {
+    // A 16×16 map: the direct kernels write whole-vector output rows straight into the
+    // layer's planes (no extended grid), forward, input gradient and weight gradient alike.
+    // Both are linear in each input: no truncation error, and a larger step than the default
+    // shrinks the forward pass's rounding over their 4 096 outputs (as in the Winograd test).
+    let cfg = || crate::gradcheck::GradCheck {
+        step: 0.25,
+        ..Default::default()
+    };
+    let check = |f: fn(&[Tensor]) -> crate::Result<Tensor>, inputs: &[Tensor]| {
+        crate::gradcheck::check_gradients(f, inputs, cfg()).unwrap()
+    };
+    let x = randn(&[1, 16, 16, 16], 143, 0.5);
+    let w = randn(&[16, 16, 3, 3], 144, 0.05);
+    let b = randn(&[16], 145, 1.0);
+    check(|v| v[0].conv2d(&v[1], Some(&v[2]), 1, 1), &[x, w, b]);
+    // The ResNet stem's shape (7×7, stride 2, padding 3, 3 channels) on 32 px: polyphase, only
+    // the 147 taps that carry a weight, the forward pass's polyphase input kept for the weight
+    // gradient.
+    let x = randn(&[1, 3, 32, 32], 146, 0.5);
+    let w = randn(&[16, 3, 7, 7], 147, 0.05);
+    let b = randn(&[16], 148, 1.0);
+    check(|v| v[0].conv2d(&v[1], Some(&v[2]), 2, 3), &[x, w, b]);
+}
+
+#[test]
 fn batch_norm_relu_is_batch_norm_then_relu() {
     // Plane sizes that hit the lane sums' remainder (5·3 = 15) and a large parallel case.
     for (k, dims) in [vec![3usize, 4, 5, 3], vec![16, 16, 16, 16]]
