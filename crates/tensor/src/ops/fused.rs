@@ -215,15 +215,13 @@ impl Tensor {
         }
         let (x, w, b) = (self.data(), weight.data(), bias.data());
         let (gamma, beta) = (norm_weight.data(), norm_bias.data());
-        let mut y = vec![0.0f32; rows * nout];
+        // z = x·Wᵀ + b: the output starts as the bias in every row (one pass, no zero fill),
+        // the product is added tile by tile, then each row is normalised.
+        let mut y = b.repeat(rows);
         let mut xhat = vec![0.0f32; rows * nout];
         let mut rstd = vec![0.0f32; rows];
         let tile = |r0: usize, yt: &mut [f32], ht: &mut [f32], st: &mut [f32]| {
             let nr = st.len();
-            // z = x·Wᵀ + b into the output tile, then normalise row by row.
-            for row in yt.chunks_exact_mut(nout) {
-                row.copy_from_slice(b);
-            }
             gemm(
                 yt,
                 nout,
