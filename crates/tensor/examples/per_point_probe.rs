@@ -1,16 +1,20 @@
 //! Times the fused per-point layer (`Tensor::linear_layer_norm_relu`) forward + backward on a
 //! training shard's point-cloud encoder (16 384 points, widths 3 → 32 → 64 → 128, then the
-//! max over points): `cargo run --release -p poco-tensor --example per_point_probe [REPS]`.
+//! max over points): `cargo run --release -p poco-tensor --example per_point_probe [REPS]
+//! [CLOUDS]` (64 clouds: one of two shards of a batch of 64 windows × 2 observation steps;
+//! 128: the whole batch). `bench/torch_per_point_probe.py` times the same layers in PyTorch.
 use poco_tensor::{Rng, Tensor};
 use std::time::Instant;
 
 fn main() {
     poco_tensor::profile::tune_allocator_for_training();
-    let reps: usize = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(20);
-    let (clouds, points) = (64usize, 256usize);
+    let arg = |i: usize, default: usize| -> usize {
+        std::env::args()
+            .nth(i)
+            .map(|s| s.parse().expect("arguments: REPS CLOUDS (integers)"))
+            .unwrap_or(default)
+    };
+    let (reps, clouds, points) = (arg(1, 20), arg(2, 64), 256usize);
     let widths = [3usize, 32, 64, 128];
     let mut rng = Rng::new(1);
     let layers: Vec<[Tensor; 4]> = widths
