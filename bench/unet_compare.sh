@@ -5,6 +5,9 @@
 # venv/bin/pip install torch numpy); set PYTHON to it (default bench/.venv/bin/python).
 #
 #   bench/unet_compare.sh            # from the repository root
+#
+# At batch 1 poco also runs with bfloat16 weights (`--weights bf16`), printing that path's
+# largest output difference from the f32 weights.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-bench/.venv/bin/python}
@@ -17,6 +20,10 @@ for dims in 128,256,512 512,1024,2048; do
       if [ "$dims" = 512,1024,2048 ] && [ "$batch" = 64 ] && [ "$threads" = 1 ]; then continue; fi
       repeat=$([ "$batch" = 1 ] && echo 30 || echo 4)
       "$POCO" --down-dims "$dims" --batch "$batch" --threads "$threads" --repeat "$repeat"
+      # Batch 1 also with bfloat16 weights (PackedUnet::with_bf16_weights; batches keep f32).
+      if [ "$batch" = 1 ]; then
+        "$POCO" --down-dims "$dims" --batch 1 --threads "$threads" --repeat "$repeat" --weights bf16
+      fi
       "$PYTHON" bench/torch_unet.py time --down-dims "$dims" --batch "$batch" --threads "$threads" \
         --repeat "$([ "$batch" = 1 ] && echo 30 || echo 4)" | tail -1
     done

@@ -29,6 +29,9 @@ pub struct BenchArgs {
     /// Untimed calls first.
     #[arg(long, default_value_t = 3)]
     warmup: usize,
+    /// The inference U-Net's weights: `f32` (default) or `bf16` (see `poco eval --help`).
+    #[arg(long, value_name = "f32|bf16", default_value = "f32", action = clap::ArgAction::Set, value_parser = crate::parse_unet_weights)]
+    unet_weights: bool,
     /// Print JSON instead of a Markdown table.
     #[arg(long)]
     json: bool,
@@ -73,6 +76,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         steps: args.steps.clone(),
         repeat: args.repeat,
         warmup: args.warmup,
+        bf16_unet: args.unet_weights,
         progress: ProgressMode::Auto,
     })
     .context("poco bench")?;

@@ -55,6 +55,11 @@ pub struct EvalArgs {
     /// `trailing` (starts at the noisiest training step; default: the config's).
     #[arg(long, value_parser = parse_spacing)]
     spacing: Option<TimestepSpacing>,
+    /// The inference U-Net's weights: `f32` (default) or `bf16` (rounded to bfloat16 and
+    /// widened exactly in the kernels: faster at batch 1, outputs within the weights' rounding;
+    /// docs/benchmarks.md). Reports of `bf16` carry `_bf16` in their file names.
+    #[arg(long, value_name = "f32|bf16", default_value = "f32", action = clap::ArgAction::Set, value_parser = crate::parse_unet_weights)]
+    unet_weights: bool,
     /// Print the report as JSON (it is written to RUN/eval/ as JSON and Markdown either way).
     #[arg(long)]
     json: bool,
@@ -87,6 +92,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         action_steps: args.action_steps,
         temporal_ensemble: args.temporal_ensemble,
         spacing: args.spacing,
+        bf16_unet: args.unet_weights,
         write: true,
         progress: ProgressMode::Auto,
     };

@@ -55,6 +55,15 @@ pub(crate) fn at_least_one(s: &str) -> Result<usize, String> {
     }
 }
 
+/// `--unet-weights`: `f32` → false, `bf16` → true (the inference U-Net on bfloat16 weights).
+pub(crate) fn parse_unet_weights(s: &str) -> Result<bool, String> {
+    match s {
+        "f32" => Ok(false),
+        "bf16" => Ok(true),
+        other => Err(format!("`{other}`: expected `f32` or `bf16`")),
+    }
+}
+
 /// poco — visual-tactile imitation learning (PoCoDP3, Diffusion Policy, DP3) on a CPU.
 #[derive(Parser, Debug)]
 #[command(name = "poco", version)]

@@ -3,9 +3,12 @@
 //! process, unlike wall time). The same configuration as `bench/torch_unet.py time`.
 //!
 //! ```sh
-//! CARGO_TARGET_DIR=/work/targets/diffusion cargo run -p poco-diffusion --release --example unet_latency -- \
-//!     --down-dims 128,256,512 --batch 1 --repeat 40 --threads 2
+//! cargo run -p poco-diffusion --release --example unet_latency -- \
+//!     --down-dims 128,256,512 --batch 1 --repeat 40 --threads 2 [--weights bf16]
 //! ```
+//!
+//! `--weights bf16` times [`PackedUnet::with_bf16_weights`] and also prints the largest
+//! difference of its output from the f32 weights' on the same inputs.
 
 use std::time::Instant;
 
@@ -55,9 +58,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let batch: usize = arg("--batch", "1").parse()?;
     let repeat: usize = arg("--repeat", "20").parse()?;
     let threads: usize = arg("--threads", "2").parse()?;
+    let weights = arg("--weights", "f32");
     let config = timing_config(dims.clone());
     let unet = PackedUnet::new(&config, &synthetic_weights(&config, fan_in))?;
     let (sample, times, cond) = timing_inputs(batch);
+    let unet = match weights.as_str() {
+        "f32" => unet,
+        "bf16" => {
+            let exact = unet.forward(&sample, batch, HORIZON, &times, &cond)?;
+            let unet = unet.with_bf16_weights();
+            let got = unet.forward(&sample, batch, HORIZON, &times, &cond)?;
+            let scale = exact.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let worst = got
+                .iter()
+                .zip(&exact)
+                .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            let rms = (exact.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>()
+                / exact.len() as f64)
+                .sqrt();
+            println!(
+                "bf16 weights vs f32: max |Δ| {worst:.3e} (outputs up to {scale:.3}, RMS {rms:.3})"
+            );
+            unet
+        }
+        other => return Err(format!("--weights must be f32 or bf16, got {other:?}").into()),
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()?;
@@ -80,7 +105,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     sorted.sort_by(|a, b| a.total_cmp(b));
     let median = sorted[sorted.len() / 2];
     println!(
-        "poco packed U-Net down_dims {dims:?} batch {batch} threads {threads}: median {:.2} ms, min {:.2} ms, CPU {:.2} ms/call, {:.1} samples/s ({repeat} runs)",
+        "poco packed U-Net down_dims {dims:?} batch {batch} threads {threads} weights {weights}: median {:.2} ms, min {:.2} ms, CPU {:.2} ms/call, {:.1} samples/s ({repeat} runs)",
         median * 1e3,
         sorted[0] * 1e3,
         cpu * 1e3,

@@ -157,6 +157,66 @@ fn packed_unet_matches_pytorch_two_levels_bias_only_two_heads_kernel_3() {
     check_fixture("unet_tiny_bias_two_heads");
 }
 
+/// `v` rounded to the nearest bfloat16, ties to the even pattern, as an f32: chosen between
+/// the two neighbouring bfloat16 values by distance in f64 (independent of the bit trick the
+/// library uses).
+fn nearest_bf16(v: f32) -> f32 {
+    let lo = f32::from_bits(v.to_bits() & 0xffff_0000);
+    let hi = f32::from_bits((v.to_bits() & 0xffff_0000) + 0x1_0000);
+    let (dl, dh) = ((v as f64 - lo as f64).abs(), (hi as f64 - v as f64).abs());
+    if dl < dh || (dl == dh && (lo.to_bits() >> 16) & 1 == 0) {
+        lo
+    } else {
+        hi
+    }
+}
+
+#[test]
+fn bf16_weights_give_the_f32_unet_of_bf16_rounded_weights_at_batch_1() {
+    for name in ["unet_tiny_film", "unet_tiny_bias_two_heads"] {
+        let f = load(name);
+        let c = &f.config;
+        // Batch 1: every product has at most 16 rows and takes the skinny path.
+        let sample = &tensor(&f, "fixture.sample")[..f.horizon * c.action_dim];
+        let time = &tensor(&f, "fixture.timestep")[..1];
+        let cond = &tensor(&f, "fixture.global_cond")[..c.global_cond_dim];
+        let exact = PackedUnet::new(c, &f.weights).unwrap();
+        let bf16 = PackedUnet::new(c, &f.weights).unwrap().with_bf16_weights();
+        assert!(bf16.bf16_weights() && !exact.bf16_weights());
+        // The same U-Net with its Linear and convolution weights (not GroupNorm's scales, which
+        // are `block.1.weight`) rounded to bfloat16 beforehand, run in f32.
+        let mut rounded = f.weights.clone();
+        for (n, (_, values)) in rounded.0.iter_mut() {
+            if n.ends_with(".weight") && !n.ends_with("block.1.weight") {
+                for v in values.iter_mut() {
+                    *v = nearest_bf16(*v);
+                }
+            }
+        }
+        let reference = PackedUnet::new(c, &rounded).unwrap();
+        let run = |u: &PackedUnet| u.forward(sample, 1, f.horizon, time, cond).unwrap();
+        let (got, want, full) = (run(&bf16), run(&reference), run(&exact));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&got),
+            bits(&want),
+            "{name}: bf16 path vs rounded weights"
+        );
+        // Against the f32 weights: the rounding shows, and stays at the bfloat16 scale.
+        let scale = full.iter().map(|v| v.abs()).fold(0.0f32, f32::max);
+        let worst = got
+            .iter()
+            .zip(&full)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        eprintln!("{name}: bf16 vs f32 max |Δ| = {worst:e}, outputs up to {scale}");
+        assert!(
+            worst > 0.0 && worst < 2e-2 * scale,
+            "{name}: {worst} vs {scale}"
+        );
+    }
+}
+
 #[test]
 fn packed_unet_rejects_missing_weights_wrong_shapes_and_bad_horizons() {
     let f = load("unet_tiny_film");

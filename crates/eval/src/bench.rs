@@ -36,6 +36,8 @@ pub struct BenchOptions {
     pub repeat: usize,
     /// Untimed calls first.
     pub warmup: usize,
+    /// Run the inference U-Net on bfloat16 weights ([`Policy::set_bf16_unet`]).
+    pub bf16_unet: bool,
     /// Progress output.
     pub progress: ProgressMode,
 }
@@ -63,6 +65,9 @@ pub struct BenchRow {
     pub total: LatencyStats,
     /// Median denoising time per step, ms.
     pub per_step_ms: f64,
+    /// Whether the U-Net ran on bfloat16 weights.
+    #[serde(default)]
+    pub bf16_unet: bool,
 }
 
 /// Parameter counts of a benchmarked policy.
@@ -181,6 +186,7 @@ pub fn bench(options: &BenchOptions) -> Result<BenchReport> {
     for (label, config) in &options.configs {
         let scratch = crate::testing::TempDir::new("bench-pose");
         let (mut policy, history) = bench_policy(config, &scratch.path().join("pose"))?;
+        policy.set_bf16_unet(options.bf16_unet);
         policy.prepare_inference()?;
         let step_counts = if options.steps.is_empty() {
             vec![config.sampling_steps()]
@@ -218,6 +224,7 @@ pub fn bench(options: &BenchOptions) -> Result<BenchReport> {
                 per_step_ms: denoise_stats.median_ms / steps as f64,
                 denoise: denoise_stats,
                 total: stats(&total)?,
+                bf16_unet: options.bf16_unet,
             });
         }
     }
@@ -249,11 +256,12 @@ pub fn markdown(report: &BenchReport) -> String {
     );
     for r in &report.rows {
         out.push_str(&format!(
-            "| {} | {} | {} | {:?} | {:.2} M + {:.2} M | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} |\n",
+            "| {} | {} | {} | {:?}{} | {:.2} M + {:.2} M | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} | {:.1} / {:.1} |\n",
             r.label,
             r.generator,
             r.steps,
             r.down_dims,
+            if r.bf16_unet { ", bf16 weights" } else { "" },
             (r.parameters.encoder + r.parameters.frozen_pose_estimator) as f64 / 1e6,
             r.parameters.denoiser as f64 / 1e6,
             r.encode.median_ms,
@@ -295,10 +303,12 @@ mod tests {
             steps: vec![1, 3],
             repeat: 2,
             warmup: 1,
+            bf16_unet: false,
             progress: ProgressMode::Silent,
         })
         .unwrap();
         assert_eq!(report.rows.len(), 4);
+        assert!(report.rows.iter().all(|r| !r.bf16_unet));
         let labels: Vec<(&str, usize)> = report
             .rows
             .iter()
@@ -326,6 +336,7 @@ mod tests {
             steps: vec![0],
             repeat: 1,
             warmup: 0,
+            bf16_unet: false,
             progress: ProgressMode::Silent,
         };
         assert!(bench(&options).unwrap_err().to_string().contains("--steps"));

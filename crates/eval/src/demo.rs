@@ -337,6 +337,7 @@ fn evaluate_on_demo_seeds(options: &DemoOptions, run: &Path, write: bool) -> Res
         action_steps: None,
         temporal_ensemble: None,
         spacing: None,
+        bf16_unet: false,
         write,
         progress: options.progress,
     })

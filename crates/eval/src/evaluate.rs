@@ -67,6 +67,8 @@ pub struct EvalOptions {
     /// The DDIM / DDPM timestep grid (`leading` or `trailing`; default: the config's); refused
     /// for generators without a grid ([`Policy::set_timestep_spacing`]).
     pub spacing: Option<TimestepSpacing>,
+    /// Run the inference U-Net on bfloat16 weights ([`Policy::set_bf16_unet`]; default f32).
+    pub bf16_unet: bool,
     /// Write the JSON and Markdown reports into `RUN/eval/`.
     pub write: bool,
     /// Progress output.
@@ -90,6 +92,7 @@ impl EvalOptions {
             action_steps: None,
             temporal_ensemble: None,
             spacing: None,
+            bf16_unet: false,
             write: true,
             progress: ProgressMode::Auto,
         }
@@ -225,6 +228,10 @@ pub struct EvalReport {
     /// of the `trailing` grid carry `_trailing` in their file names.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timestep_spacing: Option<TimestepSpacing>,
+    /// Whether the U-Net ran on bfloat16 weights (`--unet-weights bf16`); such reports carry
+    /// `_bf16` in their file names.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub bf16_unet: bool,
     /// Generator kind (`reference_guided`, `ddim`, …).
     pub generator: String,
     /// Seeds `[first, last]`.
@@ -302,6 +309,7 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
         if let Some(spacing) = options.spacing {
             policy.set_timestep_spacing(spacing)?;
         }
+        policy.set_bf16_unet(options.bf16_unet);
         Ok(())
     };
     execution(&mut policy)?;
@@ -377,6 +385,7 @@ pub fn evaluate(options: &EvalOptions) -> Result<EvalReport> {
             action_steps_overridden: options.action_steps.is_some(),
             temporal_ensemble: ensemble,
             timestep_spacing,
+            bf16_unet: options.bf16_unet,
             generator,
             workers: options.workers,
             wall_s: started.elapsed().as_secs_f64(),
@@ -411,6 +420,7 @@ struct ReportContext {
     action_steps_overridden: bool,
     temporal_ensemble: Option<f32>,
     timestep_spacing: Option<TimestepSpacing>,
+    bf16_unet: bool,
     generator: String,
     workers: usize,
     wall_s: f64,
@@ -449,6 +459,7 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
         action_steps_overridden: ctx.action_steps_overridden,
         temporal_ensemble: ctx.temporal_ensemble,
         timestep_spacing: ctx.timestep_spacing,
+        bf16_unet: ctx.bf16_unet,
         generator: ctx.generator,
         seeds: [
             outcomes.first().map_or(0, |o| o.seed),
@@ -483,7 +494,7 @@ fn build_report(ctx: ReportContext, outcomes: &[EpisodeOutcome]) -> Result<EvalR
 /// The file label of a report (see the module docs).
 pub fn report_label(report: &EvalReport) -> String {
     format!(
-        "{}{}_steps-{}{}{}{}_seed-{}_n-{}{}",
+        "{}{}_steps-{}{}{}{}_seed-{}_n-{}{}{}",
         report.checkpoint,
         if report.task_overridden {
             format!("_task-{}", report.task)
@@ -507,7 +518,8 @@ pub fn report_label(report: &EvalReport) -> String {
         },
         report.seeds[0],
         report.episodes,
-        if report.weights == "ema" { "" } else { "_live" }
+        if report.weights == "ema" { "" } else { "_live" },
+        if report.bf16_unet { "_bf16" } else { "" }
     )
 }
 
@@ -664,6 +676,7 @@ mod tests {
             action_steps_overridden: false,
             temporal_ensemble: None,
             timestep_spacing: None,
+            bf16_unet: false,
             generator: "reference_guided".into(),
             workers: 1,
             wall_s: 1.0,
@@ -903,6 +916,50 @@ mod tests {
         assert!(
             err.contains("generator.spacing") && err.contains("reference_guided"),
             "{err}"
+        );
+    }
+
+    #[test]
+    fn bf16_unet_is_applied_and_labelled() {
+        let dir = crate::testing::TempDir::new("eval-bf16");
+        let run = tiny_run(dir.path());
+        let mut options = quick(&run, 1);
+        options.episodes = 1;
+        let exact = evaluate(&options).unwrap();
+        assert!(!exact.bf16_unet);
+        options.bf16_unet = true;
+        let bf16 = evaluate(&options).unwrap();
+        assert!(bf16.bf16_unet);
+        assert_eq!(
+            report_label(&bf16),
+            "step-0000000000_steps-2_seed-500_n-1_bf16"
+        );
+        // The policy's predictions move by the weights' rounding only.
+        let mut policy = Policy::load_checkpoint(&run, None, WeightsChoice::Ema).unwrap();
+        use poco_sim::Env;
+        let mut env = poco_sim::SimEnv::new(&policy.config().task, policy.env_config()).unwrap();
+        let history = vec![env.reset(500).unwrap()];
+        let predict = |policy: &mut Policy| {
+            policy
+                .predict(&history, None, &mut poco_tensor::Rng::new(3))
+                .unwrap()
+                .chunk
+                .iter()
+                .flat_map(|a| a.ee_position)
+                .collect::<Vec<f32>>()
+        };
+        let a = predict(&mut policy);
+        policy.set_bf16_unet(true);
+        assert!(policy.bf16_unet());
+        let b = predict(&mut policy);
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(
+            worst > 0.0 && worst < 0.05,
+            "bf16 moved an action by {worst} m"
         );
     }
 

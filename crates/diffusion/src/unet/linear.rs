@@ -5,6 +5,10 @@
 //! streams each weight row once and forms four dot products per pass (16-lane accumulators,
 //! parallel over output channels); for many rows faer's GEMM. Both sum in an order that does
 //! not depend on the thread count.
+//!
+//! A weight matrix may also carry a bfloat16 copy ([`Weights::add_bf16`]): the skinny path
+//! then streams half the bytes, widening each weight to f32 exactly (its 16 bits become the
+//! upper half of an f32) before the same f32 multiply-adds; activations and sums stay f32.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
@@ -20,10 +24,71 @@ const SKINNY_ROWS_PER_TASK: usize = 32;
 /// Products with fewer multiply-adds than this run on one thread.
 const PAR_MIN_FLOPS: usize = 128 * 128 * 128;
 
+/// A weight element as the skinny kernel reads it: an f32, or a bfloat16 held as its 16 bits.
+pub(crate) trait Elem: Copy + Send + Sync {
+    /// The value as an f32 (exact for both).
+    fn get(self) -> f32;
+}
+
+impl Elem for f32 {
+    #[inline(always)]
+    fn get(self) -> f32 {
+        self
+    }
+}
+
+impl Elem for u16 {
+    #[inline(always)]
+    fn get(self) -> f32 {
+        f32::from_bits(u32::from(self) << 16)
+    }
+}
+
+/// `v` rounded to the nearest bfloat16 (ties to even; NaN stays NaN), as its 16 bits.
+pub(crate) fn to_bf16(v: f32) -> u16 {
+    let b = v.to_bits();
+    if v.is_nan() {
+        return ((b >> 16) | 0x0040) as u16;
+    }
+    let round = 0x7fff + ((b >> 16) & 1);
+    (b.wrapping_add(round) >> 16) as u16
+}
+
+/// A weight matrix `[m, k]` (row-major) of the packed U-Net: f32, and optionally a bfloat16
+/// copy that the skinny (few-row, batch-1) path streams instead. Products of many rows always
+/// use the f32 weights.
+#[derive(Clone, Debug)]
+pub(crate) struct Weights {
+    pub(crate) f32: Vec<f32>,
+    bf16: Option<Vec<u16>>,
+}
+
+impl Weights {
+    pub(crate) fn new(f32: Vec<f32>) -> Weights {
+        Weights { f32, bf16: None }
+    }
+
+    /// Adds the bfloat16 copy (each weight rounded to nearest, ties to even).
+    pub(crate) fn add_bf16(&mut self) {
+        self.bf16 = Some(self.f32.iter().map(|&v| to_bf16(v)).collect());
+    }
+
+    /// Whether the skinny path streams bfloat16 weights.
+    pub(crate) fn has_bf16(&self) -> bool {
+        self.bf16.is_some()
+    }
+}
+
 /// Dot products of one weight row with four input rows, 16 lanes at a time (fixed-size chunks
 /// so the lanes compile to vector registers).
 #[inline(always)]
-fn dots4<const FMA: bool>(w: &[f32], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f32]) -> [f32; 4] {
+fn dots4<const FMA: bool, W: Elem>(
+    w: &[W],
+    x0: &[f32],
+    x1: &[f32],
+    x2: &[f32],
+    x3: &[f32],
+) -> [f32; 4] {
     let (wc, wt) = w.as_chunks::<LANES>();
     let (c0, t0) = x0.as_chunks::<LANES>();
     let (c1, t1) = x1.as_chunks::<LANES>();
@@ -35,16 +100,17 @@ fn dots4<const FMA: bool>(w: &[f32], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f
     let mut a3 = [0.0f32; LANES];
     for ((((wv, v0), v1), v2), v3) in wc.iter().zip(c0).zip(c1).zip(c2).zip(c3) {
         for l in 0..LANES {
-            a0[l] = madd::<FMA>(wv[l], v0[l], a0[l]);
-            a1[l] = madd::<FMA>(wv[l], v1[l], a1[l]);
-            a2[l] = madd::<FMA>(wv[l], v2[l], a2[l]);
-            a3[l] = madd::<FMA>(wv[l], v3[l], a3[l]);
+            let w = wv[l].get();
+            a0[l] = madd::<FMA>(w, v0[l], a0[l]);
+            a1[l] = madd::<FMA>(w, v1[l], a1[l]);
+            a2[l] = madd::<FMA>(w, v2[l], a2[l]);
+            a3[l] = madd::<FMA>(w, v3[l], a3[l]);
         }
     }
     let tail = |t: &[f32]| {
         wt.iter()
             .zip(t)
-            .fold(0.0f32, |acc, (&a, &b)| madd::<FMA>(a, b, acc))
+            .fold(0.0f32, |acc, (&a, &b)| madd::<FMA>(a.get(), b, acc))
     };
     [
         reduce(&a0) + tail(t0),
@@ -57,28 +123,28 @@ fn dots4<const FMA: bool>(w: &[f32], x0: &[f32], x1: &[f32], x2: &[f32], x3: &[f
 /// The dot product of one weight row with one input row (same lane structure as [`dots4`], so
 /// a row gets the same result whichever kernel computed it).
 #[inline(always)]
-fn dot1<const FMA: bool>(w: &[f32], x: &[f32]) -> f32 {
+fn dot1<const FMA: bool, W: Elem>(w: &[W], x: &[f32]) -> f32 {
     let (wc, wt) = w.as_chunks::<LANES>();
     let (xc, xt) = x.as_chunks::<LANES>();
     let mut a = [0.0f32; LANES];
     for (wv, v) in wc.iter().zip(xc) {
         for l in 0..LANES {
-            a[l] = madd::<FMA>(wv[l], v[l], a[l]);
+            a[l] = madd::<FMA>(wv[l].get(), v[l], a[l]);
         }
     }
     reduce(&a)
         + wt.iter()
             .zip(xt)
-            .fold(0.0f32, |acc, (&p, &q)| madd::<FMA>(p, q, acc))
+            .fold(0.0f32, |acc, (&p, &q)| madd::<FMA>(p.get(), q, acc))
 }
 
 /// `out[j] = w · x_j` for the `rows` input rows of `x` (`[rows, k]`).
 #[inline(always)]
-fn dots_row<const FMA: bool>(w: &[f32], x: &[f32], k: usize, out: &mut [f32]) {
+fn dots_row<const FMA: bool, W: Elem>(w: &[W], x: &[f32], k: usize, out: &mut [f32]) {
     let rows = out.len();
     let mut j = 0;
     while j + 4 <= rows {
-        let r = dots4::<FMA>(
+        let r = dots4::<FMA, W>(
             w,
             &x[j * k..(j + 1) * k],
             &x[(j + 1) * k..(j + 2) * k],
@@ -89,7 +155,7 @@ fn dots_row<const FMA: bool>(w: &[f32], x: &[f32], k: usize, out: &mut [f32]) {
         j += 4;
     }
     while j < rows {
-        out[j] = dot1::<FMA>(w, &x[j * k..(j + 1) * k]);
+        out[j] = dot1::<FMA, W>(w, &x[j * k..(j + 1) * k]);
         j += 1;
     }
 }
@@ -98,7 +164,7 @@ fn dots_row<const FMA: bool>(w: &[f32], x: &[f32], k: usize, out: &mut [f32]) {
 /// accumulated exactly as [`dots4`] does (so every output is bit-identical to it). Two
 /// streams keep more loads in flight, and each input chunk is used twice.
 #[inline(always)]
-fn dots2x4<const FMA: bool>(wa: &[f32], wb: &[f32], x: [&[f32]; 4]) -> [[f32; 4]; 2] {
+fn dots2x4<const FMA: bool, W: Elem>(wa: &[W], wb: &[W], x: [&[f32]; 4]) -> [[f32; 4]; 2] {
     let (ca, ta) = wa.as_chunks::<LANES>();
     let (cb, tb) = wb.as_chunks::<LANES>();
     let (c0, t0) = x[0].as_chunks::<LANES>();
@@ -108,14 +174,15 @@ fn dots2x4<const FMA: bool>(wa: &[f32], wb: &[f32], x: [&[f32]; 4]) -> [[f32; 4]
     let mut acc = [[[0.0f32; LANES]; 4]; 2];
     for (((((va, vb), v0), v1), v2), v3) in ca.iter().zip(cb).zip(c0).zip(c1).zip(c2).zip(c3) {
         for l in 0..LANES {
-            acc[0][0][l] = madd::<FMA>(va[l], v0[l], acc[0][0][l]);
-            acc[0][1][l] = madd::<FMA>(va[l], v1[l], acc[0][1][l]);
-            acc[0][2][l] = madd::<FMA>(va[l], v2[l], acc[0][2][l]);
-            acc[0][3][l] = madd::<FMA>(va[l], v3[l], acc[0][3][l]);
-            acc[1][0][l] = madd::<FMA>(vb[l], v0[l], acc[1][0][l]);
-            acc[1][1][l] = madd::<FMA>(vb[l], v1[l], acc[1][1][l]);
-            acc[1][2][l] = madd::<FMA>(vb[l], v2[l], acc[1][2][l]);
-            acc[1][3][l] = madd::<FMA>(vb[l], v3[l], acc[1][3][l]);
+            let (a, b) = (va[l].get(), vb[l].get());
+            acc[0][0][l] = madd::<FMA>(a, v0[l], acc[0][0][l]);
+            acc[0][1][l] = madd::<FMA>(a, v1[l], acc[0][1][l]);
+            acc[0][2][l] = madd::<FMA>(a, v2[l], acc[0][2][l]);
+            acc[0][3][l] = madd::<FMA>(a, v3[l], acc[0][3][l]);
+            acc[1][0][l] = madd::<FMA>(b, v0[l], acc[1][0][l]);
+            acc[1][1][l] = madd::<FMA>(b, v1[l], acc[1][1][l]);
+            acc[1][2][l] = madd::<FMA>(b, v2[l], acc[1][2][l]);
+            acc[1][3][l] = madd::<FMA>(b, v3[l], acc[1][3][l]);
         }
     }
     let tails = [t0, t1, t2, t3];
@@ -125,7 +192,7 @@ fn dots2x4<const FMA: bool>(wa: &[f32], wb: &[f32], x: [&[f32]; 4]) -> [[f32; 4]
             let tail = wt
                 .iter()
                 .zip(tails[c])
-                .fold(0.0f32, |a, (&p, &q)| madd::<FMA>(p, q, a));
+                .fold(0.0f32, |a, (&p, &q)| madd::<FMA>(p.get(), q, a));
             out[r][c] = reduce(&acc[r][c]) + tail;
         }
     }
@@ -134,7 +201,13 @@ fn dots2x4<const FMA: bool>(wa: &[f32], wb: &[f32], x: [&[f32]; 4]) -> [[f32; 4]
 
 /// The skinny kernel over a block of weight rows: `out_t[r][j] = w_r · x_j`.
 #[inline(always)]
-fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) {
+fn skinny_block<const FMA: bool, W: Elem>(
+    w: &[W],
+    x: &[f32],
+    k: usize,
+    rows: usize,
+    out_t: &mut [f32],
+) {
     let mut w_pairs = w.chunks_exact(2 * k);
     let mut out_pairs = out_t.chunks_exact_mut(2 * rows);
     for (w_pair, out_pair) in (&mut w_pairs).zip(&mut out_pairs) {
@@ -148,14 +221,14 @@ fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, ou
                 &x[(j + 2) * k..(j + 3) * k],
                 &x[(j + 3) * k..(j + 4) * k],
             ];
-            let r = dots2x4::<FMA>(wa, wb, cols);
+            let r = dots2x4::<FMA, W>(wa, wb, cols);
             oa[j..j + 4].copy_from_slice(&r[0]);
             ob[j..j + 4].copy_from_slice(&r[1]);
             j += 4;
         }
         for jj in j..rows {
-            oa[jj] = dot1::<FMA>(wa, &x[jj * k..(jj + 1) * k]);
-            ob[jj] = dot1::<FMA>(wb, &x[jj * k..(jj + 1) * k]);
+            oa[jj] = dot1::<FMA, W>(wa, &x[jj * k..(jj + 1) * k]);
+            ob[jj] = dot1::<FMA, W>(wb, &x[jj * k..(jj + 1) * k]);
         }
     }
     for (w_row, out_row) in w_pairs
@@ -163,18 +236,51 @@ fn skinny_block<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, ou
         .chunks_exact(k)
         .zip(out_pairs.into_remainder().chunks_exact_mut(rows))
     {
-        dots_row::<FMA>(w_row, x, k, out_row);
+        dots_row::<FMA, W>(w_row, x, k, out_row);
     }
 }
 
-dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block);
+#[inline(always)]
+fn skinny_block_f32<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, out: &mut [f32]) {
+    skinny_block::<FMA, f32>(w, x, k, rows, out)
+}
+
+#[inline(always)]
+fn skinny_block_bf16<const FMA: bool>(
+    w: &[u16],
+    x: &[f32],
+    k: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    skinny_block::<FMA, u16>(w, x, k, rows, out)
+}
+
+dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block_f32);
+dispatch!(fn skinny_block_bf16_dispatch(w: &[u16], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block_bf16);
+
+/// The skinny kernel on weight rows `o0..o1` of `w` (bfloat16 where it has them).
+fn skinny_rows(
+    w: &Weights,
+    o0: usize,
+    o1: usize,
+    x: &[f32],
+    k: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    match &w.bf16 {
+        Some(w16) => skinny_block_bf16_dispatch(&w16[o0 * k..o1 * k], x, k, rows, out),
+        None => skinny_block_dispatch(&w.f32[o0 * k..o1 * k], x, k, rows, out),
+    }
+}
 
 /// [`linear_rows`] with a bias into a fresh, densely packed `[rows, m]` buffer.
 pub(crate) fn dense_rows(
     x: &[f32],
     rows: usize,
     k: usize,
-    w: &[f32],
+    w: &Weights,
     m: usize,
     bias: &[f32],
 ) -> Vec<f32> {
@@ -185,19 +291,21 @@ pub(crate) fn dense_rows(
 
 /// `out[r·ldo + o] = Σ_i x[r·k + i] · w[o·k + i] + bias[o]` for `r < rows`, `o < m`: a Linear
 /// layer (or an im2col convolution) on `rows` input rows of width `k`, weights `[m, k]`
-/// row-major, written with output row stride `ldo ≥ m`.
+/// row-major (their bfloat16 copy on the skinny path, if they have one), written with output
+/// row stride `ldo ≥ m`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn linear_rows(
     x: &[f32],
     rows: usize,
     k: usize,
-    w: &[f32],
+    w: &Weights,
     m: usize,
     bias: Option<&[f32]>,
     out: &mut [f32],
     ldo: usize,
 ) {
-    debug_assert!(x.len() >= rows * k && w.len() >= m * k && ldo >= m);
+    debug_assert!(x.len() >= rows * k && w.f32.len() >= m * k && ldo >= m);
+    debug_assert!(w.bf16.as_ref().is_none_or(|b| b.len() == w.f32.len()));
     debug_assert!(rows == 0 || out.len() >= (rows - 1) * ldo + m);
     if rows == 0 || m == 0 {
         return;
@@ -205,7 +313,6 @@ pub(crate) fn linear_rows(
     if rows <= SKINNY_MAX_ROWS {
         let mut out_t = vec![0.0f32; m * rows];
         let x = &x[..rows * k];
-        let w = &w[..m * k];
         // Split from 64 K multiply-adds (≈ 1 µs of one core): on the spinning helpers a split
         // costs less than that. Measured (`poco bench`, configs/cpu, interleaved): splitting
         // only from 256 K made U-Net steps 0–18 % slower, only from 1 M another 20–30 %.
@@ -218,11 +325,11 @@ pub(crate) fn linear_rows(
                 &|t, o| {
                     let o0 = t * SKINNY_ROWS_PER_TASK;
                     let o1 = o0 + o.len() / rows;
-                    skinny_block_dispatch(&w[o0 * k..o1 * k], x, k, rows, o);
+                    skinny_rows(w, o0, o1, x, k, rows, o);
                 },
             );
         } else {
-            skinny_block_dispatch(w, x, k, rows, &mut out_t);
+            skinny_rows(w, 0, m, x, k, rows, &mut out_t);
         }
         for r in 0..rows {
             let dst = &mut out[r * ldo..r * ldo + m];
@@ -237,7 +344,7 @@ pub(crate) fn linear_rows(
             Par::rayon(0)
         };
         let lhs = MatRef::from_row_major_slice(&x[..rows * k], rows, k);
-        let rhs = MatRef::from_row_major_slice(&w[..m * k], m, k).transpose();
+        let rhs = MatRef::from_row_major_slice(&w.f32[..m * k], m, k).transpose();
         let len = (rows - 1) * ldo + m;
         // faer 0.24.4's `MatMut::from_row_major_slice_with_stride_mut` builds a column-major
         // view (strides 1 and row_stride swapped); the transposed column-major view is right.
@@ -294,7 +401,16 @@ mod tests {
             let w = values(m * k, 2);
             let bias = values(m, 3);
             let mut out = vec![0.0; rows * m];
-            linear_rows(&x, rows, k, &w, m, Some(&bias), &mut out, m);
+            linear_rows(
+                &x,
+                rows,
+                k,
+                &Weights::new(w.clone()),
+                m,
+                Some(&bias),
+                &mut out,
+                m,
+            );
             let mut expected = naive(&x, rows, k, &w, m);
             for r in 0..rows {
                 for o in 0..m {
@@ -316,7 +432,7 @@ mod tests {
         // helpers must not change a single output.
         for &(rows, k, m) in &[(4, 1280, 256), (16, 640, 128), (9, 1000, 70)] {
             let x = values(rows * k, 6);
-            let w = values(m * k, 7);
+            let w = Weights::new(values(m * k, 7));
             let bias = values(m, 8);
             let mut split = vec![0.0; rows * m];
             linear_rows(&x, rows, k, &w, m, Some(&bias), &mut split, m);
@@ -337,13 +453,74 @@ mod tests {
     }
 
     #[test]
+    fn bf16_rounds_to_nearest_even_and_widens_exactly() {
+        // 1 + 2⁻⁸ lies halfway between 1.0 (0x3F80) and 1 + 2⁻⁷ (0x3F81): even, 0x3F80;
+        // 1 + 3·2⁻⁸ halfway between 0x3F81 and 0x3F82: even, 0x3F82; just above a half rounds up.
+        for (v, bits) in [
+            (1.0f32, 0x3f80u16),
+            (1.003_906_25, 0x3f80),
+            (1.011_718_75, 0x3f82),
+            (f32::from_bits(0x3f80_8001), 0x3f81),
+            (-2.0, 0xc000),
+            (0.0, 0x0000),
+            (f32::INFINITY, 0x7f80),
+        ] {
+            assert_eq!(to_bf16(v), bits, "{v}");
+        }
+        assert!(to_bf16(f32::NAN).get().is_nan());
+        assert_eq!(0x3f82u16.get(), 1.015_625);
+        // Every weight within 2⁻⁸ (relative: half an ulp of 8 significant bits) of its f32 value.
+        for v in values(1000, 9) {
+            let r = to_bf16(v).get();
+            assert!((r - v).abs() <= v.abs() / 256.0, "{v} → {r}");
+        }
+    }
+
+    #[test]
+    fn bf16_skinny_path_splits_over_the_helpers_with_the_one_thread_bits() {
+        let (rows, k, m) = (4, 1280, 256);
+        let x = values(rows * k, 10);
+        let mut w = Weights::new(values(m * k, 11));
+        w.add_bf16();
+        let mut split = vec![0.0; rows * m];
+        linear_rows(&x, rows, k, &w, m, None, &mut split, m);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let mut one = vec![0.0; rows * m];
+        pool.install(|| linear_rows(&x, rows, k, &w, m, None, &mut one, m));
+        assert!(
+            split
+                .iter()
+                .zip(&one)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        // And it is the product with the rounded weights.
+        let rounded: Vec<f32> = w.f32.iter().map(|&v| to_bf16(v).get()).collect();
+        let expected = naive(&x, rows, k, &rounded, m);
+        for (a, b) in one.iter().zip(&expected) {
+            assert!((a - b).abs() < 1e-5 * (k as f32).sqrt(), "{a} vs {b}");
+        }
+    }
+
+    #[test]
     fn strided_output_leaves_the_gaps_alone_on_both_paths() {
         for rows in [3, 40] {
             let (k, m) = (8, 4);
             let x = values(rows * k, 4);
             let w = values(m * k, 5);
             let mut out = vec![7.0; rows * 2 * m];
-            linear_rows(&x, rows, k, &w, m, None, &mut out, 2 * m);
+            linear_rows(
+                &x,
+                rows,
+                k,
+                &Weights::new(w.clone()),
+                m,
+                None,
+                &mut out,
+                2 * m,
+            );
             let expected = naive(&x, rows, k, &w, m);
             for r in 0..rows {
                 for o in 0..m {

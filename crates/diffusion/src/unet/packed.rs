@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use crate::error::{DiffusionError, Result, check_finite};
 use crate::unet::config::{FilmMode, UnetConfig};
 use crate::unet::kernels::{im2col, sinusoidal_embedding};
-use crate::unet::linear::{dense_rows, linear_rows};
+use crate::unet::linear::{Weights, dense_rows, linear_rows};
 use crate::unet::norm::{FilmView, group_norm_mish_film};
 use crate::unet::simd::mish_in_place;
 
@@ -86,7 +86,7 @@ impl WeightSource for NamedWeights {
 struct Dense {
     inputs: usize,
     outputs: usize,
-    weight: Vec<f32>,
+    weight: Weights,
     bias: Vec<f32>,
 }
 
@@ -100,7 +100,7 @@ impl Dense {
         Ok(Self {
             inputs,
             outputs,
-            weight: source.fetch(&format!("{prefix}.weight"), &[outputs, inputs])?,
+            weight: Weights::new(source.fetch(&format!("{prefix}.weight"), &[outputs, inputs])?),
             bias: source.fetch(&format!("{prefix}.bias"), &[outputs])?,
         })
     }
@@ -119,7 +119,7 @@ struct Conv {
     kernel: usize,
     stride: usize,
     pad: usize,
-    weight: Vec<f32>,
+    weight: Weights,
     bias: Vec<f32>,
 }
 
@@ -150,7 +150,7 @@ impl Conv {
             kernel,
             stride,
             pad,
-            weight,
+            weight: Weights::new(weight),
             bias: source.fetch(&format!("{prefix}.bias"), &[outputs])?,
         })
     }
@@ -268,8 +268,8 @@ struct ResidualBlock {
 #[derive(Clone, Debug)]
 struct Upsample {
     channels: usize,
-    even: Vec<f32>,
-    odd: Vec<f32>,
+    even: Weights,
+    odd: Weights,
     bias: Vec<f32>,
 }
 
@@ -290,8 +290,8 @@ impl Upsample {
         }
         Ok(Self {
             channels,
-            even,
-            odd,
+            even: Weights::new(even),
+            odd: Weights::new(odd),
             bias: source.fetch(&format!("{prefix}.bias"), &[c])?,
         })
     }
@@ -371,7 +371,7 @@ impl PackedUnet {
             let (i, o) = (spec.in_channels, spec.out_channels);
             let width = config.film_width(o);
             let projection = Dense::load(source, &format!("{p}.cond_encoder.1"), cond_dim, width)?;
-            film_weight.extend_from_slice(&projection.weight);
+            film_weight.extend_from_slice(&projection.weight.f32);
             film_bias.extend_from_slice(&projection.bias);
             let (film_scale, film_shift) = match config.film {
                 FilmMode::ScaleBias => (Some(film_rows), film_rows + o),
@@ -427,7 +427,7 @@ impl PackedUnet {
             film: Dense {
                 inputs: cond_dim,
                 outputs: film_rows,
-                weight: film_weight,
+                weight: Weights::new(film_weight),
                 bias: film_bias,
             },
             blocks,
@@ -441,6 +441,49 @@ impl PackedUnet {
     /// The configuration.
     pub fn config(&self) -> &UnetConfig {
         &self.config
+    }
+
+    /// The same U-Net streaming bfloat16 weights on its batch-1 (few-row) products: every
+    /// weight matrix gets a copy rounded to the nearest bfloat16 (8 significant bits), which
+    /// those products read instead of the f32 weights, widening each weight to f32 exactly
+    /// before the same f32 multiply-adds. Half the bytes per step for a weight-bound batch-1
+    /// U-Net; the outputs differ from the f32 path by the weights' rounding (relative error per
+    /// weight ≤ 2⁻⁸; measured in docs/benchmarks.md). Biases, GroupNorm and activations stay
+    /// f32, and products of more than 16 rows (batches) keep the f32 weights.
+    pub fn with_bf16_weights(mut self) -> Self {
+        for w in self.weights_mut() {
+            w.add_bf16();
+        }
+        self
+    }
+
+    /// Whether [`with_bf16_weights`](Self::with_bf16_weights) was applied.
+    pub fn bf16_weights(&self) -> bool {
+        self.step_hidden.weight.has_bf16()
+    }
+
+    /// Every weight matrix, for [`with_bf16_weights`](Self::with_bf16_weights).
+    fn weights_mut(&mut self) -> Vec<&mut Weights> {
+        let mut out = vec![
+            &mut self.step_hidden.weight,
+            &mut self.step_out.weight,
+            &mut self.film.weight,
+            &mut self.final_block.conv.weight,
+            &mut self.final_conv.weight,
+        ];
+        for b in &mut self.blocks {
+            out.push(&mut b.first.conv.weight);
+            out.push(&mut b.second.conv.weight);
+            if let Some(r) = &mut b.residual {
+                out.push(&mut r.weight);
+            }
+        }
+        out.extend(self.downsamples.iter_mut().map(|d| &mut d.weight));
+        for u in &mut self.upsamples {
+            out.push(&mut u.even);
+            out.push(&mut u.odd);
+        }
+        out
     }
 
     /// The noisy chunks `sample` (`[batch, horizon, Da]`, row-major), one diffusion time per

@@ -431,6 +431,7 @@ impl Grid<'_> {
                     action_steps: None,
                     temporal_ensemble: None,
                     spacing: None,
+                    bf16_unet: false,
                     write: true,
                     progress: self.options.progress,
                 })?;

@@ -10,7 +10,7 @@ mod image_encoder;
 use std::time::Instant;
 
 use poco_data::{ACTION_DIM, Action, Observation};
-use poco_diffusion::unet::ConditionalUnet1D;
+use poco_diffusion::unet::{ConditionalUnet1D, PackedUnet};
 use poco_diffusion::{
     ActionGenerator, ChunkShape, Denoiser, DenoiserPair, GeneratorConfig, TimestepSpacing,
 };
@@ -49,11 +49,20 @@ impl UnetDenoiser {
         }
     }
 
-    fn pack(&self) -> Result<Box<dyn Denoiser>> {
+    /// The packed inference U-Net(s), streaming bfloat16 weights at batch 1 if `bf16`.
+    fn pack(&self, bf16: bool) -> Result<Box<dyn Denoiser>> {
+        let pack = |u: &ConditionalUnet1D| -> Result<PackedUnet> {
+            let packed = u.pack()?;
+            Ok(if bf16 {
+                packed.with_bf16_weights()
+            } else {
+                packed
+            })
+        };
         Ok(match self {
-            UnetDenoiser::One(u) => Box::new(u.pack()?),
+            UnetDenoiser::One(u) => Box::new(pack(u)?),
             UnetDenoiser::Two(p) => {
-                Box::new(DenoiserPair::new(p.first().pack()?, p.second().pack()?)?)
+                Box::new(DenoiserPair::new(pack(p.first())?, pack(p.second())?)?)
             }
         })
     }
@@ -113,6 +122,7 @@ pub struct Policy {
     spec: InputSpec,
     pose: Option<PoseFrontEnd>,
     packed: Option<Box<dyn Denoiser>>,
+    bf16_unet: bool,
 }
 
 impl Policy {
@@ -181,6 +191,7 @@ impl Policy {
             spec,
             pose,
             packed: None,
+            bf16_unet: false,
         })
     }
 
@@ -332,8 +343,24 @@ impl Policy {
     /// Packs the current weights into the inference U-Net (call after the weights change;
     /// [`Policy::predict`] packs on first use otherwise).
     pub fn prepare_inference(&mut self) -> Result<()> {
-        self.packed = Some(self.denoiser.pack()?);
+        self.packed = Some(self.denoiser.pack(self.bf16_unet)?);
         Ok(())
+    }
+
+    /// Whether [`Policy::predict`]'s U-Net streams bfloat16 weights
+    /// ([`PackedUnet::with_bf16_weights`]: each weight rounded to 8 significant bits, f32
+    /// arithmetic; faster at batch 1, outputs within the weights' rounding of the f32 path).
+    /// Off by default; training never uses it. Repacks on the next prediction when changed.
+    pub fn set_bf16_unet(&mut self, on: bool) {
+        if on != self.bf16_unet {
+            self.bf16_unet = on;
+            self.packed = None;
+        }
+    }
+
+    /// Whether the inference U-Net streams bfloat16 weights ([`Policy::set_bf16_unet`]).
+    pub fn bf16_unet(&self) -> bool {
+        self.bf16_unet
     }
 
     /// Drops the packed inference copy (the weights changed).
