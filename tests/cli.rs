@@ -174,6 +174,22 @@ fn an_unknown_timestep_spacing_is_refused_with_the_choices() {
     );
 }
 
+#[test]
+fn an_unknown_unet_weight_type_is_refused_with_the_choices() {
+    for command in ["eval", "bench"] {
+        let mut args = vec![command];
+        if command == "eval" {
+            args.extend(["--run", "models/dp3-plug-insert"]);
+        }
+        args.extend(["--unet-weights", "fp8"]);
+        let stderr = refused(&args);
+        assert!(
+            stderr.contains("fp8") && stderr.contains("f32") && stderr.contains("bf16"),
+            "{command}: {stderr}"
+        );
+    }
+}
+
 /// The frames of a GIF file: its image descriptors, counted by walking the block structure.
 fn gif_frames(bytes: &[u8]) -> usize {
     assert_eq!(&bytes[..6], b"GIF89a");

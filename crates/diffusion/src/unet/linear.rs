@@ -458,8 +458,8 @@ mod tests {
         // 1 + 3·2⁻⁸ halfway between 0x3F81 and 0x3F82: even, 0x3F82; just above a half rounds up.
         for (v, bits) in [
             (1.0f32, 0x3f80u16),
-            (1.003_906_25, 0x3f80),
-            (1.011_718_75, 0x3f82),
+            (1.0 + 1.0 / 256.0, 0x3f80),
+            (1.0 + 3.0 / 256.0, 0x3f82),
             (f32::from_bits(0x3f80_8001), 0x3f81),
             (-2.0, 0xc000),
             (0.0, 0x0000),
