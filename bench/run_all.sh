@@ -61,4 +61,15 @@ done
 # The ResNet-18 trunk's non-convolution ops beside PyTorch.
 run norm-probe env RAYON_NUM_THREADS=1 cargo run --release -q -p poco-tensor --example norm_probe
 run norm-probe-torch "$PYTHON" bench/torch_norm_probe.py --threads 1
+# Issue 16's conv2d trunk measurement, alternating poco / PyTorch (session 17; its raw files
+# and trunk_summary.jsonl under $OUT/trunk).
+run trunk-rounds env N=3 OUT="$OUT/trunk" PY="$PYTHON" bash bench/trunk_rounds.sh
+# The DP3 encoder's per-point layers at training batch sizes beside PyTorch (session 17).
+for t in 1 2; do
+  run "per-point-t$t" env RAYON_NUM_THREADS=$t cargo run --release -q -p poco-tensor --example per_point_probe -- 10 $((64 * t))
+  run "per-point-torch-t$t" "$PYTHON" bench/torch_per_point_probe.py 10 $((64 * t)) --threads $t
+done
+# Whole policies with bfloat16 U-Net weights (session 17).
+run policy-bf16 cargo run --release -q -- bench --config configs/cpu/pocodp3.toml \
+  --config configs/cpu/dp3.toml --repeat 50 --unet-weights bf16
 echo "all parts in $OUT"
