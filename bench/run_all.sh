@@ -18,6 +18,10 @@ lscpu | grep -E "Model name|^CPU\(s\)|Flags" | sed 's/Flags:.*\(avx512f\).*/Flag
 run tensor cargo bench -p poco-tensor --bench tensor -- --quick
 run tensor-torch "$PYTHON" bench/torch_tensor.py
 run tensor-numpy env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "$PYTHON" bench/torch_tensor.py --numpy-gemm
+# GEMM through Tensor::matmul beside numpy/OpenBLAS on two threads (the summary's GEMM row).
+run gemm-probe cargo run --release -q -p poco-tensor --example gemm_probe -- 10
+run gemm-numpy-t2 env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OPENBLAS_NUM_THREADS=2 \
+  "$PYTHON" bench/torch_tensor.py --numpy-gemm --reps 10
 # The ResNet-18 trunk in training (docs/benchmarks.md "conv2d: direct kernels"): poco, poco on
 # im2col only, PyTorch, at the tactile trunk of w/o PoseEst and the pose estimator's, 1 and 2 threads.
 for args in "256 64 16 5" "32 84 64 5"; do
