@@ -434,22 +434,33 @@ mod tests {
             let x = values(rows * k, 6);
             let w = Weights::new(values(m * k, 7));
             let bias = values(m, 8);
-            let mut split = vec![0.0; rows * m];
-            linear_rows(&x, rows, k, &w, m, Some(&bias), &mut split, m);
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .build()
-                .unwrap();
-            let mut one = vec![0.0; rows * m];
-            pool.install(|| linear_rows(&x, rows, k, &w, m, Some(&bias), &mut one, m));
-            assert!(
-                split
-                    .iter()
-                    .zip(&one)
-                    .all(|(a, b)| a.to_bits() == b.to_bits()),
-                "{rows}×{k}×{m}"
-            );
+            let (split, one) = split_and_one_thread(&x, rows, k, &w, m, Some(&bias));
+            assert!(same_bits(&split, &one), "{rows}×{k}×{m}");
         }
+    }
+
+    /// `linear_rows` on this pool (split over the helpers) and on a one-thread pool.
+    fn split_and_one_thread(
+        x: &[f32],
+        rows: usize,
+        k: usize,
+        w: &Weights,
+        m: usize,
+        bias: Option<&[f32]>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let mut split = vec![0.0; rows * m];
+        linear_rows(x, rows, k, w, m, bias, &mut split, m);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let mut one = vec![0.0; rows * m];
+        pool.install(|| linear_rows(x, rows, k, w, m, bias, &mut one, m));
+        (split, one)
+    }
+
+    fn same_bits(a: &[f32], b: &[f32]) -> bool {
+        a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits())
     }
 
     #[test]
@@ -482,20 +493,8 @@ mod tests {
         let x = values(rows * k, 10);
         let mut w = Weights::new(values(m * k, 11));
         w.add_bf16();
-        let mut split = vec![0.0; rows * m];
-        linear_rows(&x, rows, k, &w, m, None, &mut split, m);
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
-        let mut one = vec![0.0; rows * m];
-        pool.install(|| linear_rows(&x, rows, k, &w, m, None, &mut one, m));
-        assert!(
-            split
-                .iter()
-                .zip(&one)
-                .all(|(a, b)| a.to_bits() == b.to_bits())
-        );
+        let (split, one) = split_and_one_thread(&x, rows, k, &w, m, None);
+        assert!(same_bits(&split, &one));
         // And it is the product with the rounded weights.
         let rounded: Vec<f32> = w.f32.iter().map(|&v| to_bf16(v).get()).collect();
         let expected = naive(&x, rows, k, &rounded, m);

@@ -159,7 +159,6 @@ impl Positions {
 /// The forward kernel's taps: `(x offset, weight offset)` of every `(c, i, j)` that `keep`
 /// admits, in that order; `x offset = c·plane + i·row + j` in the padded planes, `weight
 /// offset = ((c·k + i)·k + j)·o` in the `[c·k·k, o]` weight.
-#[allow(clippy::too_many_arguments)]
 fn fwd_taps(
     c: usize,
     k: usize,
@@ -228,15 +227,10 @@ fn fwd_dispatch(
     out: &mut [f32],
 ) {
     // Every load and store below stays inside the slices (checked here once).
-    let max = |v: &mut dyn Iterator<Item = usize>| v.max().unwrap_or(0);
-    let (max_xo, max_wo) = (
-        max(&mut taps.iter().map(|t| t.0)),
-        max(&mut taps.iter().map(|t| t.1)),
-    );
-    let (max_qx, max_qo) = (
-        max(&mut pos.x.iter().copied()),
-        max(&mut pos.out.iter().copied()),
-    );
+    let max_xo = taps.iter().map(|t| t.0).max().unwrap_or(0);
+    let max_wo = taps.iter().map(|t| t.1).max().unwrap_or(0);
+    let max_qx = pos.x.iter().copied().max().unwrap_or(0);
+    let max_qo = pos.out.iter().copied().max().unwrap_or(0);
     assert!(x.len() >= max_qx + max_xo + LANES && wp.len() >= max_wo + o);
     assert!(max_qo + LANES <= pos.stride && out.len() >= o * pos.stride);
     assert!(o.is_multiple_of(OB) && pos.x.len() == pos.out.len());
@@ -372,12 +366,14 @@ impl Images<'_> {
     }
 }
 
-/// A stride-1 convolution of one padded image `xp` through `taps` with packed weights `wp`
-/// `[c·k·k, o]` into `y` `[o, ho, wo]` (plus `bias`).
+/// A stride-1 convolution of one padded image `xp` (rows of `row` floats) at the positions
+/// `pos` through `taps` with packed weights `wp` `[c·k·k, o]` into `y` `[o, ho, wo]` (plus
+/// `bias`).
 #[allow(clippy::too_many_arguments)]
 fn conv_image(
     xp: &[f32],
     row: usize,
+    pos: &Positions,
     ho: usize,
     wo: usize,
     taps: &[(usize, usize)],
@@ -386,9 +382,8 @@ fn conv_image(
     bias: Option<&[f32]>,
     y: &mut [f32],
 ) {
-    let pos = Positions::new(ho, wo, row);
     if pos.exact {
-        fwd_dispatch(xp, taps, wp, o, &pos, y);
+        fwd_dispatch(xp, taps, wp, o, pos, y);
         if let Some(b) = bias {
             for (plane, &v) in y.chunks_exact_mut(ho * wo).zip(b) {
                 for d in plane {
@@ -399,7 +394,7 @@ fn conv_image(
         return;
     }
     let mut ext = vec![0.0f32; o * pos.stride];
-    fwd_dispatch(xp, taps, wp, o, &pos, &mut ext);
+    fwd_dispatch(xp, taps, wp, o, pos, &mut ext);
     for oc in 0..o {
         let v = bias.map_or(0.0, |b| b[oc]);
         for oh in 0..ho {
@@ -429,9 +424,13 @@ fn conv_batch(
 ) -> Vec<f32> {
     let img_out = o * ho * wo;
     let (row, _) = images.dims();
+    // The same positions for every image: built once per batch.
+    let pos = Positions::new(ho, wo, row);
     let mut y = vec![0.0f32; b * img_out];
     let run = |bi: usize, yi: &mut [f32]| {
-        images.with_image(bi, |xp| conv_image(xp, row, ho, wo, taps, wp, o, bias, yi))
+        images.with_image(bi, |xp| {
+            conv_image(xp, row, &pos, ho, wo, taps, wp, o, bias, yi)
+        })
     };
     if b > 1 && rayon::current_num_threads() > 1 && b * img_out * c * k * k >= 1 << 21 {
         // On the spinning helpers: a batch of a few images (inference) is a chain of short
