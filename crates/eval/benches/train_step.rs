@@ -124,6 +124,7 @@ fn bench_train_step(c: &mut Criterion) {
                 batch_loss_and_gradients(&s.policy, &s.dataset, &windows, shards, &mut rng)
                     .expect("sharded loss");
             optimizer.step(&grads).expect("step");
+            poco_tensor::profile::reset();
             for _ in 0..reps {
                 let t = Instant::now();
                 let (_, grads) =
@@ -142,6 +143,15 @@ fn bench_train_step(c: &mut Criterion) {
                 per(loss_s),
                 per(step_s)
             );
+            if poco_tensor::profile::enabled() {
+                // POCO_PROFILE_OPS=1: the op table of those steps, summed over the shards'
+                // threads.
+                println!(
+                    "{file}: op profile of {reps} sharded steps\n{}",
+                    poco_tensor::profile::report_table()
+                );
+                poco_tensor::profile::reset();
+            }
             continue;
         }
         let batch = s

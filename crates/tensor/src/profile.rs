@@ -77,6 +77,13 @@ pub(crate) fn forward_op(name: &'static str) {
     add(name, dt, 0.0, 1);
 }
 
+/// Charges the time since the previous op (or [`mark`]) on this thread to `name`, as if an op
+/// of that name had just recorded itself: for work between ops that is not an op, such as
+/// batch assembly.
+pub fn charge(name: &'static str) {
+    forward_op(name);
+}
+
 /// Marks "now" as the end of the previous op on this thread (the start of a forward pass).
 pub fn mark() {
     if enabled() {

@@ -113,7 +113,9 @@ fn shard_loss(
     windows: &[Window],
     rng: &mut Rng,
 ) -> Result<(f32, Gradients)> {
+    poco_tensor::profile::mark();
     let batch = dataset.batch(windows, policy.normalizer())?;
+    poco_tensor::profile::charge("batch assembly");
     let loss = policy.training_loss(&batch, rng)?;
     let value = loss.item()?;
     if !value.is_finite() {
