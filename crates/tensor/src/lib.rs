@@ -105,6 +105,7 @@ mod shape;
 mod tensor;
 
 pub mod gradcheck;
+pub mod huge_pages;
 pub mod nn;
 pub mod optim;
 pub mod profile;

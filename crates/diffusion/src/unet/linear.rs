@@ -64,13 +64,22 @@ pub(crate) struct Weights {
 }
 
 impl Weights {
+    /// The weights, moved onto huge pages where the OS grants them
+    /// ([`poco_tensor::huge_pages`]): a batch-1 step streams each of them once.
     pub(crate) fn new(f32: Vec<f32>) -> Weights {
+        let f32 = if std::mem::size_of_val(&f32[..]) >= poco_tensor::huge_pages::MIN_BYTES {
+            poco_tensor::huge_pages::copy_to_huge_pages(&f32)
+        } else {
+            f32
+        };
         Weights { f32, bf16: None }
     }
 
-    /// Adds the bfloat16 copy (each weight rounded to nearest, ties to even).
+    /// Adds the bfloat16 copy (each weight rounded to nearest, ties to even), on huge pages
+    /// where the OS grants them.
     pub(crate) fn add_bf16(&mut self) {
-        self.bf16 = Some(self.f32.iter().map(|&v| to_bf16(v)).collect());
+        let rounded: Vec<u16> = self.f32.iter().map(|&v| to_bf16(v)).collect();
+        self.bf16 = Some(poco_tensor::huge_pages::copy_to_huge_pages(&rounded));
     }
 
     /// Whether the skinny path streams bfloat16 weights.
@@ -160,6 +169,23 @@ fn dots_row<const FMA: bool, W: Elem>(w: &[W], x: &[f32], k: usize, out: &mut [f
     }
 }
 
+/// How far ahead of the multiply-adds the skinny kernels prefetch their weight streams.
+const PREFETCH_BYTES: usize = 4096;
+
+/// Prefetches element `i` of `s` (past its end is harmless: a prefetch never faults).
+#[inline(always)]
+fn prefetch<W>(s: &[W], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch is only a hint; it reads nothing and cannot fault, whatever the
+    // address (formed with wrapping arithmetic, so never out of bounds in Rust's sense).
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>(s.as_ptr().wrapping_add(i).cast::<i8>());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (s, i);
+}
+
 /// Two weight rows against four input rows: eight dot products from two weight streams, each
 /// accumulated exactly as [`dots4`] does (so every output is bit-identical to it). Two
 /// streams keep more loads in flight, and each input chunk is used twice.
@@ -172,7 +198,18 @@ fn dots2x4<const FMA: bool, W: Elem>(wa: &[W], wb: &[W], x: [&[f32]; 4]) -> [[f3
     let (c2, t2) = x[2].as_chunks::<LANES>();
     let (c3, t3) = x[3].as_chunks::<LANES>();
     let mut acc = [[[0.0f32; LANES]; 4]; 2];
-    for (((((va, vb), v0), v1), v2), v3) in ca.iter().zip(cb).zip(c0).zip(c1).zip(c2).zip(c3) {
+    let ahead = PREFETCH_BYTES / std::mem::size_of::<W>();
+    for (i, (((((va, vb), v0), v1), v2), v3)) in ca
+        .iter()
+        .zip(cb)
+        .zip(c0)
+        .zip(c1)
+        .zip(c2)
+        .zip(c3)
+        .enumerate()
+    {
+        prefetch(wa, i * LANES + ahead);
+        prefetch(wb, i * LANES + ahead);
         for l in 0..LANES {
             let (a, b) = (va[l].get(), vb[l].get());
             acc[0][0][l] = madd::<FMA>(a, v0[l], acc[0][0][l]);
@@ -199,7 +236,107 @@ fn dots2x4<const FMA: bool, W: Elem>(wa: &[W], wb: &[W], x: [&[f32]; 4]) -> [[f3
     out
 }
 
-/// The skinny kernel over a block of weight rows: `out_t[r][j] = w_r · x_j`.
+/// Four weight rows against four input rows: sixteen dot products from four weight streams,
+/// each accumulated exactly as [`dots4`] does (so every output is bit-identical to it). Four
+/// streams keep more loads in flight than two (one stream alone reaches well under half of a
+/// core's memory bandwidth here), and each input chunk is used four times.
+#[inline(always)]
+fn dots4x4<const FMA: bool, W: Elem>(w: [&[W]; 4], x: [&[f32]; 4]) -> [[f32; 4]; 4] {
+    let (ca, ta) = w[0].as_chunks::<LANES>();
+    let (cb, tb) = w[1].as_chunks::<LANES>();
+    let (cc, tc) = w[2].as_chunks::<LANES>();
+    let (cd, td) = w[3].as_chunks::<LANES>();
+    let (c0, t0) = x[0].as_chunks::<LANES>();
+    let (c1, t1) = x[1].as_chunks::<LANES>();
+    let (c2, t2) = x[2].as_chunks::<LANES>();
+    let (c3, t3) = x[3].as_chunks::<LANES>();
+    let ahead = PREFETCH_BYTES / std::mem::size_of::<W>();
+    let mut acc = [[[0.0f32; LANES]; 4]; 4];
+    for (i, (((((((va, vb), vc), vd), v0), v1), v2), v3)) in ca
+        .iter()
+        .zip(cb)
+        .zip(cc)
+        .zip(cd)
+        .zip(c0)
+        .zip(c1)
+        .zip(c2)
+        .zip(c3)
+        .enumerate()
+    {
+        for wr in w {
+            prefetch(wr, i * LANES + ahead);
+        }
+        for l in 0..LANES {
+            let (w0, w1, w2, w3) = (va[l].get(), vb[l].get(), vc[l].get(), vd[l].get());
+            acc[0][0][l] = madd::<FMA>(w0, v0[l], acc[0][0][l]);
+            acc[0][1][l] = madd::<FMA>(w0, v1[l], acc[0][1][l]);
+            acc[0][2][l] = madd::<FMA>(w0, v2[l], acc[0][2][l]);
+            acc[0][3][l] = madd::<FMA>(w0, v3[l], acc[0][3][l]);
+            acc[1][0][l] = madd::<FMA>(w1, v0[l], acc[1][0][l]);
+            acc[1][1][l] = madd::<FMA>(w1, v1[l], acc[1][1][l]);
+            acc[1][2][l] = madd::<FMA>(w1, v2[l], acc[1][2][l]);
+            acc[1][3][l] = madd::<FMA>(w1, v3[l], acc[1][3][l]);
+            acc[2][0][l] = madd::<FMA>(w2, v0[l], acc[2][0][l]);
+            acc[2][1][l] = madd::<FMA>(w2, v1[l], acc[2][1][l]);
+            acc[2][2][l] = madd::<FMA>(w2, v2[l], acc[2][2][l]);
+            acc[2][3][l] = madd::<FMA>(w2, v3[l], acc[2][3][l]);
+            acc[3][0][l] = madd::<FMA>(w3, v0[l], acc[3][0][l]);
+            acc[3][1][l] = madd::<FMA>(w3, v1[l], acc[3][1][l]);
+            acc[3][2][l] = madd::<FMA>(w3, v2[l], acc[3][2][l]);
+            acc[3][3][l] = madd::<FMA>(w3, v3[l], acc[3][3][l]);
+        }
+    }
+    let tails = [t0, t1, t2, t3];
+    let mut out = [[0.0f32; 4]; 4];
+    for (r, wt) in [ta, tb, tc, td].into_iter().enumerate() {
+        for c in 0..4 {
+            let tail = wt
+                .iter()
+                .zip(tails[c])
+                .fold(0.0f32, |a, (&p, &q)| madd::<FMA>(p.get(), q, a));
+            out[r][c] = reduce(&acc[r][c]) + tail;
+        }
+    }
+    out
+}
+
+/// Weight rows `R` at a time (`w` holds `R` rows of `k`) against all `rows` input rows:
+/// `out[r·rows + j] = w_r · x_j`.
+#[inline(always)]
+fn skinny_group<const FMA: bool, const R: usize, W: Elem>(
+    w: &[W],
+    x: &[f32],
+    k: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    let wr: [&[W]; R] = std::array::from_fn(|r| &w[r * k..(r + 1) * k]);
+    let mut j = 0;
+    while j + 4 <= rows {
+        let cols: [&[f32]; 4] = std::array::from_fn(|c| &x[(j + c) * k..(j + c + 1) * k]);
+        if R == 4 {
+            let res = dots4x4::<FMA, W>([wr[0], wr[1], wr[2], wr[3]], cols);
+            for (r, v) in res.iter().enumerate() {
+                out[r * rows + j..r * rows + j + 4].copy_from_slice(v);
+            }
+        } else {
+            for r in (0..R).step_by(2) {
+                let res = dots2x4::<FMA, W>(wr[r], wr[r + 1], cols);
+                out[r * rows + j..r * rows + j + 4].copy_from_slice(&res[0]);
+                out[(r + 1) * rows + j..(r + 1) * rows + j + 4].copy_from_slice(&res[1]);
+            }
+        }
+        j += 4;
+    }
+    for jj in j..rows {
+        for (r, w_row) in wr.iter().enumerate() {
+            out[r * rows + jj] = dot1::<FMA, W>(w_row, &x[jj * k..(jj + 1) * k]);
+        }
+    }
+}
+
+/// The skinny kernel over a block of weight rows: `out_t[r][j] = w_r · x_j`, four weight rows
+/// at a time, then a pair, then one.
 #[inline(always)]
 fn skinny_block<const FMA: bool, W: Elem>(
     w: &[W],
@@ -208,28 +345,16 @@ fn skinny_block<const FMA: bool, W: Elem>(
     rows: usize,
     out_t: &mut [f32],
 ) {
-    let mut w_pairs = w.chunks_exact(2 * k);
-    let mut out_pairs = out_t.chunks_exact_mut(2 * rows);
-    for (w_pair, out_pair) in (&mut w_pairs).zip(&mut out_pairs) {
-        let (wa, wb) = w_pair.split_at(k);
-        let (oa, ob) = out_pair.split_at_mut(rows);
-        let mut j = 0;
-        while j + 4 <= rows {
-            let cols = [
-                &x[j * k..(j + 1) * k],
-                &x[(j + 1) * k..(j + 2) * k],
-                &x[(j + 2) * k..(j + 3) * k],
-                &x[(j + 3) * k..(j + 4) * k],
-            ];
-            let r = dots2x4::<FMA, W>(wa, wb, cols);
-            oa[j..j + 4].copy_from_slice(&r[0]);
-            ob[j..j + 4].copy_from_slice(&r[1]);
-            j += 4;
-        }
-        for jj in j..rows {
-            oa[jj] = dot1::<FMA, W>(wa, &x[jj * k..(jj + 1) * k]);
-            ob[jj] = dot1::<FMA, W>(wb, &x[jj * k..(jj + 1) * k]);
-        }
+    let mut w_quads = w.chunks_exact(4 * k);
+    let mut out_quads = out_t.chunks_exact_mut(4 * rows);
+    for (wq, oq) in (&mut w_quads).zip(&mut out_quads) {
+        skinny_group::<FMA, 4, W>(wq, x, k, rows, oq);
+    }
+    let (w_rest, out_rest) = (w_quads.remainder(), out_quads.into_remainder());
+    let mut w_pairs = w_rest.chunks_exact(2 * k);
+    let mut out_pairs = out_rest.chunks_exact_mut(2 * rows);
+    for (wp, op) in (&mut w_pairs).zip(&mut out_pairs) {
+        skinny_group::<FMA, 2, W>(wp, x, k, rows, op);
     }
     for (w_row, out_row) in w_pairs
         .remainder()
@@ -500,6 +625,54 @@ mod tests {
         let expected = naive(&x, rows, k, &rounded, m);
         for (a, b) in one.iter().zip(&expected) {
             assert!((a - b).abs() < 1e-5 * (k as f32).sqrt(), "{a} vs {b}");
+        }
+    }
+
+    /// Row by row with the one-row kernel: what every grouping of weight rows must reproduce.
+    fn one_row_at_a_time<W: Elem>(w: &[W], x: &[f32], k: usize, rows: usize) -> Vec<f32> {
+        let m = w.len() / k;
+        let mut out = vec![0.0f32; m * rows];
+        for (w_row, o) in w.chunks_exact(k).zip(out.chunks_exact_mut(rows)) {
+            dots_row::<false, W>(w_row, x, k, o);
+        }
+        out
+    }
+
+    #[test]
+    fn four_and_two_weight_row_groups_give_the_one_row_bits() {
+        // m = 4·q + 2 + 1 exercises the quads, the pair and the single row; k with and without
+        // a tail past the 16-lane chunks; rows with and without a remainder past groups of 4.
+        for &(m, k, rows) in &[
+            (7usize, 37usize, 5usize),
+            (11, 64, 4),
+            (4, 16, 8),
+            (9, 100, 16),
+            (3, 5, 3),
+        ] {
+            let x = values(rows * k, 3);
+            let wf = values(m * k, 4);
+            let w16: Vec<u16> = wf.iter().map(|&v| to_bf16(v)).collect();
+            let mut got = vec![0.0f32; m * rows];
+            skinny_block::<false, f32>(&wf, &x, k, rows, &mut got);
+            assert_eq!(
+                got,
+                one_row_at_a_time(&wf, &x, k, rows),
+                "f32 m {m} k {k} rows {rows}"
+            );
+            skinny_block::<false, u16>(&w16, &x, k, rows, &mut got);
+            assert_eq!(
+                got,
+                one_row_at_a_time(&w16, &x, k, rows),
+                "bf16 m {m} k {k} rows {rows}"
+            );
+            // The dispatched kernel (AVX-512 where the machine has it) against its own
+            // one-row kernel: the same bits for every grouping.
+            let mut want = vec![0.0f32; m * rows];
+            for (o, w_row) in want.chunks_exact_mut(rows).zip(wf.chunks_exact(k)) {
+                skinny_block_dispatch(w_row, &x, k, rows, o);
+            }
+            skinny_block_dispatch(&wf, &x, k, rows, &mut got);
+            assert_eq!(got, want, "dispatched f32 m {m} k {k} rows {rows}");
         }
     }
 
