@@ -231,7 +231,16 @@ fn bias_grad(gy: &[f32], b: usize, o: usize, hw: usize) -> Vec<f32> {
 fn images_per_chunk(g: &Geom, o: usize) -> usize {
     let hw = g.hw_out().max(1);
     let target_cols = (262_144 / g.k().max(1)).max(o).clamp(64, 4096);
-    ((target_cols + hw / 2) / hw).clamp(1, g.b.max(1))
+    let per = ((target_cols + hw / 2) / hw).clamp(1, g.b.max(1));
+    // At least one chunk per thread when the convolution is worth splitting: a single chunk
+    // left the deep layers' column matrix, transposes and col2im on one thread, and faer's own
+    // split of their products (m = o, n = b·hw, k = c·9) gained little on two.
+    let threads = rayon::current_num_threads();
+    if threads > 1 && g.b >= threads && o * g.k() * g.n() >= PAR_WORK {
+        per.min(g.b.div_ceil(threads))
+    } else {
+        per
+    }
 }
 
 /// Whether to spread the chunks over threads (each chunk's products then run sequentially).

@@ -404,6 +404,42 @@ fn conv1d_channels_last_is_identical_on_one_and_two_threads() {
 }
 
 #[test]
+fn im2col_conv2d_forward_and_input_gradient_do_not_depend_on_the_thread_count() {
+    // 512 → 512 channels on 3×3 maps, 32 images (ResNet-18's last stage at 84 px): the
+    // im2col + GEMM path (above the lane kernels' weight limit, below Winograd's map size).
+    // One thread runs the batch as one chunk, two threads as one chunk of 16 images each:
+    // the same per-output sums.
+    let x = randn(&[32, 512, 3, 3], 150, 1.0).with_grad();
+    let w = randn(&[512, 512, 3, 3], 151, 0.02).with_grad();
+    let r = randn(&[32, 512, 3, 3], 152, 1.0);
+    let g = crate::ops::conv::Geom {
+        b: 32,
+        c: 512,
+        h: 3,
+        w: 3,
+        kh: 3,
+        kw: 3,
+        sh: 1,
+        sw: 1,
+        ph: 1,
+        pw: 1,
+        ho: 3,
+        wo: 3,
+    };
+    assert!(!crate::ops::conv2d_lanes::applies(&g, 512));
+    assert!(!crate::ops::conv2d_direct::applies(&g, 512));
+    assert!(!crate::ops::conv2d_winograd::applies(&g, 512));
+    let run = |threads: usize| {
+        super::with_threads(threads, || {
+            let y = x.conv2d(&w, None, 1, 1).unwrap();
+            let g = y.mul(&r).unwrap().sum_all().unwrap().backward().unwrap();
+            (y.to_vec(), g.wrt(&x).unwrap().to_vec())
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
 fn direct_conv2d_path_gradients_match_finite_differences() {
     // 16 channels on an 8×8 map take the direct stride-1 kernels (ops/conv2d_direct.rs). The
     // op is linear, so the finite differences' error is f32 rounding of the projected output
