@@ -76,4 +76,12 @@ done
 # Whole policies with bfloat16 U-Net weights (session 17).
 run policy-bf16 cargo run --release -q -- bench --config configs/cpu/pocodp3.toml \
   --config configs/cpu/dp3.toml --repeat 50 --unet-weights bf16
+# The machine's memory read bandwidth (the batch-1 U-Net's roofline), then the paper-sized
+# PoCoDP3 with f32 and bfloat16 U-Net weights beside PyTorch (session 18).
+run read-bandwidth cargo run --release -q -p poco-tensor --example read_bandwidth
+run policy-paper cargo run --release -q -- bench --config configs/paper/pocodp3.toml --repeat 10
+run policy-paper-bf16 cargo run --release -q -- bench --config configs/paper/pocodp3.toml \
+  --repeat 10 --unet-weights bf16
+run policy-paper-torch "$PYTHON" bench/torch_policy.py --config configs/paper/pocodp3.toml \
+  --threads 2 --repeat 10
 echo "all parts in $OUT"
