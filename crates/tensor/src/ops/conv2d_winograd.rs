@@ -100,8 +100,10 @@ fn supports(g: &Geom, o: usize) -> bool {
 /// `U[ξ, c, o] = (G g Gᵀ)[ξ]` of the filter `w[o, c, 3, 3]` (`cin = c`, `cout = o`).
 fn transform_weights(w: &[f32], cout: usize, cin: usize) -> Vec<f32> {
     let mut u = vec![0.0f32; XI * cin * cout];
-    for oc in 0..cout {
-        for ic in 0..cin {
+    // Output channels innermost: each of the sixteen ξ rows of `u` is then written front to
+    // back (with input channels innermost every store went to another cache line).
+    for ic in 0..cin {
+        for oc in 0..cout {
             let g = &w[(oc * cin + ic) * 9..(oc * cin + ic + 1) * 9];
             // t = G g (4 × 3), then t Gᵀ (4 × 4).
             let mut t = [[0.0f32; 3]; 4];
