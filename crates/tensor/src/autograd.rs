@@ -232,6 +232,101 @@ impl Gradients {
         Ok(())
     }
 
+    /// `self · weight + Σᵢ wᵢ · otherᵢ`, leaf by leaf: the same values, bit for bit, as
+    /// [`scale`](Self::scale) followed by [`accumulate`](Self::accumulate) with each `(other, w)`
+    /// in order (every element takes the same operations in the same order), but in one pass
+    /// over each leaf's values instead of one per call, split over threads when large.
+    /// Data-parallel training combines its shards' gradients with it.
+    ///
+    /// Fails (changing nothing) if a weight is not finite or a leaf's gradients differ in shape.
+    pub fn scale_then_accumulate(
+        &mut self,
+        weight: f32,
+        others: &[(&Gradients, f32)],
+    ) -> Result<()> {
+        use rayon::prelude::*;
+        const CHUNK: usize = 1 << 14;
+        let op = "Gradients::scale_then_accumulate";
+        for w in std::iter::once(weight).chain(others.iter().map(|&(_, w)| w)) {
+            if !w.is_finite() {
+                return crate::error::arg_err(op, format!("weight must be finite, got {w}"));
+            }
+        }
+        let mut shapes: HashMap<u64, Shape> =
+            self.map.iter().map(|(k, t)| (*k, *t.shape())).collect();
+        for (other, _) in others {
+            for (id, g) in &other.map {
+                match shapes.get(id) {
+                    Some(s) if s != g.shape() => {
+                        return crate::error::arg_err(
+                            op,
+                            format!(
+                                "leaf {id}: gradient of shape {} cannot be added to one of shape {s}",
+                                g.shape()
+                            ),
+                        );
+                    }
+                    Some(_) => {}
+                    None => {
+                        shapes.insert(*id, *g.shape());
+                    }
+                }
+            }
+        }
+        // The leaves these gradients already have: scaled, then each other's added, chunk by
+        // chunk while the chunk is in cache.
+        let mut jobs: Vec<ChunkJob<'_>> = Vec::new();
+        for (id, t) in self.map.iter_mut() {
+            let acc = Arc::make_mut(&mut t.data).as_mut_slice();
+            let adds: Vec<(&Gradients, f32)> = others
+                .iter()
+                .filter(|(o, _)| o.map.contains_key(id))
+                .map(|&(o, w)| (o, w))
+                .collect();
+            for (c, acc) in acc.chunks_mut(CHUNK).enumerate() {
+                let parts = adds
+                    .iter()
+                    .map(|&(o, w)| {
+                        let d = o.map[id].data();
+                        (&d[c * CHUNK..c * CHUNK + acc.len()], w)
+                    })
+                    .collect();
+                jobs.push((acc, parts));
+            }
+        }
+        let run = |(acc, parts): ChunkJob<'_>| {
+            scale_slice(acc, weight);
+            for (g, w) in parts {
+                scaled_add(acc, g, w);
+            }
+        };
+        let total: usize = jobs.iter().map(|(a, _)| a.len()).sum();
+        if total >= 1 << 18 && rayon::current_num_threads() > 1 {
+            jobs.into_par_iter().for_each(run);
+        } else {
+            jobs.into_iter().for_each(run);
+        }
+        // Leaves only the others have: as `accumulate` inserts and adds them, in order.
+        let had: HashSet<u64> = self.map.keys().copied().collect();
+        for &(other, w) in others {
+            for (id, g) in other.sorted() {
+                if had.contains(&id) {
+                    continue;
+                }
+                match self.map.get_mut(&id) {
+                    Some(mine) => {
+                        scaled_add(Arc::make_mut(&mut mine.data).as_mut_slice(), g.data(), w)
+                    }
+                    None => {
+                        let scaled = g.data().iter().map(|&b| b * w).collect();
+                        self.map.insert(id, Tensor::from_parts(scaled, *g.shape()));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The gradients in a fixed order (by leaf id, i.e. creation order), so sums over them are
     /// reproducible.
     pub(crate) fn sorted(&self) -> Vec<(u64, &Tensor)> {
@@ -378,6 +473,10 @@ impl Tensor {
         Ok(out)
     }
 }
+
+/// One chunk of a leaf's combined gradient and the same chunk of every gradient added to it,
+/// with its weight ([`Gradients::scale_then_accumulate`]).
+type ChunkJob<'a> = (&'a mut [f32], Vec<(&'a [f32], f32)>);
 
 /// `acc[i] = g[i]·weight + acc[i]`, one fused multiply-add per element.
 ///

@@ -186,6 +186,60 @@ fn scale_in_place_gives_the_bits_of_accumulating_into_an_empty_set() {
 }
 
 #[test]
+fn scale_then_accumulate_gives_the_bits_of_scale_and_accumulate_in_order() {
+    // Three "shards" of a Linear large enough (600 × 700 weights) for the chunked, threaded
+    // path, and a leaf that only the later shards have (inserted as `accumulate` does).
+    let store = ParamStore::new(9);
+    let lin = Linear::new(&store.root().pp("l"), 700, 600).unwrap();
+    let extra = store
+        .root()
+        .param("extra", &[3], Init::Constant(0.5))
+        .unwrap();
+    let shard = |seed: u64, with_extra: bool| {
+        let x = randn(&[5, 700], seed, 1.0);
+        let mut y = lin.forward(&x).unwrap().mean_all().unwrap();
+        if with_extra {
+            y = y.add(&extra.value().sum_all().unwrap()).unwrap();
+        }
+        y.mul(&y).unwrap().backward().unwrap()
+    };
+    let (g0, g1, g2) = (shard(1, false), shard(2, true), shard(3, true));
+    let ws = [0.25f32, 0.5, 0.25];
+    for threads in [1, 2] {
+        let (want, got) = super::with_threads(threads, || {
+            let mut want = g0.clone();
+            want.scale(ws[0]).unwrap();
+            want.accumulate(&g1, ws[1]).unwrap();
+            want.accumulate(&g2, ws[2]).unwrap();
+            let mut got = g0.clone();
+            got.scale_then_accumulate(ws[0], &[(&g1, ws[1]), (&g2, ws[2])])
+                .unwrap();
+            (want, got)
+        });
+        assert_eq!(got.len(), 3);
+        for p in [lin.weight(), lin.bias().unwrap(), &extra] {
+            assert!(
+                got.get(p).unwrap().bit_eq(want.get(p).unwrap()),
+                "{threads} threads"
+            );
+        }
+    }
+    // The inputs are untouched (copy on write), and bad weights change nothing.
+    let mut again = g0.clone();
+    assert!(
+        again
+            .scale_then_accumulate(1.0, &[(&g1, f32::NAN)])
+            .is_err()
+    );
+    assert!(
+        again
+            .get(lin.weight())
+            .unwrap()
+            .bit_eq(g0.get(lin.weight()).unwrap())
+    );
+}
+
+#[test]
 fn accumulated_shard_gradients_equal_the_full_batch_gradient() {
     // A mean loss over 6 samples, split 4 + 2: Σₛ (nₛ/n)·∇lossₛ is the full-batch gradient.
     let store = ParamStore::new(3);

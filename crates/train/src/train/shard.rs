@@ -67,23 +67,23 @@ pub fn batch_loss_and_gradients(
             .collect()
     });
     let mut value = 0.0f64;
-    let mut grads = Gradients::new();
+    let mut shard_grads = Vec::with_capacity(s);
     for (i, part) in parts.into_iter().enumerate() {
-        let (v, mut g) = part?;
+        let (v, g) = part?;
         let weight = ((i + 1) * n / s - i * n / s) as f32 / n as f32;
         value += f64::from(weight) * f64::from(v);
         if !v.is_finite() {
             return Ok((v, Gradients::new()));
         }
-        if i == 0 {
-            // The first shard's buffers become the sum (the values of accumulating into an
-            // empty set, without a copy).
-            g.scale(weight)?;
-            grads = g;
-        } else {
-            grads.accumulate(&g, weight)?;
-        }
+        shard_grads.push((g, weight));
     }
+    // The first shard's buffers become the sum: scaled by its weight, then every other shard
+    // added in shard order, in one pass over each gradient (the values of scaling it and
+    // accumulating the others one call at a time, bit for bit).
+    let rest = shard_grads.split_off(1);
+    let (mut grads, weight) = shard_grads.pop().expect("s ≥ 2 shards");
+    let others: Vec<(&Gradients, f32)> = rest.iter().map(|(g, w)| (g, *w)).collect();
+    grads.scale_then_accumulate(weight, &others)?;
     Ok((value as f32, grads))
 }
 
