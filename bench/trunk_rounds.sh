@@ -2,14 +2,18 @@
 # Issue 16's conv2d measurement: one training pass (forward + backward) of the ResNet-18 trunk,
 # poco (crates/tensor/examples/resnet_probe.rs) then PyTorch eager (bench/torch_resnet_probe.py),
 # alternated N times for each shape and thread count (the machine's speed drifts within
-# minutes; docs/benchmarks.md). Prints the best pass of each side and their ratio, and writes
-# the same as JSON lines to $OUT/trunk_summary.jsonl; the raw output stays in $OUT.
+# minutes; docs/benchmarks.md). Prints the best pass of each side and their ratio. Each run
+# keeps its raw output and its trunk_summary.jsonl in a folder of its own, $OUT/run-<UTC time>
+# (an earlier run's files are never overwritten), and appends its summary lines, tagged with
+# the run, to $OUT/trunk_summary_all.jsonl.
 # Usage: [N=3] [OUT=dir] [PY=python-with-torch] [SHAPES="256 32 16 5;..."] bash bench/trunk_rounds.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-bench/.venv/bin/python}
 N=${N:-3}
-OUT=${OUT:-bench/results-trunk}
+ROOT=${OUT:-bench/results-trunk}
+RUN=$(date -u +%Y%m%d-%H%M%S)
+OUT="$ROOT/run-$RUN"
 SHAPES=${SHAPES:-"256 32 16 5;256 64 16 5;32 84 64 5"}
 mkdir -p "$OUT"
 : > "$OUT/trunk_summary.jsonl"
@@ -42,3 +46,12 @@ with open(sys.argv[5], "a") as f:
 PY
   done
 done | tee "$OUT/trunk_summary.txt"
+python3 - "$OUT/trunk_summary.jsonl" "$ROOT/trunk_summary_all.jsonl" "$RUN" <<'PY'
+import json, sys
+with open(sys.argv[2], "a") as out:
+    for line in open(sys.argv[1]):
+        row = json.loads(line)
+        row["run"] = sys.argv[3]
+        out.write(json.dumps(row) + "\n")
+PY
+echo "raw output and summary in $OUT" >&2
