@@ -147,24 +147,20 @@ fn dot1<const FMA: bool, W: Elem>(w: &[W], x: &[f32]) -> f32 {
             .fold(0.0f32, |acc, (&p, &q)| madd::<FMA>(p.get(), q, acc))
 }
 
-/// `out[j] = w · x_j` for the `rows` input rows of `x` (`[rows, k]`).
+/// `out[j] = w · x_j` for the `rows` input rows of `x`, row `j` being `x[j·ldx..j·ldx + k]`
+/// (`ldx = k`: a dense `[rows, k]` matrix; `ldx < k`: overlapping windows).
 #[inline(always)]
-fn dots_row<const FMA: bool, W: Elem>(w: &[W], x: &[f32], k: usize, out: &mut [f32]) {
+fn dots_row<const FMA: bool, W: Elem>(w: &[W], x: &[f32], ldx: usize, k: usize, out: &mut [f32]) {
     let rows = out.len();
+    let row = |j: usize| &x[j * ldx..j * ldx + k];
     let mut j = 0;
     while j + 4 <= rows {
-        let r = dots4::<FMA, W>(
-            w,
-            &x[j * k..(j + 1) * k],
-            &x[(j + 1) * k..(j + 2) * k],
-            &x[(j + 2) * k..(j + 3) * k],
-            &x[(j + 3) * k..(j + 4) * k],
-        );
+        let r = dots4::<FMA, W>(w, row(j), row(j + 1), row(j + 2), row(j + 3));
         out[j..j + 4].copy_from_slice(&r);
         j += 4;
     }
     while j < rows {
-        out[j] = dot1::<FMA, W>(w, &x[j * k..(j + 1) * k]);
+        out[j] = dot1::<FMA, W>(w, row(j));
         j += 1;
     }
 }
@@ -306,14 +302,16 @@ fn dots4x4<const FMA: bool, W: Elem>(w: [&[W]; 4], x: [&[f32]; 4]) -> [[f32; 4];
 fn skinny_group<const FMA: bool, const R: usize, W: Elem>(
     w: &[W],
     x: &[f32],
+    ldx: usize,
     k: usize,
     rows: usize,
     out: &mut [f32],
 ) {
     let wr: [&[W]; R] = std::array::from_fn(|r| &w[r * k..(r + 1) * k]);
+    let row = |j: usize| &x[j * ldx..j * ldx + k];
     let mut j = 0;
     while j + 4 <= rows {
-        let cols: [&[f32]; 4] = std::array::from_fn(|c| &x[(j + c) * k..(j + c + 1) * k]);
+        let cols: [&[f32]; 4] = std::array::from_fn(|c| row(j + c));
         if R == 4 {
             let res = dots4x4::<FMA, W>([wr[0], wr[1], wr[2], wr[3]], cols);
             for (r, v) in res.iter().enumerate() {
@@ -330,7 +328,7 @@ fn skinny_group<const FMA: bool, const R: usize, W: Elem>(
     }
     for jj in j..rows {
         for (r, w_row) in wr.iter().enumerate() {
-            out[r * rows + jj] = dot1::<FMA, W>(w_row, &x[jj * k..(jj + 1) * k]);
+            out[r * rows + jj] = dot1::<FMA, W>(w_row, row(jj));
         }
     }
 }
@@ -341,6 +339,7 @@ fn skinny_group<const FMA: bool, const R: usize, W: Elem>(
 fn skinny_block<const FMA: bool, W: Elem>(
     w: &[W],
     x: &[f32],
+    ldx: usize,
     k: usize,
     rows: usize,
     out_t: &mut [f32],
@@ -348,41 +347,49 @@ fn skinny_block<const FMA: bool, W: Elem>(
     let mut w_quads = w.chunks_exact(4 * k);
     let mut out_quads = out_t.chunks_exact_mut(4 * rows);
     for (wq, oq) in (&mut w_quads).zip(&mut out_quads) {
-        skinny_group::<FMA, 4, W>(wq, x, k, rows, oq);
+        skinny_group::<FMA, 4, W>(wq, x, ldx, k, rows, oq);
     }
     let (w_rest, out_rest) = (w_quads.remainder(), out_quads.into_remainder());
     let mut w_pairs = w_rest.chunks_exact(2 * k);
     let mut out_pairs = out_rest.chunks_exact_mut(2 * rows);
     for (wp, op) in (&mut w_pairs).zip(&mut out_pairs) {
-        skinny_group::<FMA, 2, W>(wp, x, k, rows, op);
+        skinny_group::<FMA, 2, W>(wp, x, ldx, k, rows, op);
     }
     for (w_row, out_row) in w_pairs
         .remainder()
         .chunks_exact(k)
         .zip(out_pairs.into_remainder().chunks_exact_mut(rows))
     {
-        dots_row::<FMA, W>(w_row, x, k, out_row);
+        dots_row::<FMA, W>(w_row, x, ldx, k, out_row);
     }
 }
 
 #[inline(always)]
-fn skinny_block_f32<const FMA: bool>(w: &[f32], x: &[f32], k: usize, rows: usize, out: &mut [f32]) {
-    skinny_block::<FMA, f32>(w, x, k, rows, out)
+fn skinny_block_f32<const FMA: bool>(
+    w: &[f32],
+    x: &[f32],
+    ldx: usize,
+    k: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    skinny_block::<FMA, f32>(w, x, ldx, k, rows, out)
 }
 
 #[inline(always)]
 fn skinny_block_bf16<const FMA: bool>(
     w: &[u16],
     x: &[f32],
+    ldx: usize,
     k: usize,
     rows: usize,
     out: &mut [f32],
 ) {
-    skinny_block::<FMA, u16>(w, x, k, rows, out)
+    skinny_block::<FMA, u16>(w, x, ldx, k, rows, out)
 }
 
-dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block_f32);
-dispatch!(fn skinny_block_bf16_dispatch(w: &[u16], x: &[f32], k: usize, rows: usize, out_t: &mut [f32]) => skinny_block_bf16);
+dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], ldx: usize, k: usize, rows: usize, out_t: &mut [f32]) => skinny_block_f32);
+dispatch!(fn skinny_block_bf16_dispatch(w: &[u16], x: &[f32], ldx: usize, k: usize, rows: usize, out_t: &mut [f32]) => skinny_block_bf16);
 
 /// The skinny kernel on weight rows `o0..o1` of `w` (bfloat16 where it has them).
 fn skinny_rows(
@@ -390,14 +397,81 @@ fn skinny_rows(
     o0: usize,
     o1: usize,
     x: &[f32],
+    ldx: usize,
     k: usize,
     rows: usize,
     out: &mut [f32],
 ) {
     match &w.bf16 {
-        Some(w16) => skinny_block_bf16_dispatch(&w16[o0 * k..o1 * k], x, k, rows, out),
-        None => skinny_block_dispatch(&w.f32[o0 * k..o1 * k], x, k, rows, out),
+        Some(w16) => skinny_block_bf16_dispatch(&w16[o0 * k..o1 * k], x, ldx, k, rows, out),
+        None => skinny_block_dispatch(&w.f32[o0 * k..o1 * k], x, ldx, k, rows, out),
     }
+}
+
+/// The skinny path of [`linear_rows`] (`rows ≤` [`SKINNY_MAX_ROWS`]) on input rows
+/// `x[r·ldx..r·ldx + k]`: `out[r·ldo + o] = x_r · w_o`, without bias.
+#[allow(clippy::too_many_arguments)]
+fn skinny_product(
+    x: &[f32],
+    ldx: usize,
+    rows: usize,
+    k: usize,
+    w: &Weights,
+    m: usize,
+    out: &mut [f32],
+    ldo: usize,
+) {
+    let mut out_t = vec![0.0f32; m * rows];
+    let x = &x[..(rows - 1) * ldx + k];
+    // Split from 64 K multiply-adds (≈ 1 µs of one core): on the spinning helpers a split
+    // costs less than that. Measured (`poco bench`, configs/cpu, interleaved): splitting
+    // only from 256 K made U-Net steps 0–18 % slower, only from 1 M another 20–30 %.
+    if m * k * rows >= PAR_MIN_FLOPS / 32 && rayon::current_num_threads() > 1 {
+        // On the spinning helpers (poco_tensor::spin): one task per block of output
+        // channels, each writing only its own block.
+        poco_tensor::spin::for_each_chunk_mut(&mut out_t, SKINNY_ROWS_PER_TASK * rows, &|t, o| {
+            let o0 = t * SKINNY_ROWS_PER_TASK;
+            let o1 = o0 + o.len() / rows;
+            skinny_rows(w, o0, o1, x, ldx, k, rows, o);
+        });
+    } else {
+        skinny_rows(w, 0, m, x, ldx, k, rows, &mut out_t);
+    }
+    for r in 0..rows {
+        let dst = &mut out[r * ldo..r * ldo + m];
+        for (o, d) in dst.iter_mut().enumerate() {
+            *d = out_t[o * rows + r];
+        }
+    }
+}
+
+/// A stride-1 convolution's product on its windows, without im2col: `x` holds the padded
+/// channels-last input `[len + 2·pad, c]` of one sample, and output row `r` is the window
+/// `x[r·c..r·c + k]` (`k` = taps · `c` values, tap-major as im2col lays them out). The same
+/// products as im2col followed by [`dense_rows`], bit for bit, for `rows ≤`
+/// [`SKINNY_MAX_ROWS`] (the batch-1 U-Net's convolutions).
+pub(crate) fn dense_windows(
+    x: &[f32],
+    c: usize,
+    rows: usize,
+    k: usize,
+    w: &Weights,
+    m: usize,
+    bias: &[f32],
+) -> Vec<f32> {
+    assert!(
+        (1..=SKINNY_MAX_ROWS).contains(&rows) && x.len() >= (rows - 1) * c + k,
+        "dense_windows: {rows} windows of {k} over {} values",
+        x.len()
+    );
+    let mut out = vec![0.0; rows * m];
+    skinny_product(x, c, rows, k, w, m, &mut out, m);
+    for row in out.chunks_exact_mut(m.max(1)) {
+        for (d, &b) in row.iter_mut().zip(bias) {
+            *d += b;
+        }
+    }
+    out
 }
 
 /// [`linear_rows`] with a bias into a fresh, densely packed `[rows, m]` buffer.
@@ -436,32 +510,7 @@ pub(crate) fn linear_rows(
         return;
     }
     if rows <= SKINNY_MAX_ROWS {
-        let mut out_t = vec![0.0f32; m * rows];
-        let x = &x[..rows * k];
-        // Split from 64 K multiply-adds (≈ 1 µs of one core): on the spinning helpers a split
-        // costs less than that. Measured (`poco bench`, configs/cpu, interleaved): splitting
-        // only from 256 K made U-Net steps 0–18 % slower, only from 1 M another 20–30 %.
-        if m * k * rows >= PAR_MIN_FLOPS / 32 && rayon::current_num_threads() > 1 {
-            // On the spinning helpers (poco_tensor::spin): one task per block of output
-            // channels, each writing only its own block.
-            poco_tensor::spin::for_each_chunk_mut(
-                &mut out_t,
-                SKINNY_ROWS_PER_TASK * rows,
-                &|t, o| {
-                    let o0 = t * SKINNY_ROWS_PER_TASK;
-                    let o1 = o0 + o.len() / rows;
-                    skinny_rows(w, o0, o1, x, k, rows, o);
-                },
-            );
-        } else {
-            skinny_rows(w, 0, m, x, k, rows, &mut out_t);
-        }
-        for r in 0..rows {
-            let dst = &mut out[r * ldo..r * ldo + m];
-            for (o, d) in dst.iter_mut().enumerate() {
-                *d = out_t[o * rows + r];
-            }
-        }
+        skinny_product(x, k, rows, k, w, m, out, ldo);
     } else {
         let par = if rows * m * k < PAR_MIN_FLOPS || rayon::current_num_threads() < 2 {
             Par::Seq
@@ -633,7 +682,7 @@ mod tests {
         let m = w.len() / k;
         let mut out = vec![0.0f32; m * rows];
         for (w_row, o) in w.chunks_exact(k).zip(out.chunks_exact_mut(rows)) {
-            dots_row::<false, W>(w_row, x, k, o);
+            dots_row::<false, W>(w_row, x, k, k, o);
         }
         out
     }
@@ -653,13 +702,13 @@ mod tests {
             let wf = values(m * k, 4);
             let w16: Vec<u16> = wf.iter().map(|&v| to_bf16(v)).collect();
             let mut got = vec![0.0f32; m * rows];
-            skinny_block::<false, f32>(&wf, &x, k, rows, &mut got);
+            skinny_block::<false, f32>(&wf, &x, k, k, rows, &mut got);
             assert_eq!(
                 got,
                 one_row_at_a_time(&wf, &x, k, rows),
                 "f32 m {m} k {k} rows {rows}"
             );
-            skinny_block::<false, u16>(&w16, &x, k, rows, &mut got);
+            skinny_block::<false, u16>(&w16, &x, k, k, rows, &mut got);
             assert_eq!(
                 got,
                 one_row_at_a_time(&w16, &x, k, rows),
@@ -669,9 +718,9 @@ mod tests {
             // one-row kernel: the same bits for every grouping.
             let mut want = vec![0.0f32; m * rows];
             for (o, w_row) in want.chunks_exact_mut(rows).zip(wf.chunks_exact(k)) {
-                skinny_block_dispatch(w_row, &x, k, rows, o);
+                skinny_block_dispatch(w_row, &x, k, k, rows, o);
             }
-            skinny_block_dispatch(&wf, &x, k, rows, &mut got);
+            skinny_block_dispatch(&wf, &x, k, k, rows, &mut got);
             assert_eq!(got, want, "dispatched f32 m {m} k {k} rows {rows}");
         }
     }

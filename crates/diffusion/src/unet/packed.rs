@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use crate::error::{DiffusionError, Result, check_finite};
 use crate::unet::config::{FilmMode, UnetConfig};
 use crate::unet::kernels::{im2col, sinusoidal_embedding};
-use crate::unet::linear::{Weights, dense_rows, linear_rows};
+use crate::unet::linear::{SKINNY_MAX_ROWS, Weights, dense_rows, dense_windows, linear_rows};
 use crate::unet::norm::{FilmView, group_norm_mish_film};
 use crate::unet::simd::mish_in_place;
 
@@ -173,6 +173,29 @@ impl Conv {
                 &self.bias,
             );
             return (out, len);
+        }
+        let padded = len + 2 * self.pad;
+        if batch == 1 && self.stride == 1 && padded >= self.kernel {
+            let out_len = padded - self.kernel + 1;
+            if out_len <= SKINNY_MAX_ROWS {
+                // One sample, stride 1: im2col's rows are overlapping windows of the padded
+                // input, so the product reads them there (a copy of `len` rows instead of
+                // `out_len · kernel`; the same products, bit for bit).
+                let c = self.inputs;
+                col.clear();
+                col.resize(padded * c, 0.0);
+                col[self.pad * c..(self.pad + len) * c].copy_from_slice(&x[..len * c]);
+                let out = dense_windows(
+                    col,
+                    c,
+                    out_len,
+                    self.kernel * c,
+                    &self.weight,
+                    self.outputs,
+                    &self.bias,
+                );
+                return (out, out_len);
+            }
         }
         let out_len = im2col(
             x,
@@ -603,5 +626,61 @@ impl PackedUnet {
             .forward(&x, batch, len, groups, None, &mut col);
         let (out, _) = self.final_conv.forward(&h, batch, len, &mut col);
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        (0..n)
+            .map(|i| {
+                (((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) as f32 / 16777216.0)
+                    - 0.5
+            })
+            .collect()
+    }
+
+    #[test]
+    fn batch_one_windows_give_the_im2col_bits() {
+        // The U-Net's stride-1 convolutions at batch 1 (kernel 5, pad 2; kernel 3, pad 1) on
+        // lengths 16, 8, 4 and odd ones, f32 and bf16 weights: the window path against im2col
+        // followed by the same product.
+        for &(c, o, len, kernel) in &[
+            (10usize, 64usize, 16usize, 5usize),
+            (64, 128, 8, 5),
+            (256, 96, 4, 5),
+            (7, 9, 3, 3),
+            (33, 20, 16, 3),
+        ] {
+            let x = values(len * c, 1);
+            let mut conv = Conv {
+                inputs: c,
+                outputs: o,
+                kernel,
+                stride: 1,
+                pad: kernel / 2,
+                weight: Weights::new(values(o * kernel * c, 2)),
+                bias: values(o, 3),
+            };
+            for bf16 in [false, true] {
+                if bf16 {
+                    conv.weight.add_bf16();
+                }
+                let mut col = Vec::new();
+                let (got, out_len) = conv.forward(&x, 1, len, &mut col);
+                assert_eq!(out_len, len);
+                let mut col = Vec::new();
+                let n = im2col(&x, 1, len, c, kernel, 1, kernel / 2, &mut col);
+                let want = dense_rows(&col, n, kernel * c, &conv.weight, o, &conv.bias);
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "c {c} o {o} len {len} k {kernel} bf16 {bf16}"
+                );
+            }
+        }
     }
 }
