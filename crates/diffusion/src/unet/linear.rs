@@ -392,6 +392,7 @@ dispatch!(fn skinny_block_dispatch(w: &[f32], x: &[f32], ldx: usize, k: usize, r
 dispatch!(fn skinny_block_bf16_dispatch(w: &[u16], x: &[f32], ldx: usize, k: usize, rows: usize, out_t: &mut [f32]) => skinny_block_bf16);
 
 /// The skinny kernel on weight rows `o0..o1` of `w` (bfloat16 where it has them).
+#[allow(clippy::too_many_arguments)]
 fn skinny_rows(
     w: &Weights,
     o0: usize,
