@@ -56,9 +56,7 @@ fn main() {
     let reps = args.get(1).copied().unwrap_or(5).max(1);
     let n = mib << 18; // floats
     // On huge pages where the OS grants them, as the packed U-Net's weights are.
-    let data = poco_tensor::huge_pages::copy_to_huge_pages(
-        &(0..n).map(|i| (i % 7) as f32).collect::<Vec<f32>>(),
-    );
+    let data = poco_tensor::huge_pages::on_huge_pages((0..n).map(|i| (i % 7) as f32).collect());
     let max_threads = rayon::current_num_threads();
     for threads in 1..=max_threads {
         let pool = rayon::ThreadPoolBuilder::new()

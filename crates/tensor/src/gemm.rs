@@ -193,25 +193,13 @@ pub(crate) fn gemm(
 /// The logical matrix of `op` copied into a dense row-major buffer.
 fn materialize(op: &Operand<'_>) -> Vec<f32> {
     let (r, c) = op.logical();
-    let mut out = vec![0.0f32; r * c];
     if op.transposed {
-        // Stored S [c, r] (row stride op.row_stride); logical = Sᵀ. Blocked transpose.
-        const BS: usize = 32;
-        for i0 in (0..c).step_by(BS) {
-            for j0 in (0..r).step_by(BS) {
-                for i in i0..(i0 + BS).min(c) {
-                    let src = &op.data[i * op.row_stride..];
-                    for j in j0..(j0 + BS).min(r) {
-                        out[j * c + i] = src[j];
-                    }
-                }
-            }
-        }
-    } else {
-        for i in 0..r {
-            out[i * c..(i + 1) * c]
-                .copy_from_slice(&op.data[i * op.row_stride..i * op.row_stride + c]);
-        }
+        // Stored S [c, r] (row stride op.row_stride); logical = Sᵀ.
+        return crate::ops::layout::transpose_2d(op.data, c, r, op.row_stride);
+    }
+    let mut out = vec![0.0f32; r * c];
+    for i in 0..r {
+        out[i * c..(i + 1) * c].copy_from_slice(&op.data[i * op.row_stride..i * op.row_stride + c]);
     }
     out
 }

@@ -67,19 +67,17 @@ impl Weights {
     /// The weights, moved onto huge pages where the OS grants them
     /// ([`poco_tensor::huge_pages`]): a batch-1 step streams each of them once.
     pub(crate) fn new(f32: Vec<f32>) -> Weights {
-        let f32 = if std::mem::size_of_val(&f32[..]) >= poco_tensor::huge_pages::MIN_BYTES {
-            poco_tensor::huge_pages::copy_to_huge_pages(&f32)
-        } else {
-            f32
-        };
-        Weights { f32, bf16: None }
+        Weights {
+            f32: poco_tensor::huge_pages::on_huge_pages(f32),
+            bf16: None,
+        }
     }
 
     /// Adds the bfloat16 copy (each weight rounded to nearest, ties to even), on huge pages
     /// where the OS grants them.
     pub(crate) fn add_bf16(&mut self) {
         let rounded: Vec<u16> = self.f32.iter().map(|&v| to_bf16(v)).collect();
-        self.bf16 = Some(poco_tensor::huge_pages::copy_to_huge_pages(&rounded));
+        self.bf16 = Some(poco_tensor::huge_pages::on_huge_pages(rounded));
     }
 
     /// Whether the skinny path streams bfloat16 weights.
@@ -182,6 +180,28 @@ fn prefetch<W>(s: &[W], i: usize) {
     let _ = (s, i);
 }
 
+/// The results of `R` weight rows against four input rows: each output's 16 lanes reduced in
+/// the fixed order, plus the scalar tail past the last whole chunk (`wt` and `xt`), as
+/// [`dots4`] finishes a dot product.
+#[inline(always)]
+fn finish_rx4<const FMA: bool, const R: usize, W: Elem>(
+    acc: &[[[f32; LANES]; 4]; R],
+    wt: [&[W]; R],
+    xt: [&[f32]; 4],
+) -> [[f32; 4]; R] {
+    let mut out = [[0.0f32; 4]; R];
+    for (r, w_tail) in wt.into_iter().enumerate() {
+        for c in 0..4 {
+            let tail = w_tail
+                .iter()
+                .zip(xt[c])
+                .fold(0.0f32, |a, (&p, &q)| madd::<FMA>(p.get(), q, a));
+            out[r][c] = reduce(&acc[r][c]) + tail;
+        }
+    }
+    out
+}
+
 /// Two weight rows against four input rows: eight dot products from two weight streams, each
 /// accumulated exactly as [`dots4`] does (so every output is bit-identical to it). Two
 /// streams keep more loads in flight, and each input chunk is used twice.
@@ -218,18 +238,7 @@ fn dots2x4<const FMA: bool, W: Elem>(wa: &[W], wb: &[W], x: [&[f32]; 4]) -> [[f3
             acc[1][3][l] = madd::<FMA>(b, v3[l], acc[1][3][l]);
         }
     }
-    let tails = [t0, t1, t2, t3];
-    let mut out = [[0.0f32; 4]; 2];
-    for (r, wt) in [ta, tb].into_iter().enumerate() {
-        for c in 0..4 {
-            let tail = wt
-                .iter()
-                .zip(tails[c])
-                .fold(0.0f32, |a, (&p, &q)| madd::<FMA>(p.get(), q, a));
-            out[r][c] = reduce(&acc[r][c]) + tail;
-        }
-    }
-    out
+    finish_rx4::<FMA, 2, W>(&acc, [ta, tb], [t0, t1, t2, t3])
 }
 
 /// Four weight rows against four input rows: sixteen dot products from four weight streams,
@@ -282,18 +291,7 @@ fn dots4x4<const FMA: bool, W: Elem>(w: [&[W]; 4], x: [&[f32]; 4]) -> [[f32; 4];
             acc[3][3][l] = madd::<FMA>(w3, v3[l], acc[3][3][l]);
         }
     }
-    let tails = [t0, t1, t2, t3];
-    let mut out = [[0.0f32; 4]; 4];
-    for (r, wt) in [ta, tb, tc, td].into_iter().enumerate() {
-        for c in 0..4 {
-            let tail = wt
-                .iter()
-                .zip(tails[c])
-                .fold(0.0f32, |a, (&p, &q)| madd::<FMA>(p.get(), q, a));
-            out[r][c] = reduce(&acc[r][c]) + tail;
-        }
-    }
-    out
+    finish_rx4::<FMA, 4, W>(&acc, [ta, tb, tc, td], [t0, t1, t2, t3])
 }
 
 /// Weight rows `R` at a time (`w` holds `R` rows of `k`) against all `rows` input rows:
@@ -538,7 +536,7 @@ pub(crate) fn linear_rows(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn naive(x: &[f32], rows: usize, k: usize, w: &[f32], m: usize) -> Vec<f32> {
@@ -553,7 +551,8 @@ mod tests {
         out
     }
 
-    fn values(n: usize, seed: u32) -> Vec<f32> {
+    /// Deterministic test values in [−0.5, 0.5).
+    pub(crate) fn values(n: usize, seed: u32) -> Vec<f32> {
         (0..n)
             .map(|i| {
                 (((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) as f32 / 16777216.0)

@@ -632,15 +632,7 @@ impl PackedUnet {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        (0..n)
-            .map(|i| {
-                (((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) as f32 / 16777216.0)
-                    - 0.5
-            })
-            .collect()
-    }
+    use crate::unet::linear::tests::values;
 
     #[test]
     fn batch_one_windows_give_the_im2col_bits() {

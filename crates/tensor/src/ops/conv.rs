@@ -10,6 +10,7 @@
 //! weight gradients are summed over fixed image ranges in a fixed order, so results are
 //! identical between runs at the same thread count.
 
+use super::layout::transpose_2d;
 use crate::autograd::tracking;
 use crate::error::{Result, arg_err, shape_err};
 use crate::gemm::{Operand, gemm};
@@ -320,7 +321,7 @@ pub(crate) fn conv_dx(gy: &[f32], w: &[f32], g: &Geom, o: usize) -> Vec<f32> {
     let mut dx = vec![0.0f32; g.b * img];
     let par = parallel_chunks(g, o, chunks);
     // wᵀ as a dense [k, o] matrix once, so every product sees an untransposed left operand.
-    let wt = transpose(&w[..o * k], o, k);
+    let wt = transpose_2d(&w[..o * k], o, k, k);
     let run = |ci: usize, dxchunk: &mut [f32]| {
         let nb = dxchunk.len() / img.max(1);
         let n = nb * hw;
@@ -415,43 +416,7 @@ pub(crate) fn sum_parts_in_order(
 
 /// A weight `[o, r]` (r = c·kh·kw) as `[r, o]`, the layout the direct kernels broadcast from.
 pub(crate) fn weight_r_major(w: &[f32], o: usize, r: usize) -> Vec<f32> {
-    transpose(w, o, r)
-}
-
-/// `src [rows, cols]` (row-major) transposed to `[cols, rows]`, in 32 × 32 blocks (a plain
-/// loop writes every value to another cache line: at the 512-channel layers' 2.4 M weights it
-/// was a few per cent of a two-thread training pass, on one thread), the blocks of output rows
-/// split over threads when large. It only moves values.
-pub(crate) fn transpose(src: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    const BS: usize = 32;
-    assert_eq!(src.len(), rows * cols, "transpose: {rows} × {cols} values");
-    let mut out = vec![0.0f32; rows * cols];
-    if rows == 0 || cols == 0 {
-        return out;
-    }
-    // Output rows c0..c0 + BS (input columns) per task.
-    let block = |bi: usize, dst: &mut [f32]| {
-        let c0 = bi * BS;
-        let nc = dst.len() / rows;
-        for r0 in (0..rows).step_by(BS) {
-            for r in r0..(r0 + BS).min(rows) {
-                let s = &src[r * cols + c0..r * cols + c0 + nc];
-                for (j, &v) in s.iter().enumerate() {
-                    dst[j * rows + r] = v;
-                }
-            }
-        }
-    };
-    if rows * cols >= 1 << 18 && rayon::current_num_threads() > 1 {
-        out.par_chunks_mut(BS * rows)
-            .enumerate()
-            .for_each(|(bi, d)| block(bi, d));
-    } else {
-        out.chunks_mut(BS * rows)
-            .enumerate()
-            .for_each(|(bi, d)| block(bi, d));
-    }
-    out
+    transpose_2d(w, o, r, r)
 }
 
 /// Tests set this (through [`with_portable_kernels`]) to run the portable kernels of
@@ -857,31 +822,5 @@ impl Tensor {
                 Ok(grads)
             }),
         ))
-    }
-}
-
-#[cfg(test)]
-mod transpose_tests {
-    use super::transpose;
-
-    #[test]
-    fn blocked_transpose_matches_the_definition_serial_and_parallel() {
-        // Sizes off the 32-block grid, and one large enough for the threaded path.
-        for &(rows, cols) in &[(1usize, 1usize), (3, 70), (33, 31), (64, 65), (600, 513)] {
-            let src: Vec<f32> = (0..rows * cols).map(|i| i as f32).collect();
-            for threads in [1, 2] {
-                let t = crate::tests::with_threads(threads, || transpose(&src, rows, cols));
-                for r in 0..rows {
-                    for c in 0..cols {
-                        assert_eq!(
-                            t[c * rows + r],
-                            src[r * cols + c],
-                            "{rows}×{cols} ({r}, {c})"
-                        );
-                    }
-                }
-            }
-        }
-        assert!(transpose(&[], 0, 5).is_empty());
     }
 }

@@ -498,7 +498,7 @@ pub(crate) fn weight_grad(x: &[f32], gy: &[f32], g: &Geom, o: usize) -> Vec<f32>
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::ops::conv::{conv_dw, conv_dx, conv_fwd};
 
@@ -523,7 +523,7 @@ mod tests {
     }
 
     /// A 3×3, stride-1, padding-1 convolution over `[b, c, h, w]`.
-    fn geom_of(b: usize, c: usize, h: usize, w: usize) -> Geom {
+    pub(crate) fn geom_of(b: usize, c: usize, h: usize, w: usize) -> Geom {
         Geom {
             b,
             c,

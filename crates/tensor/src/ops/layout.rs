@@ -5,6 +5,48 @@ use crate::autograd::tracking;
 use crate::error::{Result, arg_err, shape_err};
 use crate::shape::{MAX_RANK, Shape, broadcast_shapes, check_axis};
 use crate::tensor::Tensor;
+use rayon::prelude::*;
+
+/// `src` read as `[rows, cols]` with row stride `ld ≥ cols` (row-major), transposed to a dense
+/// `[cols, rows]`, in 32 × 32 blocks (a plain loop writes every value to another cache line:
+/// at the 512-channel layers' 2.4 M weights it was a few per cent of a two-thread training
+/// pass, on one thread), the blocks of output rows split over threads when large. It only
+/// moves values.
+pub(crate) fn transpose_2d(src: &[f32], rows: usize, cols: usize, ld: usize) -> Vec<f32> {
+    const BS: usize = 32;
+    let mut out = vec![0.0f32; rows * cols];
+    if rows == 0 || cols == 0 {
+        return out;
+    }
+    assert!(
+        ld >= cols && src.len() >= (rows - 1) * ld + cols,
+        "transpose_2d: {rows} × {cols} values with row stride {ld} from {}",
+        src.len()
+    );
+    // Output rows c0..c0 + BS (input columns) per task.
+    let block = |bi: usize, dst: &mut [f32]| {
+        let c0 = bi * BS;
+        let nc = dst.len() / rows;
+        for r0 in (0..rows).step_by(BS) {
+            for r in r0..(r0 + BS).min(rows) {
+                let s = &src[r * ld + c0..r * ld + c0 + nc];
+                for (j, &v) in s.iter().enumerate() {
+                    dst[j * rows + r] = v;
+                }
+            }
+        }
+    };
+    if rows * cols >= 1 << 18 && rayon::current_num_threads() > 1 {
+        out.par_chunks_mut(BS * rows)
+            .enumerate()
+            .for_each(|(bi, d)| block(bi, d));
+    } else {
+        out.chunks_mut(BS * rows)
+            .enumerate()
+            .for_each(|(bi, d)| block(bi, d));
+    }
+    out
+}
 
 /// Copies `x` (shape `dims`) into the order given by `perm` (out dim i = in dim perm[i]).
 fn permute_data(x: &[f32], dims: &[usize], perm: &[usize]) -> Vec<f32> {
@@ -474,5 +516,40 @@ impl Tensor {
         }
         let zeros = Tensor::from_parts(vec![0.0; out.numel()], out);
         zeros.detach().add(self)
+    }
+}
+
+#[cfg(test)]
+mod transpose_tests {
+    use super::transpose_2d;
+
+    #[test]
+    fn blocked_transpose_matches_the_definition_serial_and_parallel() {
+        // Sizes off the 32-block grid, and one large enough for the threaded path.
+        for &(rows, cols) in &[(1usize, 1usize), (3, 70), (33, 31), (64, 65), (600, 513)] {
+            let src: Vec<f32> = (0..rows * cols).map(|i| i as f32).collect();
+            for threads in [1, 2] {
+                let t =
+                    crate::tests::with_threads(threads, || transpose_2d(&src, rows, cols, cols));
+                for r in 0..rows {
+                    for c in 0..cols {
+                        assert_eq!(
+                            t[c * rows + r],
+                            src[r * cols + c],
+                            "{rows}×{cols} ({r}, {c})"
+                        );
+                    }
+                }
+            }
+        }
+        // A row stride past the columns (the GEMM operands' views).
+        let src: Vec<f32> = (0..5 * 9).map(|i| i as f32).collect();
+        let t = transpose_2d(&src, 5, 7, 9);
+        for r in 0..5 {
+            for c in 0..7 {
+                assert_eq!(t[c * 5 + r], src[r * 9 + c]);
+            }
+        }
+        assert!(transpose_2d(&[], 0, 5, 5).is_empty());
     }
 }

@@ -412,20 +412,7 @@ fn im2col_conv2d_forward_and_input_gradient_do_not_depend_on_the_thread_count() 
     let x = randn(&[32, 512, 3, 3], 150, 1.0).with_grad();
     let w = randn(&[512, 512, 3, 3], 151, 0.02).with_grad();
     let r = randn(&[32, 512, 3, 3], 152, 1.0);
-    let g = crate::ops::conv::Geom {
-        b: 32,
-        c: 512,
-        h: 3,
-        w: 3,
-        kh: 3,
-        kw: 3,
-        sh: 1,
-        sw: 1,
-        ph: 1,
-        pw: 1,
-        ho: 3,
-        wo: 3,
-    };
+    let g = crate::ops::conv2d_winograd::tests::geom_of(32, 512, 3, 3);
     assert!(!crate::ops::conv2d_lanes::applies(&g, 512));
     assert!(!crate::ops::conv2d_direct::applies(&g, 512));
     assert!(!crate::ops::conv2d_winograd::applies(&g, 512));

@@ -80,8 +80,9 @@ pub fn batch_loss_and_gradients(
     // The first shard's buffers become the sum: scaled by its weight, then every other shard
     // added in shard order, in one pass over each gradient (the values of scaling it and
     // accumulating the others one call at a time, bit for bit).
-    let rest = shard_grads.split_off(1);
-    let (mut grads, weight) = shard_grads.pop().expect("s ≥ 2 shards");
+    let mut shards_in_order = shard_grads.into_iter();
+    let (mut grads, weight) = shards_in_order.next().expect("s ≥ 2 shards");
+    let rest: Vec<(Gradients, f32)> = shards_in_order.collect();
     let others: Vec<(&Gradients, f32)> = rest.iter().map(|(g, w)| (g, *w)).collect();
     grads.scale_then_accumulate(weight, &others)?;
     Ok((value as f32, grads))
